@@ -1,0 +1,261 @@
+//! Collision and visual geometry: primitive shapes, convex hulls of STL/OBJ meshes, and their
+//! conversion to parry3d shapes.
+//!
+//! Kinematics is f64 (nalgebra); parry3d 0.31 is f32 with glam types. The boundary is crossed
+//! here, once, with [`to_parry_pose`] and [`Geometry::to_parry`].
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{IsometryMatrix3, Point3, UnitQuaternion, Vector3};
+use parry3d::math::{Pose, Rot3, Vector};
+use parry3d::shape::SharedShape;
+
+use crate::error::RobotError;
+
+/// A shape in its own frame. Cylinders and capsules have their axis along local z (as URDF
+/// cylinders do); `length` is the distance between the capsule's two sphere centres.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Geometry {
+    /// A box with full extents `size` (m), centred on the frame.
+    Box {
+        /// Full extents along x, y, z.
+        size: Vector3<f64>,
+    },
+    /// A cylinder along z, centred on the frame.
+    Cylinder {
+        /// Radius (m).
+        radius: f64,
+        /// Full length (m).
+        length: f64,
+    },
+    /// A capsule along z, centred on the frame.
+    Capsule {
+        /// Radius (m).
+        radius: f64,
+        /// Distance between the end-sphere centres (m).
+        length: f64,
+    },
+    /// A sphere centred on the frame.
+    Sphere {
+        /// Radius (m).
+        radius: f64,
+    },
+    /// The convex hull of a mesh's vertices (scaled), in the frame.
+    ConvexMesh {
+        /// The file the vertices were read from.
+        source: PathBuf,
+        /// The hull's vertices (after scaling).
+        points: Vec<Point3<f64>>,
+    },
+}
+
+impl Geometry {
+    /// A short name of the shape kind: `box`, `cylinder`, `capsule`, `sphere`, `mesh`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Geometry::Box { .. } => "box",
+            Geometry::Cylinder { .. } => "cylinder",
+            Geometry::Capsule { .. } => "capsule",
+            Geometry::Sphere { .. } => "sphere",
+            Geometry::ConvexMesh { .. } => "mesh",
+        }
+    }
+
+    /// The shape as a parry3d shape (f32). Returns `None` only for a degenerate mesh hull
+    /// (every vertex on one plane), which loading already rejects.
+    ///
+    /// ```
+    /// use astra_robots::Geometry;
+    /// let capsule = Geometry::Capsule { radius: 0.05, length: 0.2 };
+    /// let shape = capsule.to_parry().unwrap();
+    /// assert!(shape.as_capsule().is_some());
+    /// ```
+    pub fn to_parry(&self) -> Option<SharedShape> {
+        Some(match self {
+            Geometry::Box { size } => SharedShape::cuboid(
+                (size.x / 2.0) as f32,
+                (size.y / 2.0) as f32,
+                (size.z / 2.0) as f32,
+            ),
+            Geometry::Cylinder { radius, length } => {
+                SharedShape::cylinder((length / 2.0) as f32, *radius as f32)
+            }
+            Geometry::Capsule { radius, length } => {
+                SharedShape::capsule_z((length / 2.0) as f32, *radius as f32)
+            }
+            Geometry::Sphere { radius } => SharedShape::ball(*radius as f32),
+            Geometry::ConvexMesh { points, .. } => {
+                let pts: Vec<Vector> = points
+                    .iter()
+                    .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+                    .collect();
+                return SharedShape::convex_hull(&pts);
+            }
+        })
+    }
+
+    /// The radius of the smallest sphere about the frame origin that contains the shape.
+    pub fn bounding_radius(&self) -> f64 {
+        match self {
+            Geometry::Box { size } => (size / 2.0).norm(),
+            Geometry::Cylinder { radius, length } => radius.hypot(length / 2.0),
+            Geometry::Capsule { radius, length } => radius + length / 2.0,
+            Geometry::Sphere { radius } => *radius,
+            Geometry::ConvexMesh { points, .. } => points
+                .iter()
+                .map(|p| p.coords.norm())
+                .fold(0.0, f64::max),
+        }
+    }
+}
+
+/// Converts an f64 pose to parry3d's f32 pose.
+///
+/// ```
+/// use nalgebra::{IsometryMatrix3, Vector3};
+/// let x = IsometryMatrix3::translation(0.1, 0.2, 0.3);
+/// let p = astra_robots::geometry::to_parry_pose(&x);
+/// assert!((p.translation.y - 0.2).abs() < 1e-7);
+/// ```
+pub fn to_parry_pose(x: &IsometryMatrix3<f64>) -> Pose {
+    let q = UnitQuaternion::from_rotation_matrix(&x.rotation);
+    let t = x.translation.vector;
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
+    )
+}
+
+/// Reads the vertices of an STL (binary or ASCII) or Wavefront OBJ mesh, multiplied by `scale`.
+/// Other formats (COLLADA `.dae`, ...) give [`RobotError::InvalidMesh`].
+pub fn read_mesh_vertices(path: &Path, scale: Vector3<f64>) -> Result<Vec<Point3<f64>>, RobotError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    let bytes = std::fs::read(path).map_err(|source| RobotError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let invalid = |reason: String| RobotError::InvalidMesh {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let raw = match ext.as_str() {
+        "stl" => parse_stl(&bytes).map_err(invalid)?,
+        "obj" => parse_obj(&bytes).map_err(invalid)?,
+        other => {
+            return Err(invalid(format!(
+                "unsupported mesh format `.{other}` (collision meshes must be STL or OBJ)"
+            )));
+        }
+    };
+    if raw.is_empty() {
+        return Err(RobotError::InvalidMesh {
+            path: path.to_path_buf(),
+            reason: "the mesh has no vertices".into(),
+        });
+    }
+    Ok(raw
+        .into_iter()
+        .map(|p| Point3::new(p[0] * scale.x, p[1] * scale.y, p[2] * scale.z))
+        .collect())
+}
+
+fn parse_stl(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
+    // A binary STL is an 80-byte header, a u32 triangle count and 50 bytes per triangle. ASCII
+    // STL starts with "solid" but so do some binary files: decide by the size first.
+    if bytes.len() >= 84 {
+        let n = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
+        if n.checked_mul(50).and_then(|b| b.checked_add(84)) == Some(bytes.len()) {
+            let mut pts = Vec::with_capacity(3 * n);
+            for t in 0..n {
+                let base = 84 + 50 * t + 12; // skip the normal
+                for v in 0..3 {
+                    let mut p = [0.0f64; 3];
+                    for (c, slot) in p.iter_mut().enumerate() {
+                        let o = base + 12 * v + 4 * c;
+                        let f = f32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+                        if !f.is_finite() {
+                            return Err(format!("triangle {t} has a non-finite coordinate"));
+                        }
+                        *slot = f as f64;
+                    }
+                    pts.push(p);
+                }
+            }
+            return Ok(pts);
+        }
+    }
+    let text = std::str::from_utf8(bytes)
+        .map_err(|_| "neither a binary STL (size does not match the triangle count) nor ASCII".to_string())?;
+    if !text.trim_start().starts_with("solid") {
+        return Err("not an STL file: ASCII STL must start with `solid`".into());
+    }
+    let mut pts = Vec::new();
+    for (lineno, line) in text.lines().enumerate() {
+        let mut it = line.split_whitespace();
+        if it.next() == Some("vertex") {
+            let p = parse_xyz(&mut it).ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
+            pts.push(p);
+        }
+    }
+    Ok(pts)
+}
+
+fn parse_obj(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
+    let text = std::str::from_utf8(bytes).map_err(|_| "OBJ file is not UTF-8 text".to_string())?;
+    let mut pts = Vec::new();
+    for (lineno, line) in text.lines().enumerate() {
+        let mut it = line.split_whitespace();
+        if it.next() == Some("v") {
+            let p = parse_xyz(&mut it).ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
+            pts.push(p);
+        }
+    }
+    Ok(pts)
+}
+
+fn parse_xyz<'a>(it: &mut impl Iterator<Item = &'a str>) -> Option<[f64; 3]> {
+    let mut p = [0.0; 3];
+    for slot in &mut p {
+        let v: f64 = it.next()?.parse().ok()?;
+        if !v.is_finite() {
+            return None;
+        }
+        *slot = v;
+    }
+    Some(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn binary_and_ascii_stl_agree() {
+        // One triangle.
+        let tri = [[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]];
+        let mut bin = vec![0u8; 80];
+        bin.extend_from_slice(&1u32.to_le_bytes());
+        bin.extend_from_slice(&[0u8; 12]);
+        for v in tri {
+            for c in v {
+                bin.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        bin.extend_from_slice(&[0u8; 2]);
+        let a = parse_stl(&bin).unwrap();
+        let ascii = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 2 0\nendloop\nendfacet\nendsolid t\n";
+        let b = parse_stl(ascii.as_bytes()).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a[2], [0.0, 2.0, 0.0]);
+    }
+
+    #[test]
+    fn bad_vertex_is_reported_with_line() {
+        let err = parse_obj(b"v 0 0 0\nv 1 nan 0\n").unwrap_err();
+        assert!(err.contains("line 2"), "{err}");
+    }
+}
