@@ -1,1 +1,23 @@
+//! # Astra-MPC
+//!
+//! A model-predictive hybrid controller for robot manipulation: a learned transformer policy
+//! (Astra) predicts discrete 6D end-effector keyposes, and an optimisation layer turns them into
+//! smooth, feasible joint trajectories for a Franka Panda.
+//!
+//! This crate is the facade over the workspace crates; each is re-exported under a short name:
+//!
+//! - [`robots`]: robot descriptions (URDF + sidecar), kinematic trees, limits, collision
+//!   geometry, forward kinematics and Jacobians.
+//!
+//! ```
+//! use astra_mpc::robots::{frame_pose, KinematicsData};
+//!
+//! let panda = astra_mpc::robots::panda();
+//! let mut data = KinematicsData::new(&panda);
+//! let q = panda.parse_configuration("ready")?;
+//! let x_wt = frame_pose(&panda, &mut data, &q, panda.tcp().unwrap())?;
+//! assert!((x_wt.translation.vector.x - 0.3068906).abs() < 1e-6);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
+pub use astra_robots as robots;

@@ -26,12 +26,12 @@ impl std::fmt::Display for Location {
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
     /// A file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}: {reason}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The operating system's reason.
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     /// The XML is not well formed.
     #[error("{location}: XML syntax error: {message}")]
@@ -159,7 +159,9 @@ pub enum RobotError {
         axis: [f64; 3],
     },
     /// A joint type this library cannot model (floating, planar, spherical).
-    #[error("{location}: joint `{joint}` has type `{kind}`, which is unsupported (only revolute, continuous, prismatic and fixed joints are)")]
+    #[error(
+        "{location}: joint `{joint}` has type `{kind}`, which is unsupported (only revolute, continuous, prismatic and fixed joints are)"
+    )]
     UnsupportedJoint {
         /// File and line of the joint.
         location: Location,

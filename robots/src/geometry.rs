@@ -62,7 +62,7 @@ impl Geometry {
     }
 
     /// The shape as a parry3d shape (f32). Returns `None` only for a degenerate mesh hull
-    /// (every vertex on one plane), which loading already rejects.
+    /// (every vertex on one plane or line), which loading rejects.
     ///
     /// ```
     /// use astra_robots::Geometry;
@@ -85,6 +85,9 @@ impl Geometry {
             }
             Geometry::Sphere { radius } => SharedShape::ball(*radius as f32),
             Geometry::ConvexMesh { points, .. } => {
+                if is_flat(points) {
+                    return None;
+                }
                 let pts: Vec<Vector> = points
                     .iter()
                     .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
@@ -101,12 +104,28 @@ impl Geometry {
             Geometry::Cylinder { radius, length } => radius.hypot(length / 2.0),
             Geometry::Capsule { radius, length } => radius + length / 2.0,
             Geometry::Sphere { radius } => *radius,
-            Geometry::ConvexMesh { points, .. } => points
-                .iter()
-                .map(|p| p.coords.norm())
-                .fold(0.0, f64::max),
+            Geometry::ConvexMesh { points, .. } => {
+                points.iter().map(|p| p.coords.norm()).fold(0.0, f64::max)
+            }
         }
     }
+}
+
+/// Whether the points lie (numerically) on a plane or a line: their covariance has a
+/// vanishing eigenvalue, so their convex hull has no volume.
+fn is_flat(points: &[Point3<f64>]) -> bool {
+    if points.len() < 4 {
+        return true;
+    }
+    let n = points.len() as f64;
+    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let cov = points.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
+        let d = p.coords - mean;
+        a + d * d.transpose()
+    }) / n;
+    let eig = cov.symmetric_eigenvalues();
+    let (min, max) = (eig.min(), eig.max());
+    max <= 0.0 || min <= 1e-12 * max
 }
 
 /// Converts an f64 pose to parry3d's f32 pose.
@@ -128,15 +147,18 @@ pub fn to_parry_pose(x: &IsometryMatrix3<f64>) -> Pose {
 
 /// Reads the vertices of an STL (binary or ASCII) or Wavefront OBJ mesh, multiplied by `scale`.
 /// Other formats (COLLADA `.dae`, ...) give [`RobotError::InvalidMesh`].
-pub fn read_mesh_vertices(path: &Path, scale: Vector3<f64>) -> Result<Vec<Point3<f64>>, RobotError> {
+pub fn read_mesh_vertices(
+    path: &Path,
+    scale: Vector3<f64>,
+) -> Result<Vec<Point3<f64>>, RobotError> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
-    let bytes = std::fs::read(path).map_err(|source| RobotError::Io {
+    let bytes = std::fs::read(path).map_err(|reason| RobotError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })?;
     let invalid = |reason: String| RobotError::InvalidMesh {
         path: path.to_path_buf(),
@@ -176,7 +198,12 @@ fn parse_stl(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
                     let mut p = [0.0f64; 3];
                     for (c, slot) in p.iter_mut().enumerate() {
                         let o = base + 12 * v + 4 * c;
-                        let f = f32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+                        let f = f32::from_le_bytes([
+                            bytes[o],
+                            bytes[o + 1],
+                            bytes[o + 2],
+                            bytes[o + 3],
+                        ]);
                         if !f.is_finite() {
                             return Err(format!("triangle {t} has a non-finite coordinate"));
                         }
@@ -188,8 +215,9 @@ fn parse_stl(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
             return Ok(pts);
         }
     }
-    let text = std::str::from_utf8(bytes)
-        .map_err(|_| "neither a binary STL (size does not match the triangle count) nor ASCII".to_string())?;
+    let text = std::str::from_utf8(bytes).map_err(|_| {
+        "neither a binary STL (size does not match the triangle count) nor ASCII".to_string()
+    })?;
     if !text.trim_start().starts_with("solid") {
         return Err("not an STL file: ASCII STL must start with `solid`".into());
     }
@@ -197,7 +225,8 @@ fn parse_stl(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     for (lineno, line) in text.lines().enumerate() {
         let mut it = line.split_whitespace();
         if it.next() == Some("vertex") {
-            let p = parse_xyz(&mut it).ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
+            let p = parse_xyz(&mut it)
+                .ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
             pts.push(p);
         }
     }
@@ -210,7 +239,8 @@ fn parse_obj(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     for (lineno, line) in text.lines().enumerate() {
         let mut it = line.split_whitespace();
         if it.next() == Some("v") {
-            let p = parse_xyz(&mut it).ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
+            let p = parse_xyz(&mut it)
+                .ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
             pts.push(p);
         }
     }

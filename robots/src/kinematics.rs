@@ -205,7 +205,11 @@ pub fn forward_kinematics(
         let f = &model.factors[jid.0];
         let mut x = data.poses[j.parent.0] * f.pre;
         if j.kind.is_movable() {
-            apply_motion(&mut x, j.kind == JointKind::Prismatic, model.joint_value(jid, q));
+            apply_motion(
+                &mut x,
+                j.kind == JointKind::Prismatic,
+                model.joint_value(jid, q),
+            );
             if let Some(post) = &f.post {
                 x.rotation *= post;
             }
@@ -217,7 +221,13 @@ pub fn forward_kinematics(
 
 /// Evaluates the path to `frame`, storing joint axes and origins for a Jacobian.
 #[inline]
-fn eval_path(model: &RobotModel, data: &mut KinematicsData, q: &[f64], frame: LinkId, record: bool) -> IsometryMatrix3<f64> {
+fn eval_path(
+    model: &RobotModel,
+    data: &mut KinematicsData,
+    q: &[f64],
+    frame: LinkId,
+    record: bool,
+) -> IsometryMatrix3<f64> {
     let path = &model.paths[frame.0];
     let mut x = IsometryMatrix3::identity();
     for (k, s) in path.steps.iter().enumerate() {
@@ -296,7 +306,10 @@ pub fn frame_jacobian(
         let (mut lin, mut ang) = if s.prismatic {
             (a * s.multiplier, Vector3::zeros())
         } else {
-            (a.cross(&(p - data.origins[k])) * s.multiplier, a * s.multiplier)
+            (
+                a.cross(&(p - data.origins[k])) * s.multiplier,
+                a * s.multiplier,
+            )
         };
         if reference == JacobianFrame::Local {
             lin = rt * lin;

@@ -36,7 +36,9 @@ pub mod urdf;
 
 pub use error::{KinematicsError, Location, LookupError, RobotError};
 pub use geometry::Geometry;
-pub use kinematics::{JacobianFrame, KinematicsData, forward_kinematics, frame_jacobian, frame_pose};
+pub use kinematics::{
+    JacobianFrame, KinematicsData, forward_kinematics, frame_jacobian, frame_pose,
+};
 pub use model::{
     Chain, CollisionShape, Inertial, Joint, JointId, JointKind, JointLimits, Link, LinkId, Mimic,
     RobotModel, VisualShape,

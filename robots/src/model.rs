@@ -289,7 +289,10 @@ impl RobotModel {
 
     /// Names of the independent movable joints in configuration order.
     pub fn dof_names(&self) -> Vec<&str> {
-        self.dofs.iter().map(|j| self.joints[j.0].name.as_str()).collect()
+        self.dofs
+            .iter()
+            .map(|j| self.joints[j.0].name.as_str())
+            .collect()
     }
 
     /// Limits of configuration entry `i`.
@@ -404,7 +407,9 @@ impl RobotModel {
 
     /// The configuration with every joint at 0 clamped into its limits.
     pub fn neutral_configuration(&self) -> Vec<f64> {
-        (0..self.nq()).map(|i| self.dof_limits(i).clamp(0.0)).collect()
+        (0..self.nq())
+            .map(|i| self.dof_limits(i).clamp(0.0))
+            .collect()
     }
 
     /// The value of every joint (mimic joints included; 0 for fixed ones) for configuration `q`.
@@ -459,7 +464,11 @@ impl RobotModel {
                         self.known_configuration_names()
                     ))
                 } else {
-                    err(format!("value {} (`{}`) is not a number", i + 1, part.trim()))
+                    err(format!(
+                        "value {} (`{}`) is not a number",
+                        i + 1,
+                        part.trim()
+                    ))
                 }
             })?;
             if !v.is_finite() {

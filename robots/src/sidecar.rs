@@ -62,7 +62,20 @@ pub(crate) fn apply_sidecar(
         source_name: source_name.to_string(),
         message,
     };
-    let file: SidecarFile = toml::from_str(text).map_err(|e| err(e.to_string().trim_end().to_string()))?;
+    let file: SidecarFile = toml::from_str(text).map_err(|e| {
+        // One line: "line L, column C: message" (toml's own Display spans several lines).
+        let at = e.span().map(|span| {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("line {line}, column {column}: ")
+        });
+        err(format!(
+            "{}{}",
+            at.unwrap_or_default(),
+            e.message().trim().replace('\n', " ")
+        ))
+    })?;
     let link = |key: &str, name: &str| {
         model
             .link_id(name)
@@ -77,7 +90,9 @@ pub(crate) fn apply_sidecar(
             .joint_id(name)
             .map_err(|_| err(format!("`joints.{name}`: unknown joint")))?;
         if !model.joint(id).kind.is_movable() {
-            return Err(err(format!("`joints.{name}`: the joint is fixed and has no limits")));
+            return Err(err(format!(
+                "`joints.{name}`: the joint is fixed and has no limits"
+            )));
         }
         for (field, value) in [("acceleration", extra.acceleration), ("jerk", extra.jerk)] {
             if let Some(v) = value

@@ -63,9 +63,9 @@ impl RobotModel {
         options: &LoadOptions,
     ) -> Result<Self, RobotError> {
         let path = path.as_ref();
-        let xml = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+        let xml = std::fs::read_to_string(path).map_err(|reason| RobotError::Io {
             path: path.to_path_buf(),
-            source,
+            reason,
         })?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         let sidecar = match &options.sidecar {
@@ -120,9 +120,9 @@ impl RobotModel {
 }
 
 fn read_sidecar(path: &Path) -> Result<(String, String), RobotError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+    let text = std::fs::read_to_string(path).map_err(|reason| RobotError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })?;
     Ok((path.display().to_string(), text))
 }
@@ -207,10 +207,15 @@ fn scan(xml: &str, source: &str) -> Result<Scan, RobotError> {
             };
             let tokens: Vec<&str> = value.split_whitespace().collect();
             if tokens.len() != *count {
-                return Err(bad(format!("expected {count} number(s), found {}", tokens.len())));
+                return Err(bad(format!(
+                    "expected {count} number(s), found {}",
+                    tokens.len()
+                )));
             }
             for t in tokens {
-                let v: f64 = t.parse().map_err(|_| bad(format!("`{t}` is not a number")))?;
+                let v: f64 = t
+                    .parse()
+                    .map_err(|_| bad(format!("`{t}` is not a number")))?;
                 if v.is_nan() {
                     return Err(bad("NaN is not allowed".into()));
                 }
@@ -323,7 +328,11 @@ fn mesh_candidates(filename: &str, base_dir: Option<&Path>, search: &[PathBuf]) 
         if path.is_absolute() {
             vec![path]
         } else {
-            let mut out = vec![base_dir.map(|b| b.join(&path)).unwrap_or_else(|| path.clone())];
+            let mut out = vec![
+                base_dir
+                    .map(|b| b.join(&path))
+                    .unwrap_or_else(|| path.clone()),
+            ];
             out.extend(search.iter().map(|s| s.join(&path)));
             out
         }
@@ -386,9 +395,14 @@ fn convert_geometry(
             Geometry::Sphere { radius: *radius }
         }
         urdf_rs::Geometry::Mesh { filename, scale } => {
-            let scale = scale.map(|s| Vector3::new(s[0], s[1], s[2])).unwrap_or(Vector3::repeat(1.0));
+            let scale = scale
+                .map(|s| Vector3::new(s[0], s[1], s[2]))
+                .unwrap_or(Vector3::repeat(1.0));
             if scale.iter().any(|s| *s == 0.0) {
-                return Err(invalid(format!("mesh scale {:?} has a zero entry", scale.as_slice())));
+                return Err(invalid(format!(
+                    "mesh scale {:?} has a zero entry",
+                    scale.as_slice()
+                )));
             }
             let tried = mesh_candidates(filename, base_dir, search);
             let Some(path) = tried.iter().find(|p| p.is_file()).cloned() else {
@@ -449,8 +463,15 @@ pub(crate) fn load(
         link_by_name.insert(l.name.clone(), LinkId(links.len()));
         let i = &l.inertial;
         let inertia = Matrix3::new(
-            i.inertia.ixx, i.inertia.ixy, i.inertia.ixz, i.inertia.ixy, i.inertia.iyy,
-            i.inertia.iyz, i.inertia.ixz, i.inertia.iyz, i.inertia.izz,
+            i.inertia.ixx,
+            i.inertia.ixy,
+            i.inertia.ixz,
+            i.inertia.ixy,
+            i.inertia.iyy,
+            i.inertia.iyz,
+            i.inertia.ixz,
+            i.inertia.iyz,
+            i.inertia.izz,
         );
         if i.mass.value < 0.0 {
             return Err(RobotError::InvalidUrdf {
@@ -601,7 +622,9 @@ pub(crate) fn load(
         if !joints[idx].kind.is_movable() {
             return Err(err("a fixed joint cannot mimic"));
         }
-        let target = *joint_by_name.get(&m.joint).ok_or_else(|| err("no such joint"))?;
+        let target = *joint_by_name
+            .get(&m.joint)
+            .ok_or_else(|| err("no such joint"))?;
         if target.0 == idx {
             return Err(err("a joint cannot mimic itself"));
         }
@@ -609,7 +632,9 @@ pub(crate) fn load(
             return Err(err("the target is a fixed joint"));
         }
         if robot.joints[target.0].mimic.is_some() {
-            return Err(err("the target is itself a mimic joint (chains are not supported)"));
+            return Err(err(
+                "the target is itself a mimic joint (chains are not supported)",
+            ));
         }
         joints[idx].mimic = Some(Mimic {
             joint: target,
@@ -697,13 +722,14 @@ pub(crate) fn load(
             });
         }
         for v in &l.visual {
-            let geometry = match convert_geometry(&v.geometry, &l.name, &location, base_dir, search)? {
-                Ok(g) => Some(g),
-                Err(e) => {
-                    warnings.push(format!("visual of link `{}` skipped: {e}", l.name));
-                    None
-                }
-            };
+            let geometry =
+                match convert_geometry(&v.geometry, &l.name, &location, base_dir, search)? {
+                    Ok(g) => Some(g),
+                    Err(e) => {
+                        warnings.push(format!("visual of link `{}` skipped: {e}", l.name));
+                        None
+                    }
+                };
             let rgba = v.material.as_ref().and_then(|m| {
                 m.color
                     .as_ref()

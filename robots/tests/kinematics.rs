@@ -15,10 +15,22 @@ fn mdh(a: f64, d: f64, alpha: f64, theta: f64) -> Matrix4<f64> {
     let (sa, ca) = alpha.sin_cos();
     let (st, ct) = theta.sin_cos();
     Matrix4::new(
-        ct, -st, 0.0, a, //
-        st * ca, ct * ca, -sa, -d * sa, //
-        st * sa, ct * sa, ca, d * ca, //
-        0.0, 0.0, 0.0, 1.0,
+        ct,
+        -st,
+        0.0,
+        a, //
+        st * ca,
+        ct * ca,
+        -sa,
+        -d * sa, //
+        st * sa,
+        ct * sa,
+        ca,
+        d * ca, //
+        0.0,
+        0.0,
+        0.0,
+        1.0,
     )
 }
 
@@ -68,7 +80,15 @@ fn max_abs_diff(a: &Matrix4<f64>, b: &Matrix4<f64>) -> f64 {
 }
 
 const ZEROS: [f64; 7] = [0.0; 7];
-const READY: [f64; 7] = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
+const READY: [f64; 7] = [
+    0.0,
+    -FRAC_PI_4,
+    0.0,
+    -3.0 * FRAC_PI_4,
+    0.0,
+    FRAC_PI_2,
+    FRAC_PI_4,
+];
 const RANDOM: [f64; 7] = [
     -2.203022, -1.392211, 2.230750, -2.931498, 0.670859, 2.705771, 0.552939,
 ];
@@ -95,12 +115,42 @@ fn fk_matches_the_published_reference_poses() {
     let panda = astra_robots::panda();
     let mut data = KinematicsData::new(&panda);
     let rows: [(&[f64; 7], &str, [f64; 3], [f64; 4]); 6] = [
-        (&ZEROS, "panda_link8", [0.088, 0.0, 0.926], [1.0, 0.0, 0.0, 0.0]),
-        (&ZEROS, "panda_hand_tcp", [0.088, 0.0, 0.8226], [0.923880, 0.382683, 0.0, 0.0]),
-        (&READY, "panda_link8", [0.3068906, 0.0, 0.5902821], [0.923880, -0.382683, 0.0, 0.0]),
-        (&READY, "panda_hand_tcp", [0.3068906, 0.0, 0.4868821], [1.0, 0.0, 0.0, 0.0]),
-        (&RANDOM, "panda_link8", [0.120145, -0.256368, 0.140255], [0.619193, -0.512798, -0.131843, 0.579876]),
-        (&RANDOM, "panda_hand_tcp", [0.041768, -0.316639, 0.109987], [0.768299, -0.236809, -0.343716, 0.485281]),
+        (
+            &ZEROS,
+            "panda_link8",
+            [0.088, 0.0, 0.926],
+            [1.0, 0.0, 0.0, 0.0],
+        ),
+        (
+            &ZEROS,
+            "panda_hand_tcp",
+            [0.088, 0.0, 0.8226],
+            [0.923880, 0.382683, 0.0, 0.0],
+        ),
+        (
+            &READY,
+            "panda_link8",
+            [0.3068906, 0.0, 0.5902821],
+            [0.923880, -0.382683, 0.0, 0.0],
+        ),
+        (
+            &READY,
+            "panda_hand_tcp",
+            [0.3068906, 0.0, 0.4868821],
+            [1.0, 0.0, 0.0, 0.0],
+        ),
+        (
+            &RANDOM,
+            "panda_link8",
+            [0.120145, -0.256368, 0.140255],
+            [0.619193, -0.512798, -0.131843, 0.579876],
+        ),
+        (
+            &RANDOM,
+            "panda_hand_tcp",
+            [0.041768, -0.316639, 0.109987],
+            [0.768299, -0.236809, -0.343716, 0.485281],
+        ),
     ];
     for (arm, frame, p, qxyzw) in rows {
         let q = full_q(&panda, arm);
@@ -108,7 +158,11 @@ fn fk_matches_the_published_reference_poses() {
         let x = data.pose(panda.link_id(frame).unwrap());
         // The random configuration is printed with 6 decimals: its rounding (≤ 5e-7 rad per
         // joint) moves the TCP by up to ~3e-6 m, so it gets a looser tolerance.
-        let (pos_tol, rot_tol) = if arm == &RANDOM { (5e-6, 1e-5) } else { (6e-8, 2e-6) };
+        let (pos_tol, rot_tol) = if arm == &RANDOM {
+            (5e-6, 1e-5)
+        } else {
+            (6e-8, 2e-6)
+        };
         let err = (x.translation.vector - Vector3::from(p)).norm();
         assert!(err < pos_tol, "{frame} at {arm:?}: position error {err:e}");
         let quat = UnitQuaternion::from_rotation_matrix(&x.rotation);
@@ -116,7 +170,10 @@ fn fk_matches_the_published_reference_poses() {
             qxyzw[3], qxyzw[0], qxyzw[1], qxyzw[2],
         ));
         let angle = quat.angle_to(&expected);
-        assert!(angle < rot_tol, "{frame} at {arm:?}: rotation error {angle:e} rad");
+        assert!(
+            angle < rot_tol,
+            "{frame} at {arm:?}: rotation error {angle:e} rad"
+        );
     }
     // Exact values: flange at zeros, TCP straight down at ready (rotation diag(1, -1, -1)).
     forward_kinematics(&panda, &mut data, &full_q(&panda, &ZEROS)).unwrap();
@@ -125,7 +182,9 @@ fn fk_matches_the_published_reference_poses() {
     forward_kinematics(&panda, &mut data, &full_q(&panda, &READY)).unwrap();
     let tcp = data.pose(panda.link_id("panda_hand_tcp").unwrap());
     let r = tcp.rotation.matrix();
-    let d = (r - nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0))).abs().max();
+    let d = (r - nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)))
+        .abs()
+        .max();
     assert!(d < 1e-12, "ready TCP rotation off by {d:e}");
     assert!(tcp.translation.vector.y.abs() < 1e-12);
 }
@@ -143,9 +202,7 @@ fn named_configurations_are_the_published_ones() {
 fn arm_strategy() -> impl Strategy<Value = Vec<f64>> {
     let panda = astra_robots::panda();
     let (lo, hi) = panda.position_limits();
-    (0..panda.nq())
-        .map(|i| lo[i]..=hi[i])
-        .collect::<Vec<_>>()
+    (0..panda.nq()).map(|i| lo[i]..=hi[i]).collect::<Vec<_>>()
 }
 
 fn config(cases: u32, seed: u64) -> Config {
@@ -180,7 +237,11 @@ proptest! {
 /// (θ³/6) is far below that of an acos-based logarithm at θ ≈ 1e-6.
 fn angular_difference(b: &IsometryMatrix3<f64>, a: &IsometryMatrix3<f64>) -> Vector3<f64> {
     let r = (b.rotation * a.rotation.inverse()).into_inner();
-    Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]) / 2.0
+    Vector3::new(
+        r[(2, 1)] - r[(1, 2)],
+        r[(0, 2)] - r[(2, 0)],
+        r[(1, 0)] - r[(0, 1)],
+    ) / 2.0
 }
 
 fn check_jacobian(model: &RobotModel, q: &[f64], frame: &str) -> Result<(), TestCaseError> {
@@ -188,7 +249,15 @@ fn check_jacobian(model: &RobotModel, q: &[f64], frame: &str) -> Result<(), Test
     let id = model.link_id(frame).unwrap();
     let mut jw = Matrix6xX::zeros(model.nq());
     let mut jl = Matrix6xX::zeros(model.nq());
-    let x = frame_jacobian(model, &mut data, q, id, JacobianFrame::WorldAligned, &mut jw).unwrap();
+    let x = frame_jacobian(
+        model,
+        &mut data,
+        q,
+        id,
+        JacobianFrame::WorldAligned,
+        &mut jw,
+    )
+    .unwrap();
     frame_jacobian(model, &mut data, q, id, JacobianFrame::Local, &mut jl).unwrap();
     let h = 1e-6;
     for i in 0..model.nq() {
@@ -201,8 +270,18 @@ fn check_jacobian(model: &RobotModel, q: &[f64], frame: &str) -> Result<(), Test
         let v = (xp.translation.vector - xm.translation.vector) / (2.0 * h);
         let w = angular_difference(&xp, &xm) / (2.0 * h);
         for r in 0..3 {
-            prop_assert!((jw[(r, i)] - v[r]).abs() < 1e-6, "{frame} d v{r}/dq{i}: {} vs {}", jw[(r, i)], v[r]);
-            prop_assert!((jw[(r + 3, i)] - w[r]).abs() < 1e-6, "{frame} d w{r}/dq{i}: {} vs {}", jw[(r + 3, i)], w[r]);
+            prop_assert!(
+                (jw[(r, i)] - v[r]).abs() < 1e-6,
+                "{frame} d v{r}/dq{i}: {} vs {}",
+                jw[(r, i)],
+                v[r]
+            );
+            prop_assert!(
+                (jw[(r + 3, i)] - w[r]).abs() < 1e-6,
+                "{frame} d w{r}/dq{i}: {} vs {}",
+                jw[(r + 3, i)],
+                w[r]
+            );
         }
         // Local rows are the world-aligned rows in the frame's axes.
         let rt = x.rotation.inverse();
@@ -263,7 +342,10 @@ fn kinematics_rejects_bad_configurations() {
     let mut data = KinematicsData::new(&panda);
     assert!(matches!(
         forward_kinematics(&panda, &mut data, &[0.0; 3]),
-        Err(astra_robots::KinematicsError::WrongDimension { expected: 8, got: 3 })
+        Err(astra_robots::KinematicsError::WrongDimension {
+            expected: 8,
+            got: 3
+        })
     ));
     let mut q = panda.neutral_configuration();
     q[2] = f64::NAN;
@@ -271,7 +353,17 @@ fn kinematics_rejects_bad_configurations() {
     assert!(err.to_string().contains("panda_joint3"), "{err}");
     let mut wrong = Matrix6xX::zeros(3);
     let q = panda.neutral_configuration();
-    assert!(frame_jacobian(&panda, &mut data, &q, panda.root(), JacobianFrame::Local, &mut wrong).is_err());
+    assert!(
+        frame_jacobian(
+            &panda,
+            &mut data,
+            &q,
+            panda.root(),
+            JacobianFrame::Local,
+            &mut wrong
+        )
+        .is_err()
+    );
 }
 
 #[test]
