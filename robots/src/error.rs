@@ -37,7 +37,7 @@ pub enum RobotError {
     #[error("{location}: XML syntax error: {message}")]
     XmlSyntax {
         /// File, line and column of the error.
-        location: Location,
+        location: Box<Location>,
         /// The parser's message.
         message: String,
     },
@@ -46,7 +46,7 @@ pub enum RobotError {
     #[error("{location}: invalid URDF: {message}")]
     InvalidUrdf {
         /// File, and line where known.
-        location: Location,
+        location: Box<Location>,
         /// What is wrong.
         message: String,
     },
@@ -54,7 +54,7 @@ pub enum RobotError {
     #[error("{location}: <{element}> attribute `{attribute}` = \"{value}\": {reason}")]
     InvalidNumber {
         /// File, line and column of the element.
-        location: Location,
+        location: Box<Location>,
         /// The element name.
         element: String,
         /// The attribute name.
@@ -68,7 +68,7 @@ pub enum RobotError {
     #[error("{location}: duplicate {kind} name `{name}`")]
     DuplicateName {
         /// File and line of the second definition.
-        location: Location,
+        location: Box<Location>,
         /// `link` or `joint`.
         kind: &'static str,
         /// The name.
@@ -78,7 +78,7 @@ pub enum RobotError {
     #[error("{location}: joint `{joint}` names unknown {role} link `{link}`")]
     UnknownLink {
         /// File and line of the joint.
-        location: Location,
+        location: Box<Location>,
         /// The joint.
         joint: String,
         /// `parent` or `child`.
@@ -90,7 +90,7 @@ pub enum RobotError {
     #[error("{location}: link `{link}` is the child of two joints (`{first}` and `{second}`)")]
     MultipleParents {
         /// File and line of the second joint.
-        location: Location,
+        location: Box<Location>,
         /// The link.
         link: String,
         /// The first joint.
@@ -102,7 +102,7 @@ pub enum RobotError {
     #[error("{location}: the kinematic graph has a cycle through links {links:?}")]
     Cycle {
         /// The file.
-        location: Location,
+        location: Box<Location>,
         /// Links on the cycle.
         links: Vec<String>,
     },
@@ -110,7 +110,7 @@ pub enum RobotError {
     #[error("{location}: the robot must have exactly one root link, found {roots:?}")]
     RootCount {
         /// The file.
-        location: Location,
+        location: Box<Location>,
         /// Every link without a parent joint (empty when there are none).
         roots: Vec<String>,
     },
@@ -118,7 +118,7 @@ pub enum RobotError {
     #[error("{location}: joint `{joint}` has lower limit {lower} > upper limit {upper}")]
     InvalidLimits {
         /// File and line of the joint.
-        location: Location,
+        location: Box<Location>,
         /// The joint.
         joint: String,
         /// Lower limit.
@@ -130,7 +130,7 @@ pub enum RobotError {
     #[error("{location}: joint `{joint}` has a negative {field} limit {value}")]
     NegativeLimit {
         /// File and line of the joint.
-        location: Location,
+        location: Box<Location>,
         /// The joint.
         joint: String,
         /// `velocity`, `effort`, `acceleration` or `jerk`.
@@ -142,7 +142,7 @@ pub enum RobotError {
     #[error("{location}: {kind} joint `{joint}` has no <limit> element")]
     MissingLimit {
         /// File and line of the joint.
-        location: Location,
+        location: Box<Location>,
         /// The joint.
         joint: String,
         /// The joint type.
@@ -152,7 +152,7 @@ pub enum RobotError {
     #[error("{location}: joint `{joint}` has a zero axis {axis:?}")]
     ZeroAxis {
         /// File and line of the joint.
-        location: Location,
+        location: Box<Location>,
         /// The joint.
         joint: String,
         /// The axis as written.
@@ -164,7 +164,7 @@ pub enum RobotError {
     )]
     UnsupportedJoint {
         /// File and line of the joint.
-        location: Location,
+        location: Box<Location>,
         /// The joint.
         joint: String,
         /// The joint type as written.
@@ -174,7 +174,7 @@ pub enum RobotError {
     #[error("{location}: joint `{joint}` mimics `{target}`: {reason}")]
     InvalidMimic {
         /// File and line of the joint.
-        location: Location,
+        location: Box<Location>,
         /// The mimic joint.
         joint: String,
         /// The joint it mimics.
@@ -186,7 +186,7 @@ pub enum RobotError {
     #[error("{location}: link `{link}`: collision mesh `{filename}` not found (tried {tried:?})")]
     MissingMesh {
         /// File and line of the element.
-        location: Location,
+        location: Box<Location>,
         /// The link.
         link: String,
         /// The filename as written in the URDF.
@@ -206,7 +206,7 @@ pub enum RobotError {
     #[error("{location}: link `{link}`: invalid geometry: {reason}")]
     InvalidGeometry {
         /// File and line of the element.
-        location: Location,
+        location: Box<Location>,
         /// The link.
         link: String,
         /// What is wrong.

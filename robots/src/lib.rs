@@ -23,9 +23,6 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-// Load errors carry file locations and names; loading is not a hot path, so their size is fine.
-#![allow(clippy::result_large_err)]
-
 pub mod error;
 pub mod geometry;
 pub mod kinematics;

@@ -167,9 +167,11 @@ struct Scan {
 }
 
 fn scan(xml: &str, source: &str) -> Result<Scan, RobotError> {
-    let loc = |pos: Option<(u32, u32)>| Location {
-        source: source.to_string(),
-        position: pos,
+    let loc = |pos: Option<(u32, u32)>| {
+        Box::new(Location {
+            source: source.to_string(),
+            position: pos,
+        })
     };
     let doc = roxmltree::Document::parse(xml).map_err(|e| {
         let p = e.pos();
@@ -353,7 +355,7 @@ fn convert_geometry(
     search: &[PathBuf],
 ) -> Result<Result<Geometry, RobotError>, RobotError> {
     let invalid = |reason: String| RobotError::InvalidGeometry {
-        location: location.clone(),
+        location: Box::new(location.clone()),
         link: link.to_string(),
         reason,
     };
@@ -407,7 +409,7 @@ fn convert_geometry(
             let tried = mesh_candidates(filename, base_dir, search);
             let Some(path) = tried.iter().find(|p| p.is_file()).cloned() else {
                 return Ok(Err(RobotError::MissingMesh {
-                    location: location.clone(),
+                    location: Box::new(location.clone()),
                     link: link.to_string(),
                     filename: filename.clone(),
                     tried,
@@ -440,19 +442,23 @@ pub(crate) fn load(
     search: &[PathBuf],
 ) -> Result<RobotModel, RobotError> {
     let scan = scan(xml, source)?;
-    let loc_link = |name: &str| Location {
-        source: source.to_string(),
-        position: scan.link_pos.get(name).copied(),
+    let loc_link = |name: &str| {
+        Box::new(Location {
+            source: source.to_string(),
+            position: scan.link_pos.get(name).copied(),
+        })
     };
-    let loc_joint = |name: &str| Location {
-        source: source.to_string(),
-        position: scan.joint_pos.get(name).copied(),
+    let loc_joint = |name: &str| {
+        Box::new(Location {
+            source: source.to_string(),
+            position: scan.joint_pos.get(name).copied(),
+        })
     };
     let robot = urdf_rs::read_from_string(xml).map_err(|e| RobotError::InvalidUrdf {
-        location: Location {
+        location: Box::new(Location {
             source: source.to_string(),
             position: None,
-        },
+        }),
         message: e.to_string(),
     })?;
 
@@ -651,10 +657,10 @@ pub(crate) fn load(
     }
 
     // The tree: exactly one root, every link reachable from it.
-    let file_loc = Location {
+    let file_loc = Box::new(Location {
         source: source.to_string(),
         position: None,
-    };
+    });
     let roots: Vec<LinkId> = (0..links.len())
         .filter(|i| links[*i].parent_joint.is_none())
         .map(LinkId)

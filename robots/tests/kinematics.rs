@@ -114,7 +114,9 @@ fn urdf_fk_equals_dh_fk_at_the_reference_configurations() {
 fn fk_matches_the_published_reference_poses() {
     let panda = astra_robots::panda();
     let mut data = KinematicsData::new(&panda);
-    let rows: [(&[f64; 7], &str, [f64; 3], [f64; 4]); 6] = [
+    // (configuration, frame, position, quaternion xyzw)
+    type Row<'a> = (&'a [f64; 7], &'a str, [f64; 3], [f64; 4]);
+    let rows: [Row; 6] = [
         (
             &ZEROS,
             "panda_link8",

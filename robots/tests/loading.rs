@@ -247,7 +247,9 @@ fn bad_inputs_give_typed_errors() {
         other => panic!("expected a syntax error, got {other}"),
     }
 
-    let cases: Vec<(&str, String, fn(&RobotError) -> bool, &str)> = vec![
+    // (what, URDF text, the expected variant, a phrase the message must contain)
+    type Case = (&'static str, String, fn(&RobotError) -> bool, &'static str);
+    let cases: Vec<Case> = vec![
         (
             "unknown parent",
             TWO_LINKS.replace("<parent link=\"base\"/>", "<parent link=\"bse\"/>"),
