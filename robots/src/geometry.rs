@@ -221,24 +221,20 @@ fn parse_stl(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     if !text.trim_start().starts_with("solid") {
         return Err("not an STL file: ASCII STL must start with `solid`".into());
     }
-    let mut pts = Vec::new();
-    for (lineno, line) in text.lines().enumerate() {
-        let mut it = line.split_whitespace();
-        if it.next() == Some("vertex") {
-            let p = parse_xyz(&mut it)
-                .ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
-            pts.push(p);
-        }
-    }
-    Ok(pts)
+    vertex_lines(text, "vertex")
 }
 
 fn parse_obj(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     let text = std::str::from_utf8(bytes).map_err(|_| "OBJ file is not UTF-8 text".to_string())?;
+    vertex_lines(text, "v")
+}
+
+/// The `x y z` of every line that starts with `keyword` (ASCII STL `vertex`, OBJ `v`).
+fn vertex_lines(text: &str, keyword: &str) -> Result<Vec<[f64; 3]>, String> {
     let mut pts = Vec::new();
     for (lineno, line) in text.lines().enumerate() {
         let mut it = line.split_whitespace();
-        if it.next() == Some("v") {
+        if it.next() == Some(keyword) {
             let p = parse_xyz(&mut it)
                 .ok_or_else(|| format!("line {}: bad vertex `{}`", lineno + 1, line.trim()))?;
             pts.push(p);
