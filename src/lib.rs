@@ -8,6 +8,7 @@
 //!
 //! - [`robots`]: robot descriptions (URDF + sidecar), kinematic trees, limits, collision
 //!   geometry, forward kinematics and Jacobians.
+//! - [`control`]: the optimisation layer; so far scenes (TOML) and collision checking.
 //!
 //! ```
 //! use astra_mpc::robots::{frame_pose, KinematicsData};
@@ -20,4 +21,5 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub use astra_control as control;
 pub use astra_robots as robots;

@@ -12,7 +12,10 @@
     Deviation from §4.1: the hand is one capsule along y fitted to the hand mesh bounding box
     (§4.6: x +-0.032, y -0.104..0.100, z -0.026..0.066; here r0 0.04 at z 0.025, axis y +-0.06),
     instead of franka_ros hand (a)/(b): hand (b) encloses the gap between the fingers and would
-    collide with every grasped object.
+    collide with every grasped object. Deviation 2: link1's lower sphere centre is raised from
+    the base plate (z -0.333 in link1) to the bottom of the link1 mesh (z -0.192, §4.6), so that
+    link1 no longer reaches 1 cm below the mounting surface (z = 0); link0's capsule and the
+    raised link1 capsule still cover the link0 and link1 meshes.
   * Capsules use the <capsule radius length/> element (axis along local z, as for cylinders),
     which urdf-rs and rapier3d-urdf read.
   * Visual geometry equals the collision geometry.
@@ -43,13 +46,13 @@
       <inertia ixx="0.70337" ixy="-0.000139" ixz="0.006772" iyy="0.70661" iyz="0.019169" izz="0.009117"/>
     </inertial>
     <visual name="panda_link1_capsule0">
-      <origin xyz="0.0 0.0 -0.1915" rpy="0.0 0.0 0.0"/>
-      <geometry><capsule radius="0.07" length="0.283"/></geometry>
+      <origin xyz="0.0 0.0 -0.121" rpy="0.0 0.0 0.0"/>
+      <geometry><capsule radius="0.07" length="0.142"/></geometry>
       <material name="panda_white"/>
     </visual>
     <collision name="panda_link1_capsule0">
-      <origin xyz="0.0 0.0 -0.1915" rpy="0.0 0.0 0.0"/>
-      <geometry><capsule radius="0.07" length="0.283"/></geometry>
+      <origin xyz="0.0 0.0 -0.121" rpy="0.0 0.0 0.0"/>
+      <geometry><capsule radius="0.07" length="0.142"/></geometry>
     </collision>
   </link>
   <link name="panda_link2">

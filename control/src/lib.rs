@@ -1,0 +1,12 @@
+//! # astra-control
+//!
+//! The optimisation layer of Astra-MPC. So far: scenes read from TOML ([`Scene`]) and a
+//! collision checker ([`CollisionChecker`]) over a robot model and a scene: in-collision tests,
+//! signed distances with witness points and normals for QP constraints, attached objects and
+//! continuous checks of joint-space motions with a documented resolution guarantee.
+
+pub mod collision;
+pub mod scene;
+
+pub use collision::{Body, CollisionChecker, CollisionData, CollisionError, Proximity};
+pub use scene::{PALETTE, Scene, SceneBody, SceneError, palette_color};

@@ -1,0 +1,296 @@
+//! Collision checker: correctness against brute force and analytic distances, attachments,
+//! the motion-check displacement bound.
+
+use std::path::Path;
+
+use astra_control::{Body, CollisionChecker, Scene};
+use astra_robots::geometry::to_parry_pose;
+use astra_robots::{KinematicsData, RobotModel, forward_kinematics, frame_pose};
+use nalgebra::Vector3;
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed};
+
+fn scenes_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes")
+}
+
+fn config(cases: u32, seed: u64) -> Config {
+    Config {
+        cases,
+        rng_seed: RngSeed::Fixed(seed),
+        failure_persistence: None,
+        ..Config::default()
+    }
+}
+
+fn q_strategy() -> impl Strategy<Value = Vec<f64>> {
+    let panda = astra_robots::panda();
+    let (lo, hi) = panda.position_limits();
+    (0..panda.nq()).map(|i| lo[i]..=hi[i]).collect::<Vec<_>>()
+}
+
+/// Brute force: every moving robot shape against every scene body, every non-allowed shape pair,
+/// exact parry tests, no bounds.
+fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> bool {
+    let mut kin = KinematicsData::new(model);
+    forward_kinematics(model, &mut kin, q).unwrap();
+    let shapes = model.collision_shapes();
+    let pose = |s: &astra_robots::CollisionShape| to_parry_pose(&(kin.pose(s.link) * s.origin));
+    let root = model.link(model.root()).name.clone();
+    for s in shapes {
+        // Shapes fixed to the base are not checked against the (fixed) scene.
+        if model
+            .chain(&root, &model.link(s.link).name)
+            .unwrap()
+            .dofs
+            .is_empty()
+        {
+            continue;
+        }
+        for b in scene.bodies() {
+            if parry3d::query::intersection_test(
+                &pose(s),
+                s.shape.as_ref(),
+                &to_parry_pose(&b.pose),
+                b.shape.as_ref(),
+            )
+            .unwrap()
+            .intersecting
+            {
+                return true;
+            }
+        }
+    }
+    for (i, a) in shapes.iter().enumerate() {
+        for b in &shapes[i + 1..] {
+            if model.is_collision_allowed(a.link, b.link) {
+                continue;
+            }
+            if parry3d::query::intersection_test(
+                &pose(a),
+                a.shape.as_ref(),
+                &pose(b),
+                b.shape.as_ref(),
+            )
+            .unwrap()
+            .intersecting
+            {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+#[test]
+fn example_scenes_load_and_ready_is_free() {
+    let panda = astra_robots::panda();
+    for name in ["tabletop.toml", "shelf.toml"] {
+        let scene = Scene::from_file(scenes_dir().join(name)).unwrap();
+        let checker = CollisionChecker::new(&panda, &scene);
+        let mut data = checker.data();
+        let ready = panda.configuration("ready").unwrap();
+        assert_eq!(
+            checker.first_collision(&mut data, ready).unwrap(),
+            None,
+            "{name}"
+        );
+    }
+    let tabletop = Scene::from_file(scenes_dir().join("tabletop.toml")).unwrap();
+    assert_eq!(tabletop.bodies().count(), 10);
+    assert_eq!(tabletop.robot_start.as_deref(), Some("ready"));
+}
+
+proptest! {
+    #![proptest_config(config(500, 0xC0111))]
+    /// The bounding-volume prefilter never changes the answer of the exact tests.
+    #[test]
+    fn checker_agrees_with_brute_force(q in q_strategy()) {
+        // `both_answers_occur_on_random_configurations` keeps this from being vacuous.
+        let panda = astra_robots::panda();
+        let scene = Scene::from_file(scenes_dir().join("tabletop.toml")).unwrap();
+        let checker = CollisionChecker::new(&panda, &scene);
+        let mut data = checker.data();
+        prop_assert_eq!(checker.in_collision(&mut data, &q).unwrap(), brute_force(&panda, &scene, &q));
+    }
+
+    /// The displacement bound bounds the real motion of every point of every shape (checked
+    /// on the shapes' frame origins and bounding-sphere extremes along the segment).
+    #[test]
+    fn displacement_bound_bounds_every_shape_motion(q0 in q_strategy(), q1 in q_strategy(), t in 0.0f64..1.0) {
+        let panda = astra_robots::panda();
+        let checker = CollisionChecker::new(&panda, &Scene::default());
+        let qt: Vec<f64> = q0.iter().zip(&q1).map(|(a, b)| a + t * (b - a)).collect();
+        let bound = checker.displacement_bound(&q0, &qt);
+        let mut k0 = KinematicsData::new(&panda);
+        let mut kt = KinematicsData::new(&panda);
+        forward_kinematics(&panda, &mut k0, &q0).unwrap();
+        forward_kinematics(&panda, &mut kt, &qt).unwrap();
+        for s in panda.collision_shapes() {
+            let r = s.geometry.bounding_radius();
+            for offset in [Vector3::zeros(), Vector3::x() * r, Vector3::y() * r, Vector3::z() * r] {
+                let p0 = k0.pose(s.link) * s.origin * nalgebra::Point3::from(offset);
+                let pt = kt.pose(s.link) * s.origin * nalgebra::Point3::from(offset);
+                prop_assert!((pt - p0).norm() <= bound + 1e-12, "moved {} > bound {}", (pt - p0).norm(), bound);
+            }
+        }
+    }
+}
+
+#[test]
+fn proximity_matches_the_analytic_distance() {
+    // link1's capsule: vertical segment from z = 0.05 to z = 0.333 - 0.05 ... in world
+    // z ∈ [0, 0.283] on the base axis, radius 0.07. A sphere of radius 0.05 at x = 0.3:
+    // distance 0.3 - 0.07 - 0.05 = 0.18.
+    let panda = astra_robots::panda();
+    let scene = Scene::from_toml_str(
+        "[[obstacle]]\nname = \"ball\"\nshape = \"sphere\"\nsize = [0.05]\nposition = [-0.3, 0.0, 0.15]\n",
+        "<test>",
+        None,
+    )
+    .unwrap();
+    let checker = CollisionChecker::new(&panda, &scene);
+    let mut data = checker.data();
+    let mut out = Vec::new();
+    let ready = panda.configuration("ready").unwrap();
+    checker
+        .proximities(&mut data, ready, 0.5, &mut out)
+        .unwrap();
+    let link1 = panda.link_id("panda_link1").unwrap();
+    let p = out
+        .iter()
+        .find(|p| p.a == Body::Link(link1) && p.b == Body::Scene(0))
+        .expect("link1 within the cutoff");
+    assert!((p.distance - 0.18).abs() < 1e-5, "{}", p.distance);
+    assert!((p.normal - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-5);
+    assert!((p.point_a.x + 0.07).abs() < 1e-5 && (p.point_b.x + 0.25).abs() < 1e-5);
+    // Nothing beyond the cutoff is reported.
+    checker
+        .proximities(&mut data, ready, 0.1, &mut out)
+        .unwrap();
+    assert!(out.iter().all(|p| p.distance <= 0.1));
+    assert!(!out.iter().any(|p| p.a == Body::Link(link1)));
+}
+
+#[test]
+fn allowed_pairs_are_not_reported_and_others_are() {
+    // Fold the hand back onto the arm: joint 4 at its lower limit and joint 6 at 0 bring the
+    // hand against link5/link3 for some joint-2 values; search deterministically for a
+    // self-collision and check that its pair is not an allowed one.
+    let panda = astra_robots::panda();
+    let checker = CollisionChecker::new(&panda, &Scene::default());
+    let mut data = checker.data();
+    let mut found = 0;
+    for k in 0..200 {
+        let a = -2.8 + 5.6 * (k as f64) / 200.0;
+        let q = [0.0, 0.0, a, -3.0, 0.0, 0.0, 0.0, 0.02];
+        if let Some((x, y)) = checker.first_collision(&mut data, &q).unwrap() {
+            let (Body::Link(la), Body::Link(lb)) = (x, y) else {
+                panic!("only robot bodies here")
+            };
+            assert!(!panda.is_collision_allowed(la, lb));
+            found += 1;
+        }
+    }
+    assert!(found > 0, "the folded arm collides with itself somewhere");
+    // ready: adjacent capsules overlap, but they are allowed.
+    let ready = panda.configuration("ready").unwrap();
+    assert!(!checker.in_collision(&mut data, ready).unwrap());
+}
+
+#[test]
+fn attached_objects_move_with_the_hand() {
+    let panda = astra_robots::panda();
+    let mut kin = KinematicsData::new(&panda);
+    let open = panda.configuration("ready_open").unwrap().to_vec();
+    let tcp = panda.tcp().unwrap();
+    let grasp = frame_pose(&panda, &mut kin, &open, tcp)
+        .unwrap()
+        .translation
+        .vector;
+    let mut turned = open.clone();
+    turned[0] = 0.8;
+    let probe = frame_pose(&panda, &mut kin, &turned, tcp)
+        .unwrap()
+        .translation
+        .vector;
+    let text = format!(
+        "[[object]]\nname = \"cube\"\nshape = \"box\"\nsize = [0.05, 0.05, 0.05]\nposition = [{}, {}, {}]\nmass = 0.1\n\
+         [[obstacle]]\nname = \"probe\"\nshape = \"sphere\"\nsize = [0.01]\nposition = [{}, {}, {}]\n",
+        grasp.x, grasp.y, grasp.z, probe.x, probe.y, probe.z
+    );
+    let scene = Scene::from_toml_str(&text, "<test>", None).unwrap();
+    let mut checker = CollisionChecker::new(&panda, &scene);
+    let mut data = checker.data();
+    // Between the open fingers the cube touches nothing; at `turned` the probe sits between
+    // the fingers and touches nothing either.
+    assert_eq!(checker.first_collision(&mut data, &open).unwrap(), None);
+    assert_eq!(checker.first_collision(&mut data, &turned).unwrap(), None);
+    checker.attach("cube", "panda_hand", &open).unwrap();
+    assert_eq!(checker.attached_names(), ["cube"]);
+    assert_eq!(checker.first_collision(&mut data, &open).unwrap(), None);
+    let hit = checker
+        .first_collision(&mut data, &turned)
+        .unwrap()
+        .expect("the carried cube hits the probe");
+    assert_eq!(checker.body_name(hit.0), "cube");
+    assert_eq!(checker.body_name(hit.1), "probe");
+    assert!(checker.attach("nothing", "panda_hand", &open).is_err());
+}
+
+#[test]
+fn motion_checks_find_obstacles_between_free_ends() {
+    let panda = astra_robots::panda();
+    // A thin wall the TCP must sweep through when joint 1 turns from -0.6 to 0.6.
+    let scene = Scene::from_toml_str(
+        "[[obstacle]]\nname = \"wall\"\nshape = \"box\"\nsize = [0.3, 0.004, 0.3]\nposition = [0.45, 0.0, 0.45]\n",
+        "<test>",
+        None,
+    )
+    .unwrap();
+    let checker = CollisionChecker::new(&panda, &scene);
+    let mut data = checker.data();
+    let mut a = panda.configuration("ready").unwrap().to_vec();
+    let mut b = a.clone();
+    a[0] = -0.6;
+    b[0] = 0.6;
+    assert!(!checker.in_collision(&mut data, &a).unwrap());
+    assert!(!checker.in_collision(&mut data, &b).unwrap());
+    let t = checker
+        .first_collision_on_motion(&mut data, &a, &b, 0.005)
+        .unwrap()
+        .expect("the wall is hit");
+    assert!(t > 0.0 && t < 1.0);
+    // The same motion on the far side of the base (joint 1 from 2.0 to 2.8) is free.
+    let (mut c, mut d) = (a.clone(), b.clone());
+    c[0] = 2.0;
+    d[0] = 2.8;
+    assert!(checker.motion_is_valid(&mut data, &c, &d, 0.005).unwrap());
+    assert!(checker.motion_is_valid(&mut data, &c, &d, 0.0).is_err());
+}
+
+/// Random configurations in the tabletop scene give both answers, so the brute-force
+/// agreement above exercises collisions and free configurations alike.
+#[test]
+fn both_answers_occur_on_random_configurations() {
+    use rand::{Rng, SeedableRng};
+    let panda = astra_robots::panda();
+    let scene = Scene::from_file(scenes_dir().join("tabletop.toml")).unwrap();
+    let checker = CollisionChecker::new(&panda, &scene);
+    let mut data = checker.data();
+    let (lo, hi) = panda.position_limits();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let n = 400;
+    let colliding = (0..n)
+        .filter(|_| {
+            let q: Vec<f64> = (0..panda.nq())
+                .map(|i| rng.random_range(lo[i]..=hi[i]))
+                .collect();
+            checker.in_collision(&mut data, &q).unwrap()
+        })
+        .count();
+    assert!(
+        colliding > n / 10 && colliding < n * 9 / 10,
+        "{colliding} of {n} collide"
+    );
+}
