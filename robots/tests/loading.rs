@@ -218,6 +218,7 @@ fn the_panda_model_has_the_published_limits_inertials_and_geometry() {
     assert_eq!(count("panda_link5", "capsule"), 2);
     assert_eq!(count("panda_leftfinger", "box"), 4);
     assert_eq!(count("panda_rightfinger", "box"), 4);
+    // link1: franka_ros r0 0.06 + 0.01 margin, lower end raised to the mesh bottom (URDF header).
     let link1 = panda
         .collision_shapes()
         .iter()
@@ -227,7 +228,7 @@ fn the_panda_model_has_the_published_limits_inertials_and_geometry() {
         link1.geometry,
         Geometry::Capsule {
             radius: 0.07,
-            length: 0.283
+            length: 0.142
         }
     );
 }
