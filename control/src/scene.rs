@@ -205,10 +205,8 @@ impl Scene {
             message,
         };
         let raw: RawFile = toml::from_str(text).map_err(|e| {
-            let start = e.span().map_or(0, |s| s.start.min(text.len()));
-            let before = &text[..start];
-            let line = before.matches('\n').count() + 1;
-            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            let (line, column) =
+                astra_robots::error::line_column(text, e.span().map_or(0, |s| s.start));
             let message = e.message().trim().replace('\n', " ");
             if message.starts_with("unknown field") {
                 invalid("top level".into(), message)

@@ -21,6 +21,23 @@ impl std::fmt::Display for Location {
     }
 }
 
+/// 1-based line and column of byte `offset` in `text` (clamped to its end), for messages about
+/// text files such as TOML sidecars and scenes.
+///
+/// ```
+/// assert_eq!(astra_robots::error::line_column("a = 1\nb = ?", 10), (2, 5));
+/// ```
+pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let mut end = offset.min(text.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let before = &text[..end];
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    (line, column)
+}
+
 /// Everything that can go wrong while loading a URDF (and its sidecar) into a
 /// [`RobotModel`](crate::RobotModel). Every variant names the file, the element and the problem.
 #[derive(Debug, thiserror::Error)]

@@ -65,9 +65,7 @@ pub(crate) fn apply_sidecar(
     let file: SidecarFile = toml::from_str(text).map_err(|e| {
         // One line: "line L, column C: message" (toml's own Display spans several lines).
         let at = e.span().map(|span| {
-            let before = &text[..span.start.min(text.len())];
-            let line = before.matches('\n').count() + 1;
-            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            let (line, column) = crate::error::line_column(text, span.start);
             format!("line {line}, column {column}: ")
         });
         err(format!(
