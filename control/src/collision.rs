@@ -115,6 +115,8 @@ pub struct CollisionChecker {
     env_names: Vec<String>,
     attached_names: Vec<String>,
     self_pairs: Vec<(usize, usize)>,
+    /// Robot shapes that some joint moves (derived in `rebuild`).
+    moving: Vec<usize>,
 }
 
 impl CollisionChecker {
@@ -155,6 +157,7 @@ impl CollisionChecker {
             env_names: Vec::new(),
             attached_names: Vec::new(),
             self_pairs: Vec::new(),
+            moving: Vec::new(),
         };
         for b in scene.bodies() {
             checker.push_env(&b.name, b.pose, b.shape.clone());
@@ -203,6 +206,9 @@ impl CollisionChecker {
             );
             self.robot[s].lever = lever;
         }
+        self.moving = (0..n)
+            .filter(|i| self.robot[*i].lever.iter().any(|l| *l > 0.0))
+            .collect();
     }
 
     /// A workspace for this checker. (One made before an [`CollisionChecker::attach`] still
@@ -286,7 +292,7 @@ impl CollisionChecker {
     /// Robot shapes that some joint moves. Shapes fixed to the base are never checked against
     /// the scene: neither moves, and the base stands on the table it is mounted on.
     fn moving(&self) -> impl Iterator<Item = usize> + '_ {
-        (0..self.robot.len()).filter(|i| self.robot[*i].lever.iter().any(|l| *l > 0.0))
+        self.moving.iter().copied()
     }
 
     /// Updates the world placement of every robot shape's bounding sphere for `q`.
