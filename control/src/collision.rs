@@ -3,9 +3,14 @@
 //! A [`CollisionChecker`] is built once from a [`RobotModel`] and a [`Scene`]; queries take a
 //! [`CollisionData`] workspace and allocate nothing.
 //!
-//! - **Broad phase**: every robot shape has a bounding sphere about its frame origin; every
-//!   scene body an axis-aligned box. Only pairs whose bounds overlap (grown by the query's
-//!   cutoff) reach parry's exact narrow phase.
+//! - **Broad phase**: two levels of bounding spheres on the robot (one per body, i.e. link or
+//!   attached object, then one per shape, each about its frame origin) against the scene
+//!   bodies' axis-aligned boxes (tested eight at a time, branch-free) and against each other.
+//!   Only pairs whose bounds overlap (grown by the query's cutoff) reach the narrow phase.
+//! - **Narrow phase**: capsules and spheres against capsules, spheres and boxes are exact f64
+//!   segment–segment and segment–box distances (`narrow.rs`); other pairs (box–box, cylinders,
+//!   hulls) go to parry3d. (parry's f32 GJK *distances* were seen millimetres long on such
+//!   pairs, which is one more reason for the exact paths.)
 //! - **Robot against scene**: every robot shape that some joint moves against every scene
 //!   body. Shapes fixed to the base are skipped: neither they nor the scene move, and the base
 //!   stands on the table it is mounted on.
@@ -21,10 +26,13 @@
 
 use astra_robots::geometry::to_parry_pose;
 use astra_robots::{KinematicsData, KinematicsError, LinkId, RobotModel, forward_kinematics};
+use std::ops::ControlFlow;
+
 use nalgebra::{IsometryMatrix3, Point3, Vector3};
 use parry3d::query;
 use parry3d::shape::SharedShape;
 
+use crate::narrow::{self, Placed, Prim};
 use crate::scene::Scene;
 
 /// What a checked shape belongs to.
@@ -75,6 +83,13 @@ pub enum CollisionError {
     Resolution(f64),
 }
 
+/// The second shape of a checked pair.
+#[derive(Debug, Clone, Copy)]
+enum Other {
+    Env(usize),
+    Robot(usize),
+}
+
 #[derive(Debug, Clone)]
 struct RobotShape {
     body: Body,
@@ -82,6 +97,7 @@ struct RobotShape {
     /// `X_LG`.
     origin: IsometryMatrix3<f64>,
     shape: SharedShape,
+    prim: Prim,
     radius: f64,
     /// Per configuration index: the most any point of the shape moves per unit of that joint.
     lever: Vec<f64>,
@@ -92,8 +108,33 @@ struct EnvShape {
     x: IsometryMatrix3<f64>,
     pose: parry3d::math::Pose,
     shape: SharedShape,
+    prim: Prim,
+    placed: Placed,
     lo: Vector3<f64>,
     hi: Vector3<f64>,
+}
+
+/// Shapes of one body (a link or an attached object) under one bounding sphere: the first
+/// level of the broad phase.
+#[derive(Debug, Clone)]
+struct Group {
+    link: LinkId,
+    /// Sphere centre in the link frame.
+    center: Vector3<f64>,
+    radius: f64,
+    /// Its shapes (indices into `robot`).
+    shapes: Vec<usize>,
+    /// Whether some joint moves it.
+    moving: bool,
+}
+
+/// The shape pairs of two groups that are checked against each other.
+#[derive(Debug, Clone)]
+struct GroupPair {
+    a: usize,
+    b: usize,
+    /// Range in `self_pairs`.
+    pairs: std::ops::Range<usize>,
 }
 
 /// Workspace of collision queries: kinematics and per-shape world poses.
@@ -101,7 +142,14 @@ struct EnvShape {
 pub struct CollisionData {
     kin: KinematicsData,
     centers: Vec<Vector3<f64>>,
-    poses: Vec<Option<parry3d::math::Pose>>,
+    group_centers: Vec<Vector3<f64>>,
+    poses: Vec<parry3d::math::Pose>,
+    placed: Vec<Placed>,
+    /// The query `poses[i]` / `placed[i]` were computed for (compared with `query`).
+    pose_stamp: Vec<u64>,
+    placed_stamp: Vec<u64>,
+    /// Counts queries, so that cached per-shape values need no reset.
+    query: u64,
     /// Scratch configuration for motion checks.
     interp: Vec<f64>,
 }
@@ -114,9 +162,63 @@ pub struct CollisionChecker {
     env: Vec<EnvShape>,
     env_names: Vec<String>,
     attached_names: Vec<String>,
+    /// Shape pairs checked for self collision, ordered by group pair.
     self_pairs: Vec<(usize, usize)>,
-    /// Robot shapes that some joint moves (derived in `rebuild`).
-    moving: Vec<usize>,
+    groups: Vec<Group>,
+    group_pairs: Vec<GroupPair>,
+    /// The scene bodies' bounding boxes, struct-of-arrays, f32, padded to whole lanes.
+    env_bounds: EnvBounds,
+}
+
+/// Lanes of the vectorised sphere-against-boxes test.
+const LANES: usize = 8;
+
+/// Scene bounding boxes as struct-of-arrays in f32 (rounded outwards by 10 µm, so the test
+/// stays conservative), padded with empty boxes to a multiple of [`LANES`]: one group's
+/// sphere is tested against [`LANES`] boxes at a time, branch-free, which the compiler
+/// vectorises.
+#[derive(Debug, Clone, Default)]
+struct EnvBounds {
+    lo: [Vec<f32>; 3],
+    hi: [Vec<f32>; 3],
+}
+
+impl EnvBounds {
+    fn new(env: &[EnvShape]) -> Self {
+        const OUT: f32 = 1e-5;
+        let n = env.len().div_ceil(LANES) * LANES;
+        let mut b = EnvBounds::default();
+        for a in 0..3 {
+            b.lo[a] = vec![f32::INFINITY; n];
+            b.hi[a] = vec![f32::NEG_INFINITY; n];
+            for (k, e) in env.iter().enumerate() {
+                b.lo[a][k] = e.lo[a] as f32 - OUT;
+                b.hi[a][k] = e.hi[a] as f32 + OUT;
+            }
+        }
+        b
+    }
+
+    /// Bit `k` of the result for box `start + k` of the lane block at `start`: whether the
+    /// sphere (`c`, `r`) meets it.
+    #[inline]
+    fn block(&self, start: usize, c: &Vector3<f64>, r: f64) -> u32 {
+        let (cx, cy, cz) = (c.x as f32, c.y as f32, c.z as f32);
+        // Round the radius up so that f32 never loses a contact.
+        let r = r as f32 * (1.0 + 1e-6) + 1e-5;
+        let r2 = r * r;
+        let lo = |a: usize| &self.lo[a][start..start + LANES];
+        let hi = |a: usize| &self.hi[a][start..start + LANES];
+        let (lx, ly, lz, hx, hy, hz) = (lo(0), lo(1), lo(2), hi(0), hi(1), hi(2));
+        let mut mask = 0u32;
+        for k in 0..LANES {
+            let dx = (lx[k] - cx).max(0.0) + (cx - hx[k]).max(0.0);
+            let dy = (ly[k] - cy).max(0.0) + (cy - hy[k]).max(0.0);
+            let dz = (lz[k] - cz).max(0.0) + (cz - hz[k]).max(0.0);
+            mask |= u32::from(dx * dx + dy * dy + dz * dz <= r2) << k;
+        }
+        mask
+    }
 }
 
 impl CollisionChecker {
@@ -146,6 +248,7 @@ impl CollisionChecker {
                 link: c.link,
                 origin: c.origin,
                 shape: c.shape.clone(),
+                prim: Prim::of(&c.geometry),
                 radius: c.geometry.bounding_radius(),
                 lever: Vec::new(),
             });
@@ -157,16 +260,18 @@ impl CollisionChecker {
             env_names: Vec::new(),
             attached_names: Vec::new(),
             self_pairs: Vec::new(),
-            moving: Vec::new(),
+            groups: Vec::new(),
+            group_pairs: Vec::new(),
+            env_bounds: EnvBounds::default(),
         };
         for b in scene.bodies() {
-            checker.push_env(&b.name, b.pose, b.shape.clone());
+            checker.push_env(&b.name, b.pose, b.shape.clone(), Prim::of(&b.geometry));
         }
         checker.rebuild();
         checker
     }
 
-    fn push_env(&mut self, name: &str, pose: IsometryMatrix3<f64>, shape: SharedShape) {
+    fn push_env(&mut self, name: &str, pose: IsometryMatrix3<f64>, shape: SharedShape, prim: Prim) {
         let p = to_parry_pose(&pose);
         let aabb = shape.compute_aabb(&p);
         let v = |x: parry3d::math::Vector| Vector3::new(x.x as f64, x.y as f64, x.z as f64);
@@ -174,29 +279,18 @@ impl CollisionChecker {
             x: pose,
             pose: p,
             shape,
+            prim,
+            placed: prim.place(&pose),
             lo: v(aabb.mins),
             hi: v(aabb.maxs),
         });
         self.env_names.push(name.to_string());
     }
 
-    /// Recomputes the self pairs and lever arms after the shape list changed.
+    /// Recomputes the groups, self pairs and lever arms after the shape list changed.
     fn rebuild(&mut self) {
+        self.env_bounds = EnvBounds::new(&self.env);
         let n = self.robot.len();
-        self.self_pairs.clear();
-        for i in 0..n {
-            for j in i + 1..n {
-                let (a, b) = (&self.robot[i], &self.robot[j]);
-                let allowed = match (a.body, b.body) {
-                    (Body::Link(la), Body::Link(lb)) => self.model.is_collision_allowed(la, lb),
-                    // An attached object touches its own link and the links allowed to touch it.
-                    _ => self.model.is_collision_allowed(a.link, b.link),
-                };
-                if !allowed {
-                    self.self_pairs.push((i, j));
-                }
-            }
-        }
         for s in 0..n {
             let lever = lever_arms(
                 &self.model,
@@ -206,9 +300,79 @@ impl CollisionChecker {
             );
             self.robot[s].lever = lever;
         }
-        self.moving = (0..n)
-            .filter(|i| self.robot[*i].lever.iter().any(|l| *l > 0.0))
+        // One group per body, its sphere around the midpoint of its shapes' sphere bounds.
+        let mut bodies: Vec<Body> = Vec::new();
+        for s in &self.robot {
+            if !bodies.contains(&s.body) {
+                bodies.push(s.body);
+            }
+        }
+        self.groups = bodies
+            .iter()
+            .map(|body| {
+                let shapes: Vec<usize> = (0..n).filter(|i| self.robot[*i].body == *body).collect();
+                let (mut lo, mut hi) = (
+                    Vector3::repeat(f64::INFINITY),
+                    Vector3::repeat(-f64::INFINITY),
+                );
+                for &i in &shapes {
+                    let (c, r) = (
+                        self.robot[i].origin.translation.vector,
+                        self.robot[i].radius,
+                    );
+                    lo = lo.inf(&(c.add_scalar(-r)));
+                    hi = hi.sup(&(c.add_scalar(r)));
+                }
+                let center = (lo + hi) / 2.0;
+                let radius = shapes
+                    .iter()
+                    .map(|&i| {
+                        (self.robot[i].origin.translation.vector - center).norm()
+                            + self.robot[i].radius
+                    })
+                    .fold(0.0, f64::max);
+                let moving = shapes
+                    .iter()
+                    .any(|&i| self.robot[i].lever.iter().any(|l| *l > 0.0));
+                Group {
+                    link: self.robot[shapes[0]].link,
+                    center,
+                    radius,
+                    shapes,
+                    moving,
+                }
+            })
             .collect();
+        self.self_pairs.clear();
+        self.group_pairs.clear();
+        for ga in 0..self.groups.len() {
+            for gb in ga + 1..self.groups.len() {
+                let start = self.self_pairs.len();
+                for &i in &self.groups[ga].shapes {
+                    for &j in &self.groups[gb].shapes {
+                        let (a, b) = (&self.robot[i], &self.robot[j]);
+                        let allowed = match (a.body, b.body) {
+                            (Body::Link(la), Body::Link(lb)) => {
+                                self.model.is_collision_allowed(la, lb)
+                            }
+                            // An attached object touches its own link and the links allowed to
+                            // touch it.
+                            _ => self.model.is_collision_allowed(a.link, b.link),
+                        };
+                        if !allowed {
+                            self.self_pairs.push((i, j));
+                        }
+                    }
+                }
+                if self.self_pairs.len() > start {
+                    self.group_pairs.push(GroupPair {
+                        a: ga,
+                        b: gb,
+                        pairs: start..self.self_pairs.len(),
+                    });
+                }
+            }
+        }
     }
 
     /// A workspace for this checker. (One made before an [`CollisionChecker::attach`] still
@@ -217,7 +381,12 @@ impl CollisionChecker {
         CollisionData {
             kin: KinematicsData::new(&self.model),
             centers: vec![Vector3::zeros(); self.robot.len()],
-            poses: vec![None; self.robot.len()],
+            group_centers: vec![Vector3::zeros(); self.groups.len()],
+            poses: vec![parry3d::math::Pose::IDENTITY; self.robot.len()],
+            placed: vec![Placed::Other; self.robot.len()],
+            pose_stamp: vec![0; self.robot.len()],
+            placed_stamp: vec![0; self.robot.len()],
+            query: 0,
             interp: vec![0.0; self.model.nq()],
         }
     }
@@ -282,6 +451,7 @@ impl CollisionChecker {
             link: link_id,
             origin,
             shape: env.shape,
+            prim: env.prim,
             radius,
             lever: Vec::new(),
         });
@@ -289,48 +459,175 @@ impl CollisionChecker {
         Ok(())
     }
 
-    /// Robot shapes that some joint moves. Shapes fixed to the base are never checked against
-    /// the scene: neither moves, and the base stands on the table it is mounted on.
-    fn moving(&self) -> impl Iterator<Item = usize> + '_ {
-        self.moving.iter().copied()
-    }
-
     /// Updates the world placement of every robot shape's bounding sphere for `q`.
     fn update(&self, data: &mut CollisionData, q: &[f64]) -> Result<(), CollisionError> {
         if data.centers.len() != self.robot.len() {
             // A workspace made before an `attach`: grow it once.
             data.centers.resize(self.robot.len(), Vector3::zeros());
-            data.poses.resize(self.robot.len(), None);
+            data.poses
+                .resize(self.robot.len(), parry3d::math::Pose::IDENTITY);
+            data.placed.resize(self.robot.len(), Placed::Other);
+            data.pose_stamp.resize(self.robot.len(), 0);
+            data.placed_stamp.resize(self.robot.len(), 0);
+            data.group_centers
+                .resize(self.groups.len(), Vector3::zeros());
         }
         forward_kinematics(&self.model, &mut data.kin, q)?;
-        for (i, s) in self.robot.iter().enumerate() {
-            let x = data.kin.pose(s.link);
-            data.centers[i] = x.rotation * s.origin.translation.vector + x.translation.vector;
-            data.poses[i] = None;
+        data.query += 1;
+        for (g, group) in self.groups.iter().enumerate() {
+            let x = data.kin.pose(group.link);
+            data.group_centers[g] = x.rotation * group.center + x.translation.vector;
+            if let [i] = group.shapes[..] {
+                // A lone shape's sphere is its group's sphere.
+                data.centers[i] = data.group_centers[g];
+            } else {
+                for &i in &group.shapes {
+                    let o = &self.robot[i].origin.translation.vector;
+                    data.centers[i] = x.rotation * o + x.translation.vector;
+                }
+            }
         }
         Ok(())
     }
 
     fn pose(&self, data: &mut CollisionData, i: usize) -> parry3d::math::Pose {
-        if let Some(p) = data.poses[i] {
-            return p;
+        if data.pose_stamp[i] == data.query {
+            return data.poses[i];
         }
         let s = &self.robot[i];
         let p = to_parry_pose(&(data.kin.pose(s.link) * s.origin));
-        data.poses[i] = Some(p);
+        data.poses[i] = p;
+        data.pose_stamp[i] = data.query;
         p
     }
 
-    fn near_env(&self, data: &CollisionData, i: usize, e: &EnvShape, margin: f64) -> bool {
-        let c = data.centers[i];
-        let r = self.robot[i].radius + margin;
-        let d = (e.lo - c).sup(&Vector3::zeros()) + (c - e.hi).sup(&Vector3::zeros());
-        d.norm_squared() <= r * r
+    fn ensure_placed(&self, data: &mut CollisionData, i: usize) {
+        if data.placed_stamp[i] != data.query {
+            let s = &self.robot[i];
+            data.placed[i] = s.prim.place(&(data.kin.pose(s.link) * s.origin));
+            data.placed_stamp[i] = data.query;
+        }
     }
 
-    fn near_self(&self, data: &CollisionData, i: usize, j: usize, margin: f64) -> bool {
-        let r = self.robot[i].radius + self.robot[j].radius + margin;
-        (data.centers[i] - data.centers[j]).norm_squared() <= r * r
+    /// The fast-path core distance of robot shape `i` and `other`, if there is one.
+    fn pair_core(&self, data: &mut CollisionData, i: usize, other: Other) -> Option<narrow::Core> {
+        self.ensure_placed(data, i);
+        let b = match other {
+            Other::Env(k) => &self.env[k].placed,
+            Other::Robot(j) => {
+                self.ensure_placed(data, j);
+                &data.placed[j]
+            }
+        };
+        narrow::core(&data.placed[i], b)
+    }
+
+    fn other_parry(
+        &self,
+        data: &mut CollisionData,
+        other: Other,
+    ) -> (parry3d::math::Pose, &SharedShape) {
+        match other {
+            Other::Env(k) => (self.env[k].pose, &self.env[k].shape),
+            Other::Robot(j) => (self.pose(data, j), &self.robot[j].shape),
+        }
+    }
+
+    /// Whether robot shape `i` and `other` intersect: the exact f64 fast path when one
+    /// exists, parry otherwise.
+    fn pair_intersects(&self, data: &mut CollisionData, i: usize, other: Other) -> bool {
+        match self.pair_core(data, i, other) {
+            Some(c) => c.intersecting(),
+            None => {
+                let p = self.pose(data, i);
+                let (q, shape) = self.other_parry(data, other);
+                intersects(&p, &self.robot[i].shape, &q, shape)
+            }
+        }
+    }
+
+    /// Signed distance of robot shape `i` and `other` when below `cutoff`: exact in f64 while
+    /// the cores are apart, parry's contact (EPA) when they touch or have no fast path.
+    fn pair_contact(
+        &self,
+        data: &mut CollisionData,
+        i: usize,
+        other: Other,
+        cutoff: f64,
+    ) -> Option<RawContact> {
+        if let Some(c) = self.pair_core(data, i, other) {
+            let reach = c.radius + cutoff;
+            if c.dist2 >= reach * reach {
+                return None;
+            }
+            let d = c.dist2.sqrt();
+            if d > 1e-9 {
+                let n = (c.pb - c.pa) / d;
+                return Some(RawContact {
+                    distance: d - c.radius,
+                    point_a: Point3::from(c.pa + n * c.ra),
+                    point_b: Point3::from(c.pb - n * (c.radius - c.ra)),
+                    normal: n,
+                });
+            }
+        }
+        let p = self.pose(data, i);
+        let (q, shape) = self.other_parry(data, other);
+        contact(&p, &self.robot[i].shape, &q, shape, cutoff)
+    }
+
+    /// Visits every pair whose bounding volumes overlap when grown by `margin`: robot shape
+    /// against scene body, then robot shape against robot shape, until `f` breaks.
+    fn candidates<B>(
+        &self,
+        data: &mut CollisionData,
+        margin: f64,
+        mut f: impl FnMut(&Self, &mut CollisionData, usize, Other) -> ControlFlow<B>,
+    ) -> ControlFlow<B> {
+        for (g, group) in self.groups.iter().enumerate() {
+            if !group.moving {
+                continue;
+            }
+            let gc = data.group_centers[g];
+            for start in (0..self.env.len()).step_by(LANES) {
+                let mut mask = self.env_bounds.block(start, &gc, group.radius + margin);
+                while mask != 0 {
+                    let k = start + mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    let e = &self.env[k];
+                    if let [i] = group.shapes[..] {
+                        f(self, data, i, Other::Env(k))?;
+                        continue;
+                    }
+                    for &i in &group.shapes {
+                        if sphere_meets_box(&data.centers[i], self.robot[i].radius + margin, e) {
+                            f(self, data, i, Other::Env(k))?;
+                        }
+                    }
+                }
+            }
+        }
+        for gp in &self.group_pairs {
+            let r = self.groups[gp.a].radius + self.groups[gp.b].radius + margin;
+            if (data.group_centers[gp.a] - data.group_centers[gp.b]).norm_squared() > r * r {
+                continue;
+            }
+            if let [(i, j)] = self.self_pairs[gp.pairs.clone()]
+                && self.groups[gp.a].shapes.len() == 1
+                && self.groups[gp.b].shapes.len() == 1
+            {
+                // Two lone shapes: the group test was theirs.
+                f(self, data, i, Other::Robot(j))?;
+                continue;
+            }
+            for &(i, j) in &self.self_pairs[gp.pairs.clone()] {
+                let r = self.robot[i].radius + self.robot[j].radius + margin;
+                if (data.centers[i] - data.centers[j]).norm_squared() <= r * r {
+                    f(self, data, i, Other::Robot(j))?;
+                }
+            }
+        }
+        ControlFlow::Continue(())
     }
 
     /// Whether anything collides at `q`: the robot (and attached objects) against the scene, or
@@ -350,25 +647,21 @@ impl CollisionChecker {
         q: &[f64],
     ) -> Result<Option<(Body, Body)>, CollisionError> {
         self.update(data, q)?;
-        for i in self.moving() {
-            for (k, e) in self.env.iter().enumerate() {
-                if self.near_env(data, i, e, 0.0) {
-                    let p = self.pose(data, i);
-                    if intersects(&p, &self.robot[i].shape, &e.pose, &e.shape) {
-                        return Ok(Some((self.robot[i].body, Body::Scene(k))));
-                    }
-                }
+        let hit = self.candidates(data, 0.0, |this, data, i, other| {
+            if this.pair_intersects(data, i, other) {
+                let b = match other {
+                    Other::Env(k) => Body::Scene(k),
+                    Other::Robot(j) => this.robot[j].body,
+                };
+                ControlFlow::Break((this.robot[i].body, b))
+            } else {
+                ControlFlow::Continue(())
             }
-        }
-        for &(i, j) in &self.self_pairs {
-            if self.near_self(data, i, j, 0.0) {
-                let (pi, pj) = (self.pose(data, i), self.pose(data, j));
-                if intersects(&pi, &self.robot[i].shape, &pj, &self.robot[j].shape) {
-                    return Ok(Some((self.robot[i].body, self.robot[j].body)));
-                }
-            }
-        }
-        Ok(None)
+        });
+        Ok(match hit {
+            ControlFlow::Break(pair) => Some(pair),
+            ControlFlow::Continue(()) => None,
+        })
     }
 
     /// Every robot/scene and robot/robot pair whose signed distance is below `cutoff`, with
@@ -384,26 +677,16 @@ impl CollisionChecker {
     ) -> Result<(), CollisionError> {
         self.update(data, q)?;
         out.clear();
-        for i in self.moving() {
-            for (k, e) in self.env.iter().enumerate() {
-                if self.near_env(data, i, e, cutoff) {
-                    let p = self.pose(data, i);
-                    if let Some(c) = contact(&p, &self.robot[i].shape, &e.pose, &e.shape, cutoff) {
-                        out.push(c.with_bodies(self.robot[i].body, Body::Scene(k)));
-                    }
-                }
+        let _ = self.candidates::<()>(data, cutoff, |this, data, i, other| {
+            if let Some(c) = this.pair_contact(data, i, other, cutoff) {
+                let b = match other {
+                    Other::Env(k) => Body::Scene(k),
+                    Other::Robot(j) => this.robot[j].body,
+                };
+                out.push(c.with_bodies(this.robot[i].body, b));
             }
-        }
-        for &(i, j) in &self.self_pairs {
-            if self.near_self(data, i, j, cutoff) {
-                let (pi, pj) = (self.pose(data, i), self.pose(data, j));
-                if let Some(c) =
-                    contact(&pi, &self.robot[i].shape, &pj, &self.robot[j].shape, cutoff)
-                {
-                    out.push(c.with_bodies(self.robot[i].body, self.robot[j].body));
-                }
-            }
-        }
+            ControlFlow::Continue(())
+        });
         Ok(())
     }
 
@@ -477,6 +760,12 @@ impl CollisionChecker {
             .first_collision_on_motion(data, q0, q1, resolution)?
             .is_none())
     }
+}
+
+/// Whether a sphere meets a scene body's bounding box.
+fn sphere_meets_box(c: &Vector3<f64>, r: f64, e: &EnvShape) -> bool {
+    let d = (e.lo - c).sup(&Vector3::zeros()) + (c - e.hi).sup(&Vector3::zeros());
+    d.norm_squared() <= r * r
 }
 
 /// Per configuration index, a bound on the distance from that joint's axis to any point of a

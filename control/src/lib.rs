@@ -6,6 +6,7 @@
 //! continuous checks of joint-space motions with a documented resolution guarantee.
 
 pub mod collision;
+mod narrow;
 pub mod scene;
 
 pub use collision::{Body, CollisionChecker, CollisionData, CollisionError, Proximity};
