@@ -6,8 +6,11 @@
 //! continuous checks of joint-space motions with a documented resolution guarantee.
 
 pub mod collision;
+pub mod dense;
+pub mod ik;
 mod narrow;
 pub mod scene;
 
 pub use collision::{Body, CollisionChecker, CollisionData, CollisionError, Proximity};
+pub use ik::{IkError, IkOptions, IkSolution, PoseIk, pose_error};
 pub use scene::{PALETTE, Scene, SceneBody, SceneError, palette_color};
