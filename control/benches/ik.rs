@@ -10,6 +10,9 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use astra_control::dense::{BoxQpWork, box_qp, cholesky_solve};
+use astra_control::diffik::{
+    AccelerationLimit, CollisionAvoidance, DiffIk, FrameTask, StepLimits, StepStatus,
+};
 use astra_control::{IkOptions, PoseIk};
 use astra_robots::{KinematicsData, frame_pose};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -80,6 +83,89 @@ fn bench(c: &mut Criterion) {
             )
         })
     });
+
+    // One differential-IK QP step (clarabel), without and with collision rows (tabletop).
+    let scene = astra_control::Scene::from_file(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/tabletop.toml"),
+    )
+    .expect("the example scene loads");
+    let checker = astra_control::CollisionChecker::new(&panda, &scene);
+    let mut cdata = checker.data();
+    let mut dik = DiffIk::for_frame(&panda, "panda_hand_tcp").expect("the TCP frame exists");
+    // Low over the table so that the hand, fingers and wrist are within the influence distance.
+    let mut low = seed.clone();
+    low[1] = 0.6;
+    low[3] = -1.75;
+    low[5] = 2.3;
+    let mut target = astra_robots::frame_pose(
+        &panda,
+        &mut KinematicsData::new(&panda),
+        &low,
+        panda.tcp().expect("tcp"),
+    )
+    .expect("valid");
+    target.translation.vector.z -= 0.05;
+    let task = FrameTask {
+        frame: panda.tcp().expect("tcp"),
+        target,
+        weights: [1.0; 6],
+        gain: 0.5,
+    };
+    let mut dq = vec![0.0; panda.nq()];
+    let plain = StepLimits {
+        acceleration: Some(AccelerationLimit {
+            previous_velocity: vec![0.0; panda.nq()],
+            scale: 1.0,
+        }),
+        ..StepLimits::default()
+    };
+    c.bench_function("diffik_qp_step_limits_only", |b| {
+        b.iter(|| {
+            black_box(
+                dik.step(
+                    &low,
+                    0.001,
+                    std::slice::from_ref(&task),
+                    None,
+                    1e-6,
+                    &plain,
+                    None,
+                    &mut dq,
+                )
+                .expect("valid"),
+            )
+        })
+    });
+    let with_collision = StepLimits {
+        collision: Some(CollisionAvoidance {
+            safety_distance: 0.005,
+            influence_distance: 0.1,
+            gain: 0.5,
+        }),
+        ..plain.clone()
+    };
+    let mut rows = 0;
+    c.bench_function("diffik_qp_step_with_collision_rows", |b| {
+        b.iter(|| {
+            let s = dik
+                .step(
+                    &low,
+                    0.001,
+                    std::slice::from_ref(&task),
+                    None,
+                    1e-6,
+                    &with_collision,
+                    Some((&checker, &mut cdata)),
+                    &mut dq,
+                )
+                .expect("valid");
+            if let StepStatus::Solved { collision_rows, .. } = s {
+                rows = collision_rows;
+            }
+            black_box(s)
+        })
+    });
+    println!("collision rows in the QP: {rows}");
 
     // The 7 × 7 normal equations of one LM step: hand-written Cholesky vs nalgebra vs faer.
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);

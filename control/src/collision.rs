@@ -406,6 +406,16 @@ impl CollisionChecker {
         &self.attached_names
     }
 
+    /// The link a body moves with: a link itself, or the link an attached object hangs from;
+    /// `None` for scene bodies.
+    pub fn body_link(&self, body: Body) -> Option<LinkId> {
+        match body {
+            Body::Link(l) => Some(l),
+            Body::Attached(_) => self.robot.iter().find(|s| s.body == body).map(|s| s.link),
+            Body::Scene(_) => None,
+        }
+    }
+
     /// A readable name of a body.
     pub fn body_name(&self, body: Body) -> &str {
         match body {
@@ -560,15 +570,8 @@ impl CollisionChecker {
             if c.dist2 >= reach * reach {
                 return None;
             }
-            let d = c.dist2.sqrt();
-            if d > 1e-9 {
-                let n = (c.pb - c.pa) / d;
-                return Some(RawContact {
-                    distance: d - c.radius,
-                    point_a: Point3::from(c.pa + n * c.ra),
-                    point_b: Point3::from(c.pb - n * (c.radius - c.ra)),
-                    normal: n,
-                });
+            if let Some(contact) = separated_contact(&c, cutoff) {
+                return Some(contact);
             }
         }
         let p = self.pose(data, i);
@@ -665,9 +668,8 @@ impl CollisionChecker {
     }
 
     /// Every robot/scene and robot/robot pair whose signed distance is below `cutoff`, with
-    /// witness points and normal (what the IK QP turns into velocity-damper constraints),
-    /// written into `out` (cleared first; its capacity is reused). Pairs are per shape, so one
-    /// link may appear several times.
+    /// witness points and normal, written into `out` (cleared first; its capacity is reused).
+    /// Pairs are per shape, so one link may appear several times.
     pub fn proximities(
         &self,
         data: &mut CollisionData,
@@ -675,15 +677,62 @@ impl CollisionChecker {
         cutoff: f64,
         out: &mut Vec<Proximity>,
     ) -> Result<(), CollisionError> {
+        self.proximities_impl(data, q, cutoff, out, false)
+    }
+
+    /// [`CollisionChecker::proximities`] plus, for every robot capsule, the witness pairs of
+    /// its two end spheres when they are within `cutoff` too: what the differential-IK QP
+    /// turns into velocity-damper constraints. A capsule lying along a face has a kink in its
+    /// distance function (either end may become the closest point); one witness pair would
+    /// linearise only one side of it and let the other end approach unconstrained.
+    pub fn constraint_proximities(
+        &self,
+        data: &mut CollisionData,
+        q: &[f64],
+        cutoff: f64,
+        out: &mut Vec<Proximity>,
+    ) -> Result<(), CollisionError> {
+        self.proximities_impl(data, q, cutoff, out, true)
+    }
+
+    fn proximities_impl(
+        &self,
+        data: &mut CollisionData,
+        q: &[f64],
+        cutoff: f64,
+        out: &mut Vec<Proximity>,
+        ends: bool,
+    ) -> Result<(), CollisionError> {
         self.update(data, q)?;
         out.clear();
         let _ = self.candidates::<()>(data, cutoff, |this, data, i, other| {
-            if let Some(c) = this.pair_contact(data, i, other, cutoff) {
-                let b = match other {
-                    Other::Env(k) => Body::Scene(k),
-                    Other::Robot(j) => this.robot[j].body,
+            let Some(c) = this.pair_contact(data, i, other, cutoff) else {
+                return ControlFlow::Continue(());
+            };
+            let a = this.robot[i].body;
+            let b = match other {
+                Other::Env(k) => Body::Scene(k),
+                Other::Robot(j) => this.robot[j].body,
+            };
+            let main_point = c.point_a;
+            out.push(c.with_bodies(a, b));
+            if ends
+                && let Placed::Swept { p, q, radius } = data.placed[i]
+                && (q - p).norm_squared() > 0.0
+            {
+                let target = match other {
+                    Other::Env(k) => this.env[k].placed,
+                    Other::Robot(j) => data.placed[j],
                 };
-                out.push(c.with_bodies(this.robot[i].body, b));
+                for e in [p, q] {
+                    let end = Placed::Swept { p: e, q: e, radius };
+                    if let Some(core) = narrow::core(&end, &target)
+                        && let Some(c) = separated_contact(&core, cutoff)
+                        && (c.point_a - main_point).norm() > 1e-6
+                    {
+                        out.push(c.with_bodies(a, b));
+                    }
+                }
             }
             ControlFlow::Continue(())
         });
@@ -760,6 +809,26 @@ impl CollisionChecker {
             .first_collision_on_motion(data, q0, q1, resolution)?
             .is_none())
     }
+}
+
+/// The exact contact of two fast-path shapes whose cores are apart (`None` when the cores
+/// touch, where only parry's EPA gives a penetration direction, or when farther than `cutoff`).
+fn separated_contact(c: &narrow::Core, cutoff: f64) -> Option<RawContact> {
+    let reach = c.radius + cutoff;
+    if c.dist2 >= reach * reach {
+        return None;
+    }
+    let d = c.dist2.sqrt();
+    if d <= 1e-9 {
+        return None;
+    }
+    let n = (c.pb - c.pa) / d;
+    Some(RawContact {
+        distance: d - c.radius,
+        point_a: Point3::from(c.pa + n * c.ra),
+        point_b: Point3::from(c.pb - n * (c.radius - c.ra)),
+        normal: n,
+    })
 }
 
 /// Whether a sphere meets a scene body's bounding box.

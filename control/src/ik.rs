@@ -133,6 +133,9 @@ pub enum IkError {
     /// The collision checker rejected a configuration.
     #[error(transparent)]
     Collision(#[from] CollisionError),
+    /// A differential-IK step was asked with invalid parameters.
+    #[error("invalid differential-IK step: {0}")]
+    InvalidStep(String),
 }
 
 /// How one attempt ended.

@@ -7,6 +7,7 @@
 
 pub mod collision;
 pub mod dense;
+pub mod diffik;
 pub mod ik;
 mod narrow;
 pub mod scene;
