@@ -237,3 +237,118 @@ fn errors_exit_nonzero_with_one_line() {
         assert!(out.stdout.is_empty());
     }
 }
+
+#[test]
+fn ik_round_trips_through_fk() {
+    // The TCP pose of a configuration, solved back from `ready`, and checked with fk.
+    let fk = stdout_json(&astra(
+        &[
+            "robot",
+            "fk",
+            "--q",
+            "0.4,-0.3,0.2,-2.0,0.1,1.9,0.5",
+            "--frames",
+            "panda_hand_tcp",
+            "--json",
+        ],
+        None,
+    ));
+    let pose = &fk["frames"]["panda_hand_tcp"];
+    let p = vec3(&pose["position"]);
+    let quat: Vec<f64> = pose["quaternion_xyzw"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let arg = format!(
+        "{},{},{},{},{},{},{}",
+        p[0], p[1], p[2], quat[0], quat[1], quat[2], quat[3]
+    );
+    let ik = stdout_json(&astra(&["robot", "ik", "--pose", &arg, "--json"], None));
+    assert_eq!(ik["ok"], true);
+    assert!(ik["position_error"].as_f64().unwrap() <= 1e-5);
+    assert!(ik["rotation_error"].as_f64().unwrap() <= 1e-4);
+    let q: Vec<String> = ik["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap().to_string())
+        .collect();
+    let back = stdout_json(&astra(
+        &[
+            "robot",
+            "fk",
+            "--q",
+            &q.join(","),
+            "--frames",
+            "panda_hand_tcp",
+            "--json",
+        ],
+        None,
+    ));
+    let p2 = vec3(&back["frames"]["panda_hand_tcp"]["position"]);
+    for k in 0..3 {
+        assert!((p[k] - p2[k]).abs() < 2e-5);
+    }
+}
+
+#[test]
+fn ik_batch_reports_failures_and_goes_on_until_a_malformed_line() {
+    let input = concat!(
+        "{\"position\":[0.5,0.0,0.4],\"quaternion_xyzw\":[1,0,0,0]}\n",
+        "{\"position\":[3.0,0.0,0.0],\"quaternion_xyzw\":[0,0,0,1]}\n",
+        "\n",
+        "{\"position\":[0.4,0.2,0.3],\"quaternion_xyzw\":[1,0,0,0]}\n",
+        "{\"position\":[0.4,0.2]}\n",
+        "{\"position\":[0.4,0.2,0.3],\"quaternion_xyzw\":[1,0,0,0]}\n",
+    );
+    let out = astra(&["robot", "ik", "--pose-file", "-"], Some(input));
+    assert!(!out.status.success());
+    let lines: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[0]["ok"], true);
+    assert_eq!(lines[1]["ok"], false);
+    assert!(lines[1]["reason"].as_str().unwrap().contains("reach"));
+    assert_eq!(lines[2]["ok"], true);
+    for l in &lines {
+        for key in [
+            "q",
+            "position_error",
+            "rotation_error",
+            "iterations",
+            "time_s",
+            "reason",
+        ] {
+            assert!(l.get(key).is_some(), "{key} missing in {l}");
+        }
+    }
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("<stdin>:5"), "{err}");
+}
+
+#[test]
+fn ik_with_a_scene_refuses_colliding_solutions() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes/tabletop.toml");
+    let out = astra(
+        &[
+            "robot",
+            "ik",
+            "--pose",
+            "0.3,-0.1,-0.01,1,0,0,0",
+            "--scene",
+            scene.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("only colliding solutions"), "{err}");
+    let bad = astra(&["robot", "ik", "--pose", "0.3,nan,0.2,1,0,0,0"], None);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8(bad.stderr).unwrap().contains("--pose"));
+}

@@ -93,8 +93,17 @@ pub enum IkError {
     /// The frame is not a link of the model.
     #[error("unknown frame `{0}`")]
     UnknownFrame(String),
-    /// The target is farther than the chain can reach, or every attempt ended in a local
-    /// minimum of the error within the joint limits.
+    /// The target is farther from the chain's first joint than the chain can reach.
+    #[error(
+        "target is {distance:.3} m from the first joint, beyond the chain's reach of {reach:.3} m"
+    )]
+    OutOfReach {
+        /// Distance of the target from the first movable joint (m).
+        distance: f64,
+        /// Upper bound of the chain's reach (m).
+        reach: f64,
+    },
+    /// Every attempt ended in a local minimum of the error within the joint limits.
     #[error(
         "unreachable within joint limits: best position error {position_error:.3e} m, rotation error {rotation_error:.3e} rad after {attempts} attempts"
     )]
@@ -292,10 +301,9 @@ impl PoseIk {
         let distance = (target.translation.vector - self.reach_center).norm();
         let position_weighted = options.weights[..3].iter().all(|w| *w > 0.0);
         if position_weighted && distance > self.reach + options.position_tolerance {
-            return Err(IkError::Unreachable {
-                position_error: distance - self.reach,
-                rotation_error: f64::NAN,
-                attempts: 0,
+            return Err(IkError::OutOfReach {
+                distance,
+                reach: self.reach,
             });
         }
         let mut iterations = 0;

@@ -335,3 +335,11 @@ fn bad_inputs_are_typed_errors() {
         Err(IkError::UnknownFrame(_))
     ));
 }
+
+#[test]
+fn solvers_can_move_between_threads() {
+    fn assert_send<T: Send>() {}
+    assert_send::<DiffIk>();
+    assert_send::<astra_control::PoseIk>();
+    assert_send::<CollisionChecker>();
+}

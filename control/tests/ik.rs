@@ -103,7 +103,7 @@ fn failures_are_typed() {
     let far = IsometryMatrix3::translation(2.0, 0.0, 0.5);
     assert!(matches!(
         ik.solve(&far, &ready(), &options, None),
-        Err(IkError::Unreachable { attempts: 0, .. })
+        Err(IkError::OutOfReach { .. })
     ));
     // NaN in the target.
     let nan = IsometryMatrix3::translation(f64::NAN, 0.0, 0.5);

@@ -1,6 +1,7 @@
 //! Command-line parsing and dispatch. Domain logic lives in the workspace crates; this module
 //! only reads arguments, calls them and formats the results.
 
+mod ik;
 mod robot;
 mod table;
 

@@ -70,6 +70,14 @@ pub enum RobotCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Inverse kinematics: joint values that put a frame at a pose (to 1e-5 m and 1e-4 rad).
+    ///
+    /// With --pose-file every input line is `{"position":[x,y,z],"quaternion_xyzw":[x,y,z,w]}`
+    /// and every output line `{"ok":..,"q":[..],"position_error":..,"rotation_error":..,
+    /// "iterations":..,"time_s":..,"reason":..}`; unsolvable poses are reported and the batch
+    /// goes on, a malformed line stops it with its line number. A single --pose that cannot be
+    /// solved exits non-zero with the reason.
+    Ik(super::ik::IkArgs),
 }
 
 #[derive(Debug, Args)]
@@ -81,7 +89,7 @@ pub struct RobotArg {
 }
 
 impl RobotArg {
-    fn load(&self) -> anyhow::Result<RobotModel> {
+    pub(super) fn load(&self) -> anyhow::Result<RobotModel> {
         let model = match &self.urdf {
             None => astra_mpc::robots::panda(),
             Some(p) => RobotModel::from_urdf_file(p)
@@ -126,10 +134,11 @@ pub fn run(cmd: RobotCommand) -> anyhow::Result<()> {
             let q = parse_q(&model, &q)?;
             jacobian(&model, &q, &frame, local, json)
         }
+        RobotCommand::Ik(args) => super::ik::run(args),
     }
 }
 
-fn parse_q(model: &RobotModel, q: &str) -> anyhow::Result<Vec<f64>> {
+pub(super) fn parse_q(model: &RobotModel, q: &str) -> anyhow::Result<Vec<f64>> {
     let q = model.parse_configuration(q)?;
     for (i, v) in model.limit_violations(&q) {
         let l = model.dof_limits(i);
