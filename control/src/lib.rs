@@ -11,6 +11,7 @@ pub mod diffik;
 pub mod ik;
 mod narrow;
 pub mod scene;
+pub mod trajectory;
 
 pub use collision::{Body, CollisionChecker, CollisionData, CollisionError, Proximity};
 pub use ik::{IkError, IkOptions, IkSolution, PoseIk, pose_error};
