@@ -10,6 +10,7 @@ pub mod dense;
 pub mod diffik;
 pub mod ik;
 mod narrow;
+pub mod planner;
 pub mod scene;
 pub mod trajectory;
 

@@ -24,7 +24,9 @@
 //! `q̈ = 0`) and generation reports position-limit violations as typed errors.
 
 use astra_robots::RobotModel;
-use ruckig::{InputParameter, Result as RuckigResult, Ruckig, Synchronization, Trajectory};
+use ruckig::{
+    ControlInterface, InputParameter, Result as RuckigResult, Ruckig, Synchronization, Trajectory,
+};
 
 /// A joint-space state: full configuration-length positions, velocities, accelerations.
 #[derive(Debug, Clone, PartialEq)]
@@ -644,12 +646,50 @@ impl TrajectoryGenerator {
             return Ok(line);
         }
         self.input.synchronization = Synchronization::Time;
+        self.input.control_interface = ControlInterface::Position;
         let r = self.ruckig.calculate(&mut self.input, &mut self.traj);
         if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
             return Err(TrajectoryError::Ruckig(format!("{r:?}")));
         }
         let traj = reconstruct(&self.traj, self.nq, &dofs, &start.q);
         // Position limits (ignored by ruckig's Community version).
+        if let Some(v) = traj
+            .limit_violations(&self.limits, 1e-9)
+            .into_iter()
+            .find(|v| v.kind == LimitKind::Position)
+        {
+            return Err(TrajectoryError::PositionLimit {
+                joint: v.joint,
+                t: v.t,
+                value: v.value,
+                limit: v.limit,
+            });
+        }
+        Ok(traj)
+    }
+
+    /// The fastest jerk-limited stop from `start` (ruckig's velocity interface: target
+    /// velocity and acceleration zero, time synchronised). Fails with
+    /// [`TrajectoryError::PositionLimit`] when even the fastest stop leaves the limits.
+    pub fn brake(&mut self, start: &JointState) -> Result<JointTrajectory, TrajectoryError> {
+        self.check_state("start state", start, true)?;
+        let dofs = self.limits.dofs.clone();
+        let pick = |v: &[f64]| dofs.iter().map(|&d| v[d]).collect::<Vec<f64>>();
+        let n = dofs.len();
+        self.input.current_position = pick(&start.q);
+        self.input.current_velocity = pick(&start.qd);
+        self.input.current_acceleration = pick(&start.qdd);
+        self.input.target_position = pick(&start.q);
+        self.input.target_velocity = vec![0.0; n];
+        self.input.target_acceleration = vec![0.0; n];
+        self.input.synchronization = Synchronization::None;
+        self.input.control_interface = ControlInterface::Velocity;
+        let r = self.ruckig.calculate(&mut self.input, &mut self.traj);
+        self.input.control_interface = ControlInterface::Position;
+        if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
+            return Err(TrajectoryError::Ruckig(format!("{r:?}")));
+        }
+        let traj = reconstruct(&self.traj, self.nq, &dofs, &start.q);
         if let Some(v) = traj
             .limit_violations(&self.limits, 1e-9)
             .into_iter()
