@@ -48,10 +48,10 @@ fn assert_valid(
     assert!(traj.limit_violations(planner.limits(), 1e-9).is_empty());
     let s = traj.at(0.0);
     let e = traj.at(traj.duration());
-    for d in 0..7 {
+    for (d, g) in goal.iter().enumerate().take(7) {
         assert!((s.q[d] - start.q[d]).abs() < 1e-12);
         assert!((s.qd[d] - start.qd[d]).abs() < 1e-12);
-        assert!((e.q[d] - goal[d]).abs() < 1e-8, "end joint {d}");
+        assert!((e.q[d] - g).abs() < 1e-8, "end joint {d}");
         assert!(e.qd[d].abs() < 1e-8 && e.qdd[d].abs() < 1e-8);
     }
 }
