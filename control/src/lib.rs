@@ -6,6 +6,7 @@
 //! continuous checks of joint-space motions with a documented resolution guarantee.
 
 pub mod collision;
+pub mod controller;
 pub mod dense;
 pub mod diffik;
 pub mod ik;

@@ -1,0 +1,485 @@
+//! Model-predictive tracking at the control rate: every tick re-plans the rest of the motion
+//! from the measured state (ruckig's online update), checks the command, and stops safely when
+//! a check fails.
+//!
+//! # Checks on every command
+//!
+//! Before a command leaves [`Controller::tick`] it must be within the position, velocity and
+//! acceleration limits, **viable** (each joint can still stop before its position limit:
+//! `q + sign(q̇)·d_stop` inside the limits, with `d_stop` an upper bound of the jerk-limited
+//! stopping distance, see [`stopping_distance`]), collision-free at the commanded
+//! configuration, and farther from the scene than any point of the robot can travel while
+//! braking from it (the displacement bound of the stopping distances), so that the stop after
+//! any emitted command is collision-free too. When a check fails the controller switches to a safe stop: the fastest
+//! jerk-limited braking (ruckig's velocity interface) from the measured state, until at rest;
+//! it then holds position until a new goal is set. Because every command it emitted was
+//! viable, the braking stays within the position limits.
+
+use astra_robots::RobotModel;
+use ruckig::{
+    ControlInterface, InputParameter, OutputParameter, Result as RuckigResult, Ruckig,
+    Synchronization,
+};
+
+use crate::collision::{CollisionChecker, CollisionData, CollisionError};
+use crate::scene::Scene;
+use crate::trajectory::{JointState, KinematicLimits, TrajectoryError};
+
+/// Options of the [`Controller`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerOptions {
+    /// Control period (s).
+    pub dt: f64,
+    /// Scale on velocity, acceleration and jerk limits, in `(0, 1]`.
+    pub limit_scale: f64,
+    /// Check every command for collisions against the scene and the robot itself.
+    pub check_collisions: bool,
+}
+
+impl Default for ControllerOptions {
+    fn default() -> Self {
+        Self {
+            dt: 0.001,
+            limit_scale: 1.0,
+            check_collisions: true,
+        }
+    }
+}
+
+/// Why the controller stopped.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StopReason {
+    /// The command would have collided.
+    Collision {
+        /// One body.
+        a: String,
+        /// The other.
+        b: String,
+    },
+    /// The command broke a limit (`position`, `velocity`, `acceleration` or `viability`).
+    Limit {
+        /// Configuration index.
+        joint: usize,
+        /// Which check.
+        kind: &'static str,
+    },
+    /// ruckig could not plan from the measured state.
+    Ruckig(String),
+    /// [`Controller::stop`] was called.
+    Requested,
+}
+
+/// What the controller is doing.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControlStatus {
+    /// No goal yet: holding.
+    Idle,
+    /// Moving towards the goal.
+    Tracking,
+    /// At the goal, at rest.
+    Reached,
+    /// Braking after a failed check.
+    Stopping(StopReason),
+    /// At rest after a stop, holding until a new goal.
+    Stopped(StopReason),
+}
+
+/// One command (full configuration length).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Command {
+    /// Commanded positions for the next tick.
+    pub q: Vec<f64>,
+    /// Commanded velocities.
+    pub qd: Vec<f64>,
+    /// Commanded accelerations.
+    pub qdd: Vec<f64>,
+    /// The controller's status after this tick.
+    pub status: ControlStatus,
+}
+
+impl Command {
+    /// A command buffer for `nq` joints.
+    pub fn new(nq: usize) -> Self {
+        Self {
+            q: vec![0.0; nq],
+            qd: vec![0.0; nq],
+            qdd: vec![0.0; nq],
+            status: ControlStatus::Idle,
+        }
+    }
+}
+
+/// Errors of the controller (bad inputs; a failed check is a [`ControlStatus`], not an error).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// Limits or scale.
+    #[error(transparent)]
+    Trajectory(#[from] TrajectoryError),
+    /// Collision queries.
+    #[error(transparent)]
+    Collision(#[from] CollisionError),
+    /// A period that is not a positive number.
+    #[error("invalid control period {0} s")]
+    Period(f64),
+    /// A measured state or goal of the wrong length or with NaN.
+    #[error("{what}: {reason}")]
+    BadInput {
+        /// Which input.
+        what: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A goal outside the limits or in collision.
+    #[error("goal rejected: {0}")]
+    Goal(String),
+}
+
+/// An upper bound of the distance a joint travels while braking to rest with jerk `j` and
+/// acceleration `a_max` from velocity `v` and acceleration `a` (in the direction of `v`).
+///
+/// Phase 1 ramps the acceleration to `−a_max` (time `t1 = (a + a_max)/j` for `a` along the
+/// motion), during which the speed can still grow to at most `v_p = |v| + a⁺²/(2j)`; then the
+/// speed falls at up to `a_max` and the final ramp back to zero acceleration takes `a_max/j`.
+/// The distance is at most `v_p (t1 + a_max/j) + v_p²/(2 a_max)`.
+pub fn stopping_distance(v: f64, a: f64, a_max: f64, j: f64) -> f64 {
+    let s = v.signum();
+    let speed = v.abs();
+    let along = s * a; // acceleration in the direction of motion
+    let a_pos = along.max(0.0);
+    let v_peak = speed + a_pos * a_pos / (2.0 * j);
+    let t1 = (along + a_max).max(0.0) / j;
+    v_peak * (t1 + a_max / j) + v_peak * v_peak / (2.0 * a_max)
+}
+
+/// The 1 kHz tracking controller.
+pub struct Controller {
+    model: RobotModel,
+    limits: KinematicLimits,
+    dt: f64,
+    checker: Option<(CollisionChecker, CollisionData)>,
+    track: Ruckig,
+    brake: Ruckig,
+    input: InputParameter,
+    output: OutputParameter,
+    brake_input: InputParameter,
+    brake_output: OutputParameter,
+    goal: Option<Vec<f64>>,
+    status: ControlStatus,
+    zeros: Vec<f64>,
+    travel: Vec<f64>,
+    prox: Vec<crate::collision::Proximity>,
+}
+
+impl std::fmt::Debug for Controller {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Controller")
+            .field("dt", &self.dt)
+            .field("goal", &self.goal)
+            .field("status", &self.status)
+            .finish()
+    }
+}
+
+impl Controller {
+    /// A controller for the joints of `model` that have jerk limits, checking collisions in
+    /// `scene` when the options say so.
+    ///
+    /// ```
+    /// use astra_control::controller::{Command, ControlStatus, Controller, ControllerOptions};
+    /// use astra_control::trajectory::JointState;
+    /// use astra_control::Scene;
+    /// let panda = astra_robots::panda();
+    /// let mut ctl = Controller::new(&panda, &Scene::default(), ControllerOptions::default())?;
+    /// let mut state = JointState::at_rest(panda.configuration("ready").unwrap());
+    /// let mut goal = state.q.clone();
+    /// goal[0] = 0.3;
+    /// ctl.set_goal(&goal)?;
+    /// let mut cmd = Command::new(panda.nq());
+    /// for _ in 0..3000 {
+    ///     ctl.tick(&state, &mut cmd)?;
+    ///     // A perfect robot: the measured state is the command.
+    ///     state.q.copy_from_slice(&cmd.q);
+    ///     state.qd.copy_from_slice(&cmd.qd);
+    ///     state.qdd.copy_from_slice(&cmd.qdd);
+    /// }
+    /// assert_eq!(cmd.status, ControlStatus::Reached);
+    /// assert!((state.q[0] - 0.3).abs() < 1e-9);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn new(
+        model: &RobotModel,
+        scene: &Scene,
+        options: ControllerOptions,
+    ) -> Result<Self, ControlError> {
+        if !(options.dt.is_finite() && options.dt > 0.0) {
+            return Err(ControlError::Period(options.dt));
+        }
+        let dofs = KinematicLimits::limited_dofs(model);
+        let limits = KinematicLimits::new(model, &dofs, options.limit_scale)?;
+        let n = dofs.len();
+        let mut input = InputParameter::new(n);
+        input.max_velocity = limits.velocity.clone();
+        input.max_acceleration = limits.acceleration.clone();
+        input.max_jerk = limits.jerk.clone();
+        input.synchronization = Synchronization::Time;
+        input.control_interface = ControlInterface::Position;
+        let mut brake_input = InputParameter::new(n);
+        brake_input.max_velocity = limits.velocity.clone();
+        brake_input.max_acceleration = limits.acceleration.clone();
+        brake_input.max_jerk = limits.jerk.clone();
+        brake_input.synchronization = Synchronization::None;
+        brake_input.control_interface = ControlInterface::Velocity;
+        let checker = options.check_collisions.then(|| {
+            let c = CollisionChecker::new(model, scene);
+            let d = c.data();
+            (c, d)
+        });
+        Ok(Self {
+            model: model.clone(),
+            limits,
+            dt: options.dt,
+            checker,
+            track: Ruckig::new_direct(n, options.dt),
+            brake: Ruckig::new_direct(n, options.dt),
+            input,
+            output: OutputParameter::new_direct(n),
+            brake_input,
+            brake_output: OutputParameter::new_direct(n),
+            goal: None,
+            status: ControlStatus::Idle,
+            zeros: vec![0.0; model.nq()],
+            travel: vec![0.0; model.nq()],
+            prox: Vec::with_capacity(64),
+        })
+    }
+
+    /// The limits commands respect.
+    pub fn limits(&self) -> &KinematicLimits {
+        &self.limits
+    }
+
+    /// The control period (s).
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// The current status.
+    pub fn status(&self) -> &ControlStatus {
+        &self.status
+    }
+
+    /// Sets a new goal configuration (full length); it takes effect at the next tick, from
+    /// whatever velocity and acceleration the robot has. Rejected when outside the limits,
+    /// not finite, or in collision.
+    pub fn set_goal(&mut self, goal: &[f64]) -> Result<(), ControlError> {
+        self.check_vector("goal", goal)?;
+        for (i, &d) in self.limits.dofs.iter().enumerate() {
+            if goal[d] < self.limits.lower[i] || goal[d] > self.limits.upper[i] {
+                return Err(ControlError::Goal(format!(
+                    "joint {d} = {} is outside [{}, {}]",
+                    goal[d], self.limits.lower[i], self.limits.upper[i]
+                )));
+            }
+        }
+        if let Some((c, data)) = &mut self.checker
+            && let Some((a, b)) = c.first_collision(data, goal)?
+        {
+            return Err(ControlError::Goal(format!(
+                "in collision (`{}` against `{}`)",
+                c.body_name(a),
+                c.body_name(b)
+            )));
+        }
+        self.goal = Some(goal.to_vec());
+        self.status = ControlStatus::Tracking;
+        Ok(())
+    }
+
+    /// Requests a safe stop (braking to rest, then holding).
+    pub fn stop(&mut self) {
+        self.status = ControlStatus::Stopping(StopReason::Requested);
+    }
+
+    fn check_vector(&self, what: &'static str, v: &[f64]) -> Result<(), ControlError> {
+        if v.len() != self.model.nq() {
+            return Err(ControlError::BadInput {
+                what,
+                reason: format!("{} values, the model has {}", v.len(), self.model.nq()),
+            });
+        }
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(ControlError::BadInput {
+                what,
+                reason: format!("value {i} is not finite"),
+            });
+        }
+        Ok(())
+    }
+
+    /// One control tick: reads the measured state, writes the command for the next tick.
+    pub fn tick(&mut self, measured: &JointState, out: &mut Command) -> Result<(), ControlError> {
+        self.check_vector("measured q", &measured.q)?;
+        self.check_vector("measured qd", &measured.qd)?;
+        self.check_vector("measured qdd", &measured.qdd)?;
+        out.q.clone_from(&measured.q);
+        out.qd.iter_mut().for_each(|v| *v = 0.0);
+        out.qdd.iter_mut().for_each(|v| *v = 0.0);
+        let n = self.limits.dofs.len();
+        for i in 0..n {
+            let d = self.limits.dofs[i];
+            self.input.current_position[i] = measured.q[d];
+            self.input.current_velocity[i] = measured.qd[d];
+            self.input.current_acceleration[i] = measured.qdd[d];
+        }
+        if let (ControlStatus::Tracking | ControlStatus::Reached, Some(goal)) =
+            (&self.status, &self.goal)
+        {
+            for i in 0..n {
+                let d = self.limits.dofs[i];
+                self.input.target_position[i] = goal[d];
+                self.input.target_velocity[i] = 0.0;
+                self.input.target_acceleration[i] = 0.0;
+            }
+            let r = self.track.update(&mut self.input, &mut self.output);
+            match r {
+                RuckigResult::Working | RuckigResult::Finished => {
+                    for i in 0..n {
+                        let d = self.limits.dofs[i];
+                        out.q[d] = self.output.new_position[i];
+                        out.qd[d] = self.output.new_velocity[i];
+                        out.qdd[d] = self.output.new_acceleration[i];
+                    }
+                    match self.check_command(out)? {
+                        None => {
+                            self.status = if r == RuckigResult::Finished {
+                                ControlStatus::Reached
+                            } else {
+                                ControlStatus::Tracking
+                            };
+                            out.status = self.status.clone();
+                            return Ok(());
+                        }
+                        Some(reason) => self.status = ControlStatus::Stopping(reason),
+                    }
+                }
+                other => {
+                    self.status = ControlStatus::Stopping(StopReason::Ruckig(format!("{other:?}")));
+                }
+            }
+        }
+        match self.status.clone() {
+            ControlStatus::Stopping(reason) => {
+                self.brake_step(measured, out)?;
+                let at_rest = self
+                    .limits
+                    .dofs
+                    .iter()
+                    .all(|&d| out.qd[d] == 0.0 && out.qdd[d] == 0.0);
+                if at_rest {
+                    self.status = ControlStatus::Stopped(reason);
+                }
+            }
+            ControlStatus::Idle | ControlStatus::Stopped(_) => {
+                // Holding: brake whatever motion is measured (none for a robot at rest).
+                self.brake_step(measured, out)?;
+            }
+            ControlStatus::Tracking | ControlStatus::Reached => {}
+        }
+        out.status = self.status.clone();
+        Ok(())
+    }
+
+    /// The next command of the fastest jerk-limited stop from the measured state.
+    fn brake_step(&mut self, measured: &JointState, out: &mut Command) -> Result<(), ControlError> {
+        let dofs = &self.limits.dofs;
+        let moving = dofs
+            .iter()
+            .any(|&d| measured.qd[d] != 0.0 || measured.qdd[d] != 0.0);
+        if !moving {
+            return Ok(());
+        }
+        for (i, &d) in dofs.iter().enumerate() {
+            self.brake_input.current_position[i] = measured.q[d];
+            self.brake_input.current_velocity[i] = measured.qd[d];
+            self.brake_input.current_acceleration[i] = measured.qdd[d];
+            self.brake_input.target_position[i] = measured.q[d];
+            self.brake_input.target_velocity[i] = 0.0;
+            self.brake_input.target_acceleration[i] = 0.0;
+        }
+        let r = self
+            .brake
+            .update(&mut self.brake_input, &mut self.brake_output);
+        if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
+            return Err(ControlError::Trajectory(TrajectoryError::Ruckig(format!(
+                "braking: {r:?}"
+            ))));
+        }
+        for (i, &d) in dofs.iter().enumerate() {
+            out.q[d] = self.brake_output.new_position[i];
+            let (v, a) = (
+                self.brake_output.new_velocity[i],
+                self.brake_output.new_acceleration[i],
+            );
+            // Snap the last braking step onto rest.
+            let tiny = v.abs() < 1e-12 && a.abs() < 1e-12;
+            out.qd[d] = if tiny { 0.0 } else { v };
+            out.qdd[d] = if tiny { 0.0 } else { a };
+        }
+        Ok(())
+    }
+
+    /// `None` when the command passes every check, else why not.
+    fn check_command(&mut self, cmd: &Command) -> Result<Option<StopReason>, ControlError> {
+        let l = &self.limits;
+        const TOL: f64 = 1e-9;
+        self.travel.fill(0.0);
+        for (i, &d) in l.dofs.iter().enumerate() {
+            let (q, v, a) = (cmd.q[d], cmd.qd[d], cmd.qdd[d]);
+            let limit = |kind| Some(StopReason::Limit { joint: d, kind });
+            if q < l.lower[i] - TOL || q > l.upper[i] + TOL {
+                return Ok(limit("position"));
+            }
+            if v.abs() > l.velocity[i] * (1.0 + TOL) {
+                return Ok(limit("velocity"));
+            }
+            if a.abs() > l.acceleration[i] * (1.0 + TOL) {
+                return Ok(limit("acceleration"));
+            }
+            let travel = if v != 0.0 || a != 0.0 {
+                stopping_distance(v, a, l.acceleration[i], l.jerk[i])
+            } else {
+                0.0
+            };
+            let stop = q + v.signum() * travel;
+            if v != 0.0 && (stop < l.lower[i] || stop > l.upper[i]) {
+                return Ok(limit("viability"));
+            }
+            self.travel[d] = travel;
+        }
+        if let Some((c, data)) = &mut self.checker {
+            if let Some((a, b)) = c.first_collision(data, &cmd.q)? {
+                return Ok(Some(StopReason::Collision {
+                    a: c.body_name(a).to_string(),
+                    b: c.body_name(b).to_string(),
+                }));
+            }
+            // Braking from here moves no point of the robot farther than this: the scene
+            // must be at least that far away, so that a stop after this command is free.
+            let reach = c.displacement_bound(&self.zeros, &self.travel);
+            if reach > 0.0 {
+                c.proximities(data, &cmd.q, reach, &mut self.prox)?;
+                if let Some(p) = self
+                    .prox
+                    .iter()
+                    .find(|p| matches!(p.b, crate::collision::Body::Scene(_)))
+                {
+                    return Ok(Some(StopReason::Collision {
+                        a: c.body_name(p.a).to_string(),
+                        b: c.body_name(p.b).to_string(),
+                    }));
+                }
+            }
+        }
+        Ok(None)
+    }
+}
