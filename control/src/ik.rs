@@ -88,7 +88,7 @@ pub enum IkError {
     #[error("target pose is not finite")]
     NonFiniteTarget,
     /// The seed configuration was rejected.
-    #[error("seed: {0}")]
+    #[error("invalid seed configuration")]
     Seed(#[from] KinematicsError),
     /// The frame is not a link of the model.
     #[error("unknown frame `{0}`")]

@@ -69,7 +69,7 @@ fn pose_from(position: [f64; 3], xyzw: [f64; 4]) -> anyhow::Result<IsometryMatri
     ))
 }
 
-fn parse_pose(text: &str) -> anyhow::Result<IsometryMatrix3<f64>> {
+pub(super) fn parse_pose(text: &str) -> anyhow::Result<IsometryMatrix3<f64>> {
     let values: Vec<f64> = text
         .split(',')
         .map(|s| {

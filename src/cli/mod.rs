@@ -2,6 +2,7 @@
 //! only reads arguments, calls them and formats the results.
 
 mod ik;
+mod plan;
 mod robot;
 mod table;
 
@@ -21,6 +22,15 @@ enum Command {
     /// Inspect a robot: its description, forward kinematics and Jacobians.
     #[command(subcommand)]
     Robot(robot::RobotCommand),
+    /// Plan a collision-free, jerk-limited motion in a scene from a start configuration to a
+    /// goal pose or configuration; print a summary, or the trajectory sampled every --dt as
+    /// JSON (`{"joint_names","duration","dt","plan_time_s","samples":[{"t","q","qd","qdd"}]}`).
+    /// An infeasible goal exits non-zero with the reason.
+    Plan(plan::PlanArgs),
+    /// Check a sampled trajectory file (the format `astra plan` writes) against the robot's
+    /// limits and a scene: every limit violation and collision, with times. Exits non-zero
+    /// when there is any.
+    CheckTrajectory(plan::CheckArgs),
 }
 
 /// Writes `text` to standard output. A closed pipe (`astra ... | head`) is reported as
@@ -44,5 +54,7 @@ pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Robot(cmd) => robot::run(cmd),
+        Command::Plan(args) => plan::run_plan(args),
+        Command::CheckTrajectory(args) => plan::run_check(args),
     }
 }
