@@ -122,6 +122,18 @@ pub enum PlanError {
     /// The collision checker rejected an input.
     #[error(transparent)]
     Collision(#[from] CollisionError),
+    /// The start moves, and even the fastest stop from it collides.
+    #[error(
+        "even the fastest stop from the moving start collides at t = {t:.3} s (`{a}` against `{b}`)"
+    )]
+    StopCollides {
+        /// When.
+        t: f64,
+        /// One body.
+        a: String,
+        /// The other.
+        b: String,
+    },
     /// The search found no collision-free path in its budget.
     #[error("no collision-free path found in {time_ms:.0} ms ({nodes} nodes)")]
     NoPath {
@@ -306,9 +318,7 @@ impl Planner {
                 Ok(_) | Err(TrajectoryError::PositionLimit { .. }) => {
                     let stop = self.generator.brake(start)?;
                     if let Some((t, a, b)) = self.first_collision_on(&stop)? {
-                        return Err(PlanError::Invalid(format!(
-                            "even the fastest stop collides at t = {t:.3} s (`{a}` against `{b}`)"
-                        )));
+                        return Err(PlanError::StopCollides { t, a, b });
                     }
                     let end = stop.end_state().q;
                     (Some(stop), end)

@@ -61,61 +61,76 @@ fn goal_strategy() -> impl Strategy<Value = Vec<f64>> {
     (0..7).map(|i| lo[i]..=hi[i]).collect::<Vec<_>>()
 }
 
-proptest! {
-    #![proptest_config(config(64, 0xC71))]
-
-    /// A perfectly tracking robot under random goal switches at random ticks: every command is
-    /// feasible, commands while tracking are collision-free, and braking ends at rest.
-    #[test]
-    fn random_goal_switches_never_give_an_infeasible_command(
-        goals in prop::collection::vec(goal_strategy(), 4),
-        switch_at in prop::collection::vec(1usize..400, 4),
-    ) {
-        let panda = astra_robots::panda();
-        let scene = Scene::from_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/tabletop.toml")).unwrap();
-        let checker = CollisionChecker::new(&panda, &scene);
-        let mut data = checker.data();
-        let mut ctl = Controller::new(&panda, &scene, ControllerOptions::default()).unwrap();
-        let dt = ctl.dt();
-        let limits = ctl.limits().clone();
-        let mut state = JointState::at_rest(&ready());
-        let mut prev = Command::new(panda.nq());
-        prev.q.clone_from(&state.q);
-        let mut cmd = Command::new(panda.nq());
-        let mut accepted = 0;
-        let mut fastest: f64 = 0.0;
-        for (g, wait) in goals.iter().zip(&switch_at) {
-            let mut goal = ready();
-            goal[..7].copy_from_slice(g);
-            if ctl.set_goal(&goal).is_ok() {
-                accepted += 1;
-            }
-            for _ in 0..*wait {
-                ctl.tick(&state, &mut cmd).unwrap();
-                assert_feasible(&prev, &cmd, &limits, dt).map_err(TestCaseError::fail)?;
-                if matches!(cmd.status, ControlStatus::Tracking | ControlStatus::Reached) {
-                    prop_assert!(!checker.in_collision(&mut data, &cmd.q).unwrap());
-                }
-                fastest = cmd.qd.iter().fold(fastest, |m, v| m.max(v.abs()));
-                state.q.clone_from(&cmd.q);
-                state.qd.clone_from(&cmd.qd);
-                state.qdd.clone_from(&cmd.qdd);
-                std::mem::swap(&mut prev, &mut cmd);
-            }
+/// A perfectly tracking robot under random goal switches at random ticks: every command is
+/// feasible, commands while tracking are collision-free, and braking ends at rest.
+fn goal_switches(goals: &[Vec<f64>], switch_at: &[usize]) -> Result<(), TestCaseError> {
+    let panda = astra_robots::panda();
+    let scene = Scene::from_file(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/tabletop.toml"),
+    )
+    .unwrap();
+    let checker = CollisionChecker::new(&panda, &scene);
+    let mut data = checker.data();
+    let mut ctl = Controller::new(&panda, &scene, ControllerOptions::default()).unwrap();
+    let dt = ctl.dt();
+    let limits = ctl.limits().clone();
+    let mut state = JointState::at_rest(&ready());
+    let mut prev = Command::new(panda.nq());
+    prev.q.clone_from(&state.q);
+    let mut cmd = Command::new(panda.nq());
+    let mut accepted = 0;
+    let mut fastest: f64 = 0.0;
+    for (g, wait) in goals.iter().zip(switch_at) {
+        let mut goal = ready();
+        goal[..7].copy_from_slice(g);
+        if ctl.set_goal(&goal).is_ok() {
+            accepted += 1;
         }
-        // Then stop: braking reaches rest within limits.
-        ctl.stop();
-        for _ in 0..2000 {
+        for _ in 0..*wait {
             ctl.tick(&state, &mut cmd).unwrap();
             assert_feasible(&prev, &cmd, &limits, dt).map_err(TestCaseError::fail)?;
+            if matches!(cmd.status, ControlStatus::Tracking | ControlStatus::Reached) {
+                prop_assert!(!checker.in_collision(&mut data, &cmd.q).unwrap());
+            }
+            fastest = cmd.qd.iter().fold(fastest, |m, v| m.max(v.abs()));
             state.q.clone_from(&cmd.q);
             state.qd.clone_from(&cmd.qd);
             state.qdd.clone_from(&cmd.qdd);
             std::mem::swap(&mut prev, &mut cmd);
         }
-        prop_assert!(matches!(prev.status, ControlStatus::Stopped(StopReason::Requested)), "{:?}", prev.status);
-        prop_assert!(state.qd.iter().all(|v| *v == 0.0));
-        prop_assert!(accepted == 0 || fastest > 0.1, "the arm moved (fastest joint {fastest} rad/s)");
+    }
+    // Then stop: braking reaches rest within limits.
+    ctl.stop();
+    for _ in 0..2000 {
+        ctl.tick(&state, &mut cmd).unwrap();
+        assert_feasible(&prev, &cmd, &limits, dt).map_err(TestCaseError::fail)?;
+        state.q.clone_from(&cmd.q);
+        state.qd.clone_from(&cmd.qd);
+        state.qdd.clone_from(&cmd.qdd);
+        std::mem::swap(&mut prev, &mut cmd);
+    }
+    prop_assert!(
+        matches!(prev.status, ControlStatus::Stopped(StopReason::Requested)),
+        "{:?}",
+        prev.status
+    );
+    prop_assert!(state.qd.iter().all(|v| *v == 0.0));
+    prop_assert!(
+        accepted == 0 || fastest > 0.1,
+        "the arm moved (fastest joint {fastest} rad/s)"
+    );
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(config(500, 0xC71))]
+
+    #[test]
+    fn random_goal_switches_never_give_an_infeasible_command(
+        goals in prop::collection::vec(goal_strategy(), 4),
+        switch_at in prop::collection::vec(1usize..400, 4),
+    ) {
+        goal_switches(&goals, &switch_at)?;
     }
 
     /// The stopping-distance bound holds: braking with ruckig never travels farther.
@@ -220,4 +235,16 @@ fn bad_inputs() {
     ctl.tick(&rest, &mut cmd).unwrap();
     assert_eq!(cmd.status, ControlStatus::Idle);
     assert_eq!(cmd.q, rest.q);
+}
+
+proptest! {
+    #![proptest_config(config(100_000, 0xC72))]
+    #[test]
+    #[ignore = "long run: cargo test --release -p astra-control --test controller -- --ignored"]
+    fn random_goal_switches_long(
+        goals in prop::collection::vec(goal_strategy(), 4),
+        switch_at in prop::collection::vec(1usize..400, 4),
+    ) {
+        goal_switches(&goals, &switch_at)?;
+    }
 }

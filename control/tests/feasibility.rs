@@ -1,0 +1,203 @@
+//! Feasibility of produced motions, on random problems: random tabletop scenes of boxes,
+//! random collision-free start states (at rest or moving), random reachable goals (poses or
+//! configurations). Every plan starts exactly at the start, ends at rest at the goal, holds
+//! every limit (analytically per piece) and is collision-free at the checker's resolution;
+//! when no plan is returned, the error is typed and not an internal-check failure.
+//!
+//! Default run: 500 cases. The long run (100,000 cases, about an hour on two cores):
+//! `cargo test --release -p astra-control --test feasibility -- --ignored`.
+
+use std::time::Duration;
+
+use astra_control::planner::{PlanError, PlanOptions, Planner};
+use astra_control::trajectory::JointState;
+use astra_control::{CollisionChecker, Scene};
+use astra_robots::{KinematicsData, frame_pose};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed};
+use rand::{Rng, SeedableRng};
+
+fn config(cases: u32, seed: u64) -> Config {
+    Config {
+        cases,
+        rng_seed: RngSeed::Fixed(seed),
+        failure_persistence: None,
+        ..Config::default()
+    }
+}
+
+/// A table plus `boxes` random boxes standing on it in front of the robot.
+fn random_scene(rng: &mut rand_chacha::ChaCha8Rng, boxes: usize) -> Scene {
+    let mut text = String::from(
+        "[[obstacle]]\nname = \"table\"\nshape = \"box\"\nsize = [1.4, 1.8, 0.04]\nposition = [0.35, 0.0, -0.02]\n",
+    );
+    for k in 0..boxes {
+        let (sx, sy, sz) = (
+            rng.random_range(0.03..0.2),
+            rng.random_range(0.03..0.2),
+            rng.random_range(0.03..0.3),
+        );
+        let (x, y) = (rng.random_range(0.3..0.8), rng.random_range(-0.5..0.5));
+        let yaw = rng.random_range(-3.14..3.14);
+        text.push_str(&format!(
+            "[[obstacle]]\nname = \"box{k}\"\nshape = \"box\"\nsize = [{sx}, {sy}, {sz}]\nposition = [{x}, {y}, {}]\nrpy = [0.0, 0.0, {yaw}]\n",
+            sz / 2.0
+        ));
+    }
+    Scene::from_toml_str(&text, "<random>", None).expect("generated scenes are valid")
+}
+
+fn random_free_q(
+    rng: &mut rand_chacha::ChaCha8Rng,
+    checker: &CollisionChecker,
+) -> Option<Vec<f64>> {
+    let panda = astra_robots::panda();
+    let (lo, hi) = panda.position_limits();
+    let mut data = checker.data();
+    for _ in 0..200 {
+        let mut q: Vec<f64> = (0..panda.nq())
+            .map(|i| rng.random_range(lo[i]..=hi[i]))
+            .collect();
+        q[7] = 0.0;
+        if !checker.in_collision(&mut data, &q).unwrap() {
+            return Some(q);
+        }
+    }
+    None
+}
+
+fn check_case(seed: u64) -> Result<(), TestCaseError> {
+    check_case_outcome(seed).map(|_| ())
+}
+
+/// `Ok(true)` when a plan was returned and passed every check, `Ok(false)` for a typed failure.
+fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
+    let panda = astra_robots::panda();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let boxes = rng.random_range(0..6);
+    let scene = random_scene(&mut rng, boxes);
+    let checker = CollisionChecker::new(&panda, &scene);
+    let mut data = checker.data();
+    let Some(q0) = random_free_q(&mut rng, &checker) else {
+        return Ok(false);
+    };
+    let Some(q1) = random_free_q(&mut rng, &checker) else {
+        return Ok(false);
+    };
+    let mut start = JointState::at_rest(&q0);
+    if rng.random_bool(0.3) {
+        for d in 0..7 {
+            start.qd[d] = rng.random_range(-0.3..0.3) * panda.dof_limits(d).velocity;
+        }
+    }
+    let options = PlanOptions {
+        max_planning_time: Duration::from_millis(500),
+        random_seed: seed,
+        ..PlanOptions::default()
+    };
+    let mut planner = Planner::new(&panda, &scene, options).unwrap();
+    let to_pose = rng.random_bool(0.5);
+    let result = if to_pose {
+        let mut kin = KinematicsData::new(&panda);
+        let target = frame_pose(&panda, &mut kin, &q1, panda.tcp().unwrap()).unwrap();
+        planner
+            .plan_to_pose(&start, &target)
+            .map(|p| (p, Some(target)))
+    } else {
+        planner.plan_to_config(&start, &q1).map(|p| (p, None))
+    };
+    let (plan, target) = match result {
+        Ok(x) => x,
+        Err(PlanError::Invalid(why)) => {
+            return Err(TestCaseError::fail(format!("internal check failed: {why}")));
+        }
+        // Typed failures: no path in the budget, a moving start whose stop cannot keep the
+        // limits or collides, an IK failure.
+        Err(
+            PlanError::NoPath { .. }
+            | PlanError::StopCollides { .. }
+            | PlanError::Trajectory(_)
+            | PlanError::Ik(_),
+        ) => return Ok(false),
+        Err(e) => return Err(TestCaseError::fail(format!("unexpected failure: {e}"))),
+    };
+    let traj = &plan.trajectory;
+    // Limits, analytically.
+    let v = traj.limit_violations(planner.limits(), 1e-9);
+    prop_assert!(v.is_empty(), "{:?}", v);
+    // Start and end.
+    let s = traj.at(0.0);
+    let e = traj.at(traj.duration());
+    for d in 0..7 {
+        prop_assert!((s.q[d] - start.q[d]).abs() < 1e-12 && (s.qd[d] - start.qd[d]).abs() < 1e-12);
+        prop_assert!(e.qd[d].abs() < 1e-8 && e.qdd[d].abs() < 1e-8);
+    }
+    match target {
+        Some(x) => {
+            let mut kin = KinematicsData::new(&panda);
+            let reached = frame_pose(&panda, &mut kin, &e.q, panda.tcp().unwrap()).unwrap();
+            prop_assert!((reached.translation.vector - x.translation.vector).norm() < 1e-5 + 1e-8);
+        }
+        None => {
+            for d in 0..7 {
+                prop_assert!((e.q[d] - q1[d]).abs() < 1e-8);
+            }
+        }
+    }
+    // Collision-free at the documented resolution: plans are checked at configurations
+    // where no point moves more than 5 mm between two checks, which bounds the penetration
+    // of the (1 cm inflated) shapes by half of that anywhere in between. Checked here more
+    // finely: 1 ms samples joined by 1 mm-resolution segment checks; any contact found must
+    // be shallower than 2.5 mm.
+    let samples = traj.samples(0.001);
+    let mut prox = Vec::new();
+    for w in samples.windows(2) {
+        if let Some(u) = checker
+            .first_collision_on_motion(&mut data, &w[0].q, &w[1].q, 0.001)
+            .unwrap()
+        {
+            let q: Vec<f64> = w[0]
+                .q
+                .iter()
+                .zip(&w[1].q)
+                .map(|(a, b)| a + u * (b - a))
+                .collect();
+            checker.proximities(&mut data, &q, 0.0, &mut prox).unwrap();
+            let deepest = prox.iter().map(|p| p.distance).fold(0.0, f64::min);
+            prop_assert!(
+                deepest >= -0.0025,
+                "penetration {} m at t = {}",
+                -deepest,
+                w[0].t
+            );
+        }
+    }
+    Ok(true)
+}
+
+proptest! {
+    #![proptest_config(config(500, 0xFEA5))]
+    #[test]
+    fn random_planning_problems(seed in any::<u64>()) {
+        check_case(seed)?;
+    }
+}
+
+proptest! {
+    #![proptest_config(config(100_000, 0xFEA6))]
+    #[test]
+    #[ignore = "long run: cargo test --release -p astra-control --test feasibility -- --ignored"]
+    fn random_planning_problems_long(seed in any::<u64>()) {
+        check_case(seed)?;
+    }
+}
+
+/// The property above is not vacuous: most random problems are solved.
+#[test]
+fn most_random_problems_are_solved() {
+    let solved = (0..100u64)
+        .filter(|s| check_case_outcome(s.wrapping_mul(0x9E37_79B9_7F4A_7C15)).unwrap())
+        .count();
+    eprintln!("{solved} of 100 random problems solved");
+    assert!(solved >= 95, "{solved} of 100 solved");
+}
