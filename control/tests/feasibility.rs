@@ -38,7 +38,7 @@ fn random_scene(rng: &mut rand_chacha::ChaCha8Rng, boxes: usize) -> Scene {
             rng.random_range(0.03..0.3),
         );
         let (x, y) = (rng.random_range(0.3..0.8), rng.random_range(-0.5..0.5));
-        let yaw = rng.random_range(-3.14..3.14);
+        let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         text.push_str(&format!(
             "[[obstacle]]\nname = \"box{k}\"\nshape = \"box\"\nsize = [{sx}, {sy}, {sz}]\nposition = [{x}, {y}, {}]\nrpy = [0.0, 0.0, {yaw}]\n",
             sz / 2.0
@@ -139,8 +139,8 @@ fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
             prop_assert!((reached.translation.vector - x.translation.vector).norm() < 1e-5 + 1e-8);
         }
         None => {
-            for d in 0..7 {
-                prop_assert!((e.q[d] - q1[d]).abs() < 1e-8);
+            for (reached, goal) in e.q.iter().zip(&q1).take(7) {
+                prop_assert!((reached - goal).abs() < 1e-8);
             }
         }
     }
