@@ -126,6 +126,22 @@ struct Group {
     shapes: Vec<usize>,
     /// Whether some joint moves it.
     moving: bool,
+    /// The joints that move it, root first: what the adaptive motion check needs.
+    chain: Vec<ChainJoint>,
+}
+
+/// A joint above a group, for the adaptive motion-check bound.
+#[derive(Debug, Clone)]
+struct ChainJoint {
+    /// The configuration index that drives it.
+    dof: usize,
+    /// Index into [`CollisionChecker::axis_joints`].
+    slot: usize,
+    /// |mimic multiplier| (1 for an independent joint).
+    gain: f64,
+    prismatic: bool,
+    /// Static bound of the distance from this axis to any point of the group.
+    lever: f64,
 }
 
 /// The shape pairs of two groups that are checked against each other.
@@ -152,6 +168,14 @@ pub struct CollisionData {
     query: u64,
     /// Scratch configuration for motion checks.
     interp: Vec<f64>,
+    /// Motion-check scratch: per group β and the smallest step it can force, groups in
+    /// order of that step, per axis slot the world axis and origin.
+    betas: Vec<f64>,
+    alphas: Vec<f64>,
+    alpha_max: Vec<f64>,
+    floor_steps: Vec<f64>,
+    order: Vec<usize>,
+    axes: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
 /// Collision checker over a robot model and a scene.
@@ -162,6 +186,8 @@ pub struct CollisionChecker {
     env: Vec<EnvShape>,
     env_names: Vec<String>,
     attached_names: Vec<String>,
+    /// Every joint some group's chain uses: child link and axis in the child frame.
+    axis_joints: Vec<(LinkId, Vector3<f64>)>,
     /// Shape pairs checked for self collision, ordered by group pair.
     self_pairs: Vec<(usize, usize)>,
     groups: Vec<Group>,
@@ -262,6 +288,7 @@ impl CollisionChecker {
             self_pairs: Vec::new(),
             groups: Vec::new(),
             group_pairs: Vec::new(),
+            axis_joints: Vec::new(),
             env_bounds: EnvBounds::default(),
         };
         for b in scene.bodies() {
@@ -307,6 +334,7 @@ impl CollisionChecker {
                 bodies.push(s.body);
             }
         }
+        let mut axis_joints = Vec::new();
         self.groups = bodies
             .iter()
             .map(|body| {
@@ -334,15 +362,19 @@ impl CollisionChecker {
                 let moving = shapes
                     .iter()
                     .any(|&i| self.robot[i].lever.iter().any(|l| *l > 0.0));
+                let link = self.robot[shapes[0]].link;
+                let chain = group_chain(&self.model, link, center, radius, &mut axis_joints);
                 Group {
-                    link: self.robot[shapes[0]].link,
+                    link,
                     center,
                     radius,
                     shapes,
                     moving,
+                    chain,
                 }
             })
             .collect();
+        self.axis_joints = axis_joints;
         self.self_pairs.clear();
         self.group_pairs.clear();
         for ga in 0..self.groups.len() {
@@ -388,6 +420,12 @@ impl CollisionChecker {
             placed_stamp: vec![0; self.robot.len()],
             query: 0,
             interp: vec![0.0; self.model.nq()],
+            betas: Vec::with_capacity(self.groups.len()),
+            alphas: Vec::with_capacity(self.groups.len()),
+            alpha_max: Vec::with_capacity(self.groups.len()),
+            floor_steps: Vec::with_capacity(self.groups.len()),
+            order: Vec::with_capacity(self.groups.len()),
+            axes: Vec::with_capacity(self.axis_joints.len()),
         }
     }
 
@@ -759,13 +797,24 @@ impl CollisionChecker {
     }
 
     /// Whether the straight joint-space motion from `q0` to `q1` is collision-free, checked at
-    /// `n + 1` evenly spaced configurations with `n = ceil(displacement_bound / resolution)`:
-    /// no point of the robot moves more than `resolution` between two checks. With the Panda's
-    /// shapes inflated by its 1 cm safety margin and a resolution of at most 1 cm, the true
-    /// (uninflated) arm therefore never touches an obstacle between the checks; the finger
-    /// boxes carry no margin, so for them the guarantee is penetration ≤ `resolution / 2`.
-    /// Returns `None` when the motion is valid, else `Some(t)`: the interpolation parameter
-    /// `t ∈ [0, 1]` of the first colliding configuration checked.
+    /// configurations chosen so that **no point of the robot moves more than `resolution`
+    /// between two consecutive checks**.
+    ///
+    /// The step from each checked configuration `q(t)` is sized from its actual geometry: a
+    /// point `p` of a body moves at speed `≤ Σ_i |Δq_i| d_i(p)` along the segment, where
+    /// `d_i(p)` is its distance from joint `i`'s axis (1 for prismatic joints); `d_i` is
+    /// measured at `q(t)` (bounding sphere of the body) and can grow at most at
+    /// `Σ_{k below i} |Δq_k| ρ_k` (the static lever bounds of
+    /// [`CollisionChecker::displacement_bound`]), so over a step `h` every point moves at most
+    /// `α h + β h²` with `α = Σ_i |Δq_i| d_i(q(t))` and `β = ½ Σ_i |Δq_i| Σ_{k below i} |Δq_k| ρ_k`;
+    /// `h` solves `α h + β h² = resolution`. This takes about half the checks of stepping by
+    /// the static bound alone.
+    ///
+    /// With the Panda's shapes inflated by its 1 cm safety margin and a resolution of at most
+    /// 1 cm, the true (uninflated) arm therefore never touches an obstacle between the checks;
+    /// the finger boxes carry no margin, so for them the guarantee is penetration ≤
+    /// `resolution / 2`. Returns `None` when the motion is valid, else `Some(t)`: the
+    /// interpolation parameter `t ∈ [0, 1]` of the first colliding configuration checked.
     pub fn first_collision_on_motion(
         &self,
         data: &mut CollisionData,
@@ -773,27 +822,161 @@ impl CollisionChecker {
         q1: &[f64],
         resolution: f64,
     ) -> Result<Option<f64>, CollisionError> {
+        let mut hit = None;
+        self.walk_motion(data, q0, q1, resolution, |t, collides| {
+            if collides {
+                hit = Some(t);
+                false
+            } else {
+                true
+            }
+        })?;
+        Ok(hit)
+    }
+
+    /// The interpolation parameters a motion check of `q0 → q1` visits when nothing collides
+    /// (for inspection and tests of the step rule; see
+    /// [`CollisionChecker::first_collision_on_motion`]).
+    pub fn motion_check_points(
+        &self,
+        data: &mut CollisionData,
+        q0: &[f64],
+        q1: &[f64],
+        resolution: f64,
+    ) -> Result<Vec<f64>, CollisionError> {
+        let mut ts = Vec::new();
+        self.walk_motion(data, q0, q1, resolution, |t, _| {
+            ts.push(t);
+            true
+        })?;
+        Ok(ts)
+    }
+
+    /// Walks the adaptive check points of a straight motion, calling `visit(t, collides)`
+    /// until it returns `false` or `t = 1` was visited.
+    fn walk_motion(
+        &self,
+        data: &mut CollisionData,
+        q0: &[f64],
+        q1: &[f64],
+        resolution: f64,
+        mut visit: impl FnMut(f64, bool) -> bool,
+    ) -> Result<(), CollisionError> {
         if !(resolution.is_finite() && resolution > 0.0) {
             return Err(CollisionError::Resolution(resolution));
         }
-        let n = (self.displacement_bound(q0, q1) / resolution)
-            .ceil()
-            .max(1.0) as usize;
+        let nq = self.model.nq();
+        if q0.len() != nq || q1.len() != nq {
+            return Err(CollisionError::Kinematics(KinematicsError::WrongDimension {
+                expected: nq,
+                got: if q0.len() != nq { q0.len() } else { q1.len() },
+            }));
+        }
         let mut q = std::mem::take(&mut data.interp);
-        q.resize(q0.len().min(q1.len()), 0.0);
-        let mut result = None;
-        for k in 0..=n {
-            let t = k as f64 / n as f64;
+        q.resize(nq, 0.0);
+        // Per group, constant along the segment: β, and the smallest step the group can force
+        // (with every axis distance at its static bound). Groups are visited in the order of
+        // that floor; once it exceeds the step found so far, no later group can shrink it.
+        data.betas.clear();
+        data.alpha_max.clear();
+        data.floor_steps.clear();
+        for g in &self.groups {
+            let mut beta = 0.0;
+            let mut alpha_max = 0.0;
+            // Walking leaf to root, `below` is Σ_{k below} δ_k ρ_k.
+            let mut below = 0.0;
+            for ja in g.chain.iter().rev() {
+                let delta = ja.gain * (q1[ja.dof] - q0[ja.dof]).abs();
+                if !ja.prismatic {
+                    beta += 0.5 * delta * below;
+                }
+                alpha_max += delta * ja.lever;
+                below += delta * ja.lever;
+            }
+            data.betas.push(beta);
+            data.alpha_max.push(if g.moving { alpha_max } else { 0.0 });
+            data.floor_steps.push(if g.moving {
+                step_for(alpha_max, beta, resolution)
+            } else {
+                f64::INFINITY
+            });
+        }
+        data.order.clear();
+        data.order.extend(0..self.groups.len());
+        {
+            let floors = &data.floor_steps;
+            data.order
+                .sort_by(|a, b| floors[*a].total_cmp(&floors[*b]));
+        }
+        // α_g bounds Σ_i δ_i d_i at the current configuration. It is measured from the
+        // geometry every `GEOMETRY_EVERY` checks; in between it is advanced by its own bound on
+        // growth (dα/dt ≤ 2β), which stays sound and saves the axis distances.
+        const GEOMETRY_EVERY: usize = 4;
+        data.alphas.clear();
+        data.alphas.extend_from_slice(&data.alpha_max);
+        let mut t = 0.0f64;
+        let mut k = 0usize;
+        let result = loop {
             for (i, v) in q.iter_mut().enumerate() {
                 *v = q0[i] + t * (q1[i] - q0[i]);
             }
-            if self.in_collision(data, &q)? {
-                result = Some(t);
-                break;
+            let collides = self.in_collision(data, &q)?;
+            if !visit(t, collides) || t >= 1.0 {
+                break Ok(());
             }
-        }
+            if k.is_multiple_of(GEOMETRY_EVERY) {
+                data.axes.clear();
+                for (child, axis) in &self.axis_joints {
+                    let x = data.kin.pose(*child);
+                    data.axes.push((x.rotation * axis, x.translation.vector));
+                }
+                // Groups whose smallest possible step exceeds the step found so far keep
+                // their static bound.
+                let mut step = f64::INFINITY;
+                for idx in 0..data.order.len() {
+                    let g = data.order[idx];
+                    data.alphas[g] = data.alpha_max[g];
+                    if data.floor_steps[g] >= step {
+                        continue;
+                    }
+                    let group = &self.groups[g];
+                    let c = data.group_centers[g];
+                    let mut alpha = 0.0;
+                    for j in &group.chain {
+                        let delta = j.gain * (q1[j.dof] - q0[j.dof]).abs();
+                        if delta == 0.0 {
+                            continue;
+                        }
+                        if j.prismatic {
+                            alpha += delta;
+                        } else {
+                            let (axis, origin) = &data.axes[j.slot];
+                            let r = (c - origin).cross(axis).norm() + group.radius;
+                            alpha += delta * r.min(j.lever);
+                        }
+                    }
+                    data.alphas[g] = alpha;
+                    step = step.min(step_for(alpha, data.betas[g], resolution));
+                }
+            }
+            k += 1;
+            let mut step = f64::INFINITY;
+            for g in 0..self.groups.len() {
+                if self.groups[g].moving {
+                    step = step.min(step_for(data.alphas[g], data.betas[g], resolution));
+                }
+            }
+            // Advance every α to a bound valid at the next configuration.
+            if step.is_finite() {
+                for g in 0..self.groups.len() {
+                    data.alphas[g] =
+                        (data.alphas[g] + 2.0 * data.betas[g] * step).min(data.alpha_max[g]);
+                }
+            }
+            t = if step.is_finite() { (t + step).min(1.0) } else { 1.0 };
+        };
         data.interp = q;
-        Ok(result)
+        result
     }
 
     /// Whether the straight joint-space motion from `q0` to `q1` is collision-free (see
@@ -835,6 +1018,66 @@ fn separated_contact(c: &narrow::Core, cutoff: f64) -> Option<RawContact> {
 fn sphere_meets_box(c: &Vector3<f64>, r: f64, e: &EnvShape) -> bool {
     let d = (e.lo - c).sup(&Vector3::zeros()) + (c - e.hi).sup(&Vector3::zeros());
     d.norm_squared() <= r * r
+}
+
+/// The largest `h` with `α h + β h² ≤ r`.
+fn step_for(alpha: f64, beta: f64, r: f64) -> f64 {
+    if beta > 0.0 {
+        2.0 * r / (alpha + (alpha * alpha + 4.0 * beta * r).sqrt())
+    } else if alpha > 0.0 {
+        r / alpha
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The movable joints above `link`, root first, with static lever bounds from the joint to a
+/// sphere (`center`, `radius`) in the link frame.
+fn group_chain(
+    model: &RobotModel,
+    link: LinkId,
+    center: Vector3<f64>,
+    radius: f64,
+    axis_joints: &mut Vec<(LinkId, Vector3<f64>)>,
+) -> Vec<ChainJoint> {
+    let origin = IsometryMatrix3::from_parts(
+        nalgebra::Translation3::from(center),
+        nalgebra::Rotation3::identity(),
+    );
+    let levers = lever_arms(model, link, &origin, radius);
+    let mut out = Vec::new();
+    let mut cur = link;
+    while let Some(jid) = model.link(cur).parent_joint {
+        let j = model.joint(jid);
+        let dof = j
+            .dof
+            .or_else(|| j.mimic.and_then(|m| model.joint(m.joint).dof));
+        if let (Some(d), true) = (dof, j.kind.is_movable()) {
+            let gain = j.mimic.map_or(1.0, |m| m.multiplier.abs());
+            let prismatic = j.kind == astra_robots::JointKind::Prismatic;
+            // `lever_arms` sums per configuration index; a joint's own share is its lever
+            // divided by its gain (mimic joints of one index on one path are rare; the sum is
+            // an upper bound either way).
+            let lever = if prismatic { 1.0 } else { levers[d] / gain.max(1e-12) };
+            let slot = match axis_joints.iter().position(|(c, _)| *c == j.child) {
+                Some(k) => k,
+                None => {
+                    axis_joints.push((j.child, j.axis.into_inner()));
+                    axis_joints.len() - 1
+                }
+            };
+            out.push(ChainJoint {
+                dof: d,
+                slot,
+                gain,
+                prismatic,
+                lever,
+            });
+        }
+        cur = j.parent;
+    }
+    out.reverse();
+    out
 }
 
 /// Per configuration index, a bound on the distance from that joint's axis to any point of a

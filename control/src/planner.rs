@@ -681,11 +681,28 @@ impl Planner {
         Ok(Some(tree.0.len() - 1))
     }
 
-    /// Random shortcuts: replaces the stretch between two waypoints by the straight segment
-    /// when that is free.
-    fn shortcut(&mut self, mut path: Vec<Vec<f64>>) -> Result<Vec<Vec<f64>>, PlanError> {
+    /// Shortcutting: first greedily from the start (each waypoint joined to the farthest
+    /// later one it sees directly, trying the farthest first), then random shortcuts between
+    /// the remaining waypoints, `shortcut_attempts` at most and never more than four per
+    /// waypoint left.
+    fn shortcut(&mut self, path: Vec<Vec<f64>>) -> Result<Vec<Vec<f64>>, PlanError> {
+        let mut greedy = vec![path[0].clone()];
+        let mut i = 0;
+        while i + 1 < path.len() {
+            let mut next = i + 1;
+            for j in (i + 2..path.len()).rev() {
+                if self.segment_free(&path[i], &path[j])? {
+                    next = j;
+                    break;
+                }
+            }
+            greedy.push(path[next].clone());
+            i = next;
+        }
+        let mut path = greedy;
         let mut rng = ChaCha8Rng::seed_from_u64(self.options.random_seed ^ 0x5107);
-        for _ in 0..self.options.shortcut_attempts {
+        let attempts = self.options.shortcut_attempts.min(4 * path.len());
+        for _ in 0..attempts {
             if path.len() <= 2 {
                 break;
             }

@@ -738,7 +738,7 @@ impl TrajectoryGenerator {
             } else {
                 via_fraction.clamp(0.0, 1.0)
             };
-            let seg = loop {
+            let (seg, target_state) = loop {
                 let mut target = JointState::at_rest(points[k]);
                 if fraction > 0.0 {
                     for (i, &d) in self.limits.dofs.iter().enumerate() {
@@ -753,7 +753,7 @@ impl TrajectoryGenerator {
                     }
                 }
                 match self.state_to_state(&current, &target) {
-                    Ok(seg) => break seg,
+                    Ok(seg) => break (seg, target),
                     Err(TrajectoryError::PositionLimit { .. }) if fraction > 1e-3 => {
                         fraction /= 2.0;
                     }
@@ -763,7 +763,10 @@ impl TrajectoryGenerator {
                     Err(e) => return Err(e),
                 }
             };
-            current = seg.end_state();
+            // The segment ends exactly at its target state (to ruckig's 1e-12): continue from
+            // that state itself, so that a stop at a waypoint is an exact rest and the next
+            // rest-to-rest segment is a straight line.
+            current = target_state;
             match &mut out {
                 Some(t) => t.append(&seg),
                 None => out = Some(seg),

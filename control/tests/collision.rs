@@ -146,6 +146,43 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(config(64, 0xADA7))]
+    /// Between two consecutive configurations the adaptive motion check visits, no point of
+    /// any shape moves more than the resolution (probed at the shapes' origins and
+    /// bounding-sphere extremes, at 8 intermediate configurations per step).
+    #[test]
+    fn adaptive_motion_steps_stay_within_the_resolution(q0 in q_strategy(), q1 in q_strategy(), res in 0.005..0.02f64) {
+        let panda = astra_robots::panda();
+        let checker = CollisionChecker::new(&panda, &Scene::default());
+        let mut data = checker.data();
+        let ts = checker.motion_check_points(&mut data, &q0, &q1, res).unwrap();
+        prop_assert_eq!(ts[0], 0.0);
+        prop_assert_eq!(*ts.last().unwrap(), 1.0);
+        // About half the static bound's number of checks, never more.
+        let uniform = (checker.displacement_bound(&q0, &q1) / res).ceil() as usize + 1;
+        prop_assert!(ts.len() <= uniform + 1, "{} adaptive vs {} uniform", ts.len(), uniform);
+        let at = |t: f64| -> Vec<f64> { q0.iter().zip(&q1).map(|(a, b)| a + t * (b - a)).collect() };
+        let mut ka = KinematicsData::new(&panda);
+        let mut kb = KinematicsData::new(&panda);
+        for w in ts.windows(2) {
+            forward_kinematics(&panda, &mut ka, &at(w[0])).unwrap();
+            for k in 1..=8 {
+                let tb = w[0] + (w[1] - w[0]) * k as f64 / 8.0;
+                forward_kinematics(&panda, &mut kb, &at(tb)).unwrap();
+                for s in panda.collision_shapes() {
+                    let r = s.geometry.bounding_radius();
+                    for offset in [Vector3::zeros(), Vector3::x() * r, Vector3::y() * r, Vector3::z() * r, -Vector3::x() * r, -Vector3::y() * r, -Vector3::z() * r] {
+                        let pa = ka.pose(s.link) * s.origin * nalgebra::Point3::from(offset);
+                        let pb = kb.pose(s.link) * s.origin * nalgebra::Point3::from(offset);
+                        prop_assert!((pb - pa).norm() <= res * (1.0 + 1e-9), "moved {} > {}", (pb - pa).norm(), res);
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn proximity_matches_the_analytic_distance() {
     // link1's capsule: vertical segment from z = 0.05 to z = 0.333 - 0.05 ... in world

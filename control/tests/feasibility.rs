@@ -66,6 +66,39 @@ fn random_free_q(
     None
 }
 
+/// The built-in Panda with every collision capsule's radius and box's half extents reduced
+/// by `by` metres.
+fn shrunk_panda(by: f64) -> astra_robots::RobotModel {
+    let mut out = String::new();
+    for line in astra_robots::PANDA_URDF.lines() {
+        let mut l = line.to_string();
+        if let Some(i) = l.find("<capsule radius=\"") {
+            let start = i + "<capsule radius=\"".len();
+            let end = start + l[start..].find('"').unwrap();
+            let r: f64 = l[start..end].parse().unwrap();
+            l.replace_range(start..end, &format!("{}", r - by));
+        }
+        if let Some(i) = l.find("<box size=\"") {
+            let start = i + "<box size=\"".len();
+            let end = start + l[start..].find('"').unwrap();
+            let sizes: Vec<String> = l[start..end]
+                .split_whitespace()
+                // A box thinner than 2·by keeps a 0.1 mm plate at its mid-plane there (the
+                // argument above then covers it only approximately: the fingertip pads, 3.8 mm).
+                .map(|v| format!("{}", (v.parse::<f64>().unwrap() - 2.0 * by).max(1e-4)))
+                .collect();
+            l.replace_range(start..end, &sizes.join(" "));
+        }
+        out.push_str(&l);
+        out.push('\n');
+    }
+    let options = astra_robots::LoadOptions {
+        sidecar: astra_robots::SidecarSource::Text(astra_robots::PANDA_SIDECAR.to_string()),
+        ..Default::default()
+    };
+    astra_robots::RobotModel::from_urdf_str(&out, None, &options).unwrap()
+}
+
 fn check_case(seed: u64) -> Result<(), TestCaseError> {
     check_case_outcome(seed).map(|_| ())
 }
@@ -77,7 +110,6 @@ fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
     let boxes = rng.random_range(0..6);
     let scene = random_scene(&mut rng, boxes);
     let checker = CollisionChecker::new(&panda, &scene);
-    let mut data = checker.data();
     let Some(q0) = random_free_q(&mut rng, &checker) else {
         return Ok(false);
     };
@@ -144,33 +176,20 @@ fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
             }
         }
     }
-    // Collision-free at the documented resolution: plans are checked at configurations
-    // where no point moves more than 5 mm between two checks, which bounds the penetration
-    // of the (1 cm inflated) shapes by half of that anywhere in between. Checked here more
-    // finely: 1 ms samples joined by 1 mm-resolution segment checks; any contact found must
-    // be shallower than 2.5 mm.
+    // Collision-free at the documented resolution. Plans are checked at configurations
+    // where no point moves more than 5 mm between two checks, so a point anywhere in between
+    // is within 2.5 mm of where the same material point was at a checked, collision-free
+    // configuration: every shape shrunk by 2.5 mm (capsule radii, box half extents) never
+    // touches anything. Checked here with such a shrunk Panda, at 1 ms samples joined by
+    // 1 mm-resolution segment checks. (With the 1 cm inflation of the Panda's capsules this
+    // keeps the true arm 7.5 mm clear.)
+    let shrunk = shrunk_panda(0.0025);
+    let strict = CollisionChecker::new(&shrunk, &scene);
+    let mut sdata = strict.data();
     let samples = traj.samples(0.001);
-    let mut prox = Vec::new();
     for w in samples.windows(2) {
-        if let Some(u) = checker
-            .first_collision_on_motion(&mut data, &w[0].q, &w[1].q, 0.001)
-            .unwrap()
-        {
-            let q: Vec<f64> = w[0]
-                .q
-                .iter()
-                .zip(&w[1].q)
-                .map(|(a, b)| a + u * (b - a))
-                .collect();
-            checker.proximities(&mut data, &q, 0.0, &mut prox).unwrap();
-            let deepest = prox.iter().map(|p| p.distance).fold(0.0, f64::min);
-            prop_assert!(
-                deepest >= -0.0025,
-                "penetration {} m at t = {}",
-                -deepest,
-                w[0].t
-            );
-        }
+        let hit = strict.first_collision_on_motion(&mut sdata, &w[0].q, &w[1].q, 0.001).unwrap();
+        prop_assert!(hit.is_none(), "shrunk robot collides between t = {} and {}", w[0].t, w[1].t);
     }
     Ok(true)
 }
@@ -201,3 +220,4 @@ fn most_random_problems_are_solved() {
     eprintln!("{solved} of 100 random problems solved");
     assert!(solved >= 95, "{solved} of 100 solved");
 }
+

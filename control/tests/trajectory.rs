@@ -212,6 +212,29 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(config(100, 0x57A1))]
+    /// Stopping at every waypoint follows the straight joint-space polyline exactly (what the
+    /// planner's segment checks assume).
+    #[test]
+    fn stopping_paths_are_polylines(start in rest_strategy(), a in rest_strategy(), b in rest_strategy()) {
+        let panda = astra_robots::panda();
+        let mut generator = TrajectoryGenerator::new(&panda, 1.0).unwrap();
+        let traj = generator.through(&start, &[a.q.clone(), b.q.clone()], 0.0).unwrap();
+        let corners = [&start.q, &a.q, &b.q];
+        for p in traj.samples(0.002) {
+            // The distance of p to the nearest polyline segment (in joint space).
+            let off = corners.windows(2).map(|w| {
+                let d: Vec<f64> = (0..7).map(|i| w[1][i] - w[0][i]).collect();
+                let len2: f64 = d.iter().map(|x| x * x).sum();
+                let s = if len2 > 0.0 { ((0..7).map(|i| (p.q[i] - w[0][i]) * d[i]).sum::<f64>() / len2).clamp(0.0, 1.0) } else { 0.0 };
+                (0..7).map(|i| (p.q[i] - (w[0][i] + s * d[i])).powi(2)).sum::<f64>().sqrt()
+            }).fold(f64::INFINITY, f64::min);
+            prop_assert!(off < 1e-9, "{} off the polyline at t = {}", off, p.t);
+        }
+    }
+}
+
 #[test]
 fn keeping_moving_through_via_points_is_faster_than_stopping() {
     let panda = astra_robots::panda();
