@@ -8,7 +8,8 @@
 //!
 //! - [`robots`]: robot descriptions (URDF + sidecar), kinematic trees, limits, collision
 //!   geometry, forward kinematics and Jacobians.
-//! - [`control`]: the optimisation layer; so far scenes (TOML) and collision checking.
+//! - [`control`]: the optimisation layer: scenes, collision checking, pose and differential
+//!   IK, jerk-limited trajectories, motion planning and the tracking controller.
 //!
 //! ```
 //! use astra_mpc::robots::{frame_pose, KinematicsData};

@@ -867,10 +867,12 @@ impl CollisionChecker {
         }
         let nq = self.model.nq();
         if q0.len() != nq || q1.len() != nq {
-            return Err(CollisionError::Kinematics(KinematicsError::WrongDimension {
-                expected: nq,
-                got: if q0.len() != nq { q0.len() } else { q1.len() },
-            }));
+            return Err(CollisionError::Kinematics(
+                KinematicsError::WrongDimension {
+                    expected: nq,
+                    got: if q0.len() != nq { q0.len() } else { q1.len() },
+                },
+            ));
         }
         let mut q = std::mem::take(&mut data.interp);
         q.resize(nq, 0.0);
@@ -905,8 +907,7 @@ impl CollisionChecker {
         data.order.extend(0..self.groups.len());
         {
             let floors = &data.floor_steps;
-            data.order
-                .sort_by(|a, b| floors[*a].total_cmp(&floors[*b]));
+            data.order.sort_by(|a, b| floors[*a].total_cmp(&floors[*b]));
         }
         // α_g bounds Σ_i δ_i d_i at the current configuration. It is measured from the
         // geometry every `GEOMETRY_EVERY` checks; in between it is advanced by its own bound on
@@ -973,7 +974,11 @@ impl CollisionChecker {
                         (data.alphas[g] + 2.0 * data.betas[g] * step).min(data.alpha_max[g]);
                 }
             }
-            t = if step.is_finite() { (t + step).min(1.0) } else { 1.0 };
+            t = if step.is_finite() {
+                (t + step).min(1.0)
+            } else {
+                1.0
+            };
         };
         data.interp = q;
         result
@@ -1058,7 +1063,11 @@ fn group_chain(
             // `lever_arms` sums per configuration index; a joint's own share is its lever
             // divided by its gain (mimic joints of one index on one path are rare; the sum is
             // an upper bound either way).
-            let lever = if prismatic { 1.0 } else { levers[d] / gain.max(1e-12) };
+            let lever = if prismatic {
+                1.0
+            } else {
+                levers[d] / gain.max(1e-12)
+            };
             let slot = match axis_joints.iter().position(|(c, _)| *c == j.child) {
                 Some(k) => k,
                 None => {

@@ -8,9 +8,10 @@
 //! acceleration limits, **viable** (each joint can still stop before its position limit:
 //! `q + sign(q̇)·d_stop` inside the limits, with `d_stop` an upper bound of the jerk-limited
 //! stopping distance, see [`stopping_distance`]), collision-free at the commanded
-//! configuration, and farther from the scene than any point of the robot can travel while
-//! braking from it (the displacement bound of the stopping distances), so that the stop after
-//! any emitted command is collision-free too. When a check fails the controller switches to a safe stop: the fastest
+//! configuration, and collision-free where a stop from it would end at the latest (each joint
+//! at its stopping-distance bound): a look-ahead, so that braking starts while the stop is
+//! still free (the braking path between is not checked; the motions to track come from the
+//! planner, collision-free by construction). When a check fails the controller switches to a safe stop: the fastest
 //! jerk-limited braking (ruckig's velocity interface) from the measured state, until at rest;
 //! it then holds position until a new goal is set. Because every command it emitted was
 //! viable, the braking stays within the position limits.
@@ -165,9 +166,8 @@ pub struct Controller {
     brake_output: OutputParameter,
     goal: Option<Vec<f64>>,
     status: ControlStatus,
-    zeros: Vec<f64>,
     travel: Vec<f64>,
-    prox: Vec<crate::collision::Proximity>,
+    stop_q: Vec<f64>,
 }
 
 impl std::fmt::Debug for Controller {
@@ -247,9 +247,8 @@ impl Controller {
             brake_output: OutputParameter::new_direct(n),
             goal: None,
             status: ControlStatus::Idle,
-            zeros: vec![0.0; model.nq()],
             travel: vec![0.0; model.nq()],
-            prox: Vec::with_capacity(64),
+            stop_q: vec![0.0; model.nq()],
         })
     }
 
@@ -463,19 +462,19 @@ impl Controller {
                     b: c.body_name(b).to_string(),
                 }));
             }
-            // Braking from here moves no point of the robot farther than this: the scene
-            // must be at least that far away, so that a stop after this command is free.
-            let reach = c.displacement_bound(&self.zeros, &self.travel);
-            if reach > 0.0 {
-                c.proximities(data, &cmd.q, reach, &mut self.prox)?;
-                if let Some(p) = self
-                    .prox
-                    .iter()
-                    .find(|p| matches!(p.b, crate::collision::Body::Scene(_)))
-                {
+            // Look ahead: where a stop from this command would end at the latest (every joint
+            // at its stopping-distance bound) must be free too, so that the controller starts
+            // braking while a stop is still free.
+            if self.travel.iter().any(|v| *v > 0.0) {
+                self.stop_q.clone_from(&cmd.q);
+                for (i, &d) in l.dofs.iter().enumerate() {
+                    let target = cmd.q[d] + cmd.qd[d].signum() * self.travel[d];
+                    self.stop_q[d] = target.clamp(l.lower[i], l.upper[i]);
+                }
+                if let Some((a, b)) = c.first_collision(data, &self.stop_q)? {
                     return Ok(Some(StopReason::Collision {
-                        a: c.body_name(p.a).to_string(),
-                        b: c.body_name(p.b).to_string(),
+                        a: c.body_name(a).to_string(),
+                        b: c.body_name(b).to_string(),
                     }));
                 }
             }

@@ -1,33 +1,14 @@
 //! Collision checker: correctness against brute force and analytic distances, attachments,
 //! the motion-check displacement bound.
 
-use std::path::Path;
+mod common;
+use common::*;
 
 use astra_control::{Body, CollisionChecker, Scene};
 use astra_robots::geometry::to_parry_pose;
 use astra_robots::{KinematicsData, RobotModel, forward_kinematics, frame_pose};
 use nalgebra::Vector3;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
-
-fn scenes_dir() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes")
-}
-
-fn config(cases: u32, seed: u64) -> Config {
-    Config {
-        cases,
-        rng_seed: RngSeed::Fixed(seed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
-
-fn q_strategy() -> impl Strategy<Value = Vec<f64>> {
-    let panda = astra_robots::panda();
-    let (lo, hi) = panda.position_limits();
-    (0..panda.nq()).map(|i| lo[i]..=hi[i]).collect::<Vec<_>>()
-}
 
 /// Brute force: every moving robot shape against every scene body, every non-allowed shape pair,
 /// exact parry tests, no bounds.

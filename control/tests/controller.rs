@@ -1,6 +1,9 @@
 //! The tracking controller: every command within limits and jerk-continuous under random goal
 //! switches, safe stops before collisions, typed input errors.
 
+mod common;
+use common::*;
+
 use std::path::Path;
 
 use astra_control::controller::{
@@ -10,23 +13,6 @@ use astra_control::controller::{
 use astra_control::trajectory::{JointState, KinematicLimits};
 use astra_control::{CollisionChecker, Scene};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
-
-fn config(cases: u32, seed: u64) -> Config {
-    Config {
-        cases,
-        rng_seed: RngSeed::Fixed(seed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
-
-fn ready() -> Vec<f64> {
-    astra_robots::panda()
-        .configuration("ready")
-        .unwrap()
-        .to_vec()
-}
 
 /// A command is feasible: within position, velocity and acceleration limits, and reachable
 /// from the previous one within the jerk limit.
@@ -150,13 +136,15 @@ proptest! {
 #[test]
 fn stops_before_a_wall_and_holds() {
     let panda = astra_robots::panda();
+    // The wall of the planner tests: both configurations are free, the motion between them
+    // sweeps the arm through the wall.
     let scene = Scene::from_toml_str(
         r#"
         [[obstacle]]
         name = "wall"
         shape = "box"
-        size = [0.04, 1.0, 1.0]
-        position = [0.62, 0.0, 0.4]
+        size = [0.5, 0.02, 0.45]
+        position = [0.5, 0.0, 0.225]
         "#,
         "<wall>",
         None,
@@ -164,20 +152,18 @@ fn stops_before_a_wall_and_holds() {
     .unwrap();
     let checker = CollisionChecker::new(&panda, &scene);
     let mut data = checker.data();
+    let mut a = ready();
+    a[0] = 0.6;
+    a[1] = 0.5;
+    a[3] = -1.8;
+    a[5] = 2.3;
+    let mut b = a.clone();
+    b[0] = -0.6;
+    assert!(!checker.motion_is_valid(&mut data, &a, &b, 0.005).unwrap());
     let mut ctl = Controller::new(&panda, &scene, ControllerOptions::default()).unwrap();
-    // A goal on the near side of the wall whose straight joint motion sweeps the hand into it.
-    let mut goal = ready();
-    goal[1] = 0.2;
-    goal[3] = -0.6;
-    goal[5] = 0.8;
-    let mut state = JointState::at_rest(&ready());
+    ctl.set_goal(&b).unwrap();
+    let mut state = JointState::at_rest(&a);
     let mut cmd = Command::new(panda.nq());
-    let outcome = ctl.set_goal(&goal);
-    if outcome.is_err() {
-        // The goal itself collides: pick the next free one along joint 2.
-        goal[1] = 0.0;
-        ctl.set_goal(&goal).unwrap();
-    }
     let mut stopped = false;
     for _ in 0..4000 {
         ctl.tick(&state, &mut cmd).unwrap();
@@ -189,7 +175,8 @@ fn stops_before_a_wall_and_holds() {
         state.q.clone_from(&cmd.q);
         state.qd.clone_from(&cmd.qd);
         state.qdd.clone_from(&cmd.qdd);
-        if let ControlStatus::Stopped(StopReason::Collision { .. }) = cmd.status {
+        if let ControlStatus::Stopped(StopReason::Collision { b, .. }) = &cmd.status {
+            assert_eq!(b, "wall");
             stopped = true;
         }
     }
@@ -199,6 +186,15 @@ fn stops_before_a_wall_and_holds() {
         cmd.status
     );
     assert!(state.qd.iter().all(|v| *v == 0.0));
+    // Holding: a new free goal on this side gets it moving again.
+    ctl.set_goal(&a).unwrap();
+    for _ in 0..4000 {
+        ctl.tick(&state, &mut cmd).unwrap();
+        state.q.clone_from(&cmd.q);
+        state.qd.clone_from(&cmd.qd);
+        state.qdd.clone_from(&cmd.qdd);
+    }
+    assert_eq!(cmd.status, ControlStatus::Reached);
 }
 
 #[test]

@@ -1,43 +1,15 @@
 //! Differential-IK QP: limits hold on every step, collision distances stay above the safety
 //! distance, the solver is re-used, failures fall back to braking.
 
+mod common;
+use common::*;
+
 use astra_control::diffik::{
     AccelerationLimit, CollisionAvoidance, DiffIk, FallbackReason, FrameTask, PostureTask,
     StepLimits, StepStatus,
 };
 use astra_control::{CollisionChecker, IkError, Scene};
-use astra_robots::{KinematicsData, frame_pose};
-use nalgebra::IsometryMatrix3;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
-
-fn config(cases: u32, seed: u64) -> Config {
-    Config {
-        cases,
-        rng_seed: RngSeed::Fixed(seed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
-
-fn q_strategy() -> impl Strategy<Value = Vec<f64>> {
-    let panda = astra_robots::panda();
-    let (lo, hi) = panda.position_limits();
-    (0..panda.nq()).map(|i| lo[i]..=hi[i]).collect::<Vec<_>>()
-}
-
-fn tcp_pose(q: &[f64]) -> IsometryMatrix3<f64> {
-    let panda = astra_robots::panda();
-    let mut kin = KinematicsData::new(&panda);
-    frame_pose(&panda, &mut kin, q, panda.tcp().unwrap()).unwrap()
-}
-
-fn ready() -> Vec<f64> {
-    astra_robots::panda()
-        .configuration("ready")
-        .unwrap()
-        .to_vec()
-}
 
 proptest! {
     #![proptest_config(config(200, 0xD1F))]

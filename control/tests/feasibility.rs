@@ -7,6 +7,9 @@
 //! Default run: 500 cases. The long run (100,000 cases, about an hour on two cores):
 //! `cargo test --release -p astra-control --test feasibility -- --ignored`.
 
+mod common;
+use common::*;
+
 use std::time::Duration;
 
 use astra_control::planner::{PlanError, PlanOptions, Planner};
@@ -14,17 +17,7 @@ use astra_control::trajectory::JointState;
 use astra_control::{CollisionChecker, Scene};
 use astra_robots::{KinematicsData, frame_pose};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
 use rand::{Rng, SeedableRng};
-
-fn config(cases: u32, seed: u64) -> Config {
-    Config {
-        cases,
-        rng_seed: RngSeed::Fixed(seed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
 
 /// A table plus `boxes` random boxes standing on it in front of the robot.
 fn random_scene(rng: &mut rand_chacha::ChaCha8Rng, boxes: usize) -> Scene {
@@ -188,8 +181,15 @@ fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
     let mut sdata = strict.data();
     let samples = traj.samples(0.001);
     for w in samples.windows(2) {
-        let hit = strict.first_collision_on_motion(&mut sdata, &w[0].q, &w[1].q, 0.001).unwrap();
-        prop_assert!(hit.is_none(), "shrunk robot collides between t = {} and {}", w[0].t, w[1].t);
+        let hit = strict
+            .first_collision_on_motion(&mut sdata, &w[0].q, &w[1].q, 0.001)
+            .unwrap();
+        prop_assert!(
+            hit.is_none(),
+            "shrunk robot collides between t = {} and {}",
+            w[0].t,
+            w[1].t
+        );
     }
     Ok(true)
 }
@@ -220,4 +220,3 @@ fn most_random_problems_are_solved() {
     eprintln!("{solved} of 100 random problems solved");
     assert!(solved >= 95, "{solved} of 100 solved");
 }
-

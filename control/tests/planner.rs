@@ -1,6 +1,9 @@
 //! Planning: direct motions, RRT-Connect around obstacles, poses, Cartesian lines, moving
 //! starts, typed failures; every plan checked independently (limits, dense collision checks).
 
+mod common;
+use common::*;
+
 use std::path::Path;
 use std::time::Duration;
 
@@ -16,13 +19,6 @@ fn scene(name: &str) -> Scene {
             .join(name),
     )
     .unwrap()
-}
-
-fn ready() -> Vec<f64> {
-    astra_robots::panda()
-        .configuration("ready")
-        .unwrap()
-        .to_vec()
 }
 
 /// An independent check: every 0.5 ms collision-free (checker on the same scene), limits

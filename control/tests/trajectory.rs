@@ -1,20 +1,13 @@
 //! Jerk-limited trajectories: the piecewise-cubic representation reproduces ruckig, every
 //! limit holds, start and end states are met, via-point paths, typed errors.
 
+mod common;
+use common::*;
+
 use astra_control::trajectory::{
     JointState, JointTrajectory, KinematicLimits, LimitKind, TrajectoryError, TrajectoryGenerator,
 };
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
-
-fn config(cases: u32, seed: u64) -> Config {
-    Config {
-        cases,
-        rng_seed: RngSeed::Fixed(seed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
 
 /// A random arm state: positions in limits, velocities and accelerations within `frac` of
 /// their limits (fingers at rest).
