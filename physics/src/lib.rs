@@ -1,0 +1,690 @@
+//! # astra-physics
+//!
+//! The Panda, its hand and tabletop objects simulated in rapier3d: where planned motions meet
+//! contact. So far: the world built from a [`RobotModel`] and a [`Scene`], the arm as a
+//! reduced-coordinate multibody on a fixed base with the URDF inertials and collision shapes,
+//! joint PD motors bounded by the effort limits with gravity compensation, fixed-step,
+//! deterministic stepping with divergence detection, and joint-state / object-pose sensing.
+//!
+//! # Conventions
+//!
+//! Z up (rapier's default gravity is −Y; it is set to `(0, 0, −9.81)`), SI units, the robot's
+//! base frame is the world frame. The simulation runs in f32 (rapier3d's default build); the
+//! interface is f64 like the rest of the workspace.
+//!
+//! # Joint control
+//!
+//! Every movable joint has a force-based motor: `τ = k (q* − q) + d (q̇* − q̇)`, clamped to the
+//! joint's effort limit. With gravity compensation the commanded position is shifted by
+//! `τ_g(q)/k`, where `τ_g = Σ_links J_comᵀ m g` is the torque that holds the arm against
+//! gravity (computed from the model's kinematics and inertials each step), so the motor adds
+//! exactly `τ_g` while it is not saturated and tracking does not sag.
+
+use astra_control::Scene;
+use astra_robots::geometry::to_parry_pose;
+use astra_robots::{
+    JacobianFrame, JointKind, KinematicsData, LinkId, RobotModel, forward_kinematics,
+    frame_jacobian,
+};
+use nalgebra::{IsometryMatrix3, Matrix3, Matrix6xX, Rotation3, Translation3, Vector3};
+use rapier3d::prelude::*;
+
+/// The collision group of the robot's colliders.
+const ROBOT_GROUP: Group = Group::GROUP_1;
+
+/// Options of a [`Sim`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimOptions {
+    /// Fixed step (s).
+    pub dt: f64,
+    /// Solver iterations per step.
+    pub solver_iterations: usize,
+    /// Motor stiffness per configuration index (N·m/rad or N/m); `None`: [`default_gains`].
+    pub stiffness: Option<Vec<f64>>,
+    /// Motor damping per configuration index; `None`: [`default_gains`].
+    pub damping: Option<Vec<f64>>,
+    /// Add the gravity torque to the motors.
+    pub gravity_compensation: bool,
+    /// Friction of the robot's colliders (the fingers' matters most).
+    pub robot_friction: f64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            dt: 0.001,
+            solver_iterations: 4,
+            stiffness: None,
+            damping: None,
+            gravity_compensation: true,
+            robot_friction: 1.0,
+        }
+    }
+}
+
+/// Stiffness and damping for a model: stiff on the big joints, softer on the wrist and
+/// fingers (per unit of the effort limit, critically damped for about 1 kg·m² on the arm).
+pub fn default_gains(model: &RobotModel) -> (Vec<f64>, Vec<f64>) {
+    let mut k = Vec::new();
+    let mut d = Vec::new();
+    for i in 0..model.nq() {
+        let l = model.dof_limits(i);
+        let prismatic = model.joint(model.dof_joints()[i]).kind == JointKind::Prismatic;
+        if prismatic {
+            k.push(2000.0);
+            d.push(60.0);
+        } else {
+            // Stiffness in proportion to the effort limit: 87 N·m joints get 3000 N·m/rad.
+            let ki = 3000.0 * l.effort / 87.0;
+            k.push(ki);
+            d.push(2.0 * ki.sqrt());
+        }
+    }
+    (k, d)
+}
+
+/// Errors of the simulation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// An option out of range.
+    #[error("invalid option: {0}")]
+    Options(String),
+    /// A configuration or command of the wrong length or not finite.
+    #[error("{what}: {reason}")]
+    BadInput {
+        /// Which input.
+        what: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The model cannot be simulated (e.g. a link without mass that a joint moves).
+    #[error("model: {0}")]
+    Model(String),
+    /// The state became NaN or exploded.
+    #[error("the simulation diverged at t = {t:.4} s: {what}")]
+    Diverged {
+        /// Simulated time.
+        t: f64,
+        /// What was found.
+        what: String,
+    },
+}
+
+/// One configuration index's joint in the multibody.
+#[derive(Debug, Clone)]
+struct DofJoint {
+    handle: MultibodyJointHandle,
+    axis: JointAxis,
+    /// Index of the joint's coordinate in rapier's spatial coordinates.
+    coord: usize,
+    /// Mimic joints driven by this index: handle, axis, coordinate, multiplier, offset.
+    mimics: Vec<(MultibodyJointHandle, JointAxis, usize, f64, f64)>,
+}
+
+/// A simulated robot in a scene.
+pub struct Sim {
+    world: PhysicsWorld,
+    model: RobotModel,
+    dofs: Vec<DofJoint>,
+    /// Rigid body of each link (links joined by fixed joints share one) and `X_BL`.
+    link_bodies: Vec<(RigidBodyHandle, IsometryMatrix3<f64>)>,
+    objects: Vec<(String, RigidBodyHandle)>,
+    stiffness: Vec<f64>,
+    damping: Vec<f64>,
+    gravity_compensation: bool,
+    target_q: Vec<f64>,
+    target_qd: Vec<f64>,
+    kin: KinematicsData,
+    jac: Matrix6xX<f64>,
+    tau_g: Vec<f64>,
+    time: f64,
+    steps: u64,
+    dt: f64,
+}
+
+impl std::fmt::Debug for Sim {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sim")
+            .field("time", &self.time)
+            .field("steps", &self.steps)
+            .field("objects", &self.objects.len())
+            .finish()
+    }
+}
+
+fn iso(x: &IsometryMatrix3<f64>) -> Pose {
+    to_parry_pose(x)
+}
+
+fn vec3(v: &Vector3<f64>) -> Vector {
+    Vector::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+/// The rotation taking the x axis onto `a`.
+fn x_onto(a: &Vector3<f64>) -> Rotation3<f64> {
+    Rotation3::rotation_between(&Vector3::x(), a).unwrap_or_else(|| {
+        // a = −x: half a turn about z.
+        Rotation3::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+    })
+}
+
+impl Sim {
+    /// A simulation of `model` in `scene` starting at rest at `q0` (full configuration).
+    ///
+    /// ```
+    /// use astra_physics::{Sim, SimOptions};
+    /// let panda = astra_robots::panda();
+    /// let ready = panda.configuration("ready").unwrap().to_vec();
+    /// let mut sim = Sim::new(&panda, &astra_control::Scene::default(), &ready, &SimOptions::default())?;
+    /// for _ in 0..100 {
+    ///     sim.step()?;
+    /// }
+    /// // Gravity compensation holds the arm where it was.
+    /// assert!((sim.joint_positions()[1] - ready[1]).abs() < 1e-3);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn new(
+        model: &RobotModel,
+        scene: &Scene,
+        q0: &[f64],
+        options: &SimOptions,
+    ) -> Result<Self, SimError> {
+        if !(options.dt.is_finite() && options.dt > 0.0 && options.dt <= 0.01) {
+            return Err(SimError::Options(format!(
+                "dt must be in (0, 0.01] s, got {}",
+                options.dt
+            )));
+        }
+        if options.solver_iterations == 0 {
+            return Err(SimError::Options("solver_iterations must be ≥ 1".into()));
+        }
+        let nq = model.nq();
+        check_vector("start configuration", q0, nq)?;
+        let (k_default, d_default) = default_gains(model);
+        let stiffness = options.stiffness.clone().unwrap_or(k_default);
+        let damping = options.damping.clone().unwrap_or(d_default);
+        if stiffness.len() != nq || damping.len() != nq {
+            return Err(SimError::Options(format!(
+                "stiffness and damping need {nq} values"
+            )));
+        }
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = options.dt as f32;
+        world.integration_parameters.num_solver_iterations = options.solver_iterations;
+
+        // Bodies: one per link that a movable joint moves (or the root); fixed children merge.
+        let mut kin = KinematicsData::new(model);
+        forward_kinematics(model, &mut kin, q0).map_err(|e| SimError::BadInput {
+            what: "start configuration",
+            reason: e.to_string(),
+        })?;
+        let n_links = model.links().len();
+        let mut owner: Vec<Option<(LinkId, IsometryMatrix3<f64>)>> = vec![None; n_links];
+        let order = topological_links(model);
+        for &l in &order {
+            owner[l.0] = Some(match model.link(l).parent_joint {
+                None => (l, IsometryMatrix3::identity()),
+                Some(j) => {
+                    let joint = model.joint(j);
+                    if joint.kind.is_movable() {
+                        (l, IsometryMatrix3::identity())
+                    } else {
+                        let (b, x_bp) = owner[joint.parent.0]
+                            .ok_or_else(|| SimError::Model("links out of order".into()))?;
+                        (b, x_bp * joint.origin)
+                    }
+                }
+            });
+        }
+        // Mass properties and colliders per body.
+        let mut handles: Vec<Option<RigidBodyHandle>> = vec![None; n_links];
+        for &l in &order {
+            let (b, _) = owner[l.0].expect("assigned above");
+            if b != l {
+                continue;
+            }
+            let mut mass = MassProperties::default();
+            let mut any = false;
+            for &m in &order {
+                let (bm, x_bm) = owner[m.0].expect("assigned above");
+                if bm != l {
+                    continue;
+                }
+                if let Some(inertial) = model.link(m).inertial {
+                    let x = x_bm * inertial.origin;
+                    let r = x.rotation.matrix();
+                    let inertia_b: Matrix3<f64> = r * inertial.inertia * r.transpose();
+                    let c = x.translation.vector;
+                    let mat = rapier3d::math::Matrix::from_cols_array(&[
+                        inertia_b[(0, 0)] as f32,
+                        inertia_b[(1, 0)] as f32,
+                        inertia_b[(2, 0)] as f32,
+                        inertia_b[(0, 1)] as f32,
+                        inertia_b[(1, 1)] as f32,
+                        inertia_b[(2, 1)] as f32,
+                        inertia_b[(0, 2)] as f32,
+                        inertia_b[(1, 2)] as f32,
+                        inertia_b[(2, 2)] as f32,
+                    ]);
+                    mass +=
+                        MassProperties::with_inertia_matrix(vec3(&c), inertial.mass as f32, mat);
+                    any = true;
+                }
+            }
+            let root = model.link(l).parent_joint.is_none();
+            if !root && !any {
+                return Err(SimError::Model(format!(
+                    "link `{}` is moved by a joint but has no inertial",
+                    model.link(l).name
+                )));
+            }
+            let builder = if root {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic()
+                    .additional_mass_properties(mass)
+                    .can_sleep(false)
+            };
+            let h = world.insert_body(builder.pose(iso(kin.pose(l))));
+            handles[l.0] = Some(h);
+        }
+        let mut link_bodies = Vec::with_capacity(n_links);
+        for o in &owner {
+            let (b, x) = o.ok_or_else(|| SimError::Model("a link is not in the tree".into()))?;
+            let h = handles[b.0].ok_or_else(|| SimError::Model("a body is missing".into()))?;
+            link_bodies.push((h, x));
+        }
+        for c in model.collision_shapes() {
+            let (h, x_bl) = link_bodies[c.link.0];
+            // The robot's links never push each other (their coarse capsules overlap at the
+            // joints and between link1 and link3); they touch everything else.
+            let groups = InteractionGroups::new(
+                ROBOT_GROUP,
+                Group::ALL.difference(ROBOT_GROUP),
+                InteractionTestMode::And,
+            );
+            let collider = ColliderBuilder::new(c.shape.clone())
+                .position(iso(&(x_bl * c.origin)))
+                .density(0.0)
+                .friction(options.robot_friction as f32)
+                .collision_groups(groups);
+            world.insert_collider(collider, Some(h));
+        }
+        // Joints.
+        let mut by_joint: Vec<Option<(MultibodyJointHandle, JointAxis, usize)>> =
+            vec![None; model.joints().len()];
+        for &l in &order {
+            let Some(j) = model.link(l).parent_joint else {
+                continue;
+            };
+            let joint = model.joint(j);
+            if !joint.kind.is_movable() {
+                continue;
+            }
+            let (parent_body, x_bp) = link_bodies[joint.parent.0];
+            let child_body = link_bodies[l.0].0;
+            let r_a = x_onto(&joint.axis.into_inner());
+            let frame1 =
+                x_bp * joint.origin * IsometryMatrix3::from_parts(Translation3::identity(), r_a);
+            let frame2 = IsometryMatrix3::from_parts(Translation3::identity(), r_a);
+            let prismatic = joint.kind == JointKind::Prismatic;
+            let (mask, axis, coord) = if prismatic {
+                (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX, 0)
+            } else {
+                (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX, 3)
+            };
+            let limits = joint.limits;
+            let mut builder = GenericJointBuilder::new(mask)
+                .local_frame1(iso(&frame1))
+                .local_frame2(iso(&frame2))
+                .contacts_enabled(false)
+                .motor_model(axis, MotorModel::ForceBased);
+            if let Some(l) = limits {
+                if joint.kind != JointKind::Continuous {
+                    builder = builder.limits(axis, [l.lower as f32, l.upper as f32]);
+                }
+                builder = builder.motor_max_force(axis, l.effort as f32);
+            }
+            let h = world
+                .multibody_joints
+                .insert(parent_body, child_body, builder, true)
+                .ok_or_else(|| SimError::Model(format!("rapier refused joint `{}`", joint.name)))?;
+            by_joint[j.0] = Some((h, axis, coord));
+        }
+        // Configuration indices and mimic joints.
+        let mut dofs = Vec::with_capacity(nq);
+        for &jid in model.dof_joints() {
+            let (handle, axis, coord) = by_joint[jid.0]
+                .ok_or_else(|| SimError::Model("an independent joint is not movable".into()))?;
+            dofs.push(DofJoint {
+                handle,
+                axis,
+                coord,
+                mimics: Vec::new(),
+            });
+        }
+        for (ji, joint) in model.joints().iter().enumerate() {
+            if let (Some(m), Some((h, axis, coord))) = (joint.mimic, by_joint[ji])
+                && let Some(d) = model.joint(m.joint).dof
+            {
+                dofs[d]
+                    .mimics
+                    .push((h, axis, coord, m.multiplier, m.offset));
+            }
+        }
+        let mut sim = Self {
+            world,
+            model: model.clone(),
+            dofs,
+            link_bodies,
+            objects: Vec::new(),
+            stiffness,
+            damping,
+            gravity_compensation: options.gravity_compensation,
+            target_q: q0.to_vec(),
+            target_qd: vec![0.0; nq],
+            kin,
+            jac: Matrix6xX::zeros(nq),
+            tau_g: vec![0.0; nq],
+            time: 0.0,
+            steps: 0,
+            dt: options.dt,
+        };
+        sim.set_joint_positions(q0)?;
+        // The scene.
+        for b in &scene.obstacles {
+            let h = sim
+                .world
+                .insert_body(RigidBodyBuilder::fixed().pose(iso(&b.pose)));
+            sim.world.insert_collider(
+                ColliderBuilder::new(b.shape.clone())
+                    .friction(b.friction as f32)
+                    .restitution(b.restitution as f32),
+                Some(h),
+            );
+        }
+        for b in &scene.objects {
+            let h = sim.world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(iso(&b.pose))
+                    .ccd_enabled(true),
+            );
+            let mass = b.mass.unwrap_or(0.1) as f32;
+            sim.world.insert_collider(
+                ColliderBuilder::new(b.shape.clone())
+                    .mass(mass)
+                    .friction(b.friction as f32)
+                    .restitution(b.restitution as f32),
+                Some(h),
+            );
+            sim.objects.push((b.name.clone(), h));
+        }
+        sim.apply_targets()?;
+        Ok(sim)
+    }
+
+    /// Puts the multibody at `q` (at rest), e.g. for the start.
+    fn set_joint_positions(&mut self, q: &[f64]) -> Result<(), SimError> {
+        let Some(first) = self.dofs.first() else {
+            return Ok(());
+        };
+        let Some((mb, _)) = self.world.multibody_joints.get_mut(first.handle) else {
+            return Err(SimError::Model("the arm has no multibody".into()));
+        };
+        let mut disp = vec![0.0f32; mb.ndofs()];
+        // Each joint's generalized coordinate lives at its link's assembly id.
+        let mut entries = Vec::new();
+        for (d, dj) in self.dofs.iter().enumerate() {
+            entries.push((dj.handle, q[d]));
+            for &(h, _, _, mult, off) in &dj.mimics {
+                entries.push((h, mult * q[d] + off));
+            }
+        }
+        for (h, value) in entries {
+            let Some((mb2, link)) = self.world.multibody_joints.get(h) else {
+                continue;
+            };
+            let id = mb2.link(link).map(|l| l.assembly_id()).unwrap_or(0);
+            if id < disp.len() {
+                disp[id] = value as f32;
+            }
+        }
+        let Some((mb, _)) = self.world.multibody_joints.get_mut(first.handle) else {
+            return Err(SimError::Model("the arm has no multibody".into()));
+        };
+        mb.apply_displacements(&disp);
+        mb.forward_kinematics(&self.world.bodies, false);
+        mb.update_rigid_bodies(&mut self.world.bodies, false);
+        Ok(())
+    }
+
+    /// Commands joint position and velocity targets (full configuration; mimic joints follow
+    /// their source).
+    pub fn command(&mut self, q: &[f64], qd: &[f64]) -> Result<(), SimError> {
+        let nq = self.model.nq();
+        check_vector("commanded q", q, nq)?;
+        check_vector("commanded qd", qd, nq)?;
+        self.target_q.copy_from_slice(q);
+        self.target_qd.copy_from_slice(qd);
+        self.apply_targets()
+    }
+
+    /// Writes the motor targets (with the gravity torque folded in).
+    fn apply_targets(&mut self) -> Result<(), SimError> {
+        if self.gravity_compensation {
+            let q = self.joint_positions();
+            self.gravity_torques(&q)?;
+        } else {
+            self.tau_g.fill(0.0);
+        }
+        for d in 0..self.dofs.len() {
+            let k = self.stiffness[d];
+            let shift = if k > 0.0 { self.tau_g[d] / k } else { 0.0 };
+            let target = self.target_q[d] + shift;
+            let (h, axis) = (self.dofs[d].handle, self.dofs[d].axis);
+            if let Some((mb, link)) = self.world.multibody_joints.get_mut(h)
+                && let Some(l) = mb.link_mut(link)
+            {
+                l.joint.data.set_motor(
+                    axis,
+                    target as f32,
+                    self.target_qd[d] as f32,
+                    k as f32,
+                    self.damping[d] as f32,
+                );
+            }
+            let mimics = self.dofs[d].mimics.clone();
+            for (h, axis, _, mult, off) in mimics {
+                if let Some((mb, link)) = self.world.multibody_joints.get_mut(h)
+                    && let Some(l) = mb.link_mut(link)
+                {
+                    l.joint.data.set_motor(
+                        axis,
+                        (mult * target + off) as f32,
+                        (mult * self.target_qd[d]) as f32,
+                        k as f32,
+                        self.damping[d] as f32,
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// `τ_g(q) = Σ_links J_com(q)ᵀ m (0, 0, 9.81)`: the joint torques that hold the arm.
+    fn gravity_torques(&mut self, q: &[f64]) -> Result<(), SimError> {
+        self.tau_g.fill(0.0);
+        let g = Vector3::new(0.0, 0.0, 9.81);
+        for (li, link) in self.model.links().iter().enumerate() {
+            let Some(inertial) = link.inertial else {
+                continue;
+            };
+            if link.parent_joint.is_none() {
+                continue;
+            }
+            let x = frame_jacobian(
+                &self.model,
+                &mut self.kin,
+                q,
+                LinkId(li),
+                JacobianFrame::WorldAligned,
+                &mut self.jac,
+            )
+            .map_err(|e| SimError::BadInput {
+                what: "joint state",
+                reason: e.to_string(),
+            })?;
+            let com = x * nalgebra::Point3::from(inertial.origin.translation.vector);
+            let r = com.coords - x.translation.vector;
+            let f = g * inertial.mass;
+            for d in 0..self.tau_g.len() {
+                let c = self.jac.column(d);
+                let v = Vector3::new(c[0], c[1], c[2]) + Vector3::new(c[3], c[4], c[5]).cross(&r);
+                self.tau_g[d] += v.dot(&f);
+            }
+        }
+        Ok(())
+    }
+
+    /// Advances one fixed step. Fails (and stays failed) when the state becomes NaN or a body
+    /// moves faster than 100 m/s.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        if self.gravity_compensation {
+            self.apply_targets()?;
+        }
+        self.world.step();
+        self.time += self.dt;
+        self.steps += 1;
+        for (h, rb) in self.world.bodies.iter() {
+            let p = rb.position();
+            let v = rb.linvel();
+            if !p.is_finite() || !v.is_finite() || v.length() > 100.0 {
+                let name = self
+                    .objects
+                    .iter()
+                    .find(|(_, oh)| *oh == h)
+                    .map(|(n, _)| n.clone())
+                    .unwrap_or_else(|| "a robot link".into());
+                return Err(SimError::Diverged {
+                    t: self.time,
+                    what: format!("{name} at {p:?} moving at {v:?}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Joint positions (full configuration; mimic joints not included).
+    pub fn joint_positions(&self) -> Vec<f64> {
+        self.dofs
+            .iter()
+            .map(|dj| {
+                self.world
+                    .multibody_joints
+                    .get(dj.handle)
+                    .and_then(|(mb, link)| mb.link(link))
+                    .map_or(0.0, |l| l.joint.coords()[dj.coord] as f64)
+            })
+            .collect()
+    }
+
+    /// Joint velocities.
+    pub fn joint_velocities(&self) -> Vec<f64> {
+        self.dofs
+            .iter()
+            .map(|dj| {
+                self.world
+                    .multibody_joints
+                    .get(dj.handle)
+                    .and_then(|(mb, link)| mb.link(link).map(|l| mb.joint_velocity(l)[0] as f64))
+                    .unwrap_or(0.0)
+            })
+            .collect()
+    }
+
+    /// The pose of a link in the world (from the simulated bodies).
+    pub fn link_pose(&self, link: LinkId) -> Option<IsometryMatrix3<f64>> {
+        let (h, x_bl) = self.link_bodies.get(link.0)?;
+        let p = self.world.bodies.get(*h)?.position();
+        Some(from_pose(p) * x_bl)
+    }
+
+    /// Names of the dynamic objects.
+    pub fn object_names(&self) -> Vec<&str> {
+        self.objects.iter().map(|(n, _)| n.as_str()).collect()
+    }
+
+    /// Pose and linear velocity of an object.
+    pub fn object_state(&self, name: &str) -> Option<(IsometryMatrix3<f64>, Vector3<f64>)> {
+        let (_, h) = self.objects.iter().find(|(n, _)| n == name)?;
+        let rb = self.world.bodies.get(*h)?;
+        let v = rb.linvel();
+        Some((
+            from_pose(rb.position()),
+            Vector3::new(v.x as f64, v.y as f64, v.z as f64),
+        ))
+    }
+
+    /// The robot model.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+}
+
+fn from_pose(p: &Pose) -> IsometryMatrix3<f64> {
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        p.rotation.w as f64,
+        p.rotation.x as f64,
+        p.rotation.y as f64,
+        p.rotation.z as f64,
+    ));
+    IsometryMatrix3::from_parts(
+        Translation3::new(
+            p.translation.x as f64,
+            p.translation.y as f64,
+            p.translation.z as f64,
+        ),
+        q.to_rotation_matrix(),
+    )
+}
+
+fn check_vector(what: &'static str, v: &[f64], n: usize) -> Result<(), SimError> {
+    if v.len() != n {
+        return Err(SimError::BadInput {
+            what,
+            reason: format!("{} values, the model has {n}", v.len()),
+        });
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(SimError::BadInput {
+            what,
+            reason: format!("value {i} is not finite"),
+        });
+    }
+    Ok(())
+}
+
+/// Links parent-first.
+fn topological_links(model: &RobotModel) -> Vec<LinkId> {
+    let mut out = vec![model.root()];
+    let mut k = 0;
+    while k < out.len() {
+        let l = out[k];
+        for &j in &model.link(l).child_joints {
+            out.push(model.joint(j).child);
+        }
+        k += 1;
+    }
+    out
+}
