@@ -85,8 +85,8 @@ fn tracks_a_jerk_limited_motion() {
         sim.command(&p.q, &p.qd).unwrap();
         sim.step().unwrap();
         let q = sim.joint_positions();
-        for d in 0..7 {
-            worst = worst.max((q[d] - p.q[d]).abs());
+        for (a, b) in q.iter().zip(&p.q).take(7) {
+            worst = worst.max((a - b).abs());
         }
     }
     // Measured 2.0 mrad with position and velocity feed-forward only (the issue asks ≤ 2 mrad:
