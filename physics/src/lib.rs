@@ -140,6 +140,51 @@ pub struct Sim {
     time: f64,
     steps: u64,
     dt: f64,
+    /// Colliders of each link (indexed by link).
+    link_colliders: Vec<Vec<ColliderHandle>>,
+    object_colliders: Vec<ColliderHandle>,
+    gripper: Option<Gripper>,
+}
+
+/// The gripper: the configuration index of its (coupled) fingers and their links.
+#[derive(Debug, Clone)]
+struct Gripper {
+    dof: usize,
+    /// Finger links: the one driven by `dof` and its mimics.
+    fingers: Vec<LinkId>,
+    /// Width per unit of `dof` (2 for two fingers mirroring each other).
+    width_per_unit: f64,
+    max_width: f64,
+    mode: GripperMode,
+    /// The position target the fingers are moving towards (rate-limited).
+    target: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum GripperMode {
+    /// Position control towards `width` at `speed`.
+    Move { width: f64, speed: f64 },
+    /// Closing at `speed` with at most `force`, expecting `width` ± epsilons.
+    Grasp {
+        width: f64,
+        speed: f64,
+        force: f64,
+        epsilon_inner: f64,
+        epsilon_outer: f64,
+    },
+}
+
+/// The gripper's state, like libfranka's `GripperState`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GripperStatus {
+    /// Opening between the fingers (m).
+    pub width: f64,
+    /// The largest opening (m).
+    pub max_width: f64,
+    /// Whether a grasp holds something: a grasp command is active, the width is within
+    /// `[width − ε_inner, width + ε_outer]` of the commanded one, and an object touches both
+    /// fingers.
+    pub is_grasped: bool,
 }
 
 impl std::fmt::Debug for Sim {
@@ -295,6 +340,7 @@ impl Sim {
             let h = handles[b.0].ok_or_else(|| SimError::Model("a body is missing".into()))?;
             link_bodies.push((h, x));
         }
+        let mut link_colliders = vec![Vec::new(); n_links];
         for c in model.collision_shapes() {
             let (h, x_bl) = link_bodies[c.link.0];
             // The robot's links never push each other (their coarse capsules overlap at the
@@ -309,7 +355,8 @@ impl Sim {
                 .density(0.0)
                 .friction(options.robot_friction as f32)
                 .collision_groups(groups);
-            world.insert_collider(collider, Some(h));
+            let ch = world.insert_collider(collider, Some(h));
+            link_colliders[c.link.0].push(ch);
         }
         // Joints.
         let mut by_joint: Vec<Option<(MultibodyJointHandle, JointAxis, usize)>> =
@@ -390,7 +437,33 @@ impl Sim {
             time: 0.0,
             steps: 0,
             dt: options.dt,
+            link_colliders,
+            object_colliders: Vec::new(),
+            gripper: None,
         };
+        sim.gripper = find_gripper(model, &sim.dofs, q0);
+        if let Some(g) = &sim.gripper {
+            // Couple the mimic fingers exactly (rapier3d-urdf would ignore <mimic>).
+            let src = sim.dofs[g.dof].clone();
+            for &(h, _, coord, mult, off) in &src.mimics {
+                let l1 = sim.world.multibody_joints.get(src.handle).map(|(_, l)| l);
+                let l2 = sim.world.multibody_joints.get(h).map(|(_, l)| l);
+                if let (Some(l1), Some(l2), Some((mb, _))) =
+                    (l1, l2, sim.world.multibody_joints.get_mut(h))
+                {
+                    mb.add_dof_coupling(rapier3d::dynamics::MultibodyDofCoupling {
+                        link1: l1,
+                        dof1: 0,
+                        axis1: src.coord,
+                        link2: l2,
+                        dof2: 0,
+                        axis2: coord,
+                        coeff: mult as f32,
+                        offset: off as f32,
+                    });
+                }
+            }
+        }
         sim.set_joint_positions(q0)?;
         // The scene.
         for b in &scene.obstacles {
@@ -411,7 +484,7 @@ impl Sim {
                     .ccd_enabled(true),
             );
             let mass = b.mass.unwrap_or(0.1) as f32;
-            sim.world.insert_collider(
+            let ch = sim.world.insert_collider(
                 ColliderBuilder::new(b.shape.clone())
                     .mass(mass)
                     .friction(b.friction as f32)
@@ -419,6 +492,7 @@ impl Sim {
                 Some(h),
             );
             sim.objects.push((b.name.clone(), h));
+            sim.object_colliders.push(ch);
         }
         sim.apply_targets()?;
         Ok(sim)
@@ -478,7 +552,11 @@ impl Sim {
         } else {
             self.tau_g.fill(0.0);
         }
+        let gripper_dof = self.gripper.as_ref().map(|g| g.dof);
         for d in 0..self.dofs.len() {
+            if Some(d) == gripper_dof {
+                continue;
+            }
             let k = self.stiffness[d];
             let shift = if k > 0.0 { self.tau_g[d] / k } else { 0.0 };
             let target = self.target_q[d] + shift;
@@ -510,6 +588,156 @@ impl Sim {
             }
         }
         Ok(())
+    }
+
+    /// Drives the fingers for the current gripper mode (called every step).
+    fn apply_gripper(&mut self) {
+        let Some(g) = self.gripper.as_mut() else {
+            return;
+        };
+        let d = g.dof;
+        let dj = &self.dofs[d];
+        let (k, damp) = (self.stiffness[d], self.damping[d]);
+        let Some((mb, link)) = self.world.multibody_joints.get_mut(dj.handle) else {
+            return;
+        };
+        let Some(l) = mb.link_mut(link) else {
+            return;
+        };
+        let q = l.joint.coords()[dj.coord] as f64;
+        let effort = self.model.dof_limits(d).effort;
+        match g.mode {
+            GripperMode::Move { width, speed } => {
+                // A position target that moves at `speed` towards the commanded width.
+                let goal = (width / g.width_per_unit).clamp(0.0, g.max_width / g.width_per_unit);
+                let step = speed / g.width_per_unit * self.dt;
+                g.target += (goal - g.target).clamp(-step, step);
+                let v = if (goal - g.target).abs() > 0.0 {
+                    (goal - g.target).signum() * speed / g.width_per_unit
+                } else {
+                    0.0
+                };
+                l.joint
+                    .data
+                    .set_motor(dj.axis, g.target as f32, v as f32, k as f32, damp as f32);
+                l.joint.data.set_motor_max_force(dj.axis, effort as f32);
+            }
+            GripperMode::Grasp { speed, force, .. } => {
+                // Close at `speed` pushing with at most `force` per finger.
+                let v = -speed / g.width_per_unit;
+                l.joint
+                    .data
+                    .set_motor(dj.axis, q as f32, v as f32, 0.0, (10.0 * effort) as f32);
+                l.joint
+                    .data
+                    .set_motor_max_force(dj.axis, force.min(effort) as f32);
+            }
+        }
+    }
+
+    /// Moves the fingers to `width` (m) at `speed` (m/s), like the Franka Hand's `move`.
+    pub fn gripper_move(&mut self, width: f64, speed: f64) -> Result<(), SimError> {
+        let g = self
+            .gripper
+            .as_mut()
+            .ok_or_else(|| SimError::Model("the robot has no gripper".into()))?;
+        if !(width.is_finite()
+            && (0.0..=g.max_width + 1e-9).contains(&width)
+            && speed.is_finite()
+            && speed > 0.0)
+        {
+            return Err(SimError::BadInput {
+                what: "gripper move",
+                reason: format!(
+                    "width {width} must be in [0, {}] and speed {speed} positive",
+                    g.max_width
+                ),
+            });
+        }
+        g.mode = GripperMode::Move { width, speed };
+        Ok(())
+    }
+
+    /// Closes the fingers at `speed` (m/s) with at most `force` (N per finger) expecting an
+    /// object of `width` (m), like the Franka Hand's `grasp` (epsilons: how far the final
+    /// width may be below and above `width` for the grasp to count).
+    pub fn gripper_grasp(
+        &mut self,
+        width: f64,
+        speed: f64,
+        force: f64,
+        epsilon_inner: f64,
+        epsilon_outer: f64,
+    ) -> Result<(), SimError> {
+        let g = self
+            .gripper
+            .as_mut()
+            .ok_or_else(|| SimError::Model("the robot has no gripper".into()))?;
+        let ok = [width, speed, force, epsilon_inner, epsilon_outer]
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0)
+            && speed > 0.0
+            && force > 0.0;
+        if !ok {
+            return Err(SimError::BadInput {
+                what: "gripper grasp",
+                reason: "width, speed, force and epsilons must be finite, speed and force positive"
+                    .into(),
+            });
+        }
+        g.mode = GripperMode::Grasp {
+            width,
+            speed,
+            force,
+            epsilon_inner,
+            epsilon_outer,
+        };
+        Ok(())
+    }
+
+    /// The gripper's width and whether it holds something.
+    pub fn gripper_status(&self) -> Option<GripperStatus> {
+        let g = self.gripper.as_ref()?;
+        let q = self.joint_positions()[g.dof];
+        let width = q * g.width_per_unit;
+        let is_grasped = match g.mode {
+            GripperMode::Grasp {
+                width: w,
+                epsilon_inner,
+                epsilon_outer,
+                ..
+            } => {
+                width >= w - epsilon_inner
+                    && width <= w + epsilon_outer
+                    && (0..self.objects.len())
+                        .any(|o| g.fingers.iter().all(|f| self.touches(*f, o)))
+            }
+            GripperMode::Move { .. } => false,
+        };
+        Some(GripperStatus {
+            width,
+            max_width: g.max_width,
+            is_grasped,
+        })
+    }
+
+    /// Whether any collider of `link` is in contact with object `o`.
+    fn touches(&self, link: LinkId, o: usize) -> bool {
+        let oc = self.object_colliders[o];
+        self.link_colliders[link.0].iter().any(|c| {
+            self.world
+                .narrow_phase
+                .contact_pair(*c, oc)
+                .is_some_and(|p| p.has_any_active_contact())
+        })
+    }
+
+    /// Whether object `name` touches the link `link` (e.g. a finger).
+    pub fn object_touches_link(&self, name: &str, link: LinkId) -> bool {
+        self.objects
+            .iter()
+            .position(|(n, _)| n == name)
+            .is_some_and(|o| link.0 < self.link_colliders.len() && self.touches(link, o))
     }
 
     /// `τ_g(q) = Σ_links J_com(q)ᵀ m (0, 0, 9.81)`: the joint torques that hold the arm.
@@ -553,6 +781,7 @@ impl Sim {
         if self.gravity_compensation {
             self.apply_targets()?;
         }
+        self.apply_gripper();
         self.world.step();
         self.time += self.dt;
         self.steps += 1;
@@ -673,6 +902,36 @@ fn check_vector(what: &'static str, v: &[f64], n: usize) -> Result<(), SimError>
         });
     }
     Ok(())
+}
+
+/// The gripper: an independent prismatic joint that other joints mimic (the Panda's fingers).
+fn find_gripper(model: &RobotModel, dofs: &[DofJoint], q0: &[f64]) -> Option<Gripper> {
+    let (d, _) = dofs.iter().enumerate().find(|(d, dj)| {
+        !dj.mimics.is_empty() && model.joint(model.dof_joints()[*d]).kind == JointKind::Prismatic
+    })?;
+    let jid = model.dof_joints()[d];
+    let mut fingers = vec![model.joint(jid).child];
+    let mut per_unit = 1.0;
+    for (ji, joint) in model.joints().iter().enumerate() {
+        if let Some(m) = joint.mimic
+            && m.joint == jid
+        {
+            fingers.push(model.joint(astra_robots::JointId(ji)).child);
+            per_unit += m.multiplier.abs();
+        }
+    }
+    let upper = model.dof_limits(d).upper;
+    Some(Gripper {
+        dof: d,
+        fingers,
+        width_per_unit: per_unit,
+        max_width: upper * per_unit,
+        mode: GripperMode::Move {
+            width: q0[d] * per_unit,
+            speed: 0.1,
+        },
+        target: q0[d],
+    })
 }
 
 /// Links parent-first.
