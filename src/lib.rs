@@ -10,6 +10,9 @@
 //!   geometry, forward kinematics and Jacobians.
 //! - [`control`]: the optimisation layer: scenes, collision checking, pose and differential
 //!   IK, jerk-limited trajectories, motion planning and the tracking controller.
+//! - `physics` (feature `physics`, on by default): the rapier3d simulation of the robot and
+//!   its scene. Planning alone needs neither it nor its dependencies:
+//!   `astra-mpc = { default-features = false }`.
 //!
 //! ```
 //! use astra_mpc::robots::{frame_pose, KinematicsData};
@@ -23,4 +26,6 @@
 //! ```
 
 pub use astra_control as control;
+#[cfg(feature = "physics")]
+pub use astra_physics as physics;
 pub use astra_robots as robots;

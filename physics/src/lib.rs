@@ -174,6 +174,15 @@ enum GripperMode {
     },
 }
 
+/// How well a trajectory was followed.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackingReport {
+    /// The largest joint error (rad or m) over the motion and the hold.
+    pub max_error: f64,
+    /// Simulated time spent (s).
+    pub duration: f64,
+}
+
 /// The gripper's state, like libfranka's `GripperState`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GripperStatus {
@@ -802,6 +811,102 @@ impl Sim {
             }
         }
         Ok(())
+    }
+
+    /// Executes a trajectory through the joint controller, commanding its state one step
+    /// ahead at every step, then holds its last point for `hold` seconds. Reports the largest
+    /// joint tracking error (measured after every step against the trajectory at that time).
+    /// Joints the trajectory does not move (the fingers) are left to the gripper.
+    pub fn execute(
+        &mut self,
+        traj: &astra_control::trajectory::JointTrajectory,
+        hold: f64,
+    ) -> Result<TrackingReport, SimError> {
+        if traj.nq() != self.model.nq() {
+            return Err(SimError::BadInput {
+                what: "trajectory",
+                reason: format!("{} joints, the model has {}", traj.nq(), self.model.nq()),
+            });
+        }
+        let mut report = TrackingReport::default();
+        let steps = ((traj.duration() + hold.max(0.0)) / self.dt).ceil() as usize;
+        let t0 = self.time;
+        let mut q_cmd = self.joint_positions();
+        let mut qd_cmd = vec![0.0; q_cmd.len()];
+        for k in 0..steps {
+            let t_next = (k + 1) as f64 * self.dt;
+            let p = traj.at(t_next);
+            for &d in traj.dofs() {
+                q_cmd[d] = p.q[d];
+                qd_cmd[d] = p.qd[d];
+            }
+            self.command(&q_cmd, &qd_cmd)?;
+            self.step()?;
+            let q = self.joint_positions();
+            for &d in traj.dofs() {
+                report.max_error = report.max_error.max((q[d] - p.q[d]).abs());
+            }
+        }
+        report.duration = self.time - t0;
+        Ok(report)
+    }
+
+    /// Executes a sampled trajectory (`(t, q, qd)` with increasing times from 0, full
+    /// configurations: the format `astra plan` writes), interpolating linearly between
+    /// samples, then holds the last sample for `hold` seconds; as [`Sim::execute`], for every
+    /// joint except the gripper's.
+    pub fn execute_samples(
+        &mut self,
+        samples: &[(f64, Vec<f64>, Vec<f64>)],
+        hold: f64,
+    ) -> Result<TrackingReport, SimError> {
+        let nq = self.model.nq();
+        for (k, (t, q, qd)) in samples.iter().enumerate() {
+            check_vector("trajectory sample q", q, nq)?;
+            check_vector("trajectory sample qd", qd, nq)?;
+            if !t.is_finite() || (k > 0 && *t <= samples[k - 1].0) {
+                return Err(SimError::BadInput {
+                    what: "trajectory",
+                    reason: format!("sample {k}: times must be finite and increasing"),
+                });
+            }
+        }
+        let Some(last) = samples.last() else {
+            return Ok(TrackingReport::default());
+        };
+        let gripper = self.gripper.as_ref().map(|g| g.dof);
+        let duration = last.0;
+        let steps = ((duration + hold.max(0.0)) / self.dt).ceil() as usize;
+        let mut report = TrackingReport::default();
+        let t0 = self.time;
+        let mut q_ref = vec![0.0; nq];
+        let mut qd_ref = vec![0.0; nq];
+        let mut seg = 0;
+        for k in 0..steps {
+            let t = ((k + 1) as f64 * self.dt).min(duration);
+            while seg + 1 < samples.len() && samples[seg + 1].0 < t {
+                seg += 1;
+            }
+            let (ta, qa, va) = &samples[seg];
+            let (tb, qb, vb) = samples.get(seg + 1).unwrap_or(&samples[seg]);
+            let u = if tb > ta {
+                ((t - ta) / (tb - ta)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            for d in 0..nq {
+                q_ref[d] = qa[d] + u * (qb[d] - qa[d]);
+                qd_ref[d] = va[d] + u * (vb[d] - va[d]);
+            }
+            self.command(&q_ref, &qd_ref)?;
+            self.step()?;
+            let q = self.joint_positions();
+            for d in (0..nq).filter(|d| Some(*d) != gripper) {
+                report.max_error = report.max_error.max((q[d] - q_ref[d]).abs());
+            }
+        }
+        report.duration = self.time - t0;
+        Ok(report)
     }
 
     /// Simulated time (s).

@@ -69,6 +69,10 @@ impl Geometry {
     /// let capsule = Geometry::Capsule { radius: 0.05, length: 0.2 };
     /// let shape = capsule.to_parry().unwrap();
     /// assert!(shape.as_capsule().is_some());
+    /// // Cylinders stand along local z, as in URDF.
+    /// let can = Geometry::Cylinder { radius: 0.03, length: 0.12 };
+    /// let aabb = can.to_parry().unwrap().compute_local_aabb();
+    /// assert!((aabb.maxs.z - 0.06).abs() < 1e-6 && (aabb.maxs.y - 0.03).abs() < 1e-6);
     /// ```
     pub fn to_parry(&self) -> Option<SharedShape> {
         Some(match self {
@@ -78,7 +82,15 @@ impl Geometry {
                 (size.z / 2.0) as f32,
             ),
             Geometry::Cylinder { radius, length } => {
-                SharedShape::cylinder((length / 2.0) as f32, *radius as f32)
+                // parry's cylinders stand along y; ours (URDF's) along z: a quarter turn about x.
+                let upright = Pose::from_parts(
+                    Vector::ZERO,
+                    Rot3::from_rotation_x(std::f32::consts::FRAC_PI_2),
+                );
+                SharedShape::compound(vec![(
+                    upright,
+                    SharedShape::cylinder((length / 2.0) as f32, *radius as f32),
+                )])
             }
             Geometry::Capsule { radius, length } => {
                 SharedShape::capsule_z((length / 2.0) as f32, *radius as f32)

@@ -4,6 +4,8 @@
 mod ik;
 mod plan;
 mod robot;
+#[cfg(feature = "physics")]
+mod sim;
 mod table;
 
 use clap::{Parser, Subcommand};
@@ -31,6 +33,12 @@ enum Command {
     /// limits and a scene: every limit violation and collision, with times. Exits non-zero
     /// when there is any.
     CheckTrajectory(plan::CheckArgs),
+    /// Simulate a scene in rapier3d from its start configuration, executing a trajectory file
+    /// (as `astra plan --out` writes) when given and then holding its last point; print a
+    /// summary, or with --json `{"sim_time_s","steps","wall_time_s","max_tracking_error_rad",
+    /// "final":{"q","gripper_width","objects":{"NAME":{"position","quaternion_xyzw"}}}}`.
+    #[cfg(feature = "physics")]
+    Sim(sim::SimArgs),
 }
 
 /// Writes `text` to standard output. A closed pipe (`astra ... | head`) is reported as
@@ -56,5 +64,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Robot(cmd) => robot::run(cmd),
         Command::Plan(args) => plan::run_plan(args),
         Command::CheckTrajectory(args) => plan::run_check(args),
+        #[cfg(feature = "physics")]
+        Command::Sim(args) => sim::run(args),
     }
 }

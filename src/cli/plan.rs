@@ -75,25 +75,25 @@ pub struct CheckArgs {
 /// One sample of the trajectory file format.
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Sample {
-    t: f64,
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    qdd: Vec<f64>,
+pub(super) struct Sample {
+    pub(super) t: f64,
+    pub(super) q: Vec<f64>,
+    pub(super) qd: Vec<f64>,
+    pub(super) qdd: Vec<f64>,
 }
 
 /// The trajectory file format.
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct TrajectoryFile {
-    joint_names: Vec<String>,
-    duration: f64,
-    dt: f64,
-    plan_time_s: f64,
-    samples: Vec<Sample>,
+pub(super) struct TrajectoryFile {
+    pub(super) joint_names: Vec<String>,
+    pub(super) duration: f64,
+    pub(super) dt: f64,
+    pub(super) plan_time_s: f64,
+    pub(super) samples: Vec<Sample>,
 }
 
-fn load_scene(path: &Path) -> anyhow::Result<Scene> {
+pub(super) fn load_scene(path: &Path) -> anyhow::Result<Scene> {
     Scene::from_file(path).with_context(|| format!("loading scene {}", path.display()))
 }
 

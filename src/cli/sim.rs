@@ -1,0 +1,165 @@
+//! `astra sim`: run a scene in the physics simulation, optionally executing a trajectory file.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use astra_mpc::physics::{Sim, SimOptions};
+use clap::Args;
+use nalgebra::UnitQuaternion;
+use serde_json::{Value, json};
+
+use super::emit;
+use super::plan::{TrajectoryFile, load_scene};
+use super::robot::{RobotArg, parse_q};
+use super::table::render;
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    robot: RobotArg,
+    /// The scene file (see README "Scene files"); its `[robot] start` is the start
+    /// configuration (default `ready`).
+    #[arg(long)]
+    scene: PathBuf,
+    /// A trajectory file to execute (the format `astra plan --out` writes); it must start at
+    /// the start configuration.
+    #[arg(long)]
+    trajectory: Option<PathBuf>,
+    /// Simulated time (s): at least the trajectory's duration; default 1 s past it (or 2 s
+    /// without a trajectory).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Physics step (s).
+    #[arg(long, default_value_t = 0.001)]
+    dt: f64,
+    /// Print JSON instead of a summary.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: SimArgs) -> anyhow::Result<()> {
+    let model = args.robot.load()?;
+    let scene = load_scene(&args.scene)?;
+    let start_name = scene.robot_start.clone().unwrap_or_else(|| "ready".into());
+    let start = parse_q(&model, &start_name).context("the scene's [robot] start")?;
+    let samples: Vec<(f64, Vec<f64>, Vec<f64>)> = match &args.trajectory {
+        None => Vec::new(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let file: TrajectoryFile = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a trajectory file", path.display()))?;
+            let names = model.dof_names();
+            if file.joint_names.len() != names.len()
+                || file.joint_names.iter().zip(&names).any(|(a, b)| a != b)
+            {
+                bail!(
+                    "{}: joint names {:?} do not match the robot's {:?}",
+                    path.display(),
+                    file.joint_names,
+                    names
+                );
+            }
+            let first = file
+                .samples
+                .first()
+                .with_context(|| format!("{}: no samples", path.display()))?;
+            let off = first
+                .q
+                .iter()
+                .zip(&start)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            if first.q.len() != start.len() || off > 1e-3 {
+                bail!(
+                    "{}: the trajectory starts {off:.4} rad away from the scene's start `{start_name}`",
+                    path.display()
+                );
+            }
+            file.samples.into_iter().map(|s| (s.t, s.q, s.qd)).collect()
+        }
+    };
+    let traj_duration = samples.last().map_or(0.0, |s| s.0);
+    let duration = args.duration.unwrap_or(if samples.is_empty() {
+        2.0
+    } else {
+        traj_duration + 1.0
+    });
+    if !(duration.is_finite() && duration >= 0.0) {
+        bail!("--duration must be a non-negative number of seconds");
+    }
+    if duration + 1e-9 < traj_duration {
+        bail!("--duration {duration} s is shorter than the trajectory ({traj_duration:.3} s)");
+    }
+    let options = SimOptions {
+        dt: args.dt,
+        ..SimOptions::default()
+    };
+    let mut sim = Sim::new(&model, &scene, &start, &options)?;
+    let wall = Instant::now();
+    let report = if samples.is_empty() {
+        let steps = (duration / args.dt).round() as usize;
+        for _ in 0..steps {
+            sim.step()?;
+        }
+        None
+    } else {
+        Some(sim.execute_samples(&samples, duration - traj_duration)?)
+    };
+    let wall_s = wall.elapsed().as_secs_f64();
+    let q = sim.joint_positions();
+    let width = sim.gripper_status().map(|g| g.width);
+    let mut objects = serde_json::Map::new();
+    let mut rows = Vec::new();
+    for name in sim.object_names() {
+        if let Some((x, _)) = sim.object_state(name) {
+            let t = x.translation.vector;
+            let r = UnitQuaternion::from_rotation_matrix(&x.rotation);
+            objects.insert(
+                name.to_string(),
+                json!({"position": [t.x, t.y, t.z], "quaternion_xyzw": [r.i, r.j, r.k, r.w]}),
+            );
+            rows.push(vec![
+                name.to_string(),
+                format!("{:.4}", t.x),
+                format!("{:.4}", t.y),
+                format!("{:.4}", t.z),
+            ]);
+        }
+    }
+    let max_err = report.map(|r| r.max_error);
+    if args.json {
+        let out = json!({
+            "sim_time_s": sim.time(),
+            "steps": sim.steps(),
+            "wall_time_s": wall_s,
+            "max_tracking_error_rad": max_err.map_or(Value::Null, Value::from),
+            "final": {"q": q, "gripper_width": width, "objects": objects},
+        });
+        return Ok(emit(&format!("{}\n", serde_json::to_string_pretty(&out)?))?);
+    }
+    let mut text = format!(
+        "simulated {:.3} s in {} steps of {} s, {:.3} s wall ({:.1}× real time)\n",
+        sim.time(),
+        sim.steps(),
+        args.dt,
+        wall_s,
+        sim.time() / wall_s.max(1e-9)
+    );
+    if let Some(e) = max_err {
+        text.push_str(&format!("max joint tracking error {:.3} mrad\n", e * 1e3));
+    }
+    text.push_str(&format!(
+        "final q = [{}]{}\n",
+        q.iter()
+            .map(|v| format!("{v:.4}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        width.map_or(String::new(), |w| format!(", gripper width {w:.4} m"))
+    ));
+    if !rows.is_empty() {
+        text.push_str(&render(&["object", "x", "y", "z"], &rows));
+    }
+    Ok(emit(&text)?)
+}

@@ -1,0 +1,94 @@
+//! `astra sim` as a user runs it: planning then simulating, the JSON schema, bad inputs.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn astra(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(args)
+        .output()
+        .expect("astra runs")
+}
+
+fn scene(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios/scenes")
+        .join(name)
+        .to_string_lossy()
+        .into_owned()
+}
+
+#[test]
+fn a_planned_trajectory_is_executed_and_held() {
+    let dir = std::env::temp_dir().join(format!("astra-cli-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("plan.json");
+    let out = astra(&[
+        "plan",
+        "--scene",
+        &scene("tabletop.toml"),
+        "--goal-q",
+        "0.6,-0.5,0,-2.2,0,1.8,0.785",
+        "--speed",
+        "0.5",
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = astra(&[
+        "sim",
+        "--scene",
+        &scene("tabletop.toml"),
+        "--trajectory",
+        file.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let err = v["max_tracking_error_rad"].as_f64().unwrap();
+    assert!(err < 5e-3, "tracking error {err}");
+    assert!(v["steps"].as_u64().unwrap() > 1000);
+    assert!(v["wall_time_s"].as_f64().unwrap() > 0.0);
+    let q: Vec<f64> = v["final"]["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(
+        (q[0] - 0.6).abs() < 2e-3 && (q[3] + 2.2).abs() < 2e-3,
+        "{q:?}"
+    );
+    // The objects rest where the scene puts them (the can stands upright: centre at 6 cm).
+    let can = &v["final"]["objects"]["green_can"]["position"];
+    assert!((can[2].as_f64().unwrap() - 0.06).abs() < 2e-3, "{can}");
+    assert!(v["final"]["gripper_width"].as_f64().is_some());
+}
+
+#[test]
+fn bad_inputs_exit_nonzero() {
+    let out = astra(&["sim", "--scene", "/no/such/scene.toml"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/scene.toml"));
+    let bad = std::env::temp_dir().join(format!("astra-bad-traj-{}.json", std::process::id()));
+    std::fs::write(&bad, "{\"joint_names\": []}").unwrap();
+    let out = astra(&[
+        "sim",
+        "--scene",
+        &scene("tabletop.toml"),
+        "--trajectory",
+        bad.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a trajectory file"));
+}
