@@ -37,8 +37,14 @@ const ROBOT_GROUP: Group = Group::GROUP_1;
 pub struct SimOptions {
     /// Fixed step (s).
     pub dt: f64,
-    /// Solver iterations per step.
+    /// Solver substeps per step (rapier's `num_solver_iterations`; each recomputes the
+    /// multibody's mass matrix, which dominates the step time).
     pub solver_iterations: usize,
+    /// PGS iterations inside each substep (cheap: contacts and joints only).
+    pub pgs_iterations: usize,
+    /// Solve friction in the stabilisation pass too: without it a grasped cube creeps out of
+    /// the fingers (0.68 m over the carry test at 2 substeps, 14 mm at 4; 4.6 mm with it).
+    pub friction_in_bias_pass: bool,
     /// Motor stiffness per configuration index (N·m/rad or N/m); `None`: [`default_gains`].
     pub stiffness: Option<Vec<f64>>,
     /// Motor damping per configuration index; `None`: [`default_gains`].
@@ -53,7 +59,9 @@ impl Default for SimOptions {
     fn default() -> Self {
         Self {
             dt: 0.001,
-            solver_iterations: 4,
+            solver_iterations: 2,
+            pgs_iterations: 8,
+            friction_in_bias_pass: true,
             stiffness: None,
             damping: None,
             gravity_compensation: true,
@@ -249,8 +257,10 @@ impl Sim {
                 options.dt
             )));
         }
-        if options.solver_iterations == 0 {
-            return Err(SimError::Options("solver_iterations must be ≥ 1".into()));
+        if options.solver_iterations == 0 || options.pgs_iterations == 0 {
+            return Err(SimError::Options(
+                "solver_iterations and pgs_iterations must be ≥ 1".into(),
+            ));
         }
         let nq = model.nq();
         check_vector("start configuration", q0, nq)?;
@@ -266,6 +276,8 @@ impl Sim {
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = options.dt as f32;
         world.integration_parameters.num_solver_iterations = options.solver_iterations;
+        world.integration_parameters.num_internal_pgs_iterations = options.pgs_iterations;
+        world.integration_parameters.friction_in_bias_pass = options.friction_in_bias_pass;
 
         // Bodies: one per link that a movable joint moves (or the root); fixed children merge.
         let mut kin = KinematicsData::new(model);
