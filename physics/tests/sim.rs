@@ -174,3 +174,47 @@ fn bad_inputs_are_typed_errors() {
         Err(SimError::BadInput { .. })
     ));
 }
+
+/// Objects dropped into the tabletop's bin from 30 cm land and stay inside its walls.
+#[test]
+fn objects_dropped_into_the_bin_stay_inside() {
+    let panda = astra_robots::panda();
+    let mut text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/tabletop.toml"),
+    )
+    .unwrap();
+    text.push_str(
+        r#"
+[[object]]
+name = "dropped_cube"
+shape = "box"
+size = [0.05, 0.05, 0.05]
+position = [0.42, -0.47, 0.3]
+rpy = [0.3, 0.2, 0.1]
+mass = 0.1
+[[object]]
+name = "dropped_ball"
+shape = "sphere"
+size = [0.03]
+position = [0.5, -0.4, 0.35]
+mass = 0.05
+restitution = 0.3
+"#,
+    );
+    let scene = Scene::from_toml_str(&text, "<bin drop>", None).unwrap();
+    let mut sim = Sim::new(&panda, &scene, &ready(), &SimOptions::default()).unwrap();
+    for _ in 0..3000 {
+        sim.step().unwrap();
+    }
+    for name in ["dropped_cube", "dropped_ball"] {
+        let (x, v) = sim.object_state(name).unwrap();
+        let p = x.translation.vector;
+        // Inside the walls (inner faces at x 0.30..0.60, y −0.59..−0.31) and on the floor.
+        assert!(
+            p.x > 0.30 && p.x < 0.60 && p.y > -0.59 && p.y < -0.31,
+            "{name} at {p:?}"
+        );
+        assert!(p.z > 0.01 && p.z < 0.06, "{name} at height {}", p.z);
+        assert!(v.norm() < 0.01, "{name} still moving at {v:?}");
+    }
+}
