@@ -648,11 +648,21 @@ impl TrajectoryGenerator {
         self.input.synchronization = Synchronization::Time;
         self.input.control_interface = ControlInterface::Position;
         let r = self.ruckig.calculate(&mut self.input, &mut self.traj);
+        self.finish(r, &dofs, &start.q)
+    }
+
+    /// The pieces of the trajectory ruckig just calculated, or why there is none: ruckig's
+    /// error, or a position limit the motion leaves (ruckig's Community version ignores them).
+    fn finish(
+        &self,
+        r: RuckigResult,
+        dofs: &[usize],
+        rest: &[f64],
+    ) -> Result<JointTrajectory, TrajectoryError> {
         if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
             return Err(TrajectoryError::Ruckig(format!("{r:?}")));
         }
-        let traj = reconstruct(&self.traj, self.nq, &dofs, &start.q);
-        // Position limits (ignored by ruckig's Community version).
+        let traj = reconstruct(&self.traj, self.nq, dofs, rest);
         if let Some(v) = traj
             .limit_violations(&self.limits, 1e-9)
             .into_iter()
@@ -686,23 +696,7 @@ impl TrajectoryGenerator {
         self.input.control_interface = ControlInterface::Velocity;
         let r = self.ruckig.calculate(&mut self.input, &mut self.traj);
         self.input.control_interface = ControlInterface::Position;
-        if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
-            return Err(TrajectoryError::Ruckig(format!("{r:?}")));
-        }
-        let traj = reconstruct(&self.traj, self.nq, &dofs, &start.q);
-        if let Some(v) = traj
-            .limit_violations(&self.limits, 1e-9)
-            .into_iter()
-            .find(|v| v.kind == LimitKind::Position)
-        {
-            return Err(TrajectoryError::PositionLimit {
-                joint: v.joint,
-                t: v.t,
-                value: v.value,
-                limit: v.limit,
-            });
-        }
-        Ok(traj)
+        self.finish(r, &dofs, &start.q)
     }
 
     /// A motion from `start` through `waypoints` (configurations), ending at rest at the last.
