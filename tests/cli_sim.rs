@@ -76,6 +76,28 @@ fn a_planned_trajectory_is_executed_and_held() {
 }
 
 #[test]
+fn render_writes_an_animated_gif() {
+    let gif = std::env::temp_dir().join(format!("astra-cli-sim-{}.gif", std::process::id()));
+    let out = astra(&[
+        "sim",
+        "--scene",
+        &scene("tabletop.toml"),
+        "--duration",
+        "0.3",
+        "--render",
+        gif.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&gif).unwrap();
+    assert_eq!(&bytes[..6], b"GIF89a");
+    assert!(bytes.len() > 5000);
+}
+
+#[test]
 fn bad_inputs_exit_nonzero() {
     let out = astra(&["sim", "--scene", "/no/such/scene.toml"]);
     assert!(!out.status.success());

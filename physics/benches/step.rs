@@ -7,7 +7,7 @@ use std::hint::black_box;
 use std::path::Path;
 
 use astra_control::Scene;
-use astra_physics::{Sim, SimOptions};
+use astra_physics::{Camera, Sim, SimOptions};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn bench(c: &mut Criterion) {
@@ -27,6 +27,10 @@ fn bench(c: &mut Criterion) {
             sim.step().expect("stable");
             black_box(sim.time())
         })
+    });
+    let camera = Camera::tabletop(320, 240);
+    c.bench_function("render_rgbd_320x240_tabletop", |b| {
+        b.iter(|| black_box(sim.render(&camera).rgb.len()))
     });
 }
 

@@ -20,6 +20,10 @@
 //! gravity (computed from the model's kinematics and inertials each step), so the motor adds
 //! exactly `τ_g` while it is not saturated and tracking does not sag.
 
+pub mod camera;
+
+pub use camera::{Camera, Frame, ImageError, save_gif};
+
 use astra_control::Scene;
 use astra_robots::geometry::to_parry_pose;
 use astra_robots::{
@@ -152,6 +156,8 @@ pub struct Sim {
     link_colliders: Vec<Vec<ColliderHandle>>,
     object_colliders: Vec<ColliderHandle>,
     gripper: Option<Gripper>,
+    /// Colour of every collider, for cameras.
+    colors: std::collections::HashMap<ColliderHandle, [f32; 3]>,
 }
 
 /// The gripper: the configuration index of its (coupled) fingers and their links.
@@ -461,7 +467,20 @@ impl Sim {
             link_colliders,
             object_colliders: Vec::new(),
             gripper: None,
+            colors: std::collections::HashMap::new(),
         };
+        // Panda colours: white arm, dark hand and fingers.
+        for (li, cs) in sim.link_colliders.iter().enumerate() {
+            let name = &model.link(LinkId(li)).name;
+            let c = if name.contains("hand") || name.contains("finger") {
+                [0.25, 0.25, 0.27]
+            } else {
+                [0.92, 0.92, 0.92]
+            };
+            for h in cs {
+                sim.colors.insert(*h, c);
+            }
+        }
         sim.gripper = find_gripper(model, &sim.dofs, q0);
         if let Some(g) = &sim.gripper {
             // Couple the mimic fingers exactly (rapier3d-urdf would ignore <mimic>).
@@ -491,12 +510,13 @@ impl Sim {
             let h = sim
                 .world
                 .insert_body(RigidBodyBuilder::fixed().pose(iso(&b.pose)));
-            sim.world.insert_collider(
+            let ch = sim.world.insert_collider(
                 ColliderBuilder::new(b.shape.clone())
                     .friction(b.friction as f32)
                     .restitution(b.restitution as f32),
                 Some(h),
             );
+            sim.colors.insert(ch, color_of(b.color, [0.6, 0.6, 0.6]));
         }
         for b in &scene.objects {
             let h = sim.world.insert_body(
@@ -514,6 +534,7 @@ impl Sim {
             );
             sim.objects.push((b.name.clone(), h));
             sim.object_colliders.push(ch);
+            sim.colors.insert(ch, color_of(b.color, [0.8, 0.3, 0.3]));
         }
         sim.apply_targets()?;
         Ok(sim)
@@ -872,6 +893,16 @@ impl Sim {
         samples: &[(f64, Vec<f64>, Vec<f64>)],
         hold: f64,
     ) -> Result<TrackingReport, SimError> {
+        self.execute_samples_observed(samples, hold, &mut |_| {})
+    }
+
+    /// [`Sim::execute_samples`], calling `observe` after every step (e.g. to render frames).
+    pub fn execute_samples_observed(
+        &mut self,
+        samples: &[(f64, Vec<f64>, Vec<f64>)],
+        hold: f64,
+        observe: &mut dyn FnMut(&mut Sim),
+    ) -> Result<TrackingReport, SimError> {
         let nq = self.model.nq();
         for (k, (t, q, qd)) in samples.iter().enumerate() {
             check_vector("trajectory sample q", q, nq)?;
@@ -916,9 +947,68 @@ impl Sim {
             for d in (0..nq).filter(|d| Some(*d) != gripper) {
                 report.max_error = report.max_error.max((q[d] - q_ref[d]).abs());
             }
+            observe(self);
         }
         report.duration = self.time - t0;
         Ok(report)
+    }
+
+    /// Renders an RGB-D frame by casting one ray per pixel through the current colliders.
+    pub fn render(&mut self, camera: &Camera) -> Frame {
+        if self.steps == 0 {
+            // The query structures are built by collision detection.
+            self.world.detect_collisions(&(), &());
+        }
+        let (w, h) = (camera.width, camera.height);
+        let mut rgb = vec![0u8; 3 * (w * h) as usize];
+        let mut depth = vec![f32::INFINITY; (w * h) as usize];
+        let r = camera.pose.rotation;
+        let origin = camera.pose.translation.vector;
+        let light = Vector3::new(0.4, -0.3, 1.0).normalize();
+        let optical = r * Vector3::z();
+        let query = self.world.query_pipeline();
+        for v in 0..h {
+            for u in 0..w {
+                let dc = Vector3::new(
+                    (u as f64 + 0.5 - camera.cx) / camera.fx,
+                    (v as f64 + 0.5 - camera.cy) / camera.fy,
+                    1.0,
+                )
+                .normalize();
+                let dw = r * dc;
+                let ray = Ray::new(vec3(&origin), vec3(&dw));
+                let i = (v * w + u) as usize;
+                let color = match query.cast_ray_and_get_normal(&ray, 20.0, true) {
+                    Some((handle, hit)) => {
+                        let toi = hit.time_of_impact as f64;
+                        depth[i] = (toi * dw.dot(&optical)) as f32;
+                        let n = Vector3::new(
+                            hit.normal.x as f64,
+                            hit.normal.y as f64,
+                            hit.normal.z as f64,
+                        );
+                        let lambert = n.dot(&light).abs();
+                        let base = self.colors.get(&handle).copied().unwrap_or([0.7, 0.7, 0.7]);
+                        let k = 0.35 + 0.65 * lambert;
+                        [base[0] as f64 * k, base[1] as f64 * k, base[2] as f64 * k]
+                    }
+                    None => {
+                        // Sky: lighter towards the top.
+                        let t = 0.5 + 0.5 * dw.z;
+                        [0.75 + 0.2 * t, 0.82 + 0.15 * t, 0.9 + 0.1 * t]
+                    }
+                };
+                for c in 0..3 {
+                    rgb[3 * i + c] = (color[c].clamp(0.0, 1.0) * 255.0).round() as u8;
+                }
+            }
+        }
+        Frame {
+            width: w,
+            height: h,
+            rgb,
+            depth,
+        }
     }
 
     /// Simulated time (s).
@@ -1003,6 +1093,10 @@ fn from_pose(p: &Pose) -> IsometryMatrix3<f64> {
         ),
         q.to_rotation_matrix(),
     )
+}
+
+fn color_of(c: Option<[f64; 3]>, default: [f32; 3]) -> [f32; 3] {
+    c.map_or(default, |c| [c[0] as f32, c[1] as f32, c[2] as f32])
 }
 
 fn check_vector(what: &'static str, v: &[f64], n: usize) -> Result<(), SimError> {

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use astra_mpc::physics::{Sim, SimOptions};
+use astra_mpc::physics::{Camera, Frame, Sim, SimOptions, save_gif};
 use clap::Args;
 use nalgebra::UnitQuaternion;
 use serde_json::{Value, json};
@@ -33,6 +33,10 @@ pub struct SimArgs {
     /// Physics step (s).
     #[arg(long, default_value_t = 0.001)]
     dt: f64,
+    /// Write an animated GIF of the run (320×240, 10 frames per simulated second, from the
+    /// default tabletop camera).
+    #[arg(long)]
+    render: Option<PathBuf>,
     /// Print JSON instead of a summary.
     #[arg(long)]
     json: bool,
@@ -97,17 +101,33 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         ..SimOptions::default()
     };
     let mut sim = Sim::new(&model, &scene, &start, &options)?;
+    let camera = Camera::tabletop(320, 240);
+    let every = ((0.1 / args.dt).round() as u64).max(1);
+    let mut frames: Vec<Frame> = Vec::new();
+    let rendering = args.render.is_some();
+    let mut observe = |s: &mut Sim| {
+        if rendering && s.steps().is_multiple_of(every) {
+            frames.push(s.render(&camera));
+        }
+    };
     let wall = Instant::now();
     let report = if samples.is_empty() {
         let steps = (duration / args.dt).round() as usize;
         for _ in 0..steps {
             sim.step()?;
+            observe(&mut sim);
         }
         None
     } else {
-        Some(sim.execute_samples(&samples, duration - traj_duration)?)
+        Some(sim.execute_samples_observed(&samples, duration - traj_duration, &mut observe)?)
     };
     let wall_s = wall.elapsed().as_secs_f64();
+    if let Some(path) = &args.render {
+        if frames.is_empty() {
+            frames.push(sim.render(&camera));
+        }
+        save_gif(&frames, 10, path)?;
+    }
     let q = sim.joint_positions();
     let width = sim.gripper_status().map(|g| g.width);
     let mut objects = serde_json::Map::new();

@@ -1,0 +1,163 @@
+//! Cameras: RGB and depth images of the simulated scene by ray casting (rapier3d's query
+//! pipeline over the same colliders the physics uses), saved as PNG; animated GIFs of runs.
+//!
+//! Pinhole model in OpenCV convention: the camera looks along its +z axis, x to the right, y
+//! down; a pixel `(u, v)` (centre of pixel at `u + 0.5`) looks along `((u − cx)/fx, (v − cy)/fy,
+//! 1)`. Depth is the distance along the optical axis (m), infinite where nothing is hit.
+//! Shading is Lambertian from a fixed light above and in front of the robot plus ambient.
+
+use std::io::BufWriter;
+use std::path::Path;
+
+use nalgebra::{IsometryMatrix3, Point3, Rotation3, Translation3, Vector3};
+
+/// A pinhole camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// Image width (px).
+    pub width: u32,
+    /// Image height (px).
+    pub height: u32,
+    /// Focal lengths (px).
+    pub fx: f64,
+    /// Focal lengths (px).
+    pub fy: f64,
+    /// Principal point (px).
+    pub cx: f64,
+    /// Principal point (px).
+    pub cy: f64,
+    /// `X_WC`: the camera in the world.
+    pub pose: IsometryMatrix3<f64>,
+}
+
+impl Camera {
+    /// A camera at `eye` looking at `target` with `up` roughly up, vertical field of view
+    /// `fov_y` (rad).
+    pub fn looking_at(
+        eye: Point3<f64>,
+        target: Point3<f64>,
+        up: Vector3<f64>,
+        width: u32,
+        height: u32,
+        fov_y: f64,
+    ) -> Self {
+        let z = (target - eye).normalize();
+        let x = z.cross(&up).normalize();
+        let y = z.cross(&x);
+        let r = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+        let fy = height as f64 / 2.0 / (fov_y / 2.0).tan();
+        Self {
+            width,
+            height,
+            fx: fy,
+            fy,
+            cx: width as f64 / 2.0,
+            cy: height as f64 / 2.0,
+            pose: IsometryMatrix3::from_parts(Translation3::from(eye.coords), r),
+        }
+    }
+
+    /// The default view of the tabletop: from the front right, above the table.
+    pub fn tabletop(width: u32, height: u32) -> Self {
+        Self::looking_at(
+            Point3::new(1.6, -1.0, 1.0),
+            Point3::new(0.35, 0.0, 0.25),
+            Vector3::z(),
+            width,
+            height,
+            50f64.to_radians(),
+        )
+    }
+}
+
+/// A rendered RGB-D frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Row-major RGB, 3 bytes per pixel.
+    pub rgb: Vec<u8>,
+    /// Row-major depth along the optical axis (m), `f32::INFINITY` for background.
+    pub depth: Vec<f32>,
+}
+
+/// Errors writing images.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    /// The file could not be written.
+    #[error("writing {path}: {reason}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn io_error(path: &Path, e: impl std::fmt::Display) -> ImageError {
+    ImageError::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
+}
+
+impl Frame {
+    /// The RGB value at pixel `(u, v)`.
+    pub fn pixel(&self, u: u32, v: u32) -> [u8; 3] {
+        let i = 3 * (v * self.width + u) as usize;
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+
+    /// Saves the RGB image as an 8-bit PNG.
+    pub fn save_png(&self, path: &Path) -> Result<(), ImageError> {
+        let file = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
+        let mut enc = png::Encoder::new(BufWriter::new(file), self.width, self.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().map_err(|e| io_error(path, e))?;
+        w.write_image_data(&self.rgb).map_err(|e| io_error(path, e))
+    }
+
+    /// Saves the depth image as a 16-bit grey PNG in millimetres (0: nothing hit).
+    pub fn save_depth_png(&self, path: &Path) -> Result<(), ImageError> {
+        let file = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
+        let mut enc = png::Encoder::new(BufWriter::new(file), self.width, self.height);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Sixteen);
+        let mut w = enc.write_header().map_err(|e| io_error(path, e))?;
+        let data: Vec<u8> = self
+            .depth
+            .iter()
+            .flat_map(|d| {
+                let mm = if d.is_finite() {
+                    (d * 1000.0).round().clamp(0.0, 65535.0) as u16
+                } else {
+                    0
+                };
+                mm.to_be_bytes()
+            })
+            .collect();
+        w.write_image_data(&data).map_err(|e| io_error(path, e))
+    }
+}
+
+/// Writes frames as an animated GIF (looping, `delay_cs` hundredths of a second each).
+pub fn save_gif(frames: &[Frame], delay_cs: u16, path: &Path) -> Result<(), ImageError> {
+    let Some(first) = frames.first() else {
+        return Err(io_error(path, "no frames"));
+    };
+    let (w, h) = (first.width as u16, first.height as u16);
+    let file = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
+    let mut enc =
+        gif::Encoder::new(BufWriter::new(file), w, h, &[]).map_err(|e| io_error(path, e))?;
+    enc.set_repeat(gif::Repeat::Infinite)
+        .map_err(|e| io_error(path, e))?;
+    for f in frames {
+        let mut frame = gif::Frame::from_rgb_speed(w, h, &f.rgb, 10);
+        frame.delay = delay_cs;
+        enc.write_frame(&frame).map_err(|e| io_error(path, e))?;
+    }
+    Ok(())
+}
