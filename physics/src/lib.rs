@@ -278,6 +278,15 @@ impl Sim {
                 "stiffness and damping need {nq} values"
             )));
         }
+        if stiffness
+            .iter()
+            .chain(&damping)
+            .any(|v| !v.is_finite() || *v < 0.0)
+        {
+            return Err(SimError::Options(
+                "stiffness and damping must be finite and non-negative".into(),
+            ));
+        }
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = options.dt as f32;
@@ -771,6 +780,31 @@ impl Sim {
                 .narrow_phase
                 .contact_pair(*c, oc)
                 .is_some_and(|p| p.has_any_active_contact())
+        })
+    }
+
+    /// Whether object `name` is held: it touches every finger and nothing but the robot (it is
+    /// lifted with the hand).
+    pub fn object_held(&self, name: &str) -> bool {
+        let Some(o) = self.objects.iter().position(|(n, _)| n == name) else {
+            return false;
+        };
+        let Some(g) = &self.gripper else {
+            return false;
+        };
+        if !g.fingers.iter().all(|f| self.touches(*f, o)) {
+            return false;
+        }
+        let oc = self.object_colliders[o];
+        let robot: std::collections::HashSet<ColliderHandle> =
+            self.link_colliders.iter().flatten().copied().collect();
+        !self.world.narrow_phase.contact_pairs_with(oc).any(|p| {
+            let other = if p.collider1 == oc {
+                p.collider2
+            } else {
+                p.collider1
+            };
+            p.has_any_active_contact() && !robot.contains(&other)
         })
     }
 

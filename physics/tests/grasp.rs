@@ -78,8 +78,15 @@ fn grasp_and_lift(dx: f64, dy: f64) -> (f64, bool) {
         sim.step().unwrap();
     }
     let grasped = sim.gripper_status().unwrap().is_grasped;
+    // On the table it is grasped but not held: it still touches the table.
+    assert!(!sim.object_held("cube"));
     go(&mut sim, &mut generator, &lifted, 0.5);
     let z = sim.object_state("cube").unwrap().0.translation.vector.z;
+    assert_eq!(
+        sim.object_held("cube"),
+        grasped,
+        "held after lifting iff grasped"
+    );
     (z, grasped)
 }
 
