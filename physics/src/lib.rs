@@ -55,6 +55,9 @@ pub struct SimOptions {
     pub damping: Option<Vec<f64>>,
     /// Add the gravity torque to the motors.
     pub gravity_compensation: bool,
+    /// Add the inertial torque of the commanded acceleration, `M(q) q̈*` (velocity-product
+    /// terms left to the feedback), when commands carry accelerations.
+    pub inertia_feedforward: bool,
     /// Friction of the robot's colliders (the fingers' matters most).
     pub robot_friction: f64,
 }
@@ -69,6 +72,7 @@ impl Default for SimOptions {
             stiffness: None,
             damping: None,
             gravity_compensation: true,
+            inertia_feedforward: true,
             robot_friction: 1.0,
         }
     }
@@ -146,6 +150,8 @@ pub struct Sim {
     gravity_compensation: bool,
     target_q: Vec<f64>,
     target_qd: Vec<f64>,
+    target_qdd: Vec<f64>,
+    inertia_feedforward: bool,
     kin: KinematicsData,
     jac: Matrix6xX<f64>,
     tau_g: Vec<f64>,
@@ -187,6 +193,9 @@ enum GripperMode {
         epsilon_outer: f64,
     },
 }
+
+/// One sample of a sampled trajectory: time, positions, velocities, accelerations.
+pub type Sample = (f64, Vec<f64>, Vec<f64>, Vec<f64>);
 
 /// How well a trajectory was followed.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -467,6 +476,8 @@ impl Sim {
             gravity_compensation: options.gravity_compensation,
             target_q: q0.to_vec(),
             target_qd: vec![0.0; nq],
+            target_qdd: vec![0.0; nq],
+            inertia_feedforward: options.inertia_feedforward,
             kin,
             jac: Matrix6xX::zeros(nq),
             tau_g: vec![0.0; nq],
@@ -587,19 +598,33 @@ impl Sim {
     /// Commands joint position and velocity targets (full configuration; mimic joints follow
     /// their source).
     pub fn command(&mut self, q: &[f64], qd: &[f64]) -> Result<(), SimError> {
+        let zeros = vec![0.0; q.len()];
+        self.command_with_acceleration(q, qd, &zeros)
+    }
+
+    /// Commands positions, velocities and the accelerations of the reference motion (used by
+    /// the inertial feed-forward).
+    pub fn command_with_acceleration(
+        &mut self,
+        q: &[f64],
+        qd: &[f64],
+        qdd: &[f64],
+    ) -> Result<(), SimError> {
         let nq = self.model.nq();
         check_vector("commanded q", q, nq)?;
         check_vector("commanded qd", qd, nq)?;
+        check_vector("commanded qdd", qdd, nq)?;
         self.target_q.copy_from_slice(q);
         self.target_qd.copy_from_slice(qd);
+        self.target_qdd.copy_from_slice(qdd);
         self.apply_targets()
     }
 
     /// Writes the motor targets (with the gravity torque folded in).
     fn apply_targets(&mut self) -> Result<(), SimError> {
-        if self.gravity_compensation {
+        if self.gravity_compensation || self.inertia_feedforward {
             let q = self.joint_positions();
-            self.gravity_torques(&q)?;
+            self.feedforward_torques(&q)?;
         } else {
             self.tau_g.fill(0.0);
         }
@@ -816,10 +841,17 @@ impl Sim {
             .is_some_and(|o| link.0 < self.link_colliders.len() && self.touches(link, o))
     }
 
-    /// `τ_g(q) = Σ_links J_com(q)ᵀ m (0, 0, 9.81)`: the joint torques that hold the arm.
-    fn gravity_torques(&mut self, q: &[f64]) -> Result<(), SimError> {
+    /// The feed-forward joint torques at `q`: gravity `Σ J_comᵀ m (0, 0, 9.81)` and the
+    /// commanded acceleration's inertial torque `Σ J_comᵀ m a_com + J_ωᵀ I α` with
+    /// `a_com = J_com q̈*`, `α = J_ω q̈*` (i.e. `M(q) q̈*`), as the options enable.
+    fn feedforward_torques(&mut self, q: &[f64]) -> Result<(), SimError> {
         self.tau_g.fill(0.0);
-        let g = Vector3::new(0.0, 0.0, 9.81);
+        let g = if self.gravity_compensation {
+            Vector3::new(0.0, 0.0, 9.81)
+        } else {
+            Vector3::zeros()
+        };
+        let accel = self.inertia_feedforward && self.target_qdd.iter().any(|a| *a != 0.0);
         for (li, link) in self.model.links().iter().enumerate() {
             let Some(inertial) = link.inertial else {
                 continue;
@@ -841,11 +873,25 @@ impl Sim {
             })?;
             let com = x * nalgebra::Point3::from(inertial.origin.translation.vector);
             let r = com.coords - x.translation.vector;
-            let f = g * inertial.mass;
-            for d in 0..self.tau_g.len() {
+            let n = self.tau_g.len();
+            // The COM's linear and the link's angular acceleration from q̈*.
+            let (mut a_com, mut alpha) = (Vector3::zeros(), Vector3::zeros());
+            if accel {
+                for d in 0..n {
+                    let c = self.jac.column(d);
+                    let w = Vector3::new(c[3], c[4], c[5]);
+                    a_com += (Vector3::new(c[0], c[1], c[2]) + w.cross(&r)) * self.target_qdd[d];
+                    alpha += w * self.target_qdd[d];
+                }
+            }
+            let f = (g + a_com) * inertial.mass;
+            let rot = x.rotation * inertial.origin.rotation;
+            let torque = rot * (inertial.inertia * (rot.inverse() * alpha));
+            for d in 0..n {
                 let c = self.jac.column(d);
-                let v = Vector3::new(c[0], c[1], c[2]) + Vector3::new(c[3], c[4], c[5]).cross(&r);
-                self.tau_g[d] += v.dot(&f);
+                let w = Vector3::new(c[3], c[4], c[5]);
+                let v = Vector3::new(c[0], c[1], c[2]) + w.cross(&r);
+                self.tau_g[d] += v.dot(&f) + w.dot(&torque);
             }
         }
         Ok(())
@@ -903,11 +949,13 @@ impl Sim {
         for k in 0..steps {
             let t_next = (k + 1) as f64 * self.dt;
             let p = traj.at(t_next);
+            let mut qdd_cmd = vec![0.0; q_cmd.len()];
             for &d in traj.dofs() {
                 q_cmd[d] = p.q[d];
                 qd_cmd[d] = p.qd[d];
+                qdd_cmd[d] = p.qdd[d];
             }
-            self.command(&q_cmd, &qd_cmd)?;
+            self.command_with_acceleration(&q_cmd, &qd_cmd, &qdd_cmd)?;
             self.step()?;
             let q = self.joint_positions();
             for &d in traj.dofs() {
@@ -918,13 +966,13 @@ impl Sim {
         Ok(report)
     }
 
-    /// Executes a sampled trajectory (`(t, q, qd)` with increasing times from 0, full
+    /// Executes a sampled trajectory (`(t, q, qd, qdd)` with increasing times from 0, full
     /// configurations: the format `astra plan` writes), interpolating linearly between
     /// samples, then holds the last sample for `hold` seconds; as [`Sim::execute`], for every
     /// joint except the gripper's.
     pub fn execute_samples(
         &mut self,
-        samples: &[(f64, Vec<f64>, Vec<f64>)],
+        samples: &[Sample],
         hold: f64,
     ) -> Result<TrackingReport, SimError> {
         self.execute_samples_observed(samples, hold, &mut |_| {})
@@ -933,14 +981,15 @@ impl Sim {
     /// [`Sim::execute_samples`], calling `observe` after every step (e.g. to render frames).
     pub fn execute_samples_observed(
         &mut self,
-        samples: &[(f64, Vec<f64>, Vec<f64>)],
+        samples: &[Sample],
         hold: f64,
         observe: &mut dyn FnMut(&mut Sim),
     ) -> Result<TrackingReport, SimError> {
         let nq = self.model.nq();
-        for (k, (t, q, qd)) in samples.iter().enumerate() {
+        for (k, (t, q, qd, qdd)) in samples.iter().enumerate() {
             check_vector("trajectory sample q", q, nq)?;
             check_vector("trajectory sample qd", qd, nq)?;
+            check_vector("trajectory sample qdd", qdd, nq)?;
             if !t.is_finite() || (k > 0 && *t <= samples[k - 1].0) {
                 return Err(SimError::BadInput {
                     what: "trajectory",
@@ -958,14 +1007,15 @@ impl Sim {
         let t0 = self.time;
         let mut q_ref = vec![0.0; nq];
         let mut qd_ref = vec![0.0; nq];
+        let mut qdd_ref = vec![0.0; nq];
         let mut seg = 0;
         for k in 0..steps {
             let t = ((k + 1) as f64 * self.dt).min(duration);
             while seg + 1 < samples.len() && samples[seg + 1].0 < t {
                 seg += 1;
             }
-            let (ta, qa, va) = &samples[seg];
-            let (tb, qb, vb) = samples.get(seg + 1).unwrap_or(&samples[seg]);
+            let (ta, qa, va, aa) = &samples[seg];
+            let (tb, qb, vb, ab) = samples.get(seg + 1).unwrap_or(&samples[seg]);
             let u = if tb > ta {
                 ((t - ta) / (tb - ta)).clamp(0.0, 1.0)
             } else {
@@ -974,8 +1024,9 @@ impl Sim {
             for d in 0..nq {
                 q_ref[d] = qa[d] + u * (qb[d] - qa[d]);
                 qd_ref[d] = va[d] + u * (vb[d] - va[d]);
+                qdd_ref[d] = aa[d] + u * (ab[d] - aa[d]);
             }
-            self.command(&q_ref, &qd_ref)?;
+            self.command_with_acceleration(&q_ref, &qd_ref, &qdd_ref)?;
             self.step()?;
             let q = self.joint_positions();
             for d in (0..nq).filter(|d| Some(*d) != gripper) {

@@ -69,7 +69,7 @@ fn the_start_is_where_kinematics_puts_it() {
 #[test]
 fn tracks_a_jerk_limited_motion() {
     let panda = astra_robots::panda();
-    let mut generator = TrajectoryGenerator::new(&panda, 0.5).unwrap();
+    let mut generator = TrajectoryGenerator::new(&panda, 0.8).unwrap();
     let mut goal = ready();
     goal[0] = 0.6;
     goal[1] = -0.3;
@@ -82,16 +82,16 @@ fn tracks_a_jerk_limited_motion() {
     let steps = (traj.duration() / 0.001).ceil() as usize + 500;
     for k in 0..steps {
         let p = traj.at((k + 1) as f64 * 0.001);
-        sim.command(&p.q, &p.qd).unwrap();
+        sim.command_with_acceleration(&p.q, &p.qd, &p.qdd).unwrap();
         sim.step().unwrap();
         let q = sim.joint_positions();
         for (a, b) in q.iter().zip(&p.q).take(7) {
             worst = worst.max((a - b).abs());
         }
     }
-    // Measured 2.0 mrad with position and velocity feed-forward only (the issue asks ≤ 2 mrad:
-    // an acceleration feed-forward through the joint-space inertia is the next step).
-    assert!(worst < 3e-3, "tracking error {worst} rad");
+    // With gravity and inertial feed-forward: 0.67 mrad at half the limits, 1.5 mrad at 80 %,
+    // 2.2 mrad at the full limits (velocity-product terms are left to the feedback).
+    assert!(worst <= 2e-3, "tracking error {worst} rad");
     let q = sim.joint_positions();
     for d in 0..7 {
         assert!(

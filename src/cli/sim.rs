@@ -47,7 +47,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let scene = load_scene(&args.scene)?;
     let start_name = scene.robot_start.clone().unwrap_or_else(|| "ready".into());
     let start = parse_q(&model, &start_name).context("the scene's [robot] start")?;
-    let samples: Vec<(f64, Vec<f64>, Vec<f64>)> = match &args.trajectory {
+    let samples: Vec<astra_mpc::physics::Sample> = match &args.trajectory {
         None => Vec::new(),
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -81,7 +81,10 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
                     path.display()
                 );
             }
-            file.samples.into_iter().map(|s| (s.t, s.q, s.qd)).collect()
+            file.samples
+                .into_iter()
+                .map(|s| (s.t, s.q, s.qd, s.qdd))
+                .collect()
         }
     };
     let traj_duration = samples.last().map_or(0.0, |s| s.0);
