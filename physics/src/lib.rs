@@ -1141,6 +1141,47 @@ impl Sim {
         Some(from_pose(p) * x_bl)
     }
 
+    /// Gives object `name` an impulse (N·s) at its centre of mass, e.g. a push.
+    pub fn push_object(&mut self, name: &str, impulse: Vector3<f64>) -> Result<(), SimError> {
+        if !impulse.iter().all(|v| v.is_finite()) {
+            return Err(SimError::BadInput {
+                what: "impulse",
+                reason: "not finite".into(),
+            });
+        }
+        let h = self
+            .objects
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, h)| *h)
+            .ok_or_else(|| SimError::BadInput {
+                what: "object",
+                reason: format!("no object `{name}`"),
+            })?;
+        if let Some(rb) = self.world.bodies.get_mut(h) {
+            rb.apply_impulse(vec3(&impulse), true);
+        }
+        Ok(())
+    }
+
+    /// The torque (N·m or N) each joint's motor applies at the current state: the motor law
+    /// `k (q* − q) + d (q̇* − q̇)` on the feed-forward-shifted target, clamped to the effort
+    /// limit (what a joint torque sensor would read, less friction).
+    pub fn joint_torques(&self) -> Vec<f64> {
+        let q = self.joint_positions();
+        let qd = self.joint_velocities();
+        (0..self.dofs.len())
+            .map(|d| {
+                let k = self.stiffness[d];
+                let shift = if k > 0.0 { self.tau_g[d] / k } else { 0.0 };
+                let tau = k * (self.target_q[d] + shift - q[d])
+                    + self.damping[d] * (self.target_qd[d] - qd[d]);
+                let e = self.model.dof_limits(d).effort;
+                tau.clamp(-e, e)
+            })
+            .collect()
+    }
+
     /// Names of the dynamic objects.
     pub fn object_names(&self) -> Vec<&str> {
         self.objects.iter().map(|(n, _)| n.as_str()).collect()

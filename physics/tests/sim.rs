@@ -218,3 +218,63 @@ restitution = 0.3
         assert!(v.norm() < 0.01, "{name} still moving at {v:?}");
     }
 }
+
+#[test]
+fn divergence_is_an_error_not_a_silent_state() {
+    let panda = astra_robots::panda();
+    let mut sim = Sim::new(&panda, &tabletop(), &ready(), &SimOptions::default()).unwrap();
+    // A 0.1 kg cube hit with 10⁴ N·s leaves at 10⁵ m/s.
+    sim.push_object("red_cube", nalgebra::Vector3::new(1.0e4, 0.0, 0.0))
+        .unwrap();
+    match sim.step() {
+        Err(SimError::Diverged { what, .. }) => assert!(what.contains("red_cube"), "{what}"),
+        other => panic!("expected divergence, got {other:?}"),
+    }
+    assert!(matches!(
+        sim.push_object("no_such_object", nalgebra::Vector3::x()),
+        Err(SimError::BadInput { .. })
+    ));
+}
+
+/// The potential energy of the arm, `Σ m g z_com`.
+fn potential(q: &[f64]) -> f64 {
+    let panda = astra_robots::panda();
+    let mut kin = astra_robots::KinematicsData::new(&panda);
+    astra_robots::forward_kinematics(&panda, &mut kin, q).unwrap();
+    panda
+        .links()
+        .iter()
+        .enumerate()
+        .filter_map(|(i, l)| l.inertial.map(|m| (i, m)))
+        .map(|(i, m)| {
+            let com = kin.pose(astra_robots::LinkId(i)) * m.origin;
+            m.mass * 9.81 * com.translation.vector.z
+        })
+        .sum()
+}
+
+/// Holding still, each motor supplies the gravity torque `∂V/∂q` (checked against central
+/// differences of the potential energy, an independent computation).
+#[test]
+fn holding_torques_match_gravity() {
+    let panda = astra_robots::panda();
+    let mut sim = Sim::new(&panda, &Scene::default(), &ready(), &SimOptions::default()).unwrap();
+    for _ in 0..500 {
+        sim.step().unwrap();
+    }
+    let tau = sim.joint_torques();
+    let q = sim.joint_positions();
+    for d in 0..7 {
+        let h = 1e-6;
+        let (mut qp, mut qm) = (q.clone(), q.clone());
+        qp[d] += h;
+        qm[d] -= h;
+        let dv = (potential(&qp) - potential(&qm)) / (2.0 * h);
+        assert!(
+            (tau[d] - dv).abs() < 0.3,
+            "joint {d}: motor {} vs dV/dq {dv}",
+            tau[d]
+        );
+        assert!(tau[d].abs() <= panda.dof_limits(d).effort);
+    }
+}
