@@ -1,30 +1,9 @@
 //! `astra plan` and `astra check-trajectory` as a user runs them.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::*;
 
 use serde_json::Value;
-
-fn astra(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_astra"))
-        .args(args)
-        .output()
-        .expect("astra runs")
-}
-
-fn scene(name: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("scenarios/scenes")
-        .join(name)
-        .to_string_lossy()
-        .into_owned()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("astra-cli-plan-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
 
 #[test]
 fn plan_json_is_sampled_every_dt_and_ends_at_rest() {

@@ -1,24 +1,9 @@
 //! `astra sim` as a user runs it: planning then simulating, the JSON schema, bad inputs.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
+use common::*;
 
 use serde_json::Value;
-
-fn astra(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_astra"))
-        .args(args)
-        .output()
-        .expect("astra runs")
-}
-
-fn scene(name: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("scenarios/scenes")
-        .join(name)
-        .to_string_lossy()
-        .into_owned()
-}
 
 #[test]
 fn a_planned_trajectory_is_executed_and_held() {

@@ -1,0 +1,29 @@
+//! Helpers shared by the CLI integration tests (each test binary uses a subset).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Runs `astra` with `args` and no standard input.
+pub fn astra(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(args)
+        .output()
+        .expect("astra runs")
+}
+
+/// The path of an example scene.
+pub fn scene(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios/scenes")
+        .join(name)
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// A file name in this test run's temporary folder.
+pub fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("astra-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temporary folder");
+    dir.join(name)
+}
