@@ -154,6 +154,8 @@ pub struct Sim {
     inertia_feedforward: bool,
     kin: KinematicsData,
     jac: Matrix6xX<f64>,
+    jac_ahead: Matrix6xX<f64>,
+    q_ahead: Vec<f64>,
     tau_g: Vec<f64>,
     time: f64,
     steps: u64,
@@ -480,6 +482,8 @@ impl Sim {
             inertia_feedforward: options.inertia_feedforward,
             kin,
             jac: Matrix6xX::zeros(nq),
+            jac_ahead: Matrix6xX::zeros(nq),
+            q_ahead: vec![0.0; nq],
             tau_g: vec![0.0; nq],
             time: 0.0,
             steps: 0,
@@ -842,8 +846,10 @@ impl Sim {
     }
 
     /// The feed-forward joint torques at `q`: gravity `Σ J_comᵀ m (0, 0, 9.81)` and the
-    /// commanded acceleration's inertial torque `Σ J_comᵀ m a_com + J_ωᵀ I α` with
-    /// `a_com = J_com q̈*`, `α = J_ω q̈*` (i.e. `M(q) q̈*`), as the options enable.
+    /// reference motion's inertial torque `Σ J_comᵀ m a_com + J_ωᵀ (I α + ω × I ω)` with
+    /// `a_com = J_com q̈* + J̇_com q̇*`, `α = J_ω q̈* + J̇_ω q̇*`, `ω = J_ω q̇*` (i.e.
+    /// `M(q) q̈* + C(q, q̇*) q̇*`; the `J̇ q̇*` terms by a forward difference along `q̇*`), as
+    /// the options enable.
     fn feedforward_torques(&mut self, q: &[f64]) -> Result<(), SimError> {
         self.tau_g.fill(0.0);
         let g = if self.gravity_compensation {
@@ -852,6 +858,13 @@ impl Sim {
             Vector3::zeros()
         };
         let accel = self.inertia_feedforward && self.target_qdd.iter().any(|a| *a != 0.0);
+        let moving = self.inertia_feedforward && self.target_qd.iter().any(|v| *v != 0.0);
+        const H: f64 = 1e-6;
+        if moving {
+            for (a, (qi, vi)) in self.q_ahead.iter_mut().zip(q.iter().zip(&self.target_qd)) {
+                *a = qi + H * vi;
+            }
+        }
         for (li, link) in self.model.links().iter().enumerate() {
             let Some(inertial) = link.inertial else {
                 continue;
@@ -884,9 +897,48 @@ impl Sim {
                     alpha += w * self.target_qdd[d];
                 }
             }
-            let f = (g + a_com) * inertial.mass;
             let rot = x.rotation * inertial.origin.rotation;
-            let torque = rot * (inertial.inertia * (rot.inverse() * alpha));
+            let inertia_w = rot.matrix() * inertial.inertia * rot.matrix().transpose();
+            let mut gyro = Vector3::zeros();
+            if moving {
+                // Velocities of the COM and the link along q̇*, here and a step H ahead.
+                let xa = frame_jacobian(
+                    &self.model,
+                    &mut self.kin,
+                    &self.q_ahead,
+                    LinkId(li),
+                    JacobianFrame::WorldAligned,
+                    &mut self.jac_ahead,
+                )
+                .map_err(|e| SimError::BadInput {
+                    what: "joint state",
+                    reason: e.to_string(),
+                })?;
+                let com_a = xa * nalgebra::Point3::from(inertial.origin.translation.vector);
+                let r_a = com_a.coords - xa.translation.vector;
+                let (mut v0, mut w0, mut v1, mut w1) = (
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                );
+                for d in 0..n {
+                    let qd = self.target_qd[d];
+                    let c = self.jac.column(d);
+                    let w = Vector3::new(c[3], c[4], c[5]);
+                    v0 += (Vector3::new(c[0], c[1], c[2]) + w.cross(&r)) * qd;
+                    w0 += w * qd;
+                    let c = self.jac_ahead.column(d);
+                    let w = Vector3::new(c[3], c[4], c[5]);
+                    v1 += (Vector3::new(c[0], c[1], c[2]) + w.cross(&r_a)) * qd;
+                    w1 += w * qd;
+                }
+                a_com += (v1 - v0) / H;
+                alpha += (w1 - w0) / H;
+                gyro = w0.cross(&(inertia_w * w0));
+            }
+            let f = (g + a_com) * inertial.mass;
+            let torque = inertia_w * alpha + gyro;
             for d in 0..n {
                 let c = self.jac.column(d);
                 let w = Vector3::new(c[3], c[4], c[5]);

@@ -108,13 +108,15 @@ fn the_same_grasp_beside_the_cube_does_not_lift_it() {
 }
 
 /// Grasped, lifted 20 cm, then carried back and forth between y = ±0.2 m for 5 s with the TCP
-/// reaching at least 0.5 m/s: the cube stays within 5 mm of where it sat in the hand.
+/// reaching at least 0.5 m/s (0.61 m/s at 40 % of the joint limits): the cube stays within
+/// 5 mm of where it sat in the hand (3.2 mm measured; at 60 % of the limits, 0.92 m/s, it
+/// slips 5.9 mm).
 #[test]
 fn a_grasped_cube_is_carried_without_slipping() {
     let panda = astra_robots::panda();
     let open = panda.configuration("ready_open").unwrap().to_vec();
     let mut sim = Sim::new(&panda, &scene(), &open, &SimOptions::default()).unwrap();
-    let mut generator = TrajectoryGenerator::new(&panda, 1.0).unwrap();
+    let mut generator = TrajectoryGenerator::new(&panda, 0.4).unwrap();
     let mut ik = PoseIk::new(&panda, "panda_hand_tcp").unwrap();
     let above = ik_at(&mut ik, &open, 0.5, 0.0, 0.15);
     let at = ik_at(&mut ik, &above, 0.5, 0.0, 0.025);

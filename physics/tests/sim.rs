@@ -69,7 +69,7 @@ fn the_start_is_where_kinematics_puts_it() {
 #[test]
 fn tracks_a_jerk_limited_motion() {
     let panda = astra_robots::panda();
-    let mut generator = TrajectoryGenerator::new(&panda, 0.8).unwrap();
+    let mut generator = TrajectoryGenerator::new(&panda, 1.0).unwrap();
     let mut goal = ready();
     goal[0] = 0.6;
     goal[1] = -0.3;
@@ -89,8 +89,8 @@ fn tracks_a_jerk_limited_motion() {
             worst = worst.max((a - b).abs());
         }
     }
-    // With gravity and inertial feed-forward: 0.67 mrad at half the limits, 1.5 mrad at 80 %,
-    // 2.2 mrad at the full limits (velocity-product terms are left to the feedback).
+    // With gravity, inertial and velocity-product feed-forward: 1.5 mrad at the full limits
+    // (2.2 mrad without the velocity-product terms, 5.2 mrad with gravity compensation only).
     assert!(worst <= 2e-3, "tracking error {worst} rad");
     let q = sim.joint_positions();
     for d in 0..7 {
