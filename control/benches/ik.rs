@@ -2,8 +2,8 @@
 //!
 //! `cargo bench -p astra-control --bench ik`
 //!
-//! Before the criterion benchmarks it runs the evaluation: 10,000 targets = FK of
-//! random in-limit configurations (fixed seed), each solved from the `ready` pose to 1e-5 m
+//! Before the criterion benchmarks it runs the evaluation twice: 10,000 targets = FK
+//! of random in-limit configurations (seeds 2026 and 77), each solved from the `ready` pose to 1e-5 m
 //! and 1e-4 rad, and prints the success rate and the median / p99 solve times.
 
 use std::hint::black_box;
@@ -36,12 +36,12 @@ fn targets(count: usize, seed: u64) -> Vec<IsometryMatrix3<f64>> {
         .collect()
 }
 
-fn evaluation() {
+fn evaluation(target_seed: u64) {
     let panda = astra_robots::panda();
     let mut ik = PoseIk::new(&panda, "panda_hand_tcp").expect("the TCP frame exists");
     let seed = panda.configuration("ready").expect("ready").to_vec();
     let options = IkOptions::default();
-    let goals = targets(10_000, 2026);
+    let goals = targets(10_000, target_seed);
     let mut times = Vec::with_capacity(goals.len());
     let mut ok = 0usize;
     let mut attempts = 0usize;
@@ -57,7 +57,7 @@ fn evaluation() {
     times.sort_by(f64::total_cmp);
     let pct = |p: f64| times[((times.len() - 1) as f64 * p).round() as usize] * 1e3;
     println!(
-        "pose IK on 10,000 random reachable TCP targets from `ready`: success {:.2}% ({ok}), median {:.4} ms, p99 {:.3} ms, max {:.3} ms, mean attempts {:.2}",
+        "pose IK on 10,000 random reachable TCP targets (seed {target_seed}) from `ready`: success {:.2}% ({ok}), median {:.4} ms, p99 {:.3} ms, max {:.3} ms, mean attempts {:.2}",
         100.0 * ok as f64 / goals.len() as f64,
         pct(0.5),
         pct(0.99),
@@ -67,7 +67,9 @@ fn evaluation() {
 }
 
 fn bench(c: &mut Criterion) {
-    evaluation();
+    // The target set, and a second one to check the result is not tuned to it.
+    evaluation(2026);
+    evaluation(77);
     let panda = astra_robots::panda();
     let mut ik = PoseIk::new(&panda, "panda_hand_tcp").expect("the TCP frame exists");
     let seed = panda.configuration("ready").expect("ready").to_vec();

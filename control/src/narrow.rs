@@ -380,9 +380,10 @@ mod tests {
                     let exact = reference_core(&pa, &pb).unwrap();
                     prop_assert!((d - exact).abs() < 1e-9, "fast {} reference {}", d, exact);
                     // parry's GJK *distances* are not a usable reference: on segment/box and
-                    // capsule/capsule pairs they came out up to 4 mm long (e.g. 0.25266 m where
+                    // capsule/capsule pairs they come out millimetres long (0.25266 m where
                     // 2001 point queries along the segment, parry's own included, give
-                    // 0.25160 m). Its intersection test agrees away from the boundary.
+                    // 0.25160 m: `parry_gjk_report` in tests/collision.rs). Its intersection
+                    // test agrees away from the boundary.
                     if (d - c.radius).abs() > 1e-4 {
                         prop_assert_eq!(c.intersecting(), parry_intersects(&ga, &xa, &gb, &xb));
                     }

@@ -95,9 +95,9 @@ proptest! {
         let fast = checker.in_collision(&mut data, &q).unwrap();
         if fast != brute_force(&panda, &scene, &q) {
             // parry's f32 GJK misjudges pairs within millimetres of touching: link5/link7 at
-            // one configuration here are 2.5 mm apart (exact, and on a 2001 × 2001 grid over
-            // both capsule axes), where parry's intersection test says "intersecting" and its
-            // contact query says 1.5 mm. Any disagreement must be such a near pair.
+            // one configuration here are 2.5 mm apart (exact), where parry's intersection test
+            // says "intersecting" and its contact query says 1.5 mm (`parry_gjk_report`
+            // below). Any disagreement must be such a near pair.
             let mut near = Vec::new();
             checker.proximities(&mut data, &q, 0.005, &mut near).unwrap();
             prop_assert!(near.iter().any(|p| p.distance.abs() < 0.005), "checker {fast}, brute force {}", !fast);
@@ -320,4 +320,118 @@ fn both_answers_occur_on_random_configurations() {
         colliding > n / 10 && colliding < n * 9 / 10,
         "{colliding} of {n} collide"
     );
+}
+
+/// The measurements behind the comments on parry's GJK in this file and in `narrow.rs`:
+/// `cargo test --release -p astra-control --test collision parry_gjk_report -- --ignored --nocapture`
+#[test]
+#[ignore = "a report on a dependency, not a check: run with --ignored --nocapture"]
+fn parry_gjk_report() {
+    use astra_robots::Geometry;
+    use nalgebra::{IsometryMatrix3, Matrix3, Point3, Rotation3, Translation3};
+    use parry3d::shape::{Ball, Segment, SharedShape};
+    // A finger-sized box and a segment (a capsule's core) from the narrow-phase property test.
+    let rot =
+        |m: [f64; 9]| Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(&m).transpose());
+    let xa = IsometryMatrix3::from_parts(
+        Translation3::new(0.18558677862033204, 0.0, 0.2544766733083885),
+        rot([
+            0.20594026665193604,
+            -0.588044499198858,
+            0.7821715115838044,
+            0.0296230221054542,
+            0.802684934666468,
+            0.595667165639359,
+            -0.9781160887812188,
+            -0.09950157094966902,
+            0.1827248046814628,
+        ]),
+    );
+    let xb = IsometryMatrix3::from_parts(
+        Translation3::new(0.12118737809042374, 0.0, 0.0),
+        rot([
+            0.03697363202232501,
+            -0.33283433141248936,
+            -0.9422601861313459,
+            0.33283433141248936,
+            -0.8849681630219215,
+            0.3256572711775475,
+            -0.9422601861313459,
+            -0.3256572711775475,
+            0.07805820495575333,
+        ]),
+    );
+    let half = Vector3::new(0.005, 0.005, 0.01853784743064125 / 2.0);
+    let cuboid = Geometry::Box { size: half * 2.0 }.to_parry().unwrap();
+    let h = 0.23010928984234352f64 / 2.0;
+    let seg = SharedShape::new(Segment::new(
+        parry3d::math::Vector::new(0.0, 0.0, -h as f32),
+        parry3d::math::Vector::new(0.0, 0.0, h as f32),
+    ));
+    let gjk = parry3d::query::distance(
+        &to_parry_pose(&xa),
+        cuboid.as_ref(),
+        &to_parry_pose(&xb),
+        seg.as_ref(),
+    )
+    .unwrap()
+    .distance;
+    let ball = SharedShape::new(Ball::new(0.0));
+    let (mut exact, mut points): (f64, f64) = (f64::MAX, f64::MAX);
+    for i in 0..=2000 {
+        let w = xb * Point3::new(0.0, 0.0, -h + 2.0 * h * i as f64 / 2000.0);
+        let l = xa.inverse() * w;
+        exact = exact.min((l.coords - l.coords.inf(&half).sup(&-half)).norm());
+        let p = parry3d::query::distance(
+            &to_parry_pose(&xa),
+            cuboid.as_ref(),
+            &to_parry_pose(&IsometryMatrix3::translation(w.x, w.y, w.z)),
+            ball.as_ref(),
+        )
+        .unwrap()
+        .distance as f64;
+        points = points.min(p);
+    }
+    println!(
+        "segment vs box: parry GJK {gjk:.5} m, 2001 exact point distances {exact:.5} m, 2001 parry point queries {points:.5} m"
+    );
+    // link5 / link7 of the Panda near contact.
+    let panda = astra_robots::panda();
+    let checker = CollisionChecker::new(&panda, &Scene::default());
+    let mut data = checker.data();
+    let q = [0.0, 0.0, 0.0, -0.0698, 0.0, 3.672060642161309, 0.0, 0.0];
+    let mut prox = Vec::new();
+    checker.proximities(&mut data, &q, 0.01, &mut prox).unwrap();
+    let mut kin = KinematicsData::new(&panda);
+    forward_kinematics(&panda, &mut kin, &q).unwrap();
+    let shapes = panda.collision_shapes();
+    let l5 = panda.link_id("panda_link5").unwrap();
+    let l7 = panda.link_id("panda_link7").unwrap();
+    let exact = prox
+        .iter()
+        .filter(|p| {
+            p.a == Body::Link(l5) && p.b == Body::Link(l7)
+                || p.a == Body::Link(l7) && p.b == Body::Link(l5)
+        })
+        .map(|p| p.distance)
+        .fold(f64::INFINITY, f64::min);
+    for a in shapes.iter().filter(|s| s.link == l5) {
+        for b in shapes.iter().filter(|s| s.link == l7) {
+            let (pa, pb) = (
+                to_parry_pose(&(kin.pose(a.link) * a.origin)),
+                to_parry_pose(&(kin.pose(b.link) * b.origin)),
+            );
+            let hit =
+                parry3d::query::intersection_test(&pa, a.shape.as_ref(), &pb, b.shape.as_ref())
+                    .unwrap()
+                    .intersecting;
+            let contact =
+                parry3d::query::contact(&pa, a.shape.as_ref(), &pb, b.shape.as_ref(), 0.01)
+                    .unwrap()
+                    .map(|c| c.dist);
+            println!(
+                "link5/link7 shapes: parry intersecting {hit}, parry contact distance {contact:?}; the checker's exact distance {exact:.5} m"
+            );
+        }
+    }
 }

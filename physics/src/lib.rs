@@ -47,7 +47,7 @@ pub struct SimOptions {
     /// PGS iterations inside each substep (cheap: contacts and joints only).
     pub pgs_iterations: usize,
     /// Solve friction in the stabilisation pass too: without it a grasped cube creeps out of
-    /// the fingers (0.68 m over the carry test at 2 substeps, 14 mm at 4; 4.6 mm with it).
+    /// the fingers (5.8 mm instead of 3.2 mm over the carry test: `physics/tests/report.rs`).
     pub friction_in_bias_pass: bool,
     /// Motor stiffness per configuration index (N·m/rad or N/m); `None`: [`default_gains`].
     pub stiffness: Option<Vec<f64>>,

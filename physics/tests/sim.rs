@@ -1,40 +1,13 @@
 //! The simulated Panda: holds `ready` under gravity, tracks a planned motion, keeps resting
 //! objects still, is deterministic, rejects bad inputs.
 
+mod common;
+use common::*;
+
 use std::path::Path;
 
 use astra_control::Scene;
-use astra_control::trajectory::{JointState, TrajectoryGenerator};
 use astra_physics::{Sim, SimError, SimOptions};
-
-fn tabletop() -> Scene {
-    Scene::from_file(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/tabletop.toml"),
-    )
-    .unwrap()
-}
-
-fn ready() -> Vec<f64> {
-    astra_robots::panda()
-        .configuration("ready")
-        .unwrap()
-        .to_vec()
-}
-
-fn worst_deviation_holding(options: &SimOptions, seconds: f64) -> f64 {
-    let panda = astra_robots::panda();
-    let mut sim = Sim::new(&panda, &tabletop(), &ready(), options).unwrap();
-    let mut worst: f64 = 0.0;
-    let steps = (seconds / options.dt).round() as usize;
-    for _ in 0..steps {
-        sim.step().unwrap();
-        let q = sim.joint_positions();
-        for (d, r) in ready().iter().enumerate().take(7) {
-            worst = worst.max((q[d] - r).abs());
-        }
-    }
-    worst
-}
 
 #[test]
 fn holds_ready_under_gravity_within_a_milliradian() {
@@ -68,31 +41,10 @@ fn the_start_is_where_kinematics_puts_it() {
 
 #[test]
 fn tracks_a_jerk_limited_motion() {
-    let panda = astra_robots::panda();
-    let mut generator = TrajectoryGenerator::new(&panda, 1.0).unwrap();
-    let mut goal = ready();
-    goal[0] = 0.6;
-    goal[1] = -0.3;
-    goal[3] = -2.0;
-    let traj = generator
-        .state_to_state(&JointState::at_rest(&ready()), &JointState::at_rest(&goal))
-        .unwrap();
-    let mut sim = Sim::new(&panda, &tabletop(), &ready(), &SimOptions::default()).unwrap();
-    let mut worst: f64 = 0.0;
-    let steps = (traj.duration() / 0.001).ceil() as usize + 500;
-    for k in 0..steps {
-        let p = traj.at((k + 1) as f64 * 0.001);
-        sim.command_with_acceleration(&p.q, &p.qd, &p.qdd).unwrap();
-        sim.step().unwrap();
-        let q = sim.joint_positions();
-        for (a, b) in q.iter().zip(&p.q).take(7) {
-            worst = worst.max((a - b).abs());
-        }
-    }
-    // With gravity, inertial and velocity-product feed-forward: 1.5 mrad at the full limits
-    // (2.2 mrad without the velocity-product terms, 5.2 mrad with gravity compensation only).
+    // Gravity, inertial and velocity-product feed-forward, at the full joint limits.
+    // Measured values with and without the feed-forward: `physics/tests/report.rs`.
+    let (worst, q, goal) = track(&SimOptions::default(), 1.0);
     assert!(worst <= 2e-3, "tracking error {worst} rad");
-    let q = sim.joint_positions();
     for d in 0..7 {
         assert!(
             (q[d] - goal[d]).abs() < 1e-3,
