@@ -4,7 +4,7 @@
 //!
 //! Direct: 64 random collision-free start/goal pairs over the tabletop scene whose straight
 //! motion is free (fixed seed), each planned start-at-rest to goal (IK not included).
-//! Around: the same wall problem as `control/tests/planner.rs` (RRT-Connect, shortcutting,
+//! Around: `scenarios/scenes/wall.toml` and its two configurations, as `control/tests/planner.rs` (RRT-Connect, shortcutting,
 //! time parameterisation and validation), with the sampling seed varied per iteration.
 
 use std::hint::black_box;
@@ -58,23 +58,10 @@ fn bench(c: &mut Criterion) {
         })
     });
 
-    let wall = Scene::from_toml_str(
-        r#"
-        [[obstacle]]
-        name = "table"
-        shape = "box"
-        size = [1.4, 1.8, 0.04]
-        position = [0.35, 0.0, -0.02]
-        [[obstacle]]
-        name = "wall"
-        shape = "box"
-        size = [0.5, 0.02, 0.45]
-        position = [0.5, 0.0, 0.225]
-        "#,
-        "<wall>",
-        None,
+    let wall = Scene::from_file(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/wall.toml"),
     )
-    .expect("valid scene");
+    .expect("the wall scene loads");
     let ready = panda.configuration("ready").expect("ready").to_vec();
     let mut a = ready.clone();
     a[0] = 0.6;

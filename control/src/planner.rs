@@ -504,7 +504,7 @@ impl Planner {
         let dofs = traj.dofs().to_vec();
         // Largest speed per joint over the trajectory (sampled at the pieces' scale, padded by
         // the velocity limit when larger: the bound must hold between samples).
-        let limits = self.generator.limits().clone();
+        let limits = self.generator.limits();
         let zeros = vec![0.0; traj.nq()];
         let mut speeds = vec![0.0; traj.nq()];
         for (i, &d) in dofs.iter().enumerate() {
@@ -708,7 +708,7 @@ impl Planner {
             }
             let i = rng.random_range(0..path.len() - 2);
             let j = rng.random_range(i + 2..path.len());
-            if self.segment_free(&path[i].clone(), &path[j].clone())? {
+            if self.segment_free(&path[i], &path[j])? {
                 path.drain(i + 1..j);
             }
         }

@@ -136,29 +136,10 @@ proptest! {
 #[test]
 fn stops_before_a_wall_and_holds() {
     let panda = astra_robots::panda();
-    // The wall of the planner tests: both configurations are free, the motion between them
-    // sweeps the arm through the wall.
-    let scene = Scene::from_toml_str(
-        r#"
-        [[obstacle]]
-        name = "wall"
-        shape = "box"
-        size = [0.5, 0.02, 0.45]
-        position = [0.5, 0.0, 0.225]
-        "#,
-        "<wall>",
-        None,
-    )
-    .unwrap();
+    // Both configurations are free, the motion between them sweeps the arm through the wall.
+    let (scene, a, b) = wall_scene();
     let checker = CollisionChecker::new(&panda, &scene);
     let mut data = checker.data();
-    let mut a = ready();
-    a[0] = 0.6;
-    a[1] = 0.5;
-    a[3] = -1.8;
-    a[5] = 2.3;
-    let mut b = a.clone();
-    b[0] = -0.6;
     assert!(!checker.motion_is_valid(&mut data, &a, &b, 0.005).unwrap());
     let mut ctl = Controller::new(&panda, &scene, ControllerOptions::default()).unwrap();
     ctl.set_goal(&b).unwrap();

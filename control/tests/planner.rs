@@ -66,44 +66,12 @@ fn direct_motion_over_the_table() {
     assert_valid(&plan.trajectory, &sc, &planner, &start, &goal);
 }
 
-fn wall() -> Scene {
-    // A wall right in front of the arm between two configurations on either side of it.
-    Scene::from_toml_str(
-        r#"
-        [[obstacle]]
-        name = "table"
-        shape = "box"
-        size = [1.4, 1.8, 0.04]
-        position = [0.35, 0.0, -0.02]
-        [[obstacle]]
-        name = "wall"
-        shape = "box"
-        size = [0.5, 0.02, 0.45]
-        position = [0.5, 0.0, 0.225]
-        "#,
-        "<wall>",
-        None,
-    )
-    .unwrap()
-}
-
-fn wall_start_goal() -> (Vec<f64>, Vec<f64>) {
-    let mut a = ready();
-    a[0] = 0.6;
-    a[1] = 0.5;
-    a[3] = -1.8;
-    a[5] = 2.3;
-    let mut b = a.clone();
-    b[0] = -0.6;
-    (a, b)
-}
-
 #[test]
 fn around_a_wall_with_rrt_connect() {
     let panda = astra_robots::panda();
-    let sc = wall();
+    let (sc, _, _) = wall_scene();
     let mut planner = Planner::new(&panda, &sc, PlanOptions::default()).unwrap();
-    let (a, b) = wall_start_goal();
+    let (_, a, b) = wall_scene();
     let checker = CollisionChecker::new(&panda, &sc);
     let mut data = checker.data();
     assert!(!checker.in_collision(&mut data, &a).unwrap());
@@ -222,13 +190,13 @@ fn failures_are_typed() {
         Err(PlanError::Ik(_))
     ));
     // No time to search around the wall.
-    let sc = wall();
+    let (sc, _, _) = wall_scene();
     let quick = PlanOptions {
         max_planning_time: Duration::from_micros(1),
         ..PlanOptions::default()
     };
     let mut planner = Planner::new(&panda, &sc, quick).unwrap();
-    let (a, b) = wall_start_goal();
+    let (_, a, b) = wall_scene();
     assert!(matches!(
         planner.plan_to_config(&JointState::at_rest(&a), &b),
         Err(PlanError::NoPath { .. })

@@ -602,8 +602,7 @@ impl Sim {
     /// Commands joint position and velocity targets (full configuration; mimic joints follow
     /// their source).
     pub fn command(&mut self, q: &[f64], qd: &[f64]) -> Result<(), SimError> {
-        let zeros = vec![0.0; q.len()];
-        self.command_with_acceleration(q, qd, &zeros)
+        self.set_command(q, qd, None)
     }
 
     /// Commands positions, velocities and the accelerations of the reference motion (used by
@@ -614,13 +613,22 @@ impl Sim {
         qd: &[f64],
         qdd: &[f64],
     ) -> Result<(), SimError> {
+        self.set_command(q, qd, Some(qdd))
+    }
+
+    fn set_command(&mut self, q: &[f64], qd: &[f64], qdd: Option<&[f64]>) -> Result<(), SimError> {
         let nq = self.model.nq();
         check_vector("commanded q", q, nq)?;
         check_vector("commanded qd", qd, nq)?;
-        check_vector("commanded qdd", qdd, nq)?;
+        if let Some(a) = qdd {
+            check_vector("commanded qdd", a, nq)?;
+        }
         self.target_q.copy_from_slice(q);
         self.target_qd.copy_from_slice(qd);
-        self.target_qdd.copy_from_slice(qdd);
+        match qdd {
+            Some(a) => self.target_qdd.copy_from_slice(a),
+            None => self.target_qdd.fill(0.0),
+        }
         self.apply_targets()
     }
 
@@ -652,8 +660,8 @@ impl Sim {
                     self.damping[d] as f32,
                 );
             }
-            let mimics = self.dofs[d].mimics.clone();
-            for (h, axis, _, mult, off) in mimics {
+            for m in 0..self.dofs[d].mimics.len() {
+                let (h, axis, _, mult, off) = self.dofs[d].mimics[m];
                 if let Some((mb, link)) = self.world.multibody_joints.get_mut(h)
                     && let Some(l) = mb.link_mut(link)
                 {
@@ -998,10 +1006,10 @@ impl Sim {
         let t0 = self.time;
         let mut q_cmd = self.joint_positions();
         let mut qd_cmd = vec![0.0; q_cmd.len()];
+        let mut qdd_cmd = vec![0.0; q_cmd.len()];
+        let mut p = astra_control::trajectory::TrajectoryPoint::new(q_cmd.len());
         for k in 0..steps {
-            let t_next = (k + 1) as f64 * self.dt;
-            let p = traj.at(t_next);
-            let mut qdd_cmd = vec![0.0; q_cmd.len()];
+            traj.sample_into((k + 1) as f64 * self.dt, &mut p);
             for &d in traj.dofs() {
                 q_cmd[d] = p.q[d];
                 qd_cmd[d] = p.qd[d];

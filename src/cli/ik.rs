@@ -204,20 +204,8 @@ fn table(model: &RobotModel, frame: &str, out: &Value) -> String {
     text
 }
 
-fn batch(solver: &mut Solver, file: &PathBuf) -> anyhow::Result<()> {
-    let stdin = file.as_os_str() == "-";
-    let reader: Box<dyn BufRead> = if stdin {
-        Box::new(std::io::stdin().lock())
-    } else {
-        Box::new(std::io::BufReader::new(
-            std::fs::File::open(file).with_context(|| format!("opening {}", file.display()))?,
-        ))
-    };
-    let name = if stdin {
-        "<stdin>".to_string()
-    } else {
-        file.display().to_string()
-    };
+fn batch(solver: &mut Solver, file: &std::path::Path) -> anyhow::Result<()> {
+    let (reader, name) = super::open_lines(file)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     for (i, line) in reader.lines().enumerate() {

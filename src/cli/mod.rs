@@ -50,6 +50,19 @@ pub fn emit(text: &str) -> std::io::Result<()> {
     out.flush()
 }
 
+/// A line reader over `file` (`-`: standard input) and the name to report it by.
+pub fn open_lines(file: &std::path::Path) -> anyhow::Result<(Box<dyn std::io::BufRead>, String)> {
+    use anyhow::Context;
+    if file.as_os_str() == "-" {
+        return Ok((Box::new(std::io::stdin().lock()), "<stdin>".to_string()));
+    }
+    let f = std::fs::File::open(file).with_context(|| format!("opening {}", file.display()))?;
+    Ok((
+        Box::new(std::io::BufReader::new(f)),
+        file.display().to_string(),
+    ))
+}
+
 /// Whether an error is a closed standard output.
 pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {

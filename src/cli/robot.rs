@@ -462,19 +462,8 @@ fn fk_one(model: &RobotModel, q: &[f64], frames: &[LinkId], as_json: bool) -> an
 
 /// One configuration per line, one JSON object per output line, written and flushed as each
 /// line is read (a bad line stops with its line number after the earlier results are out).
-fn fk_batch(model: &RobotModel, file: &PathBuf, frames: &[LinkId]) -> anyhow::Result<()> {
-    let reader: Box<dyn BufRead> = if file.as_os_str() == "-" {
-        Box::new(std::io::stdin().lock())
-    } else {
-        Box::new(std::io::BufReader::new(
-            std::fs::File::open(file).with_context(|| format!("opening {}", file.display()))?,
-        ))
-    };
-    let name = if file.as_os_str() == "-" {
-        "<stdin>".to_string()
-    } else {
-        file.display().to_string()
-    };
+fn fk_batch(model: &RobotModel, file: &std::path::Path, frames: &[LinkId]) -> anyhow::Result<()> {
+    let (reader, name) = super::open_lines(file)?;
     let mut data = KinematicsData::new(model);
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

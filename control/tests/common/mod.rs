@@ -46,6 +46,19 @@ pub fn tcp_pose(q: &[f64]) -> IsometryMatrix3<f64> {
     .expect("valid q")
 }
 
+/// `scenarios/scenes/wall.toml` and its two configurations on either side of the wall.
+pub fn wall_scene() -> (astra_control::Scene, Vec<f64>, Vec<f64>) {
+    let scene = astra_control::Scene::from_file(scenes_dir().join("wall.toml")).expect("wall.toml");
+    let mut a = ready();
+    a[0] = 0.6;
+    a[1] = 0.5;
+    a[3] = -1.8;
+    a[5] = 2.3;
+    let mut b = a.clone();
+    b[0] = -0.6;
+    (scene, a, b)
+}
+
 /// The example scenes folder.
 pub fn scenes_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes")
