@@ -1,5 +1,5 @@
 //! Grasps succeed or fail through contact and friction: a cube grasped from above is lifted,
-//! the same grasp beside it is not.
+//! the same grasp 3 cm to the side is not.
 
 mod common;
 use common::*;
@@ -8,9 +8,19 @@ use astra_control::PoseIk;
 use astra_control::trajectory::TrajectoryGenerator;
 use astra_physics::{Sim, SimOptions};
 
-/// Grasps at (`dx`, `dy`) from the cube's centre and lifts by 20 cm: the cube's height after
-/// and whether the grasp registered.
-fn grasp_and_lift(dx: f64, dy: f64) -> (f64, bool) {
+/// What became of a grasp-and-lift.
+struct Outcome {
+    /// The cube's height after lifting (m).
+    z: f64,
+    /// The gripper's status after closing, on the table.
+    grasped: bool,
+    /// Whether the cube is held after lifting.
+    held: bool,
+}
+
+/// Grasps at (`dx`, `dy`) from the cube's centre (the fingers close along y) and lifts by
+/// 20 cm.
+fn grasp_and_lift(dx: f64, dy: f64) -> Outcome {
     let panda = astra_robots::panda();
     let open = panda.configuration("ready_open").unwrap().to_vec();
     let mut sim = Sim::new(&panda, &cube_scene(), &open, &SimOptions::default()).unwrap();
@@ -29,30 +39,43 @@ fn grasp_and_lift(dx: f64, dy: f64) -> (f64, bool) {
     // On the table it is grasped but not held: it still touches the table.
     assert!(!sim.object_held("cube"));
     go(&mut sim, &mut generator, &lifted, 0.5);
-    let z = sim.object_state("cube").unwrap().0.translation.vector.z;
-    assert_eq!(
-        sim.object_held("cube"),
+    Outcome {
+        z: sim.object_state("cube").unwrap().0.translation.vector.z,
         grasped,
-        "held after lifting iff grasped"
-    );
-    (z, grasped)
+        held: sim.object_held("cube"),
+    }
 }
 
 #[test]
 fn a_cube_grasped_from_above_is_lifted() {
-    let (z, grasped) = grasp_and_lift(0.0, 0.0);
-    assert!(grasped, "the grasp should register");
-    assert!((z - 0.225).abs() < 0.01, "cube at z = {z}");
+    let o = grasp_and_lift(0.0, 0.0);
+    assert!(o.grasped, "the grasp should register");
+    assert!(o.held);
+    assert!((o.z - 0.225).abs() < 0.01, "cube at z = {}", o.z);
 }
 
-/// 4.5 cm beside the cube (along the fingers' width) the pads miss it: nothing is lifted and
-/// the gripper reports no grasp. (At 3 cm, as the physics issue words it, the pads still
-/// overlap the cube by 4 mm, or the closing finger pushes it to the centre, and it is lifted.)
+/// 3 cm to the side along the closing axis, one finger comes down on the cube's top and the
+/// hand cannot close around it: no grasp, nothing lifted.
 #[test]
-fn the_same_grasp_beside_the_cube_does_not_lift_it() {
-    let (z, grasped) = grasp_and_lift(0.045, 0.0);
-    assert!(!grasped);
-    assert!(z < 0.05, "cube at z = {z}");
+fn the_same_grasp_3cm_to_the_side_along_the_closing_axis_fails() {
+    for dy in [0.03, -0.03] {
+        let o = grasp_and_lift(0.0, dy);
+        assert!(!o.grasped && !o.held, "dy = {dy}");
+        assert!(o.z < 0.05, "dy = {dy}: cube at z = {}", o.z);
+    }
+}
+
+/// 3 cm to the side across the closing axis, the pads catch the cube's edge: the gripper may
+/// report a grasp on the table, but the cube slides out of them as it is lifted. 4.5 cm to
+/// the side the pads miss it altogether.
+#[test]
+fn the_same_grasp_3cm_to_the_side_across_the_closing_axis_fails() {
+    let o = grasp_and_lift(0.03, 0.0);
+    assert!(!o.held, "held with the pads on the edge");
+    assert!(o.z < 0.05, "cube at z = {}", o.z);
+    let o = grasp_and_lift(0.045, 0.0);
+    assert!(!o.grasped && !o.held);
+    assert!(o.z < 0.05, "cube at z = {}", o.z);
 }
 
 /// Grasped, lifted 20 cm, then carried back and forth between y = ±0.2 m for 5 s with the TCP
