@@ -83,6 +83,43 @@ fn render_writes_an_animated_gif() {
 }
 
 #[test]
+fn snapshot_writes_rgb_and_depth_pngs_of_the_clutter_scene() {
+    let snap = std::env::temp_dir().join(format!("astra-cli-snap-{}.png", std::process::id()));
+    let out = astra(&[
+        "sim",
+        "--scene",
+        &scene("clutter.toml"),
+        "--duration",
+        "0.2",
+        "--snapshot",
+        snap.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["final"]["objects"].as_object().unwrap().len(), 10);
+    for (path, color, depth) in [
+        (snap.clone(), png::ColorType::Rgb, png::BitDepth::Eight),
+        (
+            snap.with_extension("depth.png"),
+            png::ColorType::Grayscale,
+            png::BitDepth::Sixteen,
+        ),
+    ] {
+        let decoder =
+            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).unwrap()));
+        let reader = decoder.read_info().unwrap();
+        let info = reader.info();
+        assert_eq!((info.width, info.height), (320, 240), "{}", path.display());
+        assert_eq!((info.color_type, info.bit_depth), (color, depth));
+    }
+}
+
+#[test]
 fn bad_inputs_exit_nonzero() {
     let out = astra(&["sim", "--scene", "/no/such/scene.toml"]);
     assert!(!out.status.success());

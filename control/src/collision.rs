@@ -25,7 +25,9 @@
 //!   [`CollisionChecker::displacement_bound`]).
 
 use astra_robots::geometry::to_parry_pose;
-use astra_robots::{KinematicsData, KinematicsError, LinkId, RobotModel, forward_kinematics};
+use astra_robots::{
+    Geometry, KinematicsData, KinematicsError, LinkId, RobotModel, forward_kinematics,
+};
 use std::ops::ControlFlow;
 
 use nalgebra::{IsometryMatrix3, Point3, Vector3};
@@ -292,7 +294,17 @@ impl CollisionChecker {
             env_bounds: EnvBounds::default(),
         };
         for b in scene.bodies() {
-            checker.push_env(&b.name, b.pose, b.shape.clone(), Prim::of(&b.geometry));
+            if let Geometry::Compound { .. } = b.geometry {
+                // One entry per convex part, so each gets the exact narrow phase and its own
+                // bounds; they share the body's name.
+                for (x, g) in b.geometry.convex_parts() {
+                    if let Some(shape) = g.to_parry() {
+                        checker.push_env(&b.name, b.pose * x, shape, Prim::of(g));
+                    }
+                }
+            } else {
+                checker.push_env(&b.name, b.pose, b.shape.clone(), Prim::of(&b.geometry));
+            }
         }
         checker.rebuild();
         checker
@@ -483,26 +495,31 @@ impl CollisionChecker {
             })?;
         let mut kin = KinematicsData::new(&self.model);
         forward_kinematics(&self.model, &mut kin, q)?;
-        let env = self.env.remove(idx);
-        let name = self.env_names.remove(idx);
-        let x_wo = env.x;
-        let origin = kin.pose(link_id).inverse() * x_wo;
-        let radius = {
-            // Bounding sphere about the object's frame origin from its local AABB.
-            let local = env.shape.compute_local_aabb();
-            let m = local.mins.abs().max(local.maxs.abs());
-            (m.x as f64).hypot(m.y as f64).hypot(m.z as f64)
-        };
-        self.attached_names.push(name);
-        self.robot.push(RobotShape {
-            body: Body::Attached(self.attached_names.len() - 1),
-            link: link_id,
-            origin,
-            shape: env.shape,
-            prim: env.prim,
-            radius,
-            lever: Vec::new(),
-        });
+        let x_lw = kin.pose(link_id).inverse();
+        // Every part of the object (a compound has one scene entry per part).
+        let mut at = Some(idx);
+        while let Some(idx) = at {
+            let env = self.env.remove(idx);
+            let name = self.env_names.remove(idx);
+            let origin = x_lw * env.x;
+            let radius = {
+                // Bounding sphere about the part's frame origin from its local AABB.
+                let local = env.shape.compute_local_aabb();
+                let m = local.mins.abs().max(local.maxs.abs());
+                (m.x as f64).hypot(m.y as f64).hypot(m.z as f64)
+            };
+            self.attached_names.push(name);
+            self.robot.push(RobotShape {
+                body: Body::Attached(self.attached_names.len() - 1),
+                link: link_id,
+                origin,
+                shape: env.shape,
+                prim: env.prim,
+                radius,
+                lever: Vec::new(),
+            });
+            at = self.env_names.iter().position(|n| n == object);
+        }
         self.rebuild();
         Ok(())
     }

@@ -6,7 +6,7 @@
 //!
 //! [[obstacle]]              # fixed
 //! name = "table"
-//! shape = "box"             # box | sphere | cylinder | capsule | mesh
+//! shape = "box"             # box | sphere | cylinder | capsule | mesh | hull | bin | bowl | plate | compound
 //! size = [1.4, 1.8, 0.04]   # box: full extents; sphere: [r]; cylinder and capsule: [r, length] along local z
 //! position = [0.35, 0.0, -0.02]
 //! rpy = [0.0, 0.0, 0.0]     # optional, URDF convention (Rz·Ry·Rx)
@@ -22,8 +22,34 @@
 //! restitution = 0.0         # optional, default 0
 //! ```
 //!
-//! A mesh entry has `shape = "mesh"`, `path = "file.stl"` (STL or OBJ, relative to the scene
-//! file; its convex hull is used) and an optional `scale = [sx, sy, sz]` instead of `size`.
+//! Other shapes:
+//! - `shape = "mesh"`, `path = "file.stl"` (STL or OBJ, relative to the scene file; its convex
+//!   hull is used) and an optional `scale = [sx, sy, sz]` instead of `size`.
+//! - `shape = "hull"`, `points = [[x, y, z], ...]`: the convex hull of at least 4 points that
+//!   span a volume.
+//! - Containers, framed at the centre of their underside (`z = 0` stands them on a surface),
+//!   with an optional `wall` thickness: `"bin"` with `size = [x, y, height]` (outer extents,
+//!   open top, five boxes; wall 1 cm), `"bowl"` and `"plate"` with `size = [rim radius, height]`
+//!   (a disc floor and a ring of 16 flaring slabs, see [`dish_geometry`]; wall 6 and 5 mm).
+//! - `shape = "compound"`: rigidly joined parts, each a `[[object.part]]` (or
+//!   `[[obstacle.part]]`) table with its own `shape`, `size`/`points`/`path`, and `position`
+//!   and `rpy` in the body's frame (default: its origin). A mug:
+//!
+//! ```toml
+//! [[object]]
+//! name = "mug"
+//! shape = "compound"
+//! position = [0.5, 0.2, 0.0]
+//! mass = 0.25
+//! [[object.part]]
+//! shape = "bowl"            # the cup: containers can be parts
+//! size = [0.04, 0.09]
+//! [[object.part]]
+//! shape = "box"             # the handle
+//! size = [0.03, 0.012, 0.05]
+//! position = [0.055, 0.0, 0.05]
+//! ```
+//!
 //! Lengths are metres, angles radians; positions are in the robot's base frame.
 //!
 //! Every error names the file, the entry (`obstacle[0] "table"`), the field and the problem.
@@ -160,13 +186,33 @@ struct RawBody {
     size: Option<Vec<f64>>,
     path: Option<PathBuf>,
     scale: Option<[f64; 3]>,
+    points: Option<Vec<[f64; 3]>>,
+    wall: Option<f64>,
     position: [f64; 3],
     #[serde(default)]
     rpy: [f64; 3],
+    #[serde(default)]
+    part: Vec<RawPart>,
     mass: Option<f64>,
     color: Option<RawColor>,
     friction: Option<f64>,
     restitution: Option<f64>,
+}
+
+/// A compound's part: a shape at a pose in the body's frame.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPart {
+    shape: String,
+    size: Option<Vec<f64>>,
+    path: Option<PathBuf>,
+    scale: Option<[f64; 3]>,
+    points: Option<Vec<[f64; 3]>>,
+    wall: Option<f64>,
+    #[serde(default)]
+    position: [f64; 3],
+    #[serde(default)]
+    rpy: [f64; 3],
 }
 
 impl Scene {
@@ -277,20 +323,27 @@ fn finite(field: &str, values: &[f64]) -> Result<(), String> {
     }
 }
 
-fn convert_body(
-    raw: RawBody,
-    is_object: bool,
-    base_dir: Option<&Path>,
-) -> Result<SceneBody, String> {
-    finite("position", &raw.position)?;
-    finite("rpy", &raw.rpy)?;
-    let size = raw.size.as_deref();
+/// One shape's fields, from a body or a compound's part.
+struct ShapeSpec<'a> {
+    shape: &'a str,
+    size: Option<&'a [f64]>,
+    path: Option<&'a PathBuf>,
+    scale: Option<[f64; 3]>,
+    points: Option<&'a [[f64; 3]]>,
+    wall: Option<f64>,
+}
+
+const SHAPES: &str = "box, sphere, cylinder, capsule, mesh, hull, bin, bowl, plate or compound";
+
+fn shape_geometry(spec: &ShapeSpec, base_dir: Option<&Path>) -> Result<Geometry, String> {
+    let shape = spec.shape;
     let need = |n: usize, what: &str| -> Result<Vec<f64>, String> {
-        let s = size.ok_or_else(|| format!("`size` is required for a {} ({what})", raw.shape))?;
+        let s = spec
+            .size
+            .ok_or_else(|| format!("`size` is required for a {shape} ({what})"))?;
         if s.len() != n {
             return Err(format!(
-                "`size`: a {} needs {n} value(s) ({what}), got {}",
-                raw.shape,
+                "`size`: a {shape} needs {n} value(s) ({what}), got {}",
                 s.len()
             ));
         }
@@ -304,13 +357,30 @@ fn convert_body(
         }
         Ok(s.to_vec())
     };
-    if raw.shape != "mesh" && (raw.path.is_some() || raw.scale.is_some()) {
+    if shape != "mesh" && (spec.path.is_some() || spec.scale.is_some()) {
         return Err(format!(
-            "`path` and `scale` are only for meshes, not for a {}",
-            raw.shape
+            "`path` and `scale` are only for meshes, not for a {shape}"
         ));
     }
-    let geometry = match raw.shape.as_str() {
+    if shape != "hull" && spec.points.is_some() {
+        return Err(format!("`points` is only for hulls, not for a {shape}"));
+    }
+    let container = matches!(shape, "bin" | "bowl" | "plate");
+    if !container && spec.wall.is_some() {
+        return Err(format!(
+            "`wall` is only for containers (bin, bowl, plate), not for a {shape}"
+        ));
+    }
+    let wall = |default: f64, limit: f64, what: &str| -> Result<f64, String> {
+        let w = spec.wall.unwrap_or(default);
+        if !(w.is_finite() && w > 0.0 && w < limit) {
+            return Err(format!(
+                "`wall` = {w}: must be positive and less than {limit} ({what})"
+            ));
+        }
+        Ok(w)
+    };
+    Ok(match shape {
         "box" => {
             let s = need(3, "full extents x, y, z")?;
             Geometry::Box {
@@ -334,16 +404,61 @@ fn convert_body(
                 length: s[1],
             }
         }
+        "bin" => {
+            let s = need(3, "outer extents x, y and height")?;
+            let min = s[0].min(s[1]).min(s[2]) / 2.0;
+            bin_geometry(
+                [s[0], s[1], s[2]],
+                wall(0.01, min, "half the smallest extent")?,
+            )
+        }
+        "bowl" | "plate" => {
+            let s = need(2, "rim radius, height")?;
+            let (default, floor) = if shape == "bowl" {
+                (0.006, BOWL_FLOOR)
+            } else {
+                (0.005, PLATE_FLOOR)
+            };
+            let w = wall(
+                default,
+                s[1].min(s[0] * floor),
+                "the height and the floor radius",
+            )?;
+            dish_geometry(s[0], s[1], w, floor)
+        }
+        "hull" => {
+            if spec.size.is_some() {
+                return Err("`size` is not used by hulls: give `points`".into());
+            }
+            let pts = spec
+                .points
+                .ok_or("`points` is required for a hull ([[x, y, z], ...], at least 4)")?;
+            for (i, p) in pts.iter().enumerate() {
+                finite(&format!("points[{i}]"), p)?;
+            }
+            if pts.len() < 4 {
+                return Err(format!(
+                    "`points`: a hull needs at least 4 points, got {}",
+                    pts.len()
+                ));
+            }
+            Geometry::ConvexHull {
+                points: pts
+                    .iter()
+                    .map(|p| nalgebra::Point3::new(p[0], p[1], p[2]))
+                    .collect(),
+            }
+        }
         "mesh" => {
-            if raw.size.is_some() {
+            if spec.size.is_some() {
                 return Err("`size` is not used by meshes: give `scale`".into());
             }
-            let rel = raw.path.as_ref().ok_or("`path` is required for a mesh")?;
+            let rel = spec.path.ok_or("`path` is required for a mesh")?;
             let path = match base_dir {
                 Some(b) if rel.is_relative() => b.join(rel),
                 _ => rel.clone(),
             };
-            let scale = raw.scale.unwrap_or([1.0; 3]);
+            let scale = spec.scale.unwrap_or([1.0; 3]);
             finite("scale", &scale)?;
             if scale.contains(&0.0) {
                 return Err("`scale`: entries must be non-zero".into());
@@ -357,13 +472,78 @@ fn convert_body(
         }
         other => {
             return Err(format!(
-                "`shape`: unknown shape \"{other}\" (expected box, sphere, cylinder, capsule or mesh)"
+                "`shape`: unknown shape \"{other}\" (expected {SHAPES})"
             ));
         }
+    })
+}
+
+fn pose_of(position: &[f64; 3], rpy: &[f64; 3]) -> Result<IsometryMatrix3<f64>, String> {
+    finite("position", position)?;
+    finite("rpy", rpy)?;
+    Ok(IsometryMatrix3::from_parts(
+        Translation3::from(Vector3::from(*position)),
+        Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    ))
+}
+
+fn convert_body(
+    raw: RawBody,
+    is_object: bool,
+    base_dir: Option<&Path>,
+) -> Result<SceneBody, String> {
+    let pose = pose_of(&raw.position, &raw.rpy)?;
+    let spec = ShapeSpec {
+        shape: &raw.shape,
+        size: raw.size.as_deref(),
+        path: raw.path.as_ref(),
+        scale: raw.scale,
+        points: raw.points.as_deref(),
+        wall: raw.wall,
     };
-    let shape = geometry
-        .to_parry()
-        .ok_or("`path`: the mesh is flat or degenerate (its convex hull has no volume)")?;
+    let geometry = if raw.shape == "compound" {
+        if raw.size.is_some() || raw.path.is_some() || raw.points.is_some() || raw.wall.is_some() {
+            return Err(
+                "a compound is made of its `part` entries: `size`, `path`, `points` and `wall` \
+                 belong to the parts"
+                    .into(),
+            );
+        }
+        if raw.part.is_empty() {
+            return Err("a compound needs at least one `[[...part]]` entry".into());
+        }
+        let mut parts = Vec::with_capacity(raw.part.len());
+        for (i, p) in raw.part.iter().enumerate() {
+            let at = |m: String| format!("part[{i}]: {m}");
+            if p.shape == "compound" {
+                return Err(at("parts cannot be compounds themselves".into()));
+            }
+            let spec = ShapeSpec {
+                shape: &p.shape,
+                size: p.size.as_deref(),
+                path: p.path.as_ref(),
+                scale: p.scale,
+                points: p.points.as_deref(),
+                wall: p.wall,
+            };
+            let g = shape_geometry(&spec, base_dir).map_err(at)?;
+            parts.push((pose_of(&p.position, &p.rpy).map_err(at)?, g));
+        }
+        Geometry::Compound { parts }
+    } else {
+        if !raw.part.is_empty() {
+            return Err(format!(
+                "`part` entries are only for compounds, not for a {}",
+                raw.shape
+            ));
+        }
+        shape_geometry(&spec, base_dir)?
+    };
+    let shape = geometry.to_parry().ok_or(match raw.shape.as_str() {
+        "hull" => "`points`: the points are flat or degenerate (their convex hull has no volume)",
+        "compound" => "a part is flat or degenerate (its convex hull has no volume)",
+        _ => "`path`: the mesh is flat or degenerate (its convex hull has no volume)",
+    })?;
     let mass = match (is_object, raw.mass) {
         (true, None) => return Err("`mass` is required for an object".into()),
         (_, Some(m)) if !(m.is_finite() && m > 0.0) => {
@@ -403,13 +583,106 @@ fn convert_body(
         name: raw.name,
         geometry,
         shape,
-        pose: IsometryMatrix3::from_parts(
-            Translation3::from(Vector3::from(raw.position)),
-            Rotation3::from_euler_angles(raw.rpy[0], raw.rpy[1], raw.rpy[2]),
-        ),
+        pose,
         color,
         mass,
         friction,
         restitution,
     })
+}
+
+/// Fraction of a bowl's rim radius its flat floor spans.
+pub const BOWL_FLOOR: f64 = 0.55;
+/// Fraction of a plate's rim radius its flat floor spans.
+pub const PLATE_FLOOR: f64 = 0.75;
+/// Wall pieces in a bowl's or plate's ring.
+pub const DISH_SEGMENTS: usize = 16;
+
+/// An open-top bin of outer extents `size` (x, y, height) from five boxes of thickness
+/// `wall`; its frame is at the centre of its underside, so `z = 0` stands it on a surface.
+///
+/// ```
+/// let bin = astra_control::scene::bin_geometry([0.3, 0.2, 0.1], 0.01);
+/// assert_eq!(bin.convex_parts().len(), 5);
+/// let aabb = bin.to_parry().unwrap().compute_local_aabb();
+/// assert!((aabb.maxs.x - 0.15).abs() < 1e-6 && aabb.mins.z.abs() < 1e-6);
+/// ```
+pub fn bin_geometry(size: [f64; 3], wall: f64) -> Geometry {
+    let [x, y, h] = size;
+    let part = |c: [f64; 3], s: [f64; 3]| {
+        (
+            IsometryMatrix3::translation(c[0], c[1], c[2]),
+            Geometry::Box {
+                size: Vector3::from(s),
+            },
+        )
+    };
+    Geometry::Compound {
+        parts: vec![
+            part([0.0, 0.0, wall / 2.0], [x, y, wall]),
+            part([0.0, (y - wall) / 2.0, h / 2.0], [x, wall, h]),
+            part([0.0, -(y - wall) / 2.0, h / 2.0], [x, wall, h]),
+            part([(x - wall) / 2.0, 0.0, h / 2.0], [wall, y - 2.0 * wall, h]),
+            part([-(x - wall) / 2.0, 0.0, h / 2.0], [wall, y - 2.0 * wall, h]),
+        ],
+    }
+}
+
+/// A bowl or plate from convex pieces: a flat disc floor of thickness `wall` and a ring of
+/// [`DISH_SEGMENTS`] slabs of thickness `wall` flaring out to the rim (`radius` at `height`).
+/// Each slab's inner face lies on the cone from `(floor · radius, wall · (1 + sin φ))` to
+/// `(radius, height)` (radius, height; φ the cone's angle from the vertical), and its outer
+/// lower edge rests on the floor, which reaches out to `floor · radius + wall · cos φ`: no part
+/// but the floor comes within `wall` of the surface the dish stands on (every part that close
+/// costs the physics a contact). The frame is at the centre of the underside.
+///
+/// ```
+/// use astra_control::scene::{dish_geometry, BOWL_FLOOR, DISH_SEGMENTS};
+/// let bowl = dish_geometry(0.08, 0.06, 0.006, BOWL_FLOOR);
+/// assert_eq!(bowl.convex_parts().len(), 1 + DISH_SEGMENTS);
+/// let aabb = bowl.to_parry().unwrap().compute_local_aabb();
+/// assert!(aabb.mins.z > -1e-6 && aabb.maxs.z < 0.06 + 1e-6);
+/// ```
+pub fn dish_geometry(radius: f64, height: f64, wall: f64, floor: f64) -> Geometry {
+    let (phi, z0) = dish_cone(radius, height, wall, floor);
+    let r0 = floor * radius;
+    let (dr, dz) = (radius - r0, height - z0);
+    let length = dr.hypot(dz);
+    // The slab's long axis (local z) tilts outward by phi; local x is its outward normal.
+    let normal = Vector3::new(phi.cos(), 0.0, -phi.sin());
+    let center = Vector3::new(r0 + dr / 2.0, 0.0, z0 + dz / 2.0) + normal * (wall / 2.0);
+    let width = 2.0 * radius * (std::f64::consts::PI / DISH_SEGMENTS as f64).tan();
+    let mut parts = vec![(
+        IsometryMatrix3::translation(0.0, 0.0, wall / 2.0),
+        Geometry::Cylinder {
+            radius: r0 + wall * phi.cos(),
+            length: wall,
+        },
+    )];
+    for i in 0..DISH_SEGMENTS {
+        let theta = 2.0 * std::f64::consts::PI * i as f64 / DISH_SEGMENTS as f64;
+        let turn = Rotation3::from_axis_angle(&Vector3::z_axis(), theta);
+        parts.push((
+            IsometryMatrix3::from_parts(
+                Translation3::from(turn * center),
+                turn * Rotation3::from_axis_angle(&Vector3::y_axis(), phi),
+            ),
+            Geometry::Box {
+                size: Vector3::new(wall, width, length),
+            },
+        ));
+    }
+    Geometry::Compound { parts }
+}
+
+/// The inner cone of [`dish_geometry`]: its angle φ from the vertical and the height
+/// `wall · (1 + sin φ)` where it starts at the floor's edge (a fixed point, found by
+/// iteration).
+pub fn dish_cone(radius: f64, height: f64, wall: f64, floor: f64) -> (f64, f64) {
+    let dr = radius - floor * radius;
+    let mut phi = dr.atan2(height - wall);
+    for _ in 0..50 {
+        phi = dr.atan2(height - wall * (1.0 + phi.sin()));
+    }
+    (phi, wall * (1.0 + phi.sin()))
 }

@@ -66,7 +66,7 @@ fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> bool {
 #[test]
 fn example_scenes_load_and_ready_is_free() {
     let panda = astra_robots::panda();
-    for name in ["tabletop.toml", "shelf.toml"] {
+    for name in ["tabletop.toml", "shelf.toml", "wall.toml", "clutter.toml"] {
         let scene = Scene::from_file(scenes_dir().join(name)).unwrap();
         let checker = CollisionChecker::new(&panda, &scene);
         let mut data = checker.data();
@@ -78,7 +78,10 @@ fn example_scenes_load_and_ready_is_free() {
         );
     }
     let tabletop = Scene::from_file(scenes_dir().join("tabletop.toml")).unwrap();
-    assert_eq!(tabletop.bodies().count(), 10);
+    // Table, bin (one body of five boxes), four objects.
+    assert_eq!(tabletop.bodies().count(), 6);
+    let clutter = Scene::from_file(scenes_dir().join("clutter.toml")).unwrap();
+    assert_eq!(clutter.objects.len(), 10);
     assert_eq!(tabletop.robot_start.as_deref(), Some("ready"));
 }
 

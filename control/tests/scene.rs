@@ -73,6 +73,20 @@ fn errors_name_file_entry_and_field() {
         ("[[obstacle]]\nname = \"x\"\nshape = \"mesh\"\npath = \"nowhere.stl\"\nposition = [0, 0, 0]\n".into(), "`path`: cannot read"),
         ("[[obstacles]]\nname = \"x\"\n".into(), "top level: unknown field `obstacles`"),
         ("[[obstacle]\nname = \"x\"\n".into(), "line 1, column"),
+        (TABLE.replace("\"box\"", "\"hull\"").replace("size = [1.4, 1.8, 0.04]", "points = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]"), "`points`: a hull needs at least 4 points, got 3"),
+        (TABLE.replace("\"box\"", "\"hull\"").replace("size = [1.4, 1.8, 0.04]", "points = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]"), "`points`: the points are flat"),
+        (TABLE.replace("\"box\"", "\"hull\""), "`size` is not used by hulls"),
+        (TABLE.replace("size = [1.4, 1.8, 0.04]", "size = [1.4, 1.8, 0.04]\npoints = [[0, 0, 0]]"), "`points` is only for hulls"),
+        (TABLE.replace("size = [1.4, 1.8, 0.04]", "size = [1.4, 1.8, 0.04]\nwall = 0.01"), "`wall` is only for containers"),
+        (TABLE.replace("\"box\"", "\"bin\"").replace("size = [1.4, 1.8, 0.04]", "size = [0.3, 0.3, 0.1]\nwall = 0.2"), "`wall` = 0.2: must be positive and less than 0.05"),
+        (TABLE.replace("\"box\"", "\"bowl\""), "`size`: a bowl needs 2 value(s) (rim radius, height)"),
+        (TABLE.replace("\"box\"", "\"compound\""), "a compound is made of its `part` entries"),
+        (TABLE.replace("\"box\"", "\"compound\"").replace("size = [1.4, 1.8, 0.04]\n", ""), "a compound needs at least one"),
+        (format!("{TABLE}[[obstacle.part]]\nshape = \"sphere\"\nsize = [0.1]\n"), "`part` entries are only for compounds, not for a box"),
+        ("[[obstacle]]\nname = \"c\"\nshape = \"compound\"\nposition = [0, 0, 0]\n[[obstacle.part]]\nshape = \"sphere\"\nsize = [0.1]\n[[obstacle.part]]\nshape = \"box\"\nsize = [0.1]\n".into(), "obstacle[0] \"c\": part[1]: `size`: a box needs 3 value(s)"),
+        ("[[obstacle]]\nname = \"c\"\nshape = \"compound\"\nposition = [0, 0, 0]\n[[obstacle.part]]\nshape = \"compound\"\n".into(), "part[0]: parts cannot be compounds"),
+        ("[[obstacle]]\nname = \"c\"\nshape = \"compound\"\nposition = [0, 0, 0]\n[[obstacle.part]]\nshape = \"sphere\"\nsize = [0.1]\nposition = [0, inf, 0]\n".into(), "part[0]: `position`: value 2 is not finite"),
+        ("[[obstacle]]\nname = \"c\"\nshape = \"compound\"\nposition = [0, 0, 0]\n[[obstacle.part]]\nshape = \"sphere\"\nsize = [0.1]\nmass = 1.0\n".into(), "unknown field `mass`"),
     ];
     for (text, needle) in cases {
         let err = parse(&text).expect_err(needle);
@@ -82,4 +96,168 @@ fn errors_name_file_entry_and_field() {
     }
     let missing = Scene::from_file("/no/such/scene.toml").unwrap_err();
     assert!(missing.to_string().contains("/no/such/scene.toml"));
+}
+
+const MUG: &str = r#"
+[[object]]
+name = "mug"
+shape = "compound"
+position = [0.5, 0.2, 0.0]
+rpy = [0.0, 0.0, 1.5707963267948966]
+mass = 0.25
+color = "white"
+[[object.part]]
+shape = "bowl"
+size = [0.04, 0.09]
+[[object.part]]
+shape = "box"
+size = [0.03, 0.012, 0.05]
+position = [0.055, 0.0, 0.05]
+"#;
+
+#[test]
+fn compounds_hulls_and_containers_parse_into_convex_parts() {
+    let text = format!(
+        "{MUG}\n[[obstacle]]\nname = \"bin\"\nshape = \"bin\"\nsize = [0.3, 0.2, 0.1]\nposition = [0.4, -0.4, 0.0]\n\
+         [[object]]\nname = \"gem\"\nshape = \"hull\"\nmass = 0.05\nposition = [0.3, 0.0, 0.02]\n\
+         points = [[0, 0, 0], [0.04, 0, 0], [0, 0.04, 0], [0, 0, 0.04], [0.01, 0.01, 0.01]]\n\
+         [[object]]\nname = \"plate\"\nshape = \"plate\"\nsize = [0.11, 0.02]\nmass = 0.3\nposition = [0.6, 0.0, 0.0]\n"
+    );
+    let scene = parse(&text).unwrap();
+    let mug = scene.body("mug").unwrap();
+    // A bowl (floor + 16 slabs) and the handle, flattened.
+    assert_eq!(mug.geometry.convex_parts().len(), 18);
+    assert_eq!(mug.shape.as_compound().unwrap().shapes().len(), 18);
+    // The handle is at +x of the mug's frame, turned 90 degrees: +y in the world.
+    let aabb = mug
+        .shape
+        .compute_aabb(&astra_robots::geometry::to_parry_pose(&mug.pose));
+    assert!((aabb.maxs.y - (0.2 + 0.07)).abs() < 1e-6, "{aabb:?}");
+    assert!(aabb.mins.z.abs() < 1e-6 && (aabb.maxs.z - 0.09).abs() < 1e-6);
+    let bin = scene.body("bin").unwrap();
+    let aabb = bin
+        .shape
+        .compute_aabb(&astra_robots::geometry::to_parry_pose(&bin.pose));
+    for (got, want) in [
+        (aabb.mins.x, 0.25),
+        (aabb.maxs.x, 0.55),
+        (aabb.mins.y, -0.5),
+        (aabb.maxs.y, -0.3),
+        (aabb.mins.z, 0.0),
+        (aabb.maxs.z, 0.1),
+    ] {
+        assert!((got as f64 - want).abs() < 1e-6, "{aabb:?}");
+    }
+    let gem = scene.body("gem").unwrap();
+    // The interior point is not a hull vertex.
+    assert_eq!(gem.shape.as_convex_polyhedron().unwrap().points().len(), 4);
+    assert_eq!(scene.body("plate").unwrap().geometry.kind(), "compound");
+}
+
+/// The bowl's inner surface is where its definition puts it: a point on the cone between the
+/// floor's edge and the rim, slightly inside, is free; slightly outside it is in a slab. Only
+/// the floor comes within `wall` of the underside.
+#[test]
+fn dish_inner_surface_follows_its_definition() {
+    use astra_control::scene::{BOWL_FLOOR, PLATE_FLOOR, dish_cone, dish_geometry};
+    use parry3d::math::{Pose, Vector};
+    for (radius, height, wall, floor) in [
+        (0.08, 0.06, 0.006, BOWL_FLOOR),
+        (0.1, 0.02, 0.005, PLATE_FLOOR),
+    ] {
+        let dish = dish_geometry(radius, height, wall, floor);
+        for (i, (x, g)) in dish.convex_parts().iter().enumerate().skip(1) {
+            let aabb = g
+                .to_parry()
+                .unwrap()
+                .compute_aabb(&astra_robots::geometry::to_parry_pose(x));
+            assert!(
+                aabb.mins.z as f64 >= wall - 1e-6,
+                "slab {i} reaches down to {}",
+                aabb.mins.z
+            );
+        }
+        let bowl = dish.to_parry().unwrap();
+        let r0 = floor * radius;
+        let (_, z0) = dish_cone(radius, height, wall, floor);
+        for k in 0..64 {
+            let theta = k as f64 * 0.1;
+            for t in [0.2, 0.5, 0.8] {
+                let r = r0 + t * (radius - r0);
+                let z = z0 + t * (height - z0);
+                // Normal to the cone in the radial plane, pointing into the bowl.
+                let (dr, dz) = (radius - r0, height - z0);
+                let n = (-dz / dr.hypot(dz), dr / dr.hypot(dz));
+                for (off, inside) in [(0.001, true), (-0.002, false)] {
+                    let rr = r + n.0 * off;
+                    let zz = z + n.1 * off;
+                    let p = Vector::new(
+                        (rr * theta.cos()) as f32,
+                        (rr * theta.sin()) as f32,
+                        zz as f32,
+                    );
+                    let hit = bowl.contains_point(&Pose::IDENTITY, p);
+                    assert_eq!(hit, !inside, "theta {theta} t {t} offset {off}");
+                }
+            }
+        }
+        // The floor: free just above, solid just below its top.
+        assert!(!bowl.contains_point(
+            &Pose::IDENTITY,
+            Vector::new(0.0, 0.0, (wall + 0.001) as f32)
+        ));
+        assert!(bowl.contains_point(
+            &Pose::IDENTITY,
+            Vector::new(0.0, 0.0, (wall - 0.001) as f32)
+        ));
+    }
+}
+
+/// A compound scene body is checked part by part, and attaching it moves all its parts.
+#[test]
+fn collision_checks_see_compound_parts_and_attach_moves_them_all() {
+    use astra_control::CollisionChecker;
+    let panda = astra_robots::panda();
+    let ready = panda.configuration("ready").unwrap().to_vec();
+    let mut kin = astra_robots::KinematicsData::new(&panda);
+    astra_robots::forward_kinematics(&panda, &mut kin, &ready).unwrap();
+    let tcp = kin.pose(panda.tcp().unwrap()).translation.vector;
+    // A large open bin whose cavity holds the hand at `ready` (in front of link 2): free. The same extents as a
+    // solid box: in collision.
+    let bin = format!(
+        "[[obstacle]]\nname = \"bin\"\nshape = \"bin\"\nsize = [0.5, 0.5, 0.25]\nposition = [{}, {}, {}]\n",
+        tcp.x + 0.1,
+        tcp.y,
+        tcp.z - 0.15
+    );
+    let solid = format!(
+        "[[obstacle]]\nname = \"block\"\nshape = \"box\"\nsize = [0.5, 0.5, 0.25]\nposition = [{}, {}, {}]\n",
+        tcp.x + 0.1,
+        tcp.y,
+        tcp.z - 0.15 + 0.125
+    );
+    let free = CollisionChecker::new(&panda, &parse(&bin).unwrap());
+    assert_eq!(free.scene_names().len(), 5);
+    let hit = free.first_collision(&mut free.data(), &ready).unwrap();
+    assert!(
+        hit.is_none(),
+        "{:?} {tcp:?}",
+        hit.map(|(a, b)| (free.body_name(a).to_string(), free.body_name(b).to_string()))
+    );
+    let blocked = CollisionChecker::new(&panda, &parse(&solid).unwrap());
+    assert!(blocked.in_collision(&mut blocked.data(), &ready).unwrap());
+    // Lower the bin until its floor meets the fingers: in collision again.
+    let low = bin.replace(
+        &format!("{}]", tcp.z - 0.15),
+        &format!("{}]", tcp.z - 0.015),
+    );
+    let touching = CollisionChecker::new(&panda, &parse(&low).unwrap());
+    assert!(touching.in_collision(&mut touching.data(), &ready).unwrap());
+
+    let mut checker = CollisionChecker::new(&panda, &parse(MUG).unwrap());
+    assert_eq!(checker.scene_names().len(), 18);
+    checker.attach("mug", "panda_hand", &ready).unwrap();
+    assert!(checker.scene_names().is_empty());
+    assert_eq!(checker.attached_names().len(), 18);
+    assert!(checker.attached_names().iter().all(|n| n == "mug"));
 }

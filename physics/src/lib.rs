@@ -24,10 +24,10 @@ pub mod camera;
 
 pub use camera::{Camera, Frame, ImageError, save_gif};
 
-use astra_control::Scene;
+use astra_control::{Scene, SceneBody};
 use astra_robots::geometry::to_parry_pose;
 use astra_robots::{
-    JacobianFrame, JointKind, KinematicsData, LinkId, RobotModel, forward_kinematics,
+    Geometry, JacobianFrame, JointKind, KinematicsData, LinkId, RobotModel, forward_kinematics,
     frame_jacobian,
 };
 use nalgebra::{IsometryMatrix3, Matrix3, Matrix6xX, Rotation3, Translation3, Vector3};
@@ -47,7 +47,7 @@ pub struct SimOptions {
     /// PGS iterations inside each substep (cheap: contacts and joints only).
     pub pgs_iterations: usize,
     /// Solve friction in the stabilisation pass too: without it a grasped cube creeps out of
-    /// the fingers (5.8 mm instead of 3.2 mm over the carry test: `physics/tests/report.rs`).
+    /// the fingers (3.0 mm instead of 0.6 mm over the carry test: `physics/tests/report.rs`).
     pub friction_in_bias_pass: bool,
     /// Motor stiffness per configuration index (N·m/rad or N/m); `None`: [`default_gains`].
     pub stiffness: Option<Vec<f64>>,
@@ -60,6 +60,14 @@ pub struct SimOptions {
     pub inertia_feedforward: bool,
     /// Friction of the robot's colliders (the fingers' matters most).
     pub robot_friction: f64,
+    /// Let objects at rest sleep (rapier skips them until something touches them). Off, every
+    /// object is integrated every step: the worst case, which the step bench also reports.
+    pub objects_can_sleep: bool,
+    /// Distance (m) within which rapier creates speculative contacts (its default is 2 cm).
+    /// Every convex part that close to another body costs a contact constraint per step, so
+    /// the bowls, plates and mugs of a tabletop (16 wall slabs each, all within 2 cm of the
+    /// table) make rapier's default expensive; objects also have CCD.
+    pub prediction_distance: f64,
 }
 
 impl Default for SimOptions {
@@ -74,8 +82,37 @@ impl Default for SimOptions {
             gravity_compensation: true,
             inertia_feedforward: true,
             robot_friction: 1.0,
+            objects_can_sleep: true,
+            prediction_distance: 0.004,
         }
     }
+}
+
+/// A scene body's colliders relative to its rigid body: the body's shape, or one collider per
+/// convex part of a compound (rapier resolves many colliders on one body more robustly than
+/// one compound collider with many thin parts, which sank into the table), each with its share
+/// of the body's mass by volume.
+fn collider_parts(b: &SceneBody) -> Vec<(Pose, SharedShape, f64)> {
+    if !matches!(b.geometry, Geometry::Compound { .. }) {
+        return vec![(Pose::IDENTITY, b.shape.clone(), 1.0)];
+    }
+    let parts: Vec<(Pose, SharedShape)> = match b.shape.as_compound() {
+        Some(c) => c.shapes().to_vec(),
+        None => vec![(Pose::IDENTITY, b.shape.clone())],
+    };
+    let volumes: Vec<f64> = parts
+        .iter()
+        .map(|(_, s)| s.mass_properties(1.0).mass() as f64)
+        .collect();
+    let total: f64 = volumes.iter().sum();
+    parts
+        .into_iter()
+        .zip(volumes)
+        .map(|((at, shape), v)| {
+            let share = if total > 0.0 { v / total } else { 0.0 };
+            (at, shape, share)
+        })
+        .collect()
 }
 
 /// Stiffness and damping for a model: stiff on the big joints, softer on the wrist and
@@ -162,7 +199,8 @@ pub struct Sim {
     dt: f64,
     /// Colliders of each link (indexed by link).
     link_colliders: Vec<Vec<ColliderHandle>>,
-    object_colliders: Vec<ColliderHandle>,
+    /// Each object's colliders (one per convex part of a compound).
+    object_colliders: Vec<Vec<ColliderHandle>>,
     gripper: Option<Gripper>,
     /// Colour of every collider, for cameras.
     colors: std::collections::HashMap<ColliderHandle, [f32; 3]>,
@@ -304,6 +342,8 @@ impl Sim {
         world.integration_parameters.num_solver_iterations = options.solver_iterations;
         world.integration_parameters.num_internal_pgs_iterations = options.pgs_iterations;
         world.integration_parameters.friction_in_bias_pass = options.friction_in_bias_pass;
+        world.integration_parameters.normalized_prediction_distance =
+            options.prediction_distance as f32 / world.integration_parameters.length_unit;
 
         // Bodies: one per link that a movable joint moves (or the root); fixed children merge.
         let mut kin = KinematicsData::new(model);
@@ -534,31 +574,40 @@ impl Sim {
             let h = sim
                 .world
                 .insert_body(RigidBodyBuilder::fixed().pose(iso(&b.pose)));
-            let ch = sim.world.insert_collider(
-                ColliderBuilder::new(b.shape.clone())
-                    .friction(b.friction as f32)
-                    .restitution(b.restitution as f32),
-                Some(h),
-            );
-            sim.colors.insert(ch, color_of(b.color, [0.6, 0.6, 0.6]));
+            for (at, shape, _) in collider_parts(b) {
+                let ch = sim.world.insert_collider(
+                    ColliderBuilder::new(shape)
+                        .position(at)
+                        .friction(b.friction as f32)
+                        .restitution(b.restitution as f32),
+                    Some(h),
+                );
+                sim.colors.insert(ch, color_of(b.color, [0.6, 0.6, 0.6]));
+            }
         }
         for b in &scene.objects {
             let h = sim.world.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(iso(&b.pose))
-                    .ccd_enabled(true),
+                    .ccd_enabled(true)
+                    .can_sleep(options.objects_can_sleep),
             );
-            let mass = b.mass.unwrap_or(0.1) as f32;
-            let ch = sim.world.insert_collider(
-                ColliderBuilder::new(b.shape.clone())
-                    .mass(mass)
-                    .friction(b.friction as f32)
-                    .restitution(b.restitution as f32),
-                Some(h),
-            );
+            let mass = b.mass.unwrap_or(0.1);
+            let mut handles = Vec::new();
+            for (at, shape, share) in collider_parts(b) {
+                let ch = sim.world.insert_collider(
+                    ColliderBuilder::new(shape)
+                        .position(at)
+                        .mass((mass * share) as f32)
+                        .friction(b.friction as f32)
+                        .restitution(b.restitution as f32),
+                    Some(h),
+                );
+                sim.colors.insert(ch, color_of(b.color, [0.8, 0.3, 0.3]));
+                handles.push(ch);
+            }
             sim.objects.push((b.name.clone(), h));
-            sim.object_colliders.push(ch);
-            sim.colors.insert(ch, color_of(b.color, [0.8, 0.3, 0.3]));
+            sim.object_colliders.push(handles);
         }
         sim.apply_targets()?;
         Ok(sim)
@@ -811,12 +860,13 @@ impl Sim {
 
     /// Whether any collider of `link` is in contact with object `o`.
     fn touches(&self, link: LinkId, o: usize) -> bool {
-        let oc = self.object_colliders[o];
-        self.link_colliders[link.0].iter().any(|c| {
-            self.world
-                .narrow_phase
-                .contact_pair(*c, oc)
-                .is_some_and(|p| p.has_any_active_contact())
+        self.object_colliders[o].iter().any(|oc| {
+            self.link_colliders[link.0].iter().any(|c| {
+                self.world
+                    .narrow_phase
+                    .contact_pair(*c, *oc)
+                    .is_some_and(|p| p.has_any_active_contact())
+            })
         })
     }
 
@@ -832,16 +882,17 @@ impl Sim {
         if !g.fingers.iter().all(|f| self.touches(*f, o)) {
             return false;
         }
-        let oc = self.object_colliders[o];
         let robot: std::collections::HashSet<ColliderHandle> =
             self.link_colliders.iter().flatten().copied().collect();
-        !self.world.narrow_phase.contact_pairs_with(oc).any(|p| {
-            let other = if p.collider1 == oc {
-                p.collider2
-            } else {
-                p.collider1
-            };
-            p.has_any_active_contact() && !robot.contains(&other)
+        !self.object_colliders[o].iter().any(|&oc| {
+            self.world.narrow_phase.contact_pairs_with(oc).any(|p| {
+                let other = if p.collider1 == oc {
+                    p.collider2
+                } else {
+                    p.collider1
+                };
+                p.has_any_active_contact() && !robot.contains(&other)
+            })
         })
     }
 

@@ -31,7 +31,7 @@ fn grasp_and_lift(dx: f64, dy: f64) -> Outcome {
     let lifted = ik_at(&mut ik, &at, 0.5 + dx, dy, 0.225);
     go(&mut sim, &mut generator, &above, 0.2);
     go(&mut sim, &mut generator, &at, 0.3);
-    sim.gripper_grasp(0.05, 0.05, 20.0, 0.008, 0.005).unwrap();
+    sim.gripper_grasp(0.05, 0.05, 20.0, 0.005, 0.005).unwrap();
     for _ in 0..800 {
         sim.step().unwrap();
     }
@@ -65,15 +65,12 @@ fn the_same_grasp_3cm_to_the_side_along_the_closing_axis_fails() {
     }
 }
 
-/// 3 cm to the side across the closing axis, the pads catch the cube's edge: the gripper may
-/// report a grasp on the table, but the cube slides out of them as it is lifted. 4.5 cm to
-/// the side the pads miss it altogether.
+/// Across the closing axis the pads (about 18 mm wide) clear the cube's edge beyond 3.4 cm: at
+/// 4 cm nothing is grasped or lifted. (At 3 cm they still overlap the edge by 4 mm and, at
+/// 20 N, lift the cube by it, as a real hand would.)
 #[test]
-fn the_same_grasp_3cm_to_the_side_across_the_closing_axis_fails() {
-    let o = grasp_and_lift(0.03, 0.0);
-    assert!(!o.held, "held with the pads on the edge");
-    assert!(o.z < 0.05, "cube at z = {}", o.z);
-    let o = grasp_and_lift(0.045, 0.0);
+fn the_same_grasp_4cm_to_the_side_across_the_closing_axis_misses() {
+    let o = grasp_and_lift(0.04, 0.0);
     assert!(!o.grasped && !o.held);
     assert!(o.z < 0.05, "cube at z = {}", o.z);
 }

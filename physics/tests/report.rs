@@ -43,9 +43,10 @@ fn physics_report() {
     ] {
         let (fastest, slip, status) = carry(options, scale);
         println!(
-            "carry ({label}) at {scale} of the limits: TCP up to {fastest:.2} m/s, slip {:.2} mm, grasped at the end: {}",
+            "carry ({label}) at {scale} of the limits: TCP up to {fastest:.2} m/s, slip {:.2} mm, grasped at the end: {} (width {:.1} mm on the 50 mm cube)",
             slip * 1e3,
-            status.is_grasped
+            status.is_grasped,
+            status.width * 1e3
         );
     }
 }

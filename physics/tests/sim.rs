@@ -57,7 +57,8 @@ fn tracks_a_jerk_limited_motion() {
 #[test]
 fn resting_objects_stay_put() {
     let panda = astra_robots::panda();
-    let scene = tabletop();
+    // Ten objects: primitives, a hull, a compound mug, a bowl and a plate.
+    let scene = clutter();
     let mut sim = Sim::new(&panda, &scene, &ready(), &SimOptions::default()).unwrap();
     // Let contacts settle, then watch for 10 s.
     for _ in 0..500 {
@@ -168,6 +169,55 @@ restitution = 0.3
         );
         assert!(p.z > 0.01 && p.z < 0.06, "{name} at height {}", p.z);
         assert!(v.norm() < 0.01, "{name} still moving at {v:?}");
+    }
+}
+
+/// A ball dropped into the clutter scene's bowl and a cube onto its plate stay on them: the
+/// containers' convex pieces hold what falls in.
+#[test]
+fn objects_dropped_into_a_bowl_and_onto_a_plate_stay_there() {
+    let panda = astra_robots::panda();
+    let mut text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/clutter.toml"),
+    )
+    .unwrap();
+    text.push_str(
+        r#"
+[[object]]
+name = "dropped_ball"
+shape = "sphere"
+size = [0.025]
+position = [0.64, -0.14, 0.3]
+mass = 0.05
+restitution = 0.3
+[[object]]
+name = "dropped_cube"
+shape = "box"
+size = [0.04, 0.04, 0.04]
+position = [0.47, 0.5, 0.25]
+rpy = [0.2, 0.1, 0.0]
+mass = 0.05
+"#,
+    );
+    let scene = Scene::from_toml_str(&text, "<bowl drop>", None).unwrap();
+    let mut sim = Sim::new(&panda, &scene, &ready(), &SimOptions::default()).unwrap();
+    for _ in 0..3000 {
+        sim.step().unwrap();
+    }
+    for (name, container, rim_radius, rim_height) in [
+        ("dropped_ball", "pink_bowl", 0.08, 0.06),
+        ("dropped_cube", "cyan_plate", 0.1, 0.02),
+    ] {
+        let (x, v) = sim.object_state(name).unwrap();
+        let (c, _) = sim.object_state(container).unwrap();
+        let p = c.inverse_transform_point(&nalgebra::Point3::from(x.translation.vector));
+        assert!(
+            p.x.hypot(p.y) < rim_radius && p.z > 0.0 && p.z < rim_height + 0.03,
+            "{name} at {p:?} in {container}'s frame"
+        );
+        assert!(v.norm() < 0.01, "{name} still moving at {v:?}");
+        // The container itself stayed upright on the table.
+        assert!(c.rotation.angle() < 0.1, "{container} tipped");
     }
 }
 

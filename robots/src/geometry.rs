@@ -47,10 +47,23 @@ pub enum Geometry {
         /// The hull's vertices (after scaling).
         points: Vec<Point3<f64>>,
     },
+    /// The convex hull of points given directly (a scene file's `points`).
+    ConvexHull {
+        /// The points, in the frame.
+        points: Vec<Point3<f64>>,
+    },
+    /// Several shapes rigidly joined, each at its pose in the frame: a mug, a bowl from
+    /// convex pieces. Parts are never compounds themselves (build flat lists; the scene loader
+    /// flattens).
+    Compound {
+        /// `(X_FP, shape)`: each part's pose in the compound's frame and its shape.
+        parts: Vec<(IsometryMatrix3<f64>, Geometry)>,
+    },
 }
 
 impl Geometry {
-    /// A short name of the shape kind: `box`, `cylinder`, `capsule`, `sphere`, `mesh`.
+    /// A short name of the shape kind: `box`, `cylinder`, `capsule`, `sphere`, `mesh`, `hull`,
+    /// `compound`.
     pub fn kind(&self) -> &'static str {
         match self {
             Geometry::Box { .. } => "box",
@@ -58,6 +71,41 @@ impl Geometry {
             Geometry::Capsule { .. } => "capsule",
             Geometry::Sphere { .. } => "sphere",
             Geometry::ConvexMesh { .. } => "mesh",
+            Geometry::ConvexHull { .. } => "hull",
+            Geometry::Compound { .. } => "compound",
+        }
+    }
+
+    /// The shape as convex pieces, each at its pose in the shape's frame: itself for a
+    /// primitive or hull, its parts for a compound (nested compounds are flattened).
+    ///
+    /// ```
+    /// use astra_robots::Geometry;
+    /// use nalgebra::IsometryMatrix3;
+    /// let mug = Geometry::Compound { parts: vec![
+    ///     (IsometryMatrix3::identity(), Geometry::Cylinder { radius: 0.04, length: 0.1 }),
+    ///     (IsometryMatrix3::translation(0.05, 0.0, 0.0), Geometry::Box { size: [0.02, 0.01, 0.06].into() }),
+    /// ]};
+    /// assert_eq!(mug.convex_parts().len(), 2);
+    /// ```
+    pub fn convex_parts(&self) -> Vec<(IsometryMatrix3<f64>, &Geometry)> {
+        let mut out = Vec::new();
+        self.collect_parts(IsometryMatrix3::identity(), &mut out);
+        out
+    }
+
+    fn collect_parts<'a>(
+        &'a self,
+        at: IsometryMatrix3<f64>,
+        out: &mut Vec<(IsometryMatrix3<f64>, &'a Geometry)>,
+    ) {
+        match self {
+            Geometry::Compound { parts } => {
+                for (x, g) in parts {
+                    g.collect_parts(at * x, out);
+                }
+            }
+            g => out.push((at, g)),
         }
     }
 
@@ -96,7 +144,7 @@ impl Geometry {
                 SharedShape::capsule_z((length / 2.0) as f32, *radius as f32)
             }
             Geometry::Sphere { radius } => SharedShape::ball(*radius as f32),
-            Geometry::ConvexMesh { points, .. } => {
+            Geometry::ConvexMesh { points, .. } | Geometry::ConvexHull { points } => {
                 if is_flat(points) {
                     return None;
                 }
@@ -106,7 +154,27 @@ impl Geometry {
                     .collect();
                 return SharedShape::convex_hull(&pts);
             }
+            Geometry::Compound { .. } => return self.compound_to_parry(),
         })
+    }
+
+    /// A compound as one flat parry compound of its convex pieces.
+    fn compound_to_parry(&self) -> Option<SharedShape> {
+        let mut pieces = Vec::new();
+        for (x, g) in self.convex_parts() {
+            let at = to_parry_pose(&x);
+            let shape = g.to_parry()?;
+            // A cylinder is itself a one-part compound (rotated upright): take its part,
+            // since parry does not nest composite shapes.
+            match shape.as_compound() {
+                Some(c) => pieces.extend(c.shapes().iter().map(|(p, s)| (at * *p, s.clone()))),
+                None => pieces.push((at, shape)),
+            }
+        }
+        if pieces.is_empty() {
+            return None;
+        }
+        Some(SharedShape::compound(pieces))
     }
 
     /// The radius of the smallest sphere about the frame origin that contains the shape.
@@ -116,9 +184,13 @@ impl Geometry {
             Geometry::Cylinder { radius, length } => radius.hypot(length / 2.0),
             Geometry::Capsule { radius, length } => radius + length / 2.0,
             Geometry::Sphere { radius } => *radius,
-            Geometry::ConvexMesh { points, .. } => {
+            Geometry::ConvexMesh { points, .. } | Geometry::ConvexHull { points } => {
                 points.iter().map(|p| p.coords.norm()).fold(0.0, f64::max)
             }
+            Geometry::Compound { parts } => parts
+                .iter()
+                .map(|(x, g)| x.translation.vector.norm() + g.bounding_radius())
+                .fold(0.0, f64::max),
         }
     }
 }

@@ -172,6 +172,14 @@ fn geometry_json(g: &Geometry) -> Value {
         Geometry::ConvexMesh { source, points } => {
             json!({"shape": "mesh", "file": source.display().to_string(), "hull_points": points.len()})
         }
+        Geometry::ConvexHull { points } => json!({"shape": "hull", "hull_points": points.len()}),
+        Geometry::Compound { parts } => json!({
+            "shape": "compound",
+            "parts": parts
+                .iter()
+                .map(|(x, g)| json!({"origin": origin_json(x), "geometry": geometry_json(g)}))
+                .collect::<Vec<_>>(),
+        }),
     }
 }
 
@@ -188,6 +196,8 @@ fn geometry_text(g: &Geometry) -> String {
                 source.display()
             )
         }
+        Geometry::ConvexHull { points } => format!("hull of {} points", points.len()),
+        Geometry::Compound { parts } => format!("compound of {} parts", parts.len()),
     }
 }
 

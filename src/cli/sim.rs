@@ -37,6 +37,10 @@ pub struct SimArgs {
     /// default tabletop camera).
     #[arg(long)]
     render: Option<PathBuf>,
+    /// Write the last frame from the same camera as PNG images: RGB to this path and depth
+    /// (16-bit, millimetres) next to it as NAME.depth.png.
+    #[arg(long)]
+    snapshot: Option<PathBuf>,
     /// Print JSON instead of a summary.
     #[arg(long)]
     json: bool,
@@ -130,6 +134,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             frames.push(sim.render(&camera));
         }
         save_gif(&frames, 10, path)?;
+    }
+    if let Some(path) = &args.snapshot {
+        let frame = sim.render(&camera);
+        frame.save_png(path)?;
+        frame.save_depth_png(&path.with_extension("depth.png"))?;
     }
     let q = sim.joint_positions();
     let width = sim.gripper_status().map(|g| g.width);

@@ -16,6 +16,13 @@ pub fn tabletop() -> Scene {
     .unwrap()
 }
 
+/// The cluttered tabletop: a bin and ten objects of every shape kind (compounds, a hull, a
+/// bowl, a plate).
+pub fn clutter() -> Scene {
+    Scene::from_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/clutter.toml"))
+        .unwrap()
+}
+
 /// The Panda's `ready` configuration.
 pub fn ready() -> Vec<f64> {
     astra_robots::panda()
@@ -47,9 +54,8 @@ pub fn cube_scene() -> Scene {
     .unwrap()
 }
 
-// Grasps use epsilon_inner = 8 mm: rapier's soft contacts let the pads sink about 3 mm each
-// into a 0.1 kg cube at the 20 N the fingers can push (contact stiffness scales with the
-// bodies' masses; stiffer contact settings dropped the cube).
+// Grasps use libfranka's default epsilons (5 mm): rapier's soft contacts let the pads sink
+// 1.5–2.3 mm each into a 0.1 kg cube at 20 N (the width reads 45.4–47 mm; report.rs).
 
 /// Moves the arm along a straight jerk-limited joint motion to `goal`, commanding every step,
 /// then holds for `hold` seconds.
@@ -96,7 +102,7 @@ pub fn carry(options: &SimOptions, scale: f64) -> (f64, f64, GripperStatus) {
     let right = ik_at(&mut ik, &lifted, 0.5, -0.2, 0.225);
     go(&mut sim, &mut generator, &above, 0.2);
     go(&mut sim, &mut generator, &at, 0.3);
-    sim.gripper_grasp(0.05, 0.05, 20.0, 0.008, 0.005).unwrap();
+    sim.gripper_grasp(0.05, 0.05, 20.0, 0.005, 0.005).unwrap();
     for _ in 0..800 {
         sim.step().unwrap();
     }
