@@ -39,6 +39,30 @@ pub fn prompt(template: usize, target: &str, container: &str) -> String {
         .replace("{container}", container)
 }
 
+/// The vocabulary of everything a suite over `catalogue` can say: the templates, every
+/// palette colour, the size words and every object and container name. `scenarios/vocab.txt`
+/// is this for the built-in catalogue (a test keeps it so).
+pub fn vocabulary(catalogue: &crate::Catalogue) -> Tokenizer {
+    let mut texts: Vec<String> = TEMPLATES
+        .iter()
+        .map(|t| t.replace("{target}", " ").replace("{container}", " "))
+        .collect();
+    texts.extend(
+        astra_control::scene::PALETTE
+            .iter()
+            .map(|(n, _)| n.to_string()),
+    );
+    texts.extend(["small".to_string(), "large".to_string()]);
+    texts.extend(catalogue.objects.iter().map(|o| o.name.replace('_', " ")));
+    texts.extend(
+        catalogue
+            .containers
+            .iter()
+            .map(|c| c.name.replace('_', " ")),
+    );
+    Tokenizer::from_texts(texts.iter().map(String::as_str))
+}
+
 /// Splits normalised text into words.
 pub fn words(text: &str) -> Vec<String> {
     text.to_lowercase()

@@ -17,7 +17,9 @@
 pub mod action;
 pub mod catalogue;
 pub mod language;
+pub mod suite;
 
 pub use action::{ACTION_DIMS, ACTION_NAMES, ActionError, ActionSpace, Bins, Gripper, Keypose};
 pub use catalogue::{Catalogue, CatalogueError};
 pub use language::Tokenizer;
+pub use suite::{Split, Suite, Task};

@@ -1,0 +1,400 @@
+//! Task suites (`scenarios/suites/*.toml`): pick-and-place tasks (a target object into a
+//! container) grouped into splits, mirroring the paper's ManiSkill protocol (§4, appendix).
+//!
+//! ```toml
+//! [suite]
+//! name = "eval"
+//! max_decision_steps = 20      # policy decisions per episode
+//! time_limit_s = 60.0          # simulated seconds per episode
+//! include = ["train.toml"]     # optional: suites whose tasks this one uses too (not their splits)
+//! catalogue = "../catalogue.toml"  # optional: default the built-in catalogue
+//!
+//! [[split]]                    # what is evaluated: a task group with a distractor count
+//! name = "seen_2_4"
+//! group = "seen"
+//! distractors = [2, 4]         # inclusive range, drawn per episode
+//!
+//! [[task]]
+//! name = "red_apple_into_blue_bin"
+//! group = "seen"
+//! target = { object = "apple", color = "red" }          # size = "small" | "regular" | "large"
+//! container = { object = "bin", color = "blue" }
+//! ```
+//!
+//! Every task is tagged with the paper's difficulty (from its target at its size, see
+//! [`crate::catalogue::ObjectType::difficulty_at`]). Errors name the file, the entry and the
+//! field: unknown objects or colours, targets that do not fit the hand, splits of groups
+//! without tasks, duplicate names.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::catalogue::{Catalogue, CatalogueError, Difficulty, GraspKind, MAX_GRASP_WIDTH, Size};
+use crate::language;
+
+/// The most distractors a split may ask for.
+pub const MAX_DISTRACTORS: usize = 10;
+
+/// The target of a task.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    /// A catalogue object.
+    pub object: String,
+    /// One of its colours.
+    pub color: String,
+    /// Its size.
+    #[serde(default = "regular")]
+    pub size: Size,
+}
+
+fn regular() -> Size {
+    Size::Regular
+}
+
+/// The container of a task.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContainerSpec {
+    /// A catalogue container.
+    pub object: String,
+    /// One of its colours.
+    pub color: String,
+}
+
+/// A pick-and-place task.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Task {
+    /// Unique name.
+    pub name: String,
+    /// The group splits select tasks by (`seen`, `unseen_color`, ...).
+    pub group: String,
+    /// What to pick.
+    pub target: TargetSpec,
+    /// Where to place it.
+    pub container: ContainerSpec,
+    /// Filled in on loading: the paper's difficulty level.
+    #[serde(skip, default = "easy")]
+    pub difficulty: Difficulty,
+}
+
+fn easy() -> Difficulty {
+    Difficulty::Easy
+}
+
+impl Task {
+    /// `small red apple`.
+    pub fn target_words(&self) -> String {
+        let mut w = vec![self.target.color.clone()];
+        if let Some(s) = self.target.size.word() {
+            w.insert(0, s.to_string());
+        }
+        w.push(self.target.object.replace('_', " "));
+        w.join(" ")
+    }
+
+    /// `blue bin`.
+    pub fn container_words(&self) -> String {
+        format!(
+            "{} {}",
+            self.container.color,
+            self.container.object.replace('_', " ")
+        )
+    }
+
+    /// The prompt from template `template` (see [`language::TEMPLATES`]).
+    ///
+    /// ```
+    /// let suite = astra_scenarios::Suite::builtin_train();
+    /// let task = suite.task("red_apple_into_blue_bin").unwrap();
+    /// assert_eq!(task.prompt(0), "pick the red apple and place it into the blue bin");
+    /// ```
+    pub fn prompt(&self, template: usize) -> String {
+        language::prompt(template, &self.target_words(), &self.container_words())
+    }
+}
+
+/// A split: the tasks of one group, each with a distractor count drawn from a range.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Split {
+    /// Name (`seen_2_4`).
+    pub name: String,
+    /// The task group it evaluates.
+    pub group: String,
+    /// Inclusive range of distractors per episode.
+    pub distractors: [usize; 2],
+}
+
+/// A task suite.
+#[derive(Debug, Clone)]
+pub struct Suite {
+    /// Its name.
+    pub name: String,
+    /// The file it was read from.
+    pub source: String,
+    /// Policy decisions per episode.
+    pub max_decision_steps: usize,
+    /// Simulated seconds per episode.
+    pub time_limit_s: f64,
+    /// The splits.
+    pub splits: Vec<Split>,
+    /// The tasks (included suites' first).
+    pub tasks: Vec<Task>,
+    /// The catalogue the tasks refer to.
+    pub catalogue: Catalogue,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSuite {
+    suite: RawHeader,
+    #[serde(default)]
+    split: Vec<toml::Value>,
+    #[serde(default)]
+    task: Vec<toml::Value>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHeader {
+    name: String,
+    #[serde(default = "default_steps")]
+    max_decision_steps: usize,
+    #[serde(default = "default_time")]
+    time_limit_s: f64,
+    #[serde(default)]
+    include: Vec<PathBuf>,
+    catalogue: Option<PathBuf>,
+}
+
+fn default_steps() -> usize {
+    20
+}
+
+fn default_time() -> f64 {
+    60.0
+}
+
+impl Suite {
+    /// Reads a suite file (and the files it includes, relative to it).
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, CatalogueError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|reason| CatalogueError::Io {
+            path: path.to_path_buf(),
+            reason,
+        })?;
+        Self::parse(&text, &path.display().to_string(), path.parent(), 0)
+    }
+
+    /// The shipped training suite (`scenarios/suites/train.toml`).
+    pub fn builtin_train() -> Self {
+        Self::from_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("suites/train.toml"))
+            .expect("the built-in train suite is valid (tested)")
+    }
+
+    /// Parses suite TOML; includes resolve against `base_dir`.
+    pub fn from_toml_str(
+        text: &str,
+        source_name: &str,
+        base_dir: Option<&Path>,
+    ) -> Result<Self, CatalogueError> {
+        Self::parse(text, source_name, base_dir, 0)
+    }
+
+    fn parse(
+        text: &str,
+        source_name: &str,
+        base_dir: Option<&Path>,
+        depth: usize,
+    ) -> Result<Self, CatalogueError> {
+        let invalid = |entry: String, message: String| CatalogueError::Invalid {
+            source_name: source_name.to_string(),
+            entry,
+            message,
+        };
+        let raw: RawSuite = toml::from_str(text)
+            .map_err(|e| invalid("top level".into(), e.message().trim().replace('\n', " ")))?;
+        let resolve = |p: &PathBuf| match base_dir {
+            Some(b) if p.is_relative() => b.join(p),
+            _ => p.clone(),
+        };
+        let catalogue = match &raw.suite.catalogue {
+            Some(p) => Catalogue::from_file(resolve(p))?,
+            None => Catalogue::builtin(),
+        };
+        if raw.suite.max_decision_steps == 0 {
+            return Err(invalid(
+                "suite".into(),
+                "`max_decision_steps` must be at least 1".into(),
+            ));
+        }
+        if !(raw.suite.time_limit_s.is_finite() && raw.suite.time_limit_s > 0.0) {
+            return Err(invalid(
+                "suite".into(),
+                format!(
+                    "`time_limit_s` = {}: must be positive",
+                    raw.suite.time_limit_s
+                ),
+            ));
+        }
+        let mut tasks = Vec::new();
+        for inc in &raw.suite.include {
+            if depth > 4 {
+                return Err(invalid(
+                    "suite".into(),
+                    "`include`: nested too deeply (a cycle?)".into(),
+                ));
+            }
+            let p = resolve(inc);
+            let text = std::fs::read_to_string(&p).map_err(|reason| CatalogueError::Io {
+                path: p.clone(),
+                reason,
+            })?;
+            let sub = Self::parse(&text, &p.display().to_string(), p.parent(), depth + 1)?;
+            tasks.extend(sub.tasks);
+        }
+        let mut names: HashSet<String> = tasks.iter().map(|t| t.name.clone()).collect();
+        for (i, v) in raw.task.iter().enumerate() {
+            let hint = v.get("name").and_then(|n| n.as_str()).unwrap_or("");
+            let entry = format!("task[{i}] \"{hint}\"");
+            let mut task: Task = v.clone().try_into().map_err(|e: toml::de::Error| {
+                invalid(entry.clone(), e.message().trim().replace('\n', " "))
+            })?;
+            task.difficulty =
+                check_task(&catalogue, &task).map_err(|m| invalid(entry.clone(), m))?;
+            if !names.insert(task.name.clone()) {
+                return Err(invalid(
+                    entry,
+                    format!("`name`: \"{}\" is used twice", task.name),
+                ));
+            }
+            tasks.push(task);
+        }
+        let mut splits = Vec::new();
+        let mut split_names = HashSet::new();
+        for (i, v) in raw.split.iter().enumerate() {
+            let hint = v.get("name").and_then(|n| n.as_str()).unwrap_or("");
+            let entry = format!("split[{i}] \"{hint}\"");
+            let split: Split = v.clone().try_into().map_err(|e: toml::de::Error| {
+                invalid(entry.clone(), e.message().trim().replace('\n', " "))
+            })?;
+            let [lo, hi] = split.distractors;
+            if lo > hi || hi > MAX_DISTRACTORS {
+                return Err(invalid(
+                    entry,
+                    format!("`distractors` = [{lo}, {hi}]: need lo <= hi <= {MAX_DISTRACTORS}"),
+                ));
+            }
+            if !tasks.iter().any(|t| t.group == split.group) {
+                return Err(invalid(
+                    entry,
+                    format!("`group`: no task is in group \"{}\"", split.group),
+                ));
+            }
+            if !split_names.insert(split.name.clone()) {
+                return Err(invalid(
+                    entry,
+                    format!("`name`: \"{}\" is used twice", split.name),
+                ));
+            }
+            splits.push(split);
+        }
+        Ok(Self {
+            name: raw.suite.name,
+            source: source_name.to_string(),
+            max_decision_steps: raw.suite.max_decision_steps,
+            time_limit_s: raw.suite.time_limit_s,
+            splits,
+            tasks,
+            catalogue,
+        })
+    }
+
+    /// A task by name.
+    pub fn task(&self, name: &str) -> Option<&Task> {
+        self.tasks.iter().find(|t| t.name == name)
+    }
+
+    /// A split by name.
+    pub fn split(&self, name: &str) -> Option<&Split> {
+        self.splits.iter().find(|s| s.name == name)
+    }
+
+    /// The tasks a split evaluates.
+    pub fn split_tasks<'a>(&'a self, split: &'a Split) -> impl Iterator<Item = &'a Task> + 'a {
+        self.tasks.iter().filter(move |t| t.group == split.group)
+    }
+}
+
+/// Checks a task against the catalogue; returns its difficulty.
+fn check_task(catalogue: &Catalogue, task: &Task) -> Result<Difficulty, String> {
+    if language::words(&task.name) != [task.name.clone()] {
+        return Err(format!(
+            "`name`: \"{}\" must be one lower-case word (underscores allowed)",
+            task.name
+        ));
+    }
+    let known = |names: Vec<&str>| names.join(", ");
+    let o = catalogue.object(&task.target.object).ok_or_else(|| {
+        format!(
+            "`target.object`: unknown object \"{}\" (catalogue: {})",
+            task.target.object,
+            known(catalogue.objects.iter().map(|o| o.name.as_str()).collect())
+        )
+    })?;
+    if !o.colors.contains(&task.target.color) {
+        return Err(format!(
+            "`target.color`: a {} is not \"{}\" in the catalogue (it comes in {})",
+            o.name,
+            task.target.color,
+            o.colors.join(", ")
+        ));
+    }
+    if o.grasp == GraspKind::None {
+        return Err(format!(
+            "`target.object`: a {} is a distractor only (grasp = \"none\")",
+            o.name
+        ));
+    }
+    let width = o.grasp_width(task.target.size).ok_or_else(|| {
+        format!(
+            "`target.size`: a {:?} {} does not build",
+            task.target.size, o.name
+        )
+    })?;
+    if width > MAX_GRASP_WIDTH {
+        return Err(format!(
+            "`target.size`: a {:?} {} is {:.0} mm across, wider than the hand opens ({:.0} mm)",
+            task.target.size,
+            o.name,
+            width * 1e3,
+            MAX_GRASP_WIDTH * 1e3
+        ));
+    }
+    let c = catalogue.container(&task.container.object).ok_or_else(|| {
+        format!(
+            "`container.object`: unknown container \"{}\" (catalogue: {})",
+            task.container.object,
+            known(
+                catalogue
+                    .containers
+                    .iter()
+                    .map(|c| c.name.as_str())
+                    .collect()
+            )
+        )
+    })?;
+    if !c.colors.contains(&task.container.color) {
+        return Err(format!(
+            "`container.color`: a {} is not \"{}\" in the catalogue (it comes in {})",
+            c.name,
+            task.container.color,
+            c.colors.join(", ")
+        ));
+    }
+    Ok(o.difficulty_at(task.target.size))
+}

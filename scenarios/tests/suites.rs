@@ -1,0 +1,200 @@
+//! The task suites: they validate, mirror the paper's protocol (15 seen training tasks, 34
+//! evaluation tasks in 8 splits), their unseen splits are unseen with respect to training,
+//! and every prompt they can produce is in the vocabulary file.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use astra_scenarios::catalogue::{Difficulty, Size};
+use astra_scenarios::language::{TEMPLATES, Tokenizer, UNK, vocabulary};
+use astra_scenarios::{Catalogue, Suite};
+
+fn dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
+}
+
+fn suites() -> (Suite, Suite) {
+    (
+        Suite::from_file(dir().join("suites/train.toml")).unwrap(),
+        Suite::from_file(dir().join("suites/eval.toml")).unwrap(),
+    )
+}
+
+#[test]
+fn every_suite_file_validates() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir().join("suites")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let suite = Suite::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert!(!suite.splits.is_empty(), "{}", path.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 2);
+}
+
+#[test]
+fn the_suites_follow_the_papers_protocol() {
+    let (train, eval) = suites();
+    assert_eq!(train.tasks.len(), 15);
+    assert!(train.tasks.iter().all(|t| t.group == "seen"));
+    assert_eq!(train.split("train").unwrap().distractors, [2, 4]);
+    assert_eq!(eval.tasks.len(), 34);
+    let names: Vec<&str> = eval.splits.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "seen_0",
+            "seen_2_4",
+            "seen_6_8",
+            "unseen_color",
+            "unseen_size",
+            "unseen_shape",
+            "unseen_container",
+            "unseen_all"
+        ]
+    );
+    for s in &eval.splits {
+        let expect = match s.name.as_str() {
+            "seen_0" => [0, 0],
+            "seen_6_8" => [6, 8],
+            _ => [2, 4],
+        };
+        assert_eq!(s.distractors, expect, "{}", s.name);
+        assert!(eval.split_tasks(s).count() >= 3, "{}", s.name);
+    }
+    // All three difficulty levels among the seen tasks.
+    let levels: HashSet<Difficulty> = train.tasks.iter().map(|t| t.difficulty).collect();
+    assert_eq!(levels.len(), 3);
+}
+
+/// What each unseen split varies really is absent from training, and nothing else is.
+#[test]
+fn unseen_splits_are_unseen_in_training() {
+    let (train, eval) = suites();
+    let objects: HashSet<&str> = train
+        .tasks
+        .iter()
+        .map(|t| t.target.object.as_str())
+        .collect();
+    let colors: HashSet<&str> = train
+        .tasks
+        .iter()
+        .map(|t| t.target.color.as_str())
+        .collect();
+    let containers: HashSet<&str> = train
+        .tasks
+        .iter()
+        .map(|t| t.container.object.as_str())
+        .collect();
+    assert!(train.tasks.iter().all(|t| t.target.size == Size::Regular));
+    for t in &eval.tasks {
+        let new_object = !objects.contains(t.target.object.as_str());
+        let new_color = !colors.contains(t.target.color.as_str());
+        let new_size = t.target.size != Size::Regular;
+        let new_container = !containers.contains(t.container.object.as_str());
+        let got = [new_color, new_size, new_object, new_container];
+        let want = match t.group.as_str() {
+            "seen" => [false; 4],
+            "unseen_color" => [true, false, false, false],
+            "unseen_size" => [false, true, false, false],
+            "unseen_shape" => [false, false, true, false],
+            "unseen_container" => [false, false, false, true],
+            "unseen_all" => [true; 4],
+            other => panic!("unexpected group {other}"),
+        };
+        assert_eq!(got, want, "{} (colour, size, shape, container)", t.name);
+    }
+}
+
+#[test]
+fn every_prompt_is_in_the_vocabulary_file() {
+    let file = Tokenizer::from_file(dir().join("vocab.txt")).unwrap();
+    assert_eq!(
+        file,
+        vocabulary(&Catalogue::builtin()),
+        "scenarios/vocab.txt is stale: regenerate it with \
+         `cargo test -p astra-scenarios --test suites -- --ignored write_vocabulary`"
+    );
+    let (_, eval) = suites();
+    for t in &eval.tasks {
+        for k in 0..TEMPLATES.len() {
+            let p = t.prompt(k);
+            let ids = file.encode(&p);
+            assert!(!ids.contains(&UNK), "{p}");
+            assert_eq!(file.decode(&ids), p);
+        }
+    }
+}
+
+/// Writes `scenarios/vocab.txt` from the built-in catalogue.
+#[test]
+#[ignore = "writes scenarios/vocab.txt"]
+fn write_vocabulary() {
+    vocabulary(&Catalogue::builtin())
+        .save(dir().join("vocab.txt"))
+        .unwrap();
+}
+
+#[test]
+fn suite_errors_name_the_entry_and_field() {
+    let head =
+        "[suite]\nname = \"s\"\n[[split]]\nname = \"a\"\ngroup = \"seen\"\ndistractors = [2, 4]\n";
+    let task = "[[task]]\nname = \"t\"\ngroup = \"seen\"\ntarget = { object = \"apple\", color = \"red\" }\ncontainer = { object = \"bin\", color = \"blue\" }\n";
+    let ok = format!("{head}{task}");
+    assert!(Suite::from_toml_str(&ok, "s.toml", None).is_ok());
+    for (text, needle) in [
+        (
+            ok.replace("\"apple\"", "\"pear\""),
+            "task[0] \"t\": `target.object`: unknown object \"pear\"",
+        ),
+        (
+            ok.replace("color = \"red\"", "color = \"cyan\""),
+            "`target.color`: a apple is not \"cyan\"",
+        ),
+        (
+            ok.replace("color = \"red\" }", "color = \"red\", size = \"large\" }"),
+            "wider than the hand opens",
+        ),
+        (
+            ok.replace("\"bin\"", "\"crate\""),
+            "`container.object`: unknown container \"crate\"",
+        ),
+        (
+            ok.replace("\"apple\", color = \"red\"", "\"mug\", color = \"red\""),
+            "a mug is a distractor only",
+        ),
+        (
+            ok.replace("[2, 4]", "[4, 2]"),
+            "split[0] \"a\": `distractors` = [4, 2]",
+        ),
+        (
+            ok.replace(
+                "group = \"seen\"\ndistractors",
+                "group = \"unseen\"\ndistractors",
+            ),
+            "`group`: no task is in group \"unseen\"",
+        ),
+        (
+            format!("{ok}{task}"),
+            "task[1] \"t\": `name`: \"t\" is used twice",
+        ),
+        (
+            ok.replace("name = \"s\"", "name = \"s\"\ninclude = [\"nowhere.toml\"]"),
+            "cannot read nowhere.toml",
+        ),
+        (
+            ok.replace(
+                "group = \"seen\"\ntarget",
+                "group = \"seen\"\ncolour = 1\ntarget",
+            ),
+            "unknown field `colour`",
+        ),
+    ] {
+        let e = Suite::from_toml_str(&text, "s.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(needle), "`{e}` lacks `{needle}`");
+    }
+}
