@@ -10,7 +10,7 @@
 //!   geometry, forward kinematics and Jacobians.
 //! - [`control`]: the optimisation layer: scenes, collision checking, pose and differential
 //!   IK, jerk-limited trajectories, motion planning and the tracking controller.
-//! - [`scenarios`]: the object catalogue, pick-and-place task suites with seen/unseen splits,
+//! - `scenarios` (feature `physics`): the object catalogue, pick-and-place task suites with seen/unseen splits,
 //!   prompts and their tokenizer, and the discrete keypose action space.
 //! - `physics` (feature `physics`, on by default): the rapier3d simulation of the robot and
 //!   its scene. Planning alone needs neither it nor its dependencies:
@@ -31,4 +31,5 @@ pub use astra_control as control;
 #[cfg(feature = "physics")]
 pub use astra_physics as physics;
 pub use astra_robots as robots;
+#[cfg(feature = "physics")]
 pub use astra_scenarios as scenarios;

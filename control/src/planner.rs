@@ -98,7 +98,7 @@ pub struct Plan {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
     /// The goal pose has no acceptable IK solution.
-    #[error("the goal pose has no acceptable IK solution")]
+    #[error("the goal pose has no acceptable IK solution: {0}")]
     Ik(#[from] IkError),
     /// The start collides.
     #[error("the start configuration is in collision (`{a}` against `{b}`)")]

@@ -1212,6 +1212,11 @@ impl Sim {
         self.time
     }
 
+    /// The fixed step (s).
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
     /// Steps taken.
     pub fn steps(&self) -> u64 {
         self.steps

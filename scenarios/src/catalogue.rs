@@ -451,7 +451,94 @@ impl ObjectType {
     }
 }
 
+/// The space inside a container, in its frame (origin at the centre of its underside).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Interior {
+    /// A bin: inside its walls, above its floor, below its rim.
+    Box {
+        /// Inner half extents along x and y (m).
+        half: [f64; 2],
+        /// Top of the floor (m).
+        floor: f64,
+        /// Rim height (m).
+        rim: f64,
+    },
+    /// A bowl or plate: within its rim radius, above its floor.
+    Round {
+        /// Rim radius (m).
+        radius: f64,
+        /// Top of the floor (m).
+        floor: f64,
+        /// Rim height (m).
+        rim: f64,
+    },
+}
+
+impl Interior {
+    /// Whether a point (in the container's frame) is inside, up to `above` metres over the
+    /// rim.
+    pub fn contains(&self, p: &nalgebra::Point3<f64>, above: f64) -> bool {
+        match *self {
+            Interior::Box { half, floor, rim } => {
+                p.x.abs() < half[0] && p.y.abs() < half[1] && p.z > floor && p.z < rim + above
+            }
+            Interior::Round { radius, floor, rim } => {
+                p.x.hypot(p.y) < radius && p.z > floor && p.z < rim + above
+            }
+        }
+    }
+
+    /// The rim height (m).
+    pub fn rim(&self) -> f64 {
+        match *self {
+            Interior::Box { rim, .. } | Interior::Round { rim, .. } => rim,
+        }
+    }
+
+    /// The floor's top (m).
+    pub fn floor(&self) -> f64 {
+        match *self {
+            Interior::Box { floor, .. } | Interior::Round { floor, .. } => floor,
+        }
+    }
+}
+
 impl ContainerType {
+    /// Its interior (from its shape and size; walls as the scene format's defaults).
+    pub fn interior(&self) -> Interior {
+        let size: Vec<f64> = self
+            .shape
+            .get("size")
+            .and_then(|v| v.clone().try_into().ok())
+            .unwrap_or_default();
+        let kind = self
+            .shape
+            .get("shape")
+            .and_then(|v| v.as_str())
+            .unwrap_or("");
+        let wall = self.shape.get("wall").and_then(|v| v.as_float());
+        match (kind, size.as_slice()) {
+            ("bin", [x, y, h]) => {
+                let w = wall.unwrap_or(0.01);
+                Interior::Box {
+                    half: [x / 2.0 - w, y / 2.0 - w],
+                    floor: w,
+                    rim: *h,
+                }
+            }
+            (_, [r, h, ..]) => Interior::Round {
+                radius: *r,
+                floor: wall.unwrap_or(if kind == "bowl" { 0.006 } else { 0.005 }),
+                rim: *h,
+            },
+            _ => Interior::Round {
+                radius: 0.0,
+                floor: 0.0,
+                rim: 0.0,
+            },
+        }
+    }
+
     /// The container as a fixed scene body (an obstacle) at `position` (its underside's
     /// centre), turned by `yaw`.
     pub fn body(

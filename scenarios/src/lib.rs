@@ -16,7 +16,11 @@
 
 pub mod action;
 pub mod catalogue;
+pub mod episode;
+pub mod eval;
+pub mod expert;
 pub mod language;
+pub mod sample;
 pub mod suite;
 
 pub use action::{ACTION_DIMS, ACTION_NAMES, ActionError, ActionSpace, Bins, Gripper, Keypose};

@@ -1,6 +1,8 @@
 //! Command-line parsing and dispatch. Domain logic lives in the workspace crates; this module
 //! only reads arguments, calls them and formats the results.
 
+#[cfg(feature = "physics")]
+mod episode;
 mod ik;
 mod plan;
 mod robot;
@@ -39,6 +41,18 @@ enum Command {
     /// "final":{"q","gripper_width","objects":{"NAME":{"position","quaternion_xyzw"}}}}`.
     #[cfg(feature = "physics")]
     Sim(sim::SimArgs),
+    /// Run one episode of a task suite with a policy: observe, decide a keypose, plan, execute
+    /// in the simulator, until the target rests in the container, the decisions run out or
+    /// time is up. Prints the decisions, or with --json the episode record (`success`,
+    /// `decision_steps`, `grasp_attempts`, `regrasps`, `sim_time_s`, `wall_time_s`, `steps`).
+    #[cfg(feature = "physics")]
+    Run(episode::RunArgs),
+    /// Evaluate a policy over a suite's splits: N episodes per split (in parallel), success
+    /// rates with Wilson 95% intervals, as a table or JSON (`{"policy","splits":{NAME:{"episodes",
+    /// "successes","success_rate","ci95"}},"overall":{..}}`); --shard I/N and --merge split
+    /// the work for batch schedulers.
+    #[cfg(feature = "physics")]
+    Eval(episode::EvalArgs),
 }
 
 /// Writes `text` to standard output. A closed pipe (`astra ... | head`) is reported as
@@ -79,5 +93,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::CheckTrajectory(args) => plan::run_check(args),
         #[cfg(feature = "physics")]
         Command::Sim(args) => sim::run(args),
+        #[cfg(feature = "physics")]
+        Command::Run(args) => episode::run(args),
+        #[cfg(feature = "physics")]
+        Command::Eval(args) => episode::eval(args),
     }
 }

@@ -1,0 +1,634 @@
+//! The episode loop: observe → policy → plan (optimisation layer) → execute in the simulator
+//! until the keypose is reached, fails or is preempted → next decision.
+//!
+//! A [`Policy`] sees [`Observation`]s and answers [`Keypose`]s: go to this TCP pose, then
+//! open or close the hand. The runner plans each motion with [`astra_control::Planner`] in the
+//! scene as it is now (objects where the simulator has them; an object the hand holds is
+//! attached to the hand; objects the hand would touch at the goal, i.e. the one it is about
+//! to grasp, are left out of the goal's checks), executes it through the simulator's joint
+//! controller, then runs the gripper: `Close` is a force-limited grasp (20 N), `Open` opens to
+//! the full width. A motion is **preempted** when the object the hand held at its start falls
+//! out of the hand (30 ms not held): the arm stops where it is and the policy decides again,
+//! which is what keeps regrasp loops tight. An episode ends on success, after
+//! `max_decision_steps` decisions, or at the suite's time limit.
+//!
+//! **Success**: the target rests (speed < 2 cm/s) inside the container (within its walls or
+//! rim radius, above its floor, at most 5 cm over its rim), touching neither finger.
+
+use std::time::Instant;
+
+use astra_control::planner::{PlanOptions, Planner};
+use astra_control::trajectory::JointState;
+use astra_physics::{Sim, SimError, SimOptions};
+use astra_robots::RobotModel;
+use nalgebra::{IsometryMatrix3, Point3, Vector3};
+
+use crate::action::{Gripper, Keypose};
+use crate::catalogue::{Interior, Size};
+use crate::sample::EpisodeSetup;
+
+/// Grasp force (N).
+pub const GRASP_FORCE: f64 = 20.0;
+/// Finger speed (m/s).
+pub const FINGER_SPEED: f64 = 0.1;
+/// Fraction of the joint velocity, acceleration and jerk limits for motions with the hand
+/// empty.
+pub const FREE_SPEED: f64 = 0.5;
+/// The same with an object in the hand.
+pub const CARRY_SPEED: f64 = 0.3;
+
+/// What an observed object is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectObservation {
+    /// Its body name.
+    pub name: String,
+    /// Catalogue kind (`apple`, `bin`, ...).
+    pub kind: String,
+    /// Colour name.
+    pub color: String,
+    /// Size (containers: regular).
+    pub size: Size,
+    /// Whether it is the container kind of thing.
+    pub is_container: bool,
+    /// `X_WO`.
+    pub pose: IsometryMatrix3<f64>,
+    /// Linear velocity (m/s).
+    pub velocity: Vector3<f64>,
+}
+
+impl ObjectObservation {
+    /// `small red apple`, `blue bin`.
+    pub fn words(&self) -> String {
+        let mut w = Vec::new();
+        if let Some(s) = self.size.word() {
+            w.push(s.to_string());
+        }
+        w.push(self.color.clone());
+        w.push(self.kind.replace('_', " "));
+        w.join(" ")
+    }
+}
+
+/// What the policy sees before a decision.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// Simulated time (s).
+    pub time: f64,
+    /// Joint positions.
+    pub q: Vec<f64>,
+    /// `X_WT`: the TCP pose.
+    pub tcp: IsometryMatrix3<f64>,
+    /// Finger opening (m).
+    pub gripper_width: f64,
+    /// The gripper's grasp status (both fingers in contact, width within the epsilons).
+    pub grasped: bool,
+    /// The objects and the container.
+    pub objects: Vec<ObjectObservation>,
+    /// Name of the object lifted in the hand, if any.
+    pub held: Option<String>,
+}
+
+impl Observation {
+    /// An object by name.
+    pub fn object(&self, name: &str) -> Option<&ObjectObservation> {
+        self.objects.iter().find(|o| o.name == name)
+    }
+}
+
+/// How a decision's execution ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// The keypose was reached and the gripper command carried out.
+    Reached,
+    /// No plan: the reason.
+    PlanningFailed(String),
+    /// The held object fell out of the hand during the motion; the arm stopped.
+    Preempted,
+    /// The episode's time limit came during the motion.
+    TimedOut,
+}
+
+/// One decision.
+#[derive(Debug, Clone)]
+pub struct StepRecord {
+    /// What the policy saw.
+    pub observation: Observation,
+    /// What it answered.
+    pub action: Keypose,
+    /// How it ended.
+    pub outcome: Outcome,
+}
+
+/// A policy: anything that turns observations into keyposes.
+pub trait Policy {
+    /// Starts an episode.
+    fn reset(&mut self, prompt: &str, observation: &Observation);
+    /// The next keypose, given every step so far and the current observation.
+    fn act(&mut self, history: &[StepRecord], observation: &Observation)
+    -> Result<Keypose, String>;
+}
+
+/// An episode's record.
+#[derive(Debug, Clone)]
+pub struct EpisodeRecord {
+    /// Task name.
+    pub task: String,
+    /// Split.
+    pub split: String,
+    /// Seed.
+    pub seed: u64,
+    /// The prompt.
+    pub prompt: String,
+    /// Whether it succeeded.
+    pub success: bool,
+    /// Decisions taken.
+    pub decision_steps: usize,
+    /// Grasps tried: `Close` commands carried out with the hand open before.
+    pub grasp_attempts: usize,
+    /// Grasp attempts after the first.
+    pub regrasps: usize,
+    /// Decisions whose motion could not be planned.
+    pub planning_failures: usize,
+    /// Simulated time (s).
+    pub sim_time_s: f64,
+    /// Wall time (s).
+    pub wall_time_s: f64,
+    /// Why it ended without success (`None` on success).
+    pub failure: Option<String>,
+    /// Every decision.
+    pub steps: Vec<StepRecord>,
+    /// The observation at the end.
+    pub final_observation: Observation,
+}
+
+/// Why an episode could not run at all.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    /// The simulation failed (diverged, bad input).
+    #[error("simulation: {0}")]
+    Sim(#[from] SimError),
+    /// The planner could not be built.
+    #[error("planner: {0}")]
+    Planner(String),
+}
+
+/// What the runner knows of the scene's bodies: kind, colour, size, container or not.
+struct Labels {
+    entries: Vec<(String, String, String, Size, bool)>,
+}
+
+fn labels(setup: &EpisodeSetup) -> Labels {
+    let mut entries = Vec::new();
+    for b in setup
+        .scene
+        .objects
+        .iter()
+        .chain(setup.scene.obstacles.iter())
+    {
+        if b.name == "table" {
+            continue;
+        }
+        // Names are `[size_]color_kind` or `distractorK_color_kind`.
+        let is_container = b.name == setup.container;
+        let (kind, color, size) = if b.name == setup.target {
+            (
+                setup.task.target.object.clone(),
+                setup.task.target.color.clone(),
+                setup.task.target.size,
+            )
+        } else if is_container {
+            (
+                setup.task.container.object.clone(),
+                setup.task.container.color.clone(),
+                Size::Regular,
+            )
+        } else {
+            let mut parts = b.name.splitn(3, '_');
+            let _ = parts.next();
+            let color = parts.next().unwrap_or("").to_string();
+            (parts.next().unwrap_or("").to_string(), color, Size::Regular)
+        };
+        entries.push((b.name.clone(), kind, color, size, is_container));
+    }
+    Labels { entries }
+}
+
+/// Runs the episode `setup` with `policy`. `max_decision_steps` and `time_limit_s` bound it;
+/// `on_step` is called after every simulation step (e.g. to render frames).
+pub fn run_episode(
+    model: &RobotModel,
+    setup: &EpisodeSetup,
+    interior: Interior,
+    policy: &mut dyn Policy,
+    max_decision_steps: usize,
+    time_limit_s: f64,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<EpisodeRecord, EpisodeError> {
+    let wall = Instant::now();
+    let mut sim = Sim::new(model, &setup.scene, &setup.start, &SimOptions::default())?;
+    let tcp = model
+        .tcp()
+        .ok_or_else(|| EpisodeError::Planner("the model has no TCP".into()))?;
+    let labels = labels(setup);
+    let observe = |sim: &Sim| -> Observation {
+        let mut objects = Vec::new();
+        for (name, kind, color, size, is_container) in &labels.entries {
+            let (pose, velocity) = if *is_container {
+                let b = setup
+                    .scene
+                    .body(name)
+                    .map(|b| b.pose)
+                    .unwrap_or_else(IsometryMatrix3::identity);
+                (b, Vector3::zeros())
+            } else {
+                match sim.object_state(name) {
+                    Some(s) => s,
+                    None => continue,
+                }
+            };
+            objects.push(ObjectObservation {
+                name: name.clone(),
+                kind: kind.clone(),
+                color: color.clone(),
+                size: *size,
+                is_container: *is_container,
+                pose,
+                velocity,
+            });
+        }
+        let status = sim.gripper_status();
+        Observation {
+            time: sim.time(),
+            q: sim.joint_positions(),
+            tcp: sim.link_pose(tcp).unwrap_or_else(IsometryMatrix3::identity),
+            gripper_width: status.map_or(0.0, |s| s.width),
+            grasped: status.is_some_and(|s| s.is_grasped),
+            held: sim
+                .object_names()
+                .into_iter()
+                .find(|n| sim.object_held(n))
+                .map(str::to_string),
+            objects,
+        }
+    };
+    let container_pose = setup
+        .scene
+        .body(&setup.container)
+        .map(|b| b.pose)
+        .unwrap_or_else(IsometryMatrix3::identity);
+    let fingers: Vec<_> = ["panda_leftfinger", "panda_rightfinger"]
+        .iter()
+        .filter_map(|n| model.link_id(n).ok())
+        .collect();
+    let success = |sim: &Sim| -> bool {
+        let Some((x, v)) = sim.object_state(&setup.target) else {
+            return false;
+        };
+        let p = container_pose.inverse_transform_point(&Point3::from(x.translation.vector));
+        interior.contains(&p, 0.05)
+            && v.norm() < 0.02
+            && !fingers
+                .iter()
+                .any(|f| sim.object_touches_link(&setup.target, *f))
+    };
+    let mut obs = observe(&sim);
+    policy.reset(&setup.prompt, &obs);
+    let mut steps: Vec<StepRecord> = Vec::new();
+    let (mut grasp_attempts, mut planning_failures) = (0, 0);
+    // Whether the last gripper command carried out was a close.
+    let mut closed = false;
+    let mut failure = None;
+    let mut succeeded = success(&sim);
+    while !succeeded {
+        if steps.len() >= max_decision_steps {
+            failure = Some(format!("no success after {max_decision_steps} decisions"));
+            break;
+        }
+        if sim.time() >= time_limit_s {
+            failure = Some(format!("time limit of {time_limit_s} s"));
+            break;
+        }
+        let action = match policy.act(&steps, &obs) {
+            Ok(a) => a,
+            Err(e) => {
+                failure = Some(format!("the policy gave up: {e}"));
+                break;
+            }
+        };
+        let outcome = execute(model, setup, &mut sim, &action, time_limit_s, on_step)?;
+        if matches!(outcome, Outcome::PlanningFailed(_)) {
+            planning_failures += 1;
+        }
+        if outcome == Outcome::Reached {
+            if action.gripper == Gripper::Close && !closed {
+                grasp_attempts += 1;
+            }
+            closed = action.gripper == Gripper::Close;
+        }
+        steps.push(StepRecord {
+            observation: obs,
+            action,
+            outcome,
+        });
+        obs = observe(&sim);
+        // Let things settle a moment before judging success after a release.
+        succeeded = success(&sim);
+    }
+    Ok(EpisodeRecord {
+        task: setup.task.name.clone(),
+        split: setup.split.clone(),
+        seed: setup.seed,
+        prompt: setup.prompt.clone(),
+        success: succeeded,
+        decision_steps: steps.len(),
+        grasp_attempts,
+        regrasps: grasp_attempts.saturating_sub(1),
+        planning_failures,
+        sim_time_s: sim.time(),
+        wall_time_s: wall.elapsed().as_secs_f64(),
+        failure: if succeeded { None } else { failure },
+        steps,
+        final_observation: obs,
+    })
+}
+
+/// The measured configuration, clamped to the position limits (a joint pressed against its
+/// limit reads a hair beyond it, which the planner would reject).
+fn measured_q(model: &RobotModel, sim: &Sim) -> Vec<f64> {
+    let (lo, hi) = model.position_limits();
+    sim.joint_positions()
+        .iter()
+        .enumerate()
+        .map(|(d, q)| q.clamp(lo[d], hi[d]))
+        .collect()
+}
+
+/// The object touching both fingers, if any (in the hand, lifted or not).
+fn in_hand(model: &RobotModel, sim: &Sim) -> Option<String> {
+    let fingers: Vec<_> = ["panda_leftfinger", "panda_rightfinger"]
+        .iter()
+        .filter_map(|n| model.link_id(n).ok())
+        .collect();
+    if fingers.is_empty() {
+        return None;
+    }
+    sim.object_names()
+        .into_iter()
+        .find(|n| fingers.iter().all(|f| sim.object_touches_link(n, *f)))
+        .map(str::to_string)
+}
+
+/// Moves the TCP straight up by `dz` without collision checks (away from a contact the
+/// planner would reject as a start in collision: the table under a grasped object, the
+/// object under the fingers).
+fn escape_up(
+    model: &RobotModel,
+    sim: &mut Sim,
+    dz: f64,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<bool, EpisodeError> {
+    let q = measured_q(model, sim);
+    let Some(tcp) = model.tcp() else {
+        return Ok(false);
+    };
+    let Some(mut goal) = sim.link_pose(tcp) else {
+        return Ok(false);
+    };
+    goal.translation.vector.z += dz;
+    let Ok(mut ik) = astra_control::PoseIk::new(model, &model.link(tcp).name) else {
+        return Ok(false);
+    };
+    let Ok(sol) = ik.solve(&goal, &q, &astra_control::IkOptions::default(), None) else {
+        return Ok(false);
+    };
+    // IK moves only the TCP's chain: the fingers keep their seed values.
+    let target = sol.q.clone();
+    let Ok(mut generator) = astra_control::trajectory::TrajectoryGenerator::new(model, 0.3) else {
+        return Ok(false);
+    };
+    let Ok(traj) = generator.line(&q, &target) else {
+        return Ok(false);
+    };
+    run_trajectory(sim, &traj, None, f64::INFINITY, model, on_step)?;
+    Ok(true)
+}
+
+/// Plans and executes one keypose, then runs the gripper.
+fn execute(
+    model: &RobotModel,
+    setup: &EpisodeSetup,
+    sim: &mut Sim,
+    action: &Keypose,
+    time_limit_s: f64,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<Outcome, EpisodeError> {
+    let mut plan = plan_keypose(model, setup, sim, action);
+    if matches!(
+        plan,
+        Err(astra_control::planner::PlanError::StartInCollision { .. })
+    ) {
+        // In contact with what the hand holds or was about to grasp: lift off, then plan.
+        if escape_up(model, sim, 0.03, on_step)? {
+            plan = plan_keypose(model, setup, sim, action);
+        }
+    }
+    let plan = match plan {
+        Ok(p) => p,
+        Err(e) => return Ok(Outcome::PlanningFailed(e.to_string())),
+    };
+    let held = in_hand(model, sim);
+    if let Some(o) = run_trajectory(
+        sim,
+        &plan.trajectory,
+        held.as_deref(),
+        time_limit_s,
+        model,
+        on_step,
+    )? {
+        return Ok(o);
+    }
+    // The gripper.
+    match action.gripper {
+        Gripper::Close => {
+            sim.gripper_grasp(0.0, FINGER_SPEED, GRASP_FORCE, 0.0, 0.08)?;
+            settle_gripper(sim, time_limit_s, on_step)?;
+        }
+        Gripper::Open => {
+            sim.gripper_move(0.08, FINGER_SPEED)?;
+            settle_gripper(sim, time_limit_s, on_step)?;
+        }
+    }
+    Ok(Outcome::Reached)
+}
+
+/// A plan to the keypose in the scene as it is now.
+fn plan_keypose(
+    model: &RobotModel,
+    setup: &EpisodeSetup,
+    sim: &Sim,
+    action: &Keypose,
+) -> Result<astra_control::planner::Plan, astra_control::planner::PlanError> {
+    use astra_control::planner::PlanError;
+    let q = measured_q(model, sim);
+    let held = in_hand(model, sim);
+    // The scene as it is now.
+    let mut scene = setup.scene.clone();
+    for b in &mut scene.objects {
+        if let Some((x, _)) = sim.object_state(&b.name) {
+            b.pose = x;
+        }
+    }
+    // Slower with something in the hand, so it stays there.
+    let options = PlanOptions {
+        limit_scale: if held.is_some() {
+            CARRY_SPEED
+        } else {
+            FREE_SPEED
+        },
+        ..PlanOptions::default()
+    };
+    let mut planner = Planner::new(model, &scene, options.clone())?;
+    if let Some(h) = &held {
+        planner
+            .checker_mut()
+            .attach(h, "panda_hand", &q)
+            .map_err(PlanError::from)?;
+    }
+    let start = JointState::at_rest(&q);
+    match planner.plan_to_pose(&start, &action.pose) {
+        Ok(p) => Ok(p),
+        Err(first) => {
+            // A goal that touches objects (a grasp): leave the objects the hand would touch
+            // there out and plan again.
+            let touching = touched_at_goal(model, &scene, action, &q, held.as_deref());
+            if touching.is_empty() || matches!(first, PlanError::StartInCollision { .. }) {
+                return Err(first);
+            }
+            scene.objects.retain(|b| !touching.contains(&b.name));
+            let mut planner = Planner::new(model, &scene, options)?;
+            if let Some(h) = held.as_ref().filter(|h| scene.body(h).is_some()) {
+                planner
+                    .checker_mut()
+                    .attach(h, "panda_hand", &q)
+                    .map_err(PlanError::from)?;
+            }
+            planner.plan_to_pose(&start, &action.pose)
+        }
+    }
+}
+
+/// Executes a trajectory, commanding every step; with `held`, stops the arm and returns
+/// [`Outcome::Preempted`] when that object has left the hand for 30 ms.
+fn run_trajectory(
+    sim: &mut Sim,
+    traj: &astra_control::trajectory::JointTrajectory,
+    held: Option<&str>,
+    time_limit_s: f64,
+    model: &RobotModel,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<Option<Outcome>, EpisodeError> {
+    let q = sim.joint_positions();
+    let dt = sim.dt();
+    let n = (traj.duration() / dt).ceil() as usize + 100;
+    let mut lost = 0;
+    let mut p = astra_control::trajectory::TrajectoryPoint::new(q.len());
+    let mut cmd = q.clone();
+    let mut cmd_v = vec![0.0; q.len()];
+    let mut cmd_a = vec![0.0; q.len()];
+    for k in 0..n {
+        if sim.time() >= time_limit_s {
+            return Ok(Some(Outcome::TimedOut));
+        }
+        traj.sample_into((k + 1) as f64 * dt, &mut p);
+        for &d in traj.dofs() {
+            cmd[d] = p.q[d];
+            cmd_v[d] = p.qd[d];
+            cmd_a[d] = p.qdd[d];
+        }
+        sim.command_with_acceleration(&cmd, &cmd_v, &cmd_a)?;
+        sim.step()?;
+        on_step(sim);
+        if let Some(h) = held {
+            let still = in_hand(model, sim).as_deref() == Some(h);
+            lost = if still { 0 } else { lost + 1 };
+            if lost >= 30 {
+                // Stop where the arm is.
+                let here = sim.joint_positions();
+                let zero = vec![0.0; here.len()];
+                for _ in 0..100 {
+                    sim.command(&here, &zero)?;
+                    sim.step()?;
+                    on_step(sim);
+                }
+                return Ok(Some(Outcome::Preempted));
+            }
+        }
+    }
+    Ok(None)
+}
+
+/// Steps until the fingers stop (width steady to 0.1 mm over 50 ms, at least 100 ms), at most
+/// 1 s, holding the arm's command.
+fn settle_gripper(
+    sim: &mut Sim,
+    time_limit_s: f64,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<(), SimError> {
+    let mut widths = Vec::new();
+    for k in 0..1000 {
+        if sim.time() >= time_limit_s {
+            break;
+        }
+        sim.step()?;
+        on_step(sim);
+        widths.push(sim.gripper_status().map_or(0.0, |s| s.width));
+        if k >= 100 && (widths[k] - widths[k - 50]).abs() < 1e-4 {
+            break;
+        }
+    }
+    // Let the objects settle a little (a release drops the object).
+    for _ in 0..200 {
+        sim.step()?;
+        on_step(sim);
+    }
+    Ok(())
+}
+
+/// The objects the robot would touch at an IK solution of the goal (for a grasp: the target).
+fn touched_at_goal(
+    model: &RobotModel,
+    scene: &astra_control::Scene,
+    action: &Keypose,
+    q: &[f64],
+    held: Option<&str>,
+) -> Vec<String> {
+    let Some(tcp) = model.tcp() else {
+        return Vec::new();
+    };
+    let Ok(mut ik) = astra_control::PoseIk::new(model, &model.link(tcp).name) else {
+        return Vec::new();
+    };
+    let Ok(sol) = ik.solve(&action.pose, q, &astra_control::IkOptions::default(), None) else {
+        return Vec::new();
+    };
+    let checker = astra_control::CollisionChecker::new(model, scene);
+    let mut data = checker.data();
+    let mut out = Vec::new();
+    let mut prox = Vec::new();
+    if checker
+        .proximities(&mut data, &sol.q, 0.0, &mut prox)
+        .is_ok()
+    {
+        for p in prox {
+            if p.distance <= 0.0 {
+                let name = checker.body_name(p.b).to_string();
+                if scene.objects.iter().any(|b| b.name == name) && Some(name.as_str()) != held {
+                    out.push(name);
+                }
+            }
+        }
+    }
+    out.sort();
+    out.dedup();
+    out
+}

@@ -1,0 +1,160 @@
+//! Episodes with the scripted expert in the simulator: it places seen tasks, recovers from an
+//! injected missed grasp, episodes are deterministic, and the success criterion means what it
+//! says. (Success rates over whole suites: `astra eval`, numbers in BENCHMARKS.md.)
+
+use astra_scenarios::episode::{EpisodeRecord, Observation, Policy, StepRecord, run_episode};
+use astra_scenarios::expert::{Expert, ExpertOptions};
+use astra_scenarios::sample::{EpisodeSetup, Placement, draw};
+use astra_scenarios::{Keypose, Suite};
+
+fn suite() -> Suite {
+    Suite::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/suites/eval.toml")).unwrap()
+}
+
+fn setup(suite: &Suite, split: &str, task: &str, seed: u64) -> EpisodeSetup {
+    let split = suite.split(split).unwrap();
+    draw(
+        suite,
+        split,
+        suite.task(task).unwrap(),
+        seed,
+        &Placement::default(),
+    )
+    .unwrap()
+}
+
+fn run(suite: &Suite, setup: &EpisodeSetup, policy: &mut dyn Policy) -> EpisodeRecord {
+    let interior = suite
+        .catalogue
+        .container(&setup.task.container.object)
+        .unwrap()
+        .interior();
+    run_episode(
+        &astra_robots::panda(),
+        setup,
+        interior,
+        policy,
+        suite.max_decision_steps,
+        suite.time_limit_s,
+        &mut |_| {},
+    )
+    .unwrap()
+}
+
+fn expert(suite: &Suite, options: ExpertOptions) -> Expert {
+    Expert::new(suite.catalogue.clone(), options)
+}
+
+/// A short evaluation: three seen tasks of the three difficulty levels, with distractors.
+#[test]
+fn the_expert_places_seen_tasks() {
+    let suite = suite();
+    for (task, seed) in [
+        ("white_ball_into_blue_bin", 3),
+        ("yellow_banana_into_gray_box", 4),
+        ("red_cube_into_blue_bin", 5),
+    ] {
+        let s = setup(&suite, "seen_2_4", task, seed);
+        let r = run(&suite, &s, &mut expert(&suite, ExpertOptions::default()));
+        assert!(
+            r.success,
+            "{task}: {:?} after {} steps",
+            r.failure, r.decision_steps
+        );
+        assert!(r.grasp_attempts >= 1 && r.decision_steps >= 7);
+        assert!(r.failure.is_none());
+    }
+}
+
+/// The first grasp is moved beside the object: it closes on nothing, the expert notices
+/// (the gripper reports no grasp) and grasps again.
+#[test]
+fn an_injected_missed_grasp_is_noticed_and_regrasped() {
+    let suite = suite();
+    let s = setup(&suite, "seen_0", "red_apple_into_blue_bin", 11);
+    let options = ExpertOptions {
+        miss_first: 1,
+        ..ExpertOptions::default()
+    };
+    let r = run(&suite, &s, &mut expert(&suite, options));
+    assert!(r.success, "{:?}", r.failure);
+    assert_eq!(r.grasp_attempts, 2, "one miss, one grasp");
+    assert_eq!(r.regrasps, 1);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_episode() {
+    let suite = suite();
+    let a = setup(&suite, "seen_2_4", "green_apple_into_gray_box", 21);
+    let b = setup(&suite, "seen_2_4", "green_apple_into_gray_box", 21);
+    assert_eq!(a.prompt, b.prompt);
+    let ra = run(&suite, &a, &mut expert(&suite, ExpertOptions::default()));
+    let rb = run(&suite, &b, &mut expert(&suite, ExpertOptions::default()));
+    assert_eq!(ra.decision_steps, rb.decision_steps);
+    assert_eq!(ra.sim_time_s.to_bits(), rb.sim_time_s.to_bits());
+    for (x, y) in ra
+        .final_observation
+        .objects
+        .iter()
+        .zip(&rb.final_observation.objects)
+    {
+        let (p, q) = (x.pose.translation.vector, y.pose.translation.vector);
+        assert!(
+            p.iter()
+                .zip(q.iter())
+                .all(|(u, v)| u.to_bits() == v.to_bits()),
+            "{}",
+            x.name
+        );
+    }
+    let c = setup(&suite, "seen_2_4", "green_apple_into_gray_box", 22);
+    assert_ne!(
+        a.scene.body(&a.target).unwrap().pose,
+        c.scene.body(&c.target).unwrap().pose
+    );
+}
+
+/// A policy that never acts.
+struct Idle;
+
+impl Policy for Idle {
+    fn reset(&mut self, _: &str, _: &Observation) {}
+    fn act(&mut self, _: &[StepRecord], _: &Observation) -> Result<Keypose, String> {
+        Err("idle".into())
+    }
+}
+
+/// The target resting inside the container counts as success before any decision; on the
+/// table, or dropped beside the container, it does not.
+#[test]
+fn success_means_resting_inside_the_container_released() {
+    let suite = suite();
+    let mut s = setup(&suite, "seen_0", "red_cube_into_blue_bin", 2);
+    let r = run(&suite, &s, &mut Idle);
+    assert!(!r.success);
+    assert_eq!(r.failure.as_deref(), Some("the policy gave up: idle"));
+    let bin = s.scene.body(&s.container).unwrap().pose;
+    let cube = s
+        .scene
+        .objects
+        .iter_mut()
+        .find(|b| b.name == s.target)
+        .unwrap();
+    // On the bin's floor (1 cm), at its centre.
+    cube.pose.translation.vector = bin.translation.vector + nalgebra::Vector3::new(0.0, 0.0, 0.036);
+    let r = run(&suite, &s, &mut Idle);
+    assert!(r.success, "{:?}", r.failure);
+    assert_eq!(r.decision_steps, 0);
+    // Just outside its wall, on the table.
+    let cube = s
+        .scene
+        .objects
+        .iter_mut()
+        .find(|b| b.name == s.target)
+        .unwrap();
+    let outward = bin.rotation * nalgebra::Vector3::new(0.17, 0.0, 0.0);
+    cube.pose.translation.vector =
+        bin.translation.vector + outward + nalgebra::Vector3::new(0.0, 0.0, 0.025);
+    let r = run(&suite, &s, &mut Idle);
+    assert!(!r.success);
+}

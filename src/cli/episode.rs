@@ -1,0 +1,549 @@
+//! `astra run` and `astra eval`: episodes of a task suite with a policy in the simulator.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, bail};
+use astra_mpc::physics::{Camera, Frame, save_gif};
+use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy, run_episode};
+use astra_mpc::scenarios::eval::{Tally, episode_seed, evaluate_split};
+use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
+use astra_mpc::scenarios::sample::{Placement, draw};
+use astra_mpc::scenarios::{ActionSpace, Suite};
+use clap::{Args, ValueEnum};
+use nalgebra::{IsometryMatrix3, UnitQuaternion};
+use serde_json::{Value, json};
+
+use super::emit;
+use super::table::render;
+
+/// Which policy acts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PolicyKind {
+    /// The scripted expert (privileged state, regrasps on failure).
+    Expert,
+}
+
+impl PolicyKind {
+    fn name(self) -> &'static str {
+        match self {
+            PolicyKind::Expert => "expert",
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// A suite file (scenarios/suites/*.toml); a single scenario is a suite with one task.
+    file: PathBuf,
+    /// The policy.
+    #[arg(long, value_enum, default_value_t = PolicyKind::Expert)]
+    policy: PolicyKind,
+    /// Seed of the episode (placement, start, prompt, policy noise).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The task to run (default: one drawn from the seed).
+    #[arg(long)]
+    task: Option<String>,
+    /// The split whose distractor count applies (default: the first split with the task).
+    #[arg(long)]
+    split: Option<String>,
+    /// Standard deviation of the expert's grasp position (m) in the table plane.
+    #[arg(long, default_value_t = 0.0)]
+    grasp_noise: f64,
+    /// Write an animated GIF of the episode (320×240, 10 frames per simulated second).
+    #[arg(long)]
+    render: Option<PathBuf>,
+    /// Print the episode record as JSON (every decision included).
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A suite file (scenarios/suites/eval.toml).
+    #[arg(required_unless_present = "merge")]
+    suite: Option<PathBuf>,
+    /// The policy.
+    #[arg(long, value_enum, default_value_t = PolicyKind::Expert)]
+    policy: PolicyKind,
+    /// Episodes per split.
+    #[arg(long, default_value_t = 20)]
+    episodes: usize,
+    /// Evaluation seed (every episode's seed derives from it, the split and the index).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Only these splits (default: all of the suite's).
+    #[arg(long = "split")]
+    splits: Vec<String>,
+    /// Run only shard I of N (episodes with index ≡ I mod N), for batch schedulers; merge the
+    /// JSON outputs with --merge.
+    #[arg(long, value_parser = parse_shard)]
+    shard: Option<(usize, usize)>,
+    /// Standard deviation of the expert's grasp position (m) in the table plane.
+    #[arg(long, default_value_t = 0.0)]
+    grasp_noise: f64,
+    /// Merge the JSON outputs of shards instead of running.
+    #[arg(long, num_args = 1.., conflicts_with = "suite")]
+    merge: Vec<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| format!("`{s}`: expected I/N, e.g. 0/4"))?;
+    let i: usize = i
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: I is not a number"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: N is not a number"))?;
+    if n == 0 || i >= n {
+        return Err(format!("`{s}`: need 0 <= I < N"));
+    }
+    Ok((i, n))
+}
+
+fn make_policy(kind: PolicyKind, suite: &Suite, seed: u64, grasp_noise: f64) -> Box<dyn Policy> {
+    match kind {
+        PolicyKind::Expert => Box::new(Expert::new(
+            suite.catalogue.clone(),
+            ExpertOptions {
+                seed,
+                grasp_noise: (grasp_noise, 0.0),
+                ..ExpertOptions::default()
+            },
+        )),
+    }
+}
+
+fn load_suite(path: &Path) -> anyhow::Result<Suite> {
+    Ok(Suite::from_file(path)?)
+}
+
+fn pose_json(x: &IsometryMatrix3<f64>) -> Value {
+    let q = UnitQuaternion::from_rotation_matrix(&x.rotation);
+    let t = x.translation.vector;
+    json!({"position": [t.x, t.y, t.z], "quaternion_xyzw": [q.i, q.j, q.k, q.w]})
+}
+
+fn observation_json(o: &Observation) -> Value {
+    json!({
+        "time": o.time,
+        "q": o.q,
+        "tcp": pose_json(&o.tcp),
+        "gripper_width": o.gripper_width,
+        "grasped": o.grasped,
+        "held": o.held,
+        "objects": o.objects.iter().map(|b| {
+            let mut v = pose_json(&b.pose);
+            v["name"] = json!(b.name);
+            v["kind"] = json!(b.kind);
+            v["color"] = json!(b.color);
+            v["size"] = json!(format!("{:?}", b.size).to_lowercase());
+            v["container"] = json!(b.is_container);
+            v
+        }).collect::<Vec<_>>(),
+    })
+}
+
+/// The episode record as JSON (the schema `astra run --json` prints).
+pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
+    let space = ActionSpace::default();
+    json!({
+        "policy": policy,
+        "task": r.task,
+        "split": r.split,
+        "seed": r.seed,
+        "prompt": r.prompt,
+        "success": r.success,
+        "decision_steps": r.decision_steps,
+        "grasp_attempts": r.grasp_attempts,
+        "regrasps": r.regrasps,
+        "planning_failures": r.planning_failures,
+        "sim_time_s": r.sim_time_s,
+        "wall_time_s": r.wall_time_s,
+        "failure": r.failure,
+        "steps": r.steps.iter().map(|s| json!({
+            "observation": observation_json(&s.observation),
+            "action": {
+                "tcp": pose_json(&s.action.pose),
+                "gripper": format!("{:?}", s.action.gripper).to_lowercase(),
+                "bins": space.discretise(&s.action).ok(),
+            },
+            "outcome": match &s.outcome {
+                Outcome::Reached => json!("reached"),
+                Outcome::Preempted => json!("preempted"),
+                Outcome::TimedOut => json!("timed_out"),
+                Outcome::PlanningFailed(m) => json!({"planning_failed": m}),
+            },
+        })).collect::<Vec<_>>(),
+        "final_observation": observation_json(&r.final_observation),
+    })
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let suite = load_suite(&args.file)?;
+    let task = match &args.task {
+        Some(name) => suite.task(name).with_context(|| {
+            format!(
+                "{}: no task \"{name}\" (tasks: {})",
+                args.file.display(),
+                suite
+                    .tasks
+                    .iter()
+                    .map(|t| t.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?,
+        None => {
+            if suite.tasks.is_empty() {
+                bail!("{}: the suite has no tasks", args.file.display());
+            }
+            &suite.tasks[(episode_seed(args.seed, "task", 0) % suite.tasks.len() as u64) as usize]
+        }
+    };
+    let split = match &args.split {
+        Some(s) => suite
+            .split(s)
+            .with_context(|| format!("{}: no split \"{s}\"", args.file.display()))?,
+        None => suite
+            .splits
+            .iter()
+            .find(|s| s.group == task.group)
+            .with_context(|| {
+                format!(
+                    "{}: no split runs task \"{}\"",
+                    args.file.display(),
+                    task.name
+                )
+            })?,
+    };
+    if split.group != task.group {
+        bail!(
+            "split \"{}\" does not run task \"{}\" (group {})",
+            split.name,
+            task.name,
+            task.group
+        );
+    }
+    let setup = draw(&suite, split, task, args.seed, &Placement::default())?;
+    let interior = suite
+        .catalogue
+        .container(&task.container.object)
+        .map(|c| c.interior())
+        .context("the task's container is not in the catalogue")?;
+    let model = astra_mpc::robots::panda();
+    let mut policy = make_policy(args.policy, &suite, args.seed, args.grasp_noise);
+    let camera = Camera::tabletop(320, 240);
+    let mut frames: Vec<Frame> = Vec::new();
+    let rendering = args.render.is_some();
+    let mut on_step = |s: &mut astra_mpc::physics::Sim| {
+        if rendering && s.steps().is_multiple_of(100) {
+            frames.push(s.render(&camera));
+        }
+    };
+    let record = run_episode(
+        &model,
+        &setup,
+        interior,
+        policy.as_mut(),
+        suite.max_decision_steps,
+        suite.time_limit_s,
+        &mut on_step,
+    )?;
+    if let Some(path) = &args.render {
+        save_gif(&frames, 10, path)?;
+    }
+    if args.json {
+        return Ok(emit(&format!(
+            "{}\n",
+            record_json(&record, args.policy.name())
+        ))?);
+    }
+    let mut text = format!(
+        "{} ({}, seed {}): \"{}\"\n{} after {} decisions: {} grasp attempts ({} regrasps), {} planning failures, {:.1} s simulated in {:.2} s ({:.0}x real time)\n",
+        record.task,
+        record.split,
+        record.seed,
+        record.prompt,
+        if record.success { "success" } else { "failure" },
+        record.decision_steps,
+        record.grasp_attempts,
+        record.regrasps,
+        record.planning_failures,
+        record.sim_time_s,
+        record.wall_time_s,
+        record.sim_time_s / record.wall_time_s.max(1e-9),
+    );
+    if let Some(f) = &record.failure {
+        text.push_str(&format!("reason: {f}\n"));
+    }
+    let rows: Vec<Vec<String>> = record
+        .steps
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let t = s.action.pose.translation.vector;
+            vec![
+                (i + 1).to_string(),
+                format!("{:.3}", t.x),
+                format!("{:.3}", t.y),
+                format!("{:.3}", t.z),
+                format!("{:?}", s.action.gripper).to_lowercase(),
+                match &s.outcome {
+                    Outcome::Reached => "reached".into(),
+                    Outcome::Preempted => "preempted (object left the hand)".into(),
+                    Outcome::TimedOut => "timed out".into(),
+                    Outcome::PlanningFailed(m) => format!("no plan: {m}"),
+                },
+            ]
+        })
+        .collect();
+    text.push_str(&render(
+        &["step", "x", "y", "z", "gripper", "outcome"],
+        &rows,
+    ));
+    Ok(emit(&text)?)
+}
+
+/// A progress line on stderr when it is a terminal.
+struct Progress {
+    total: usize,
+    done: AtomicUsize,
+    show: bool,
+}
+
+impl Progress {
+    fn tick(&self, label: &str) {
+        let d = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        if self.show {
+            let w = 30;
+            let filled = d * w / self.total.max(1);
+            eprint!(
+                "\r[{}{}] {d}/{} episodes ({label})",
+                "=".repeat(filled),
+                " ".repeat(w - filled),
+                self.total
+            );
+            if d == self.total {
+                eprintln!();
+            }
+        }
+    }
+}
+
+fn tally_json(t: &Tally) -> Value {
+    let (lo, hi) = t.ci95();
+    json!({
+        "episodes": t.episodes,
+        "successes": t.successes,
+        "success_rate": t.rate(),
+        "ci95": [lo, hi],
+        "grasp_attempts": t.grasp_attempts,
+        "regrasps": t.regrasps,
+        "decision_steps": t.decision_steps,
+        "sim_time_s": t.sim_time_s,
+        "wall_time_s": t.wall_time_s,
+    })
+}
+
+fn tally_from(v: &Value) -> anyhow::Result<Tally> {
+    let u = |k: &str| {
+        v[k].as_u64()
+            .map(|x| x as usize)
+            .with_context(|| format!("`{k}` missing"))
+    };
+    let f = |k: &str| v[k].as_f64().with_context(|| format!("`{k}` missing"));
+    Ok(Tally {
+        episodes: u("episodes")?,
+        successes: u("successes")?,
+        grasp_attempts: u("grasp_attempts")?,
+        regrasps: u("regrasps")?,
+        decision_steps: u("decision_steps")?,
+        sim_time_s: f("sim_time_s")?,
+        wall_time_s: f("wall_time_s")?,
+    })
+}
+
+fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
+    if as_json {
+        return Ok(emit(&format!("{v}\n"))?);
+    }
+    let mut rows = Vec::new();
+    let row = |name: &str, t: &Value| -> Vec<String> {
+        let n = t["episodes"].as_u64().unwrap_or(0);
+        let ci = &t["ci95"];
+        vec![
+            name.to_string(),
+            n.to_string(),
+            t["successes"].as_u64().unwrap_or(0).to_string(),
+            format!("{:.1}", 100.0 * t["success_rate"].as_f64().unwrap_or(0.0)),
+            format!(
+                "{:.1}-{:.1}",
+                100.0 * ci[0].as_f64().unwrap_or(0.0),
+                100.0 * ci[1].as_f64().unwrap_or(0.0)
+            ),
+            format!(
+                "{:.2}",
+                t["regrasps"].as_u64().unwrap_or(0) as f64 / n.max(1) as f64
+            ),
+        ]
+    };
+    if let Some(splits) = v["splits"].as_object() {
+        for (name, t) in splits {
+            rows.push(row(name, t));
+        }
+    }
+    rows.push(row("overall", &v["overall"]));
+    let mut text = format!(
+        "{} on {} (seed {}){}\n",
+        v["policy"].as_str().unwrap_or("?"),
+        v["suite"].as_str().unwrap_or("?"),
+        v["seed"],
+        match v["shard"].as_array() {
+            Some(s) => format!(", shard {}/{}", s[0], s[1]),
+            None => String::new(),
+        }
+    );
+    text.push_str(&render(
+        &[
+            "split",
+            "episodes",
+            "successes",
+            "success %",
+            "95% CI",
+            "regrasps/ep",
+        ],
+        &rows,
+    ));
+    Ok(emit(&text)?)
+}
+
+pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    if !args.merge.is_empty() {
+        return merge(&args.merge, args.json);
+    }
+    let path = args.suite.as_ref().context("a suite file is required")?;
+    let suite = load_suite(path)?;
+    let splits: Vec<String> = if args.splits.is_empty() {
+        suite.splits.iter().map(|s| s.name.clone()).collect()
+    } else {
+        for s in &args.splits {
+            if suite.split(s).is_none() {
+                bail!(
+                    "{}: no split \"{s}\" (splits: {})",
+                    path.display(),
+                    suite
+                        .splits
+                        .iter()
+                        .map(|s| s.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+        }
+        args.splits.clone()
+    };
+    let indices: Vec<usize> = match args.shard {
+        Some((i, n)) => (0..args.episodes).filter(|k| k % n == i).collect(),
+        None => (0..args.episodes).collect(),
+    };
+    let progress = Progress {
+        total: indices.len() * splits.len(),
+        done: AtomicUsize::new(0),
+        show: std::io::stderr().is_terminal() && !args.json,
+    };
+    let mut per_split = serde_json::Map::new();
+    let mut overall = Tally::default();
+    for name in &splits {
+        let records = evaluate_split(
+            &suite,
+            name,
+            &indices,
+            args.seed,
+            &|s| make_policy(args.policy, &suite, s, args.grasp_noise),
+            &|| progress.tick(name),
+        )?;
+        let mut t = Tally::default();
+        for r in &records {
+            t.add(r);
+        }
+        overall.merge(&t);
+        per_split.insert(name.clone(), tally_json(&t));
+    }
+    let v = json!({
+        "policy": args.policy.name(),
+        "suite": path.display().to_string(),
+        "seed": args.seed,
+        "episodes_per_split": args.episodes,
+        "shard": args.shard.map(|(i, n)| vec![i, n]),
+        "splits": per_split,
+        "overall": tally_json(&overall),
+    });
+    print_eval(&v, args.json)
+}
+
+fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
+    let mut splits: Vec<(String, Tally)> = Vec::new();
+    let mut header: Option<(Value, Value, Value)> = None;
+    let mut shards: Vec<(u64, u64)> = Vec::new();
+    for f in files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+        let v: Value = serde_json::from_str(text.trim())
+            .with_context(|| format!("{}: not the JSON `astra eval --json` writes", f.display()))?;
+        let h = (v["policy"].clone(), v["suite"].clone(), v["seed"].clone());
+        match &header {
+            None => header = Some(h),
+            Some(first) if *first != h => bail!(
+                "{}: policy, suite or seed differ from {} ({:?} vs {:?})",
+                f.display(),
+                files[0].display(),
+                h,
+                first
+            ),
+            _ => {}
+        }
+        if let Some(s) = v["shard"].as_array() {
+            let s = (s[0].as_u64().unwrap_or(0), s[1].as_u64().unwrap_or(1));
+            if shards.contains(&s) {
+                bail!("{}: shard {}/{} is given twice", f.display(), s.0, s.1);
+            }
+            shards.push(s);
+        }
+        let map = v["splits"]
+            .as_object()
+            .with_context(|| format!("{}: no `splits`", f.display()))?;
+        for (name, t) in map {
+            let t = tally_from(t).with_context(|| format!("{}: split {name}", f.display()))?;
+            match splits.iter_mut().find(|(n, _)| n == name) {
+                Some((_, acc)) => acc.merge(&t),
+                None => splits.push((name.clone(), t)),
+            }
+        }
+    }
+    let (policy, suite, seed) = header.context("no files to merge")?;
+    let mut overall = Tally::default();
+    let mut per_split = serde_json::Map::new();
+    for (name, t) in &splits {
+        overall.merge(t);
+        per_split.insert(name.clone(), tally_json(t));
+    }
+    let v = json!({
+        "policy": policy,
+        "suite": suite,
+        "seed": seed,
+        "merged_shards": shards.len(),
+        "splits": per_split,
+        "overall": tally_json(&overall),
+    });
+    print_eval(&v, as_json)
+}
