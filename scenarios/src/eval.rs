@@ -53,7 +53,7 @@ fn splitmix(mut z: u64) -> u64 {
 ///
 /// ```
 /// let (lo, hi) = astra_scenarios::eval::wilson(97, 100);
-/// assert!(lo > 0.91 && lo < 0.92 && hi > 0.99 && hi < 0.995);
+/// assert!((lo - 0.9155).abs() < 1e-3 && (hi - 0.9897).abs() < 1e-3);
 /// assert_eq!(astra_scenarios::eval::wilson(0, 0), (0.0, 1.0));
 /// ```
 pub fn wilson(k: usize, n: usize) -> (f64, f64) {
