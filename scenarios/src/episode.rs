@@ -185,7 +185,7 @@ fn labels(setup: &EpisodeSetup) -> Labels {
         .iter()
         .chain(setup.scene.obstacles.iter())
     {
-        if b.name == "table" {
+        if b.name == "table" || b.name == "floor" {
             continue;
         }
         // Names are `[size_]color_kind` or `distractorK_color_kind`.

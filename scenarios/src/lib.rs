@@ -16,6 +16,7 @@
 
 pub mod action;
 pub mod catalogue;
+pub mod dataset;
 pub mod episode;
 pub mod eval;
 pub mod expert;

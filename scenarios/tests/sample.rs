@@ -36,7 +36,11 @@ fn placements_are_apart_on_the_table_and_follow_the_rules() {
                 }
             }
             // Everything rests on the table top, within reach, and apart.
-            let bodies: Vec<_> = s.scene.bodies().filter(|b| b.name != "table").collect();
+            let bodies: Vec<_> = s
+                .scene
+                .bodies()
+                .filter(|b| b.name != "table" && b.name != "floor")
+                .collect();
             for b in &bodies {
                 let aabb = b
                     .shape

@@ -52,6 +52,9 @@ pub struct RunArgs {
     /// Standard deviation of the expert's grasp position (m) in the table plane.
     #[arg(long, default_value_t = 0.0)]
     grasp_noise: f64,
+    /// Injected failures: the expert's first K grasps close beside the object.
+    #[arg(long, default_value_t = 0)]
+    miss_first: usize,
     /// Write an animated GIF of the episode (320×240, 10 frames per simulated second).
     #[arg(long)]
     render: Option<PathBuf>,
@@ -84,6 +87,10 @@ pub struct EvalArgs {
     /// Standard deviation of the expert's grasp position (m) in the table plane.
     #[arg(long, default_value_t = 0.0)]
     grasp_noise: f64,
+    /// Injected failures: the expert's first K grasps close beside the object (measures
+    /// recovery: the success rate is then the share of injected failures recovered).
+    #[arg(long, default_value_t = 0)]
+    miss_first: usize,
     /// Merge the JSON outputs of shards instead of running.
     #[arg(long, num_args = 1.., conflicts_with = "suite")]
     merge: Vec<PathBuf>,
@@ -92,7 +99,7 @@ pub struct EvalArgs {
     json: bool,
 }
 
-fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     let (i, n) = s
         .split_once('/')
         .ok_or_else(|| format!("`{s}`: expected I/N, e.g. 0/4"))?;
@@ -110,13 +117,20 @@ fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     Ok((i, n))
 }
 
-fn make_policy(kind: PolicyKind, suite: &Suite, seed: u64, grasp_noise: f64) -> Box<dyn Policy> {
+fn make_policy(
+    kind: PolicyKind,
+    suite: &Suite,
+    seed: u64,
+    grasp_noise: f64,
+    miss_first: usize,
+) -> Box<dyn Policy> {
     match kind {
         PolicyKind::Expert => Box::new(Expert::new(
             suite.catalogue.clone(),
             ExpertOptions {
                 seed,
                 grasp_noise: (grasp_noise, 0.0),
+                miss_first,
                 ..ExpertOptions::default()
             },
         )),
@@ -241,7 +255,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .map(|c| c.interior())
         .context("the task's container is not in the catalogue")?;
     let model = astra_mpc::robots::panda();
-    let mut policy = make_policy(args.policy, &suite, args.seed, args.grasp_noise);
+    let mut policy = make_policy(
+        args.policy,
+        &suite,
+        args.seed,
+        args.grasp_noise,
+        args.miss_first,
+    );
     let camera = Camera::tabletop(320, 240);
     let mut frames: Vec<Frame> = Vec::new();
     let rendering = args.render.is_some();
@@ -469,7 +489,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             name,
             &indices,
             args.seed,
-            &|s| make_policy(args.policy, &suite, s, args.grasp_noise),
+            &|s| make_policy(args.policy, &suite, s, args.grasp_noise, args.miss_first),
             &|| progress.tick(name),
         )?;
         let mut t = Tally::default();
@@ -485,6 +505,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "seed": args.seed,
         "episodes_per_split": args.episodes,
         "shard": args.shard.map(|(i, n)| vec![i, n]),
+        "split_order": splits,
         "splits": per_split,
         "overall": tally_json(&overall),
     });
@@ -495,12 +516,23 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
     let mut splits: Vec<(String, Tally)> = Vec::new();
     let mut header: Option<(Value, Value, Value)> = None;
     let mut shards: Vec<(u64, u64)> = Vec::new();
+    let mut order: Vec<String> = Vec::new();
     for f in files {
         let text =
             std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
         let v: Value = serde_json::from_str(text.trim())
             .with_context(|| format!("{}: not the JSON `astra eval --json` writes", f.display()))?;
         let h = (v["policy"].clone(), v["suite"].clone(), v["seed"].clone());
+        if order.is_empty() {
+            order = v["split_order"]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|n| n.as_str().map(str::to_string))
+                        .collect()
+                })
+                .unwrap_or_default();
+        }
         match &header {
             None => header = Some(h),
             Some(first) if *first != h => bail!(
@@ -531,6 +563,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
         }
     }
     let (policy, suite, seed) = header.context("no files to merge")?;
+    splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
     let mut overall = Tally::default();
     let mut per_split = serde_json::Map::new();
     for (name, t) in &splits {
@@ -542,6 +575,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
         "suite": suite,
         "seed": seed,
         "merged_shards": shards.len(),
+        "split_order": splits.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(),
         "splits": per_split,
         "overall": tally_json(&overall),
     });

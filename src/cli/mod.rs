@@ -3,6 +3,8 @@
 
 #[cfg(feature = "physics")]
 mod episode;
+#[cfg(feature = "physics")]
+mod generate;
 mod ik;
 mod plan;
 mod robot;
@@ -53,6 +55,12 @@ enum Command {
     /// the work for batch schedulers.
     #[cfg(feature = "physics")]
     Eval(episode::EvalArgs),
+    /// Generate expert demonstrations of a suite's tasks (in parallel, with grasp noise so
+    /// they contain failed grasps and regrasps) as a dataset folder: dataset.json, vocab.txt,
+    /// episodes/NNNNNN.json (prompt tokens, per-step object tokens, proprioception and action
+    /// bins, outcome) and a summary per shard. The same seed gives byte-identical files.
+    #[cfg(feature = "physics")]
+    Generate(generate::GenerateArgs),
 }
 
 /// Writes `text` to standard output. A closed pipe (`astra ... | head`) is reported as
@@ -97,5 +105,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => episode::run(args),
         #[cfg(feature = "physics")]
         Command::Eval(args) => episode::eval(args),
+        #[cfg(feature = "physics")]
+        Command::Generate(args) => generate::run(args),
     }
 }

@@ -1,0 +1,158 @@
+//! Demonstration datasets: what `astra generate` writes and the policy trains on.
+//!
+//! A dataset is a folder:
+//!
+//! - `dataset.json`: `{"format": "astra-demos-v1", "suite", "split", "seed", "episodes",
+//!   "grasp_noise_m", "action_space": {"lo", "hi", "position_bins", "rotation_bins", "bins"},
+//!   "object_features": [..names..], "proprio_features": [..names..], "vocab": "vocab.txt"}`.
+//!   Every shard writes the same file, so shards merge by copying their folders together.
+//! - `vocab.txt`: the tokenizer's vocabulary (see [`crate::language`]).
+//! - `episodes/NNNNNN.json`, one per episode (its global index, six digits): `{"index",
+//!   "task", "split", "seed", "prompt", "prompt_tokens": [ids], "success", "grasp_attempts",
+//!   "regrasps", "steps": [{"objects": [[F numbers], ...], "proprio": [P numbers],
+//!   "action": [7 bins], "outcome"}]}`. `objects` holds one token per object in the scene
+//!   (target, distractors and container, in scene order; the number varies between episodes)
+//!   with the features [`OBJECT_FEATURES`]: the vocabulary ids of its kind, colour and size
+//!   words (`regular` has id 0, the padding id), whether it is a container, its position (m)
+//!   and orientation quaternion (x, y, z, w). `proprio` is [`PROPRIO_FEATURES`]: the 8 joint
+//!   positions, the gripper width, whether the gripper reports a grasp, and the TCP position
+//!   and quaternion. Actions are the keypose's bins in [`crate::ACTION_NAMES`] order.
+//! - `summary-I-of-N.json` per shard: `{"shard": [I, N], "episodes", "successes",
+//!   "grasp_attempts", "regrasps", "indices": [..]}`.
+//!
+//! Files contain no wall-clock times, so the same suite, seed and options give byte-identical
+//! datasets; each file is written to a temporary name and renamed into place.
+
+use std::path::Path;
+
+use serde_json::{Value, json};
+
+use crate::action::ActionSpace;
+use crate::catalogue::Size;
+use crate::episode::{EpisodeRecord, Observation, Outcome};
+use crate::language::Tokenizer;
+
+/// Names of the object-token features.
+pub const OBJECT_FEATURES: [&str; 11] = [
+    "kind_id",
+    "color_id",
+    "size_id",
+    "is_container",
+    "x",
+    "y",
+    "z",
+    "qx",
+    "qy",
+    "qz",
+    "qw",
+];
+
+/// Names of the proprioception features.
+pub const PROPRIO_FEATURES: [&str; 17] = [
+    "q1",
+    "q2",
+    "q3",
+    "q4",
+    "q5",
+    "q6",
+    "q7",
+    "finger",
+    "gripper_width",
+    "grasped",
+    "tcp_x",
+    "tcp_y",
+    "tcp_z",
+    "tcp_qx",
+    "tcp_qy",
+    "tcp_qz",
+    "tcp_qw",
+];
+
+fn quat(x: &nalgebra::IsometryMatrix3<f64>) -> [f64; 4] {
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&x.rotation);
+    [q.i, q.j, q.k, q.w]
+}
+
+/// The object tokens of an observation.
+pub fn object_tokens(obs: &Observation, vocab: &Tokenizer) -> Vec<Vec<f64>> {
+    obs.objects
+        .iter()
+        .map(|o| {
+            let id = |w: &str| f64::from(vocab.id(w).unwrap_or(crate::language::UNK));
+            let size = match o.size {
+                Size::Regular => 0.0,
+                s => id(s.word().unwrap_or("")),
+            };
+            let kind = crate::language::words(&o.kind.replace('_', " "));
+            let t = o.pose.translation.vector;
+            let q = quat(&o.pose);
+            vec![
+                id(kind.first().map_or("", String::as_str)),
+                id(&o.color),
+                size,
+                f64::from(u8::from(o.is_container)),
+                t.x,
+                t.y,
+                t.z,
+                q[0],
+                q[1],
+                q[2],
+                q[3],
+            ]
+        })
+        .collect()
+}
+
+/// The proprioception token of an observation.
+pub fn proprio(obs: &Observation) -> Vec<f64> {
+    let mut v: Vec<f64> = obs.q.clone();
+    v.resize(8, 0.0);
+    let t = obs.tcp.translation.vector;
+    v.extend([
+        obs.gripper_width,
+        f64::from(u8::from(obs.grasped)),
+        t.x,
+        t.y,
+        t.z,
+    ]);
+    v.extend(quat(&obs.tcp));
+    v
+}
+
+/// One episode as the dataset stores it.
+pub fn episode_json(
+    index: usize,
+    r: &EpisodeRecord,
+    vocab: &Tokenizer,
+    space: &ActionSpace,
+) -> Value {
+    json!({
+        "index": index,
+        "task": r.task,
+        "split": r.split,
+        "seed": r.seed,
+        "prompt": r.prompt,
+        "prompt_tokens": vocab.encode(&r.prompt),
+        "success": r.success,
+        "grasp_attempts": r.grasp_attempts,
+        "regrasps": r.regrasps,
+        "steps": r.steps.iter().map(|s| json!({
+            "objects": object_tokens(&s.observation, vocab),
+            "proprio": proprio(&s.observation),
+            "action": space.discretise(&s.action).map(|b| b.to_vec()).unwrap_or_default(),
+            "outcome": match &s.outcome {
+                Outcome::Reached => "reached",
+                Outcome::Preempted => "preempted",
+                Outcome::TimedOut => "timed_out",
+                Outcome::PlanningFailed(_) => "planning_failed",
+            },
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// Writes `text` to `path` through a temporary file in the same folder.
+pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)
+}

@@ -1,0 +1,222 @@
+//! `astra run` and `astra eval` as a user runs them: an expert episode with its JSON record,
+//! a small evaluation, shards that merge into the whole, bad inputs.
+#![cfg(feature = "physics")]
+
+mod common;
+use common::*;
+
+use serde_json::Value;
+
+fn suite(name: &str) -> String {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios/suites")
+        .join(name)
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn ok(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+#[test]
+fn run_prints_the_episode_record() {
+    let out = astra(&[
+        "run",
+        &suite("train.toml"),
+        "--task",
+        "red_apple_into_blue_bin",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    let v: Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert_eq!(v["success"], Value::Bool(true), "{v}");
+    assert_eq!(v["task"], "red_apple_into_blue_bin");
+    for key in [
+        "decision_steps",
+        "grasp_attempts",
+        "regrasps",
+        "sim_time_s",
+        "wall_time_s",
+    ] {
+        assert!(v[key].is_number(), "{key}");
+    }
+    let steps = v["steps"].as_array().unwrap();
+    assert_eq!(steps.len() as u64, v["decision_steps"].as_u64().unwrap());
+    assert_eq!(steps[0]["action"]["bins"].as_array().unwrap().len(), 7);
+    assert!(v["prompt"].as_str().unwrap().contains("red apple"));
+    // The readable form.
+    let text = ok(&astra(&[
+        "run",
+        &suite("train.toml"),
+        "--task",
+        "red_apple_into_blue_bin",
+        "--seed",
+        "3",
+    ]));
+    assert!(text.contains("success after"), "{text}");
+    assert!(text.contains("gripper"));
+}
+
+#[test]
+fn eval_shards_merge_into_the_whole_run() {
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "eval".to_string(),
+            suite("eval.toml"),
+            "--episodes".into(),
+            "2".into(),
+            "--seed".into(),
+            "9".into(),
+            "--split".into(),
+            "seen_0".into(),
+            "--json".into(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let run = |extra: &[&str]| -> Value {
+        let a = args(extra);
+        let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+        serde_json::from_str(&ok(&astra(&refs))).unwrap()
+    };
+    let whole = run(&[]);
+    let s = &whole["splits"]["seen_0"];
+    assert_eq!(s["episodes"], 2);
+    let (lo, hi) = (
+        s["ci95"][0].as_f64().unwrap(),
+        s["ci95"][1].as_f64().unwrap(),
+    );
+    let rate = s["success_rate"].as_f64().unwrap();
+    assert!(lo <= rate && rate <= hi);
+    let a = run(&["--shard", "0/2"]);
+    let b = run(&["--shard", "1/2"]);
+    assert_eq!(a["splits"]["seen_0"]["episodes"], 1);
+    let (fa, fb) = (tmp("shard0.json"), tmp("shard1.json"));
+    std::fs::write(&fa, a.to_string()).unwrap();
+    std::fs::write(&fb, b.to_string()).unwrap();
+    let merged: Value = serde_json::from_str(&ok(&astra(&[
+        "eval",
+        "--merge",
+        fa.to_str().unwrap(),
+        fb.to_str().unwrap(),
+        "--json",
+    ])))
+    .unwrap();
+    for key in [
+        "episodes",
+        "successes",
+        "grasp_attempts",
+        "regrasps",
+        "decision_steps",
+    ] {
+        assert_eq!(
+            merged["splits"]["seen_0"][key], whole["splits"]["seen_0"][key],
+            "{key}"
+        );
+    }
+    // The same shard twice is refused.
+    let out = astra(&[
+        "eval",
+        "--merge",
+        fa.to_str().unwrap(),
+        fa.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("given twice"));
+}
+
+#[test]
+fn bad_inputs_exit_nonzero_with_a_reason() {
+    for (args, needle) in [
+        (vec!["run", "/no/such/suite.toml"], "/no/such/suite.toml"),
+        (
+            vec!["run", &suite("train.toml"), "--task", "juggle"],
+            "no task \"juggle\"",
+        ),
+        (
+            vec!["eval", &suite("eval.toml"), "--split", "nope"],
+            "no split \"nope\"",
+        ),
+        (
+            vec!["eval", &suite("eval.toml"), "--shard", "3/2"],
+            "need 0 <= I < N",
+        ),
+    ] {
+        let out = astra(&args);
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
+
+/// The same seed gives byte-identical datasets, and two shards together are the whole.
+#[test]
+fn generate_is_byte_identical_and_shards_merge() {
+    let generate = |out: &std::path::Path, extra: &[&str]| {
+        let mut a = vec![
+            "generate",
+            "--suite",
+            "",
+            "--episodes",
+            "2",
+            "--seed",
+            "4",
+            "--grasp-noise",
+            "0.01",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let s = suite("train.toml");
+        a[2] = &s;
+        a.extend_from_slice(extra);
+        ok(&astra(&a));
+    };
+    let (a, b, c) = (tmp("ds_a"), tmp("ds_b"), tmp("ds_c"));
+    generate(&a, &[]);
+    generate(&b, &[]);
+    generate(&c, &["--shard", "0/2"]);
+    generate(&c, &["--shard", "1/2"]);
+    for f in [
+        "dataset.json",
+        "vocab.txt",
+        "episodes/000000.json",
+        "episodes/000001.json",
+    ] {
+        let x = std::fs::read(a.join(f)).unwrap();
+        assert_eq!(x, std::fs::read(b.join(f)).unwrap(), "{f}");
+        assert_eq!(x, std::fs::read(c.join(f)).unwrap(), "{f} (sharded)");
+    }
+    let header: Value =
+        serde_json::from_slice(&std::fs::read(a.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(header["format"], "astra-demos-v1");
+    let ep: Value =
+        serde_json::from_slice(&std::fs::read(a.join("episodes/000001.json")).unwrap()).unwrap();
+    let steps = ep["steps"].as_array().unwrap();
+    assert!(!steps.is_empty());
+    let features = header["object_features"].as_array().unwrap().len();
+    for s in steps {
+        assert_eq!(s["action"].as_array().unwrap().len(), 7);
+        assert!(
+            s["objects"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|o| o.as_array().unwrap().len() == features)
+        );
+        assert_eq!(
+            s["proprio"].as_array().unwrap().len(),
+            header["proprio_features"].as_array().unwrap().len()
+        );
+    }
+    assert!(!ep["prompt_tokens"].as_array().unwrap().is_empty());
+    let s0: Value =
+        serde_json::from_slice(&std::fs::read(c.join("summary-0-of-2.json")).unwrap()).unwrap();
+    assert_eq!(s0["indices"], serde_json::json!([0]));
+}
