@@ -68,6 +68,42 @@ pub fn wilson(k: usize, n: usize) -> (f64, f64) {
     ((c - h).max(0.0), (c + h).min(1.0))
 }
 
+/// Draws the episode of `task` in `split` from `seed` and runs it with `policy` under the
+/// suite's limits: what `astra run`, `astra eval` and `astra generate` each do per episode.
+pub fn run_task(
+    model: &astra_robots::RobotModel,
+    suite: &Suite,
+    split: &Split,
+    task: &crate::suite::Task,
+    seed: u64,
+    policy: &mut dyn Policy,
+    on_step: &mut dyn FnMut(&mut astra_physics::Sim),
+) -> Result<EpisodeRecord, EvalError> {
+    let setup = draw(suite, split, task, seed, &Placement::default())?;
+    let interior = suite
+        .catalogue
+        .container(&task.container.object)
+        .map(|c| c.interior())
+        .ok_or_else(|| SampleError::Build {
+            task: task.name.clone(),
+            message: "unknown container".into(),
+        })?;
+    run_episode(
+        model,
+        &setup,
+        interior,
+        policy,
+        suite.max_decision_steps,
+        suite.time_limit_s,
+        on_step,
+    )
+    .map_err(|source| EvalError::Episode {
+        task: task.name.clone(),
+        seed,
+        source,
+    })
+}
+
 /// Runs the episodes `indices` of `split` (`0..n` for all of n; a shard `I/N` takes the
 /// indices `≡ I mod N`) with policies from `make_policy` (one per episode, given the episode's
 /// seed), calling `progress` after each. Records come back in the order of `indices`.
@@ -89,30 +125,8 @@ pub fn evaluate_split(
         .map(|&i| {
             let task = tasks[i % tasks.len()];
             let s = episode_seed(seed, &split.name, i);
-            let setup = draw(suite, split, task, s, &Placement::default())?;
-            let interior = suite
-                .catalogue
-                .container(&task.container.object)
-                .map(|c| c.interior())
-                .ok_or_else(|| SampleError::Build {
-                    task: task.name.clone(),
-                    message: "unknown container".into(),
-                })?;
             let mut policy = make_policy(s);
-            let record = run_episode(
-                &model,
-                &setup,
-                interior,
-                policy.as_mut(),
-                suite.max_decision_steps,
-                suite.time_limit_s,
-                &mut |_| {},
-            )
-            .map_err(|source| EvalError::Episode {
-                task: task.name.clone(),
-                seed: s,
-                source,
-            })?;
+            let record = run_task(&model, suite, split, task, s, policy.as_mut(), &mut |_| {})?;
             progress();
             Ok(record)
         })

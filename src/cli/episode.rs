@@ -6,10 +6,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, Frame, save_gif};
-use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy, run_episode};
-use astra_mpc::scenarios::eval::{Tally, episode_seed, evaluate_split};
+use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
+use astra_mpc::scenarios::eval::{Tally, episode_seed, evaluate_split, run_task};
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
-use astra_mpc::scenarios::sample::{Placement, draw};
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::{Args, ValueEnum};
 use nalgebra::{IsometryMatrix3, UnitQuaternion};
@@ -248,12 +247,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             task.group
         );
     }
-    let setup = draw(&suite, split, task, args.seed, &Placement::default())?;
-    let interior = suite
-        .catalogue
-        .container(&task.container.object)
-        .map(|c| c.interior())
-        .context("the task's container is not in the catalogue")?;
     let model = astra_mpc::robots::panda();
     let mut policy = make_policy(
         args.policy,
@@ -270,13 +263,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             frames.push(s.render(&camera));
         }
     };
-    let record = run_episode(
+    let record = run_task(
         &model,
-        &setup,
-        interior,
+        &suite,
+        split,
+        task,
+        args.seed,
         policy.as_mut(),
-        suite.max_decision_steps,
-        suite.time_limit_s,
         &mut on_step,
     )?;
     if let Some(path) = &args.render {

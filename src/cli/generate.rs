@@ -10,11 +10,9 @@ use anyhow::{Context, bail};
 use astra_mpc::scenarios::dataset::{
     OBJECT_FEATURES, PROPRIO_FEATURES, episode_json, write_atomic,
 };
-use astra_mpc::scenarios::episode::run_episode;
-use astra_mpc::scenarios::eval::episode_seed;
+use astra_mpc::scenarios::eval::{episode_seed, run_task};
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
 use astra_mpc::scenarios::language::vocabulary;
-use astra_mpc::scenarios::sample::{Placement, draw};
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::Args;
 use rayon::prelude::*;
@@ -110,12 +108,6 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         .map(|&i| {
             let task = tasks[i % tasks.len()];
             let seed = episode_seed(args.seed, "generate", i);
-            let setup = draw(&suite, split, task, seed, &Placement::default())?;
-            let interior = suite
-                .catalogue
-                .container(&task.container.object)
-                .map(|c| c.interior())
-                .context("unknown container")?;
             let mut expert = Expert::new(
                 suite.catalogue.clone(),
                 ExpertOptions {
@@ -124,16 +116,8 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                     ..ExpertOptions::default()
                 },
             );
-            let record = run_episode(
-                &model,
-                &setup,
-                interior,
-                &mut expert,
-                suite.max_decision_steps,
-                suite.time_limit_s,
-                &mut |_| {},
-            )
-            .with_context(|| format!("episode {i} ({})", task.name))?;
+            let record = run_task(&model, &suite, split, task, seed, &mut expert, &mut |_| {})
+                .with_context(|| format!("episode {i}"))?;
             let path = episodes_dir.join(format!("{i:06}.json"));
             write_atomic(
                 &path,
