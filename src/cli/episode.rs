@@ -408,11 +408,17 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
                 "{:.2}",
                 t["regrasps"].as_u64().unwrap_or(0) as f64 / n.max(1) as f64
             ),
+            format!(
+                "{:.1}",
+                t["sim_time_s"].as_f64().unwrap_or(0.0)
+                    / t["wall_time_s"].as_f64().unwrap_or(1.0).max(1e-9)
+            ),
         ]
     };
-    if let Some(splits) = v["splits"].as_object() {
-        for (name, t) in splits {
-            rows.push(row(name, t));
+    // In the suite's order (JSON objects are sorted by name).
+    if let Some(order) = v["split_order"].as_array() {
+        for name in order.iter().filter_map(|n| n.as_str()) {
+            rows.push(row(name, &v["splits"][name]));
         }
     }
     rows.push(row("overall", &v["overall"]));
@@ -434,6 +440,7 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
             "success %",
             "95% CI",
             "regrasps/ep",
+            "x real time",
         ],
         &rows,
     ));
