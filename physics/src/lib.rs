@@ -88,6 +88,9 @@ impl Default for SimOptions {
     }
 }
 
+/// Height (m, base frame) below which an object counts as fallen out of the world.
+const LOST_BELOW: f64 = -2.0;
+
 /// A scene body's colliders relative to its rigid body: the body's shape, or one collider per
 /// convex part of a compound (rapier resolves many colliders on one body more robustly than
 /// one compound collider with many thin parts, which sank into the table), each with its share
@@ -201,6 +204,8 @@ pub struct Sim {
     link_colliders: Vec<Vec<ColliderHandle>>,
     /// Each object's colliders (one per convex part of a compound).
     object_colliders: Vec<Vec<ColliderHandle>>,
+    /// Objects that fell out of the world, in the order they did.
+    lost: Vec<String>,
     gripper: Option<Gripper>,
     /// Colour of every collider, for cameras.
     colors: std::collections::HashMap<ColliderHandle, [f32; 3]>,
@@ -530,6 +535,7 @@ impl Sim {
             dt: options.dt,
             link_colliders,
             object_colliders: Vec::new(),
+            lost: Vec::new(),
             gripper: None,
             colors: std::collections::HashMap::new(),
         };
@@ -1018,7 +1024,23 @@ impl Sim {
         self.world.step();
         self.time += self.dt;
         self.steps += 1;
+        // Objects that fell out of the world (off the table, past any floor) leave the
+        // simulation instead of falling forever.
+        for (name, h) in &self.objects {
+            if let Some(rb) = self
+                .world
+                .bodies
+                .get_mut(*h)
+                .filter(|rb| rb.is_enabled() && rb.position().translation.z < LOST_BELOW as f32)
+            {
+                rb.set_enabled(false);
+                self.lost.push(name.clone());
+            }
+        }
         for (h, rb) in self.world.bodies.iter() {
+            if !rb.is_enabled() {
+                continue;
+            }
             let p = rb.position();
             let v = rb.linvel();
             if !p.is_finite() || !v.is_finite() || v.length() > 100.0 {
@@ -1210,6 +1232,13 @@ impl Sim {
     /// Simulated time (s).
     pub fn time(&self) -> f64 {
         self.time
+    }
+
+    /// Objects that fell more than 2 m below the robot's base (off the table and past any
+    /// floor): they are taken out of the simulation (they keep their last pose) rather than
+    /// falling forever.
+    pub fn lost_objects(&self) -> &[String] {
+        &self.lost
     }
 
     /// The fixed step (s).

@@ -221,6 +221,22 @@ mass = 0.05
     }
 }
 
+/// An object pushed off the table falls out of the world: it leaves the simulation (listed as
+/// lost) instead of falling until it trips the divergence check.
+#[test]
+fn objects_falling_off_the_world_are_lost_not_diverged() {
+    let panda = astra_robots::panda();
+    let mut sim = Sim::new(&panda, &cube_scene(), &ready(), &SimOptions::default()).unwrap();
+    sim.push_object("cube", nalgebra::Vector3::new(0.0, 0.5, 0.1))
+        .unwrap();
+    for _ in 0..15_000 {
+        sim.step().unwrap();
+    }
+    assert_eq!(sim.lost_objects(), ["cube".to_string()]);
+    let (x, _) = sim.object_state("cube").unwrap();
+    assert!(x.translation.vector.z < -2.0 && x.translation.vector.z > -3.0);
+}
+
 #[test]
 fn divergence_is_an_error_not_a_silent_state() {
     let panda = astra_robots::panda();

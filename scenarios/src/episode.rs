@@ -5,8 +5,10 @@
 //! open or close the hand. The runner plans each motion with [`astra_control::Planner`] in the
 //! scene as it is now (objects where the simulator has them; an object the hand holds is
 //! attached to the hand; objects the hand would touch at the goal, i.e. the one it is about
-//! to grasp, are left out of the goal's checks), executes it through the simulator's joint
-//! controller, then runs the gripper: `Close` is a force-limited grasp (20 N), `Open` opens to
+//! to grasp, are left out of the goal's checks; a goal straight along the TCP's axis with the
+//! same orientation, an approach, lift or lowering, is a straight tool-axis line; a lift that
+//! starts touching the table under the grasped object leaves that contact out of the line's
+//! checks), executes it through the simulator's joint controller, then runs the gripper: `Close` is a force-limited grasp (20 N), `Open` opens to
 //! the full width. A motion is **preempted** when the object the hand held at its start falls
 //! out of the hand (30 ms not held): the arm stops where it is and the policy decides again,
 //! which is what keeps regrasp loops tight. An episode ends on success, after
@@ -495,8 +497,36 @@ fn plan_keypose(
             .map_err(PlanError::from)?;
     }
     let start = JointState::at_rest(&q);
-    match planner.plan_to_pose(&start, &action.pose) {
+    let tcp = sim.link_pose(
+        model
+            .tcp()
+            .ok_or_else(|| PlanError::Invalid("the model has no TCP".into()))?,
+    );
+    match plan_with(&mut planner, &start, tcp.as_ref(), &action.pose) {
         Ok(p) => Ok(p),
+        Err(PlanError::StartInCollision { a, b }) if is_retreat(tcp.as_ref(), &action.pose) => {
+            // Lifting off what the hand or its load rests on (the table under a grasped
+            // object): a straight retreat along the tool axis cannot drive further into it,
+            // so leave that body out for this line only.
+            let names: Vec<&String> = [&a, &b]
+                .into_iter()
+                .filter(|n| Some(n.as_str()) != held.as_deref() && scene.body(n).is_some())
+                .collect();
+            if names.is_empty() {
+                return Err(PlanError::StartInCollision { a, b });
+            }
+            scene.obstacles.retain(|o| !names.contains(&&o.name));
+            scene.objects.retain(|o| !names.contains(&&o.name));
+            let mut planner = Planner::new(model, &scene, options)?;
+            if let Some(h) = held.as_ref().filter(|h| scene.body(h).is_some()) {
+                planner
+                    .checker_mut()
+                    .attach(h, "panda_hand", &q)
+                    .map_err(PlanError::from)?;
+            }
+            let along = tool_line(tcp.as_ref(), &action.pose).unwrap_or(0.0);
+            planner.cartesian(&start.q, along)
+        }
         Err(first) => {
             // A goal that touches objects (a grasp): leave the objects the hand would touch
             // there out and plan again.
@@ -512,9 +542,43 @@ fn plan_keypose(
                     .attach(h, "panda_hand", &q)
                     .map_err(PlanError::from)?;
             }
-            planner.plan_to_pose(&start, &action.pose)
+            plan_with(&mut planner, &start, tcp.as_ref(), &action.pose)
         }
     }
+}
+
+/// Whether `goal` is straight back along the TCP's axis (up, for a hand pointing down) with
+/// the same orientation.
+fn is_retreat(tcp: Option<&IsometryMatrix3<f64>>, goal: &IsometryMatrix3<f64>) -> bool {
+    tool_line(tcp, goal).is_some_and(|along| along < 0.0)
+}
+
+/// The signed distance along the TCP's axis to `goal` when the goal lies on that axis with
+/// the same orientation.
+fn tool_line(tcp: Option<&IsometryMatrix3<f64>>, goal: &IsometryMatrix3<f64>) -> Option<f64> {
+    let x = tcp?;
+    let axis = x.rotation.matrix().column(2).into_owned();
+    let d = goal.translation.vector - x.translation.vector;
+    let along = d.dot(&axis);
+    let lateral = (d - axis * along).norm();
+    (x.rotation.angle_to(&goal.rotation) < 0.02 && lateral < 0.005 && along.abs() > 0.002)
+        .then_some(along)
+}
+
+/// A straight tool-axis line when the goal lies on the TCP's own axis with the same
+/// orientation (approaches, lifts, lowering: a joint-space motion between such poses tilts
+/// the hand on the way, which swings a long grasped object into the table); otherwise, or
+/// when the line cannot be followed, a planned motion to the pose.
+fn plan_with(
+    planner: &mut Planner,
+    start: &JointState,
+    tcp: Option<&IsometryMatrix3<f64>>,
+    goal: &IsometryMatrix3<f64>,
+) -> Result<astra_control::planner::Plan, astra_control::planner::PlanError> {
+    if let Some(Ok(p)) = tool_line(tcp, goal).map(|along| planner.cartesian(&start.q, along)) {
+        return Ok(p);
+    }
+    planner.plan_to_pose(start, goal)
 }
 
 /// Executes a trajectory, commanding every step; with `held`, stops the arm and returns

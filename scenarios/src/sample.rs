@@ -94,7 +94,7 @@ pub enum SampleError {
 }
 
 /// The table (top at z = 0) and the floor 76 cm below it, which catches what falls off.
-const TABLE: &str = "[[obstacle]]\nname = \"table\"\nshape = \"box\"\nsize = [1.4, 1.8, 0.04]\nposition = [0.35, 0.0, -0.02]\ncolor = \"wood\"\n[[obstacle]]\nname = \"floor\"\nshape = \"box\"\nsize = [6.0, 6.0, 0.1]\nposition = [0.0, 0.0, -0.81]\ncolor = \"gray\"\n";
+const TABLE: &str = "[[obstacle]]\nname = \"table\"\nshape = \"box\"\nsize = [1.4, 1.8, 0.04]\nposition = [0.35, 0.0, -0.02]\ncolor = \"wood\"\n[[obstacle]]\nname = \"floor\"\nshape = \"box\"\nsize = [200.0, 200.0, 0.1]\nposition = [0.0, 0.0, -0.81]\ncolor = \"gray\"\n";
 const TRIES: usize = 500;
 
 /// A footprint on the table: a rectangle with centre, half extents and yaw, and the margin it
