@@ -49,6 +49,23 @@ fn bench(c: &mut Criterion) {
             black_box(awake.time())
         })
     });
+    let mut wide = load(
+        "clutter.toml",
+        &SimOptions {
+            objects_can_sleep: false,
+            prediction_distance: 0.02,
+            ..SimOptions::default()
+        },
+    );
+    c.bench_function(
+        "physics_step_1ms_panda_clutter_10_objects_awake_2cm_prediction",
+        |b| {
+            b.iter(|| {
+                wide.step().expect("stable");
+                black_box(wide.time())
+            })
+        },
+    );
     let mut sim = load("clutter.toml", &SimOptions::default());
     c.bench_function("physics_step_1ms_panda_clutter_10_objects", |b| {
         b.iter(|| {
