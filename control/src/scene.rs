@@ -333,6 +333,25 @@ struct ShapeSpec<'a> {
     wall: Option<f64>,
 }
 
+/// Both raw entries carry the same shape fields.
+macro_rules! shape_spec {
+    ($($t:ty),*) => {$(
+        impl $t {
+            fn spec(&self) -> ShapeSpec<'_> {
+                ShapeSpec {
+                    shape: &self.shape,
+                    size: self.size.as_deref(),
+                    path: self.path.as_ref(),
+                    scale: self.scale,
+                    points: self.points.as_deref(),
+                    wall: self.wall,
+                }
+            }
+        }
+    )*};
+}
+shape_spec!(RawBody, RawPart);
+
 const SHAPES: &str = "box, sphere, cylinder, capsule, mesh, hull, bin, bowl, plate or compound";
 
 fn shape_geometry(spec: &ShapeSpec, base_dir: Option<&Path>) -> Result<Geometry, String> {
@@ -493,14 +512,7 @@ fn convert_body(
     base_dir: Option<&Path>,
 ) -> Result<SceneBody, String> {
     let pose = pose_of(&raw.position, &raw.rpy)?;
-    let spec = ShapeSpec {
-        shape: &raw.shape,
-        size: raw.size.as_deref(),
-        path: raw.path.as_ref(),
-        scale: raw.scale,
-        points: raw.points.as_deref(),
-        wall: raw.wall,
-    };
+    let spec = raw.spec();
     let geometry = if raw.shape == "compound" {
         if raw.size.is_some() || raw.path.is_some() || raw.points.is_some() || raw.wall.is_some() {
             return Err(
@@ -518,15 +530,7 @@ fn convert_body(
             if p.shape == "compound" {
                 return Err(at("parts cannot be compounds themselves".into()));
             }
-            let spec = ShapeSpec {
-                shape: &p.shape,
-                size: p.size.as_deref(),
-                path: p.path.as_ref(),
-                scale: p.scale,
-                points: p.points.as_deref(),
-                wall: p.wall,
-            };
-            let g = shape_geometry(&spec, base_dir).map_err(at)?;
+            let g = shape_geometry(&p.spec(), base_dir).map_err(at)?;
             parts.push((pose_of(&p.position, &p.rpy).map_err(at)?, g));
         }
         Geometry::Compound { parts }

@@ -174,47 +174,6 @@ pub enum EpisodeError {
     Planner(String),
 }
 
-/// What the runner knows of the scene's bodies: kind, colour, size, container or not.
-struct Labels {
-    entries: Vec<(String, String, String, Size, bool)>,
-}
-
-fn labels(setup: &EpisodeSetup) -> Labels {
-    let mut entries = Vec::new();
-    for b in setup
-        .scene
-        .objects
-        .iter()
-        .chain(setup.scene.obstacles.iter())
-    {
-        if b.name == "table" || b.name == "floor" {
-            continue;
-        }
-        // Names are `[size_]color_kind` or `distractorK_color_kind`.
-        let is_container = b.name == setup.container;
-        let (kind, color, size) = if b.name == setup.target {
-            (
-                setup.task.target.object.clone(),
-                setup.task.target.color.clone(),
-                setup.task.target.size,
-            )
-        } else if is_container {
-            (
-                setup.task.container.object.clone(),
-                setup.task.container.color.clone(),
-                Size::Regular,
-            )
-        } else {
-            let mut parts = b.name.splitn(3, '_');
-            let _ = parts.next();
-            let color = parts.next().unwrap_or("").to_string();
-            (parts.next().unwrap_or("").to_string(), color, Size::Regular)
-        };
-        entries.push((b.name.clone(), kind, color, size, is_container));
-    }
-    Labels { entries }
-}
-
 /// Runs the episode `setup` with `policy`. `max_decision_steps` and `time_limit_s` bound it;
 /// `on_step` is called after every simulation step (e.g. to render frames).
 pub fn run_episode(
@@ -231,29 +190,28 @@ pub fn run_episode(
     let tcp = model
         .tcp()
         .ok_or_else(|| EpisodeError::Planner("the model has no TCP".into()))?;
-    let labels = labels(setup);
     let observe = |sim: &Sim| -> Observation {
         let mut objects = Vec::new();
-        for (name, kind, color, size, is_container) in &labels.entries {
-            let (pose, velocity) = if *is_container {
+        for l in &setup.labels {
+            let (pose, velocity) = if l.is_container {
                 let b = setup
                     .scene
-                    .body(name)
+                    .body(&l.name)
                     .map(|b| b.pose)
                     .unwrap_or_else(IsometryMatrix3::identity);
                 (b, Vector3::zeros())
             } else {
-                match sim.object_state(name) {
+                match sim.object_state(&l.name) {
                     Some(s) => s,
                     None => continue,
                 }
             };
             objects.push(ObjectObservation {
-                name: name.clone(),
-                kind: kind.clone(),
-                color: color.clone(),
-                size: *size,
-                is_container: *is_container,
+                name: l.name.clone(),
+                kind: l.kind.clone(),
+                color: l.color.clone(),
+                size: l.size,
+                is_container: l.is_container,
                 pose,
                 velocity,
             });
@@ -278,20 +236,13 @@ pub fn run_episode(
         .body(&setup.container)
         .map(|b| b.pose)
         .unwrap_or_else(IsometryMatrix3::identity);
-    let fingers: Vec<_> = ["panda_leftfinger", "panda_rightfinger"]
-        .iter()
-        .filter_map(|n| model.link_id(n).ok())
-        .collect();
+    let hand = Hand::new(model);
     let success = |sim: &Sim| -> bool {
         let Some((x, v)) = sim.object_state(&setup.target) else {
             return false;
         };
         let p = container_pose.inverse_transform_point(&Point3::from(x.translation.vector));
-        interior.contains(&p, 0.05)
-            && v.norm() < 0.02
-            && !fingers
-                .iter()
-                .any(|f| sim.object_touches_link(&setup.target, *f))
+        interior.contains(&p, 0.05) && v.norm() < 0.02 && !hand.touches(sim, &setup.target)
     };
     let mut obs = observe(&sim);
     policy.reset(&setup.prompt, &obs);
@@ -317,7 +268,15 @@ pub fn run_episode(
                 break;
             }
         };
-        let outcome = execute(model, setup, &mut sim, &action, time_limit_s, on_step)?;
+        let outcome = execute(
+            model,
+            &hand,
+            setup,
+            &mut sim,
+            &action,
+            time_limit_s,
+            on_step,
+        )?;
         if matches!(outcome, Outcome::PlanningFailed(_)) {
             planning_failures += 1;
         }
@@ -365,19 +324,59 @@ fn measured_q(model: &RobotModel, sim: &Sim) -> Vec<f64> {
         .collect()
 }
 
-/// The object touching both fingers, if any (in the hand, lifted or not).
-fn in_hand(model: &RobotModel, sim: &Sim) -> Option<String> {
-    let fingers: Vec<_> = ["panda_leftfinger", "panda_rightfinger"]
-        .iter()
-        .filter_map(|n| model.link_id(n).ok())
-        .collect();
-    if fingers.is_empty() {
-        return None;
+/// The hand's fingers, looked up once per episode.
+struct Hand {
+    fingers: Vec<astra_robots::LinkId>,
+}
+
+impl Hand {
+    fn new(model: &RobotModel) -> Self {
+        Self {
+            fingers: ["panda_leftfinger", "panda_rightfinger"]
+                .iter()
+                .filter_map(|n| model.link_id(n).ok())
+                .collect(),
+        }
     }
-    sim.object_names()
-        .into_iter()
-        .find(|n| fingers.iter().all(|f| sim.object_touches_link(n, *f)))
-        .map(str::to_string)
+
+    /// Whether object `name` touches both fingers (in the hand, lifted or not).
+    fn holds(&self, sim: &Sim, name: &str) -> bool {
+        !self.fingers.is_empty()
+            && self
+                .fingers
+                .iter()
+                .all(|f| sim.object_touches_link(name, *f))
+    }
+
+    /// Whether object `name` touches either finger.
+    fn touches(&self, sim: &Sim, name: &str) -> bool {
+        self.fingers
+            .iter()
+            .any(|f| sim.object_touches_link(name, *f))
+    }
+
+    /// The object in the hand, if any.
+    fn in_hand(&self, sim: &Sim) -> Option<String> {
+        sim.object_names()
+            .into_iter()
+            .find(|n| self.holds(sim, n))
+            .map(str::to_string)
+    }
+}
+
+/// A planner in `scene` with the object in the hand, when it is in the scene, attached.
+fn planner_for(
+    model: &RobotModel,
+    scene: &astra_control::Scene,
+    options: &PlanOptions,
+    held: Option<&str>,
+    q: &[f64],
+) -> Result<Planner, astra_control::planner::PlanError> {
+    let mut planner = Planner::new(model, scene, options.clone())?;
+    if let Some(h) = held.filter(|h| scene.body(h).is_some()) {
+        planner.checker_mut().attach(h, "panda_hand", q)?;
+    }
+    Ok(planner)
 }
 
 /// Moves the TCP straight up by `dz` without collision checks (away from a contact the
@@ -385,6 +384,7 @@ fn in_hand(model: &RobotModel, sim: &Sim) -> Option<String> {
 /// object under the fingers).
 fn escape_up(
     model: &RobotModel,
+    hand: &Hand,
     sim: &mut Sim,
     dz: f64,
     on_step: &mut dyn FnMut(&mut Sim),
@@ -411,40 +411,41 @@ fn escape_up(
     let Ok(traj) = generator.line(&q, &target) else {
         return Ok(false);
     };
-    run_trajectory(sim, &traj, None, f64::INFINITY, model, on_step)?;
+    run_trajectory(sim, &traj, None, hand, f64::INFINITY, on_step)?;
     Ok(true)
 }
 
 /// Plans and executes one keypose, then runs the gripper.
 fn execute(
     model: &RobotModel,
+    hand: &Hand,
     setup: &EpisodeSetup,
     sim: &mut Sim,
     action: &Keypose,
     time_limit_s: f64,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Outcome, EpisodeError> {
-    let mut plan = plan_keypose(model, setup, sim, action);
+    let mut plan = plan_keypose(model, hand, setup, sim, action);
     if matches!(
         plan,
         Err(astra_control::planner::PlanError::StartInCollision { .. })
     ) {
         // In contact with what the hand holds or was about to grasp: lift off, then plan.
-        if escape_up(model, sim, 0.03, on_step)? {
-            plan = plan_keypose(model, setup, sim, action);
+        if escape_up(model, hand, sim, 0.03, on_step)? {
+            plan = plan_keypose(model, hand, setup, sim, action);
         }
     }
     let plan = match plan {
         Ok(p) => p,
         Err(e) => return Ok(Outcome::PlanningFailed(e.to_string())),
     };
-    let held = in_hand(model, sim);
+    let held = hand.in_hand(sim);
     if let Some(o) = run_trajectory(
         sim,
         &plan.trajectory,
         held.as_deref(),
+        hand,
         time_limit_s,
-        model,
         on_step,
     )? {
         return Ok(o);
@@ -466,13 +467,14 @@ fn execute(
 /// A plan to the keypose in the scene as it is now.
 fn plan_keypose(
     model: &RobotModel,
+    hand: &Hand,
     setup: &EpisodeSetup,
     sim: &Sim,
     action: &Keypose,
 ) -> Result<astra_control::planner::Plan, astra_control::planner::PlanError> {
     use astra_control::planner::PlanError;
     let q = measured_q(model, sim);
-    let held = in_hand(model, sim);
+    let held = hand.in_hand(sim);
     // The scene as it is now.
     let mut scene = setup.scene.clone();
     for b in &mut scene.objects {
@@ -489,13 +491,7 @@ fn plan_keypose(
         },
         ..PlanOptions::default()
     };
-    let mut planner = Planner::new(model, &scene, options.clone())?;
-    if let Some(h) = &held {
-        planner
-            .checker_mut()
-            .attach(h, "panda_hand", &q)
-            .map_err(PlanError::from)?;
-    }
+    let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
     let start = JointState::at_rest(&q);
     let tcp = sim.link_pose(
         model
@@ -517,31 +513,22 @@ fn plan_keypose(
             }
             scene.obstacles.retain(|o| !names.contains(&&o.name));
             scene.objects.retain(|o| !names.contains(&&o.name));
-            let mut planner = Planner::new(model, &scene, options)?;
-            if let Some(h) = held.as_ref().filter(|h| scene.body(h).is_some()) {
-                planner
-                    .checker_mut()
-                    .attach(h, "panda_hand", &q)
-                    .map_err(PlanError::from)?;
-            }
+            let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
             let along = tool_line(tcp.as_ref(), &action.pose).unwrap_or(0.0);
             planner.cartesian(&start.q, along)
         }
         Err(first) => {
             // A goal that touches objects (a grasp): leave the objects the hand would touch
             // there out and plan again.
-            let touching = touched_at_goal(model, &scene, action, &q, held.as_deref());
-            if touching.is_empty() || matches!(first, PlanError::StartInCollision { .. }) {
+            if matches!(first, PlanError::StartInCollision { .. }) {
+                return Err(first);
+            }
+            let touching = touched_at_goal(model, planner.checker(), &scene, action, &q);
+            if touching.is_empty() {
                 return Err(first);
             }
             scene.objects.retain(|b| !touching.contains(&b.name));
-            let mut planner = Planner::new(model, &scene, options)?;
-            if let Some(h) = held.as_ref().filter(|h| scene.body(h).is_some()) {
-                planner
-                    .checker_mut()
-                    .attach(h, "panda_hand", &q)
-                    .map_err(PlanError::from)?;
-            }
+            let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
             plan_with(&mut planner, &start, tcp.as_ref(), &action.pose)
         }
     }
@@ -587,8 +574,8 @@ fn run_trajectory(
     sim: &mut Sim,
     traj: &astra_control::trajectory::JointTrajectory,
     held: Option<&str>,
+    hand: &Hand,
     time_limit_s: f64,
-    model: &RobotModel,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Option<Outcome>, EpisodeError> {
     let q = sim.joint_positions();
@@ -613,8 +600,7 @@ fn run_trajectory(
         sim.step()?;
         on_step(sim);
         if let Some(h) = held {
-            let still = in_hand(model, sim).as_deref() == Some(h);
-            lost = if still { 0 } else { lost + 1 };
+            lost = if hand.holds(sim, h) { 0 } else { lost + 1 };
             if lost >= 30 {
                 // Stop where the arm is.
                 let here = sim.joint_positions();
@@ -658,13 +644,15 @@ fn settle_gripper(
     Ok(())
 }
 
-/// The objects the robot would touch at an IK solution of the goal (for a grasp: the target).
+/// The scene objects the robot would touch at an IK solution of the goal (for a grasp: the
+/// target), by `checker` (the planner's, with the object in the hand attached, so that one is
+/// not among them).
 fn touched_at_goal(
     model: &RobotModel,
+    checker: &astra_control::CollisionChecker,
     scene: &astra_control::Scene,
     action: &Keypose,
     q: &[f64],
-    held: Option<&str>,
 ) -> Vec<String> {
     let Some(tcp) = model.tcp() else {
         return Vec::new();
@@ -675,7 +663,6 @@ fn touched_at_goal(
     let Ok(sol) = ik.solve(&action.pose, q, &astra_control::IkOptions::default(), None) else {
         return Vec::new();
     };
-    let checker = astra_control::CollisionChecker::new(model, scene);
     let mut data = checker.data();
     let mut out = Vec::new();
     let mut prox = Vec::new();
@@ -684,9 +671,10 @@ fn touched_at_goal(
         .is_ok()
     {
         for p in prox {
-            if p.distance <= 0.0 {
+            // Scene bodies only: the object in the hand is attached, not one of them.
+            if p.distance <= 0.0 && matches!(p.b, astra_control::Body::Scene(_)) {
                 let name = checker.body_name(p.b).to_string();
-                if scene.objects.iter().any(|b| b.name == name) && Some(name.as_str()) != held {
+                if scene.objects.iter().any(|b| b.name == name) {
                     out.push(name);
                 }
             }

@@ -49,6 +49,21 @@ impl Default for Placement {
     }
 }
 
+/// What a body in a drawn scene is (the catalogue entry it came from).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BodyLabel {
+    /// Its body name in the scene.
+    pub name: String,
+    /// Catalogue kind (`apple`, `bin`, ...).
+    pub kind: String,
+    /// Colour name.
+    pub color: String,
+    /// Size (containers: regular).
+    pub size: Size,
+    /// Whether it is the container.
+    pub is_container: bool,
+}
+
 /// One drawn episode.
 #[derive(Debug, Clone)]
 pub struct EpisodeSetup {
@@ -68,6 +83,9 @@ pub struct EpisodeSetup {
     pub container: String,
     /// The robot's start configuration.
     pub start: Vec<f64>,
+    /// What each object and the container are: the objects in scene order, then the
+    /// container.
+    pub labels: Vec<BodyLabel>,
 }
 
 /// Why an episode could not be drawn.
@@ -210,9 +228,10 @@ fn draw_once(
                      margin: f64,
                      make: &dyn Fn([f64; 3], f64) -> Result<SceneBody, String>|
      -> Result<SceneBody, SampleError> {
+        // The footprint before the yaw, once: building a body goes through the scene parser.
+        let (z_lo, half) = extent(&make([0.0; 3], 0.0).map_err(&build)?);
         for _ in 0..TRIES {
             let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-            let (z_lo, half) = extent(&make([0.0; 3], 0.0).map_err(&build)?);
             let x = rng.random_range(region[0]..region[2]);
             let y = rng.random_range(region[1]..region[3]);
             let d = x.hypot(y);
@@ -262,6 +281,20 @@ fn draw_once(
         &|p, yaw| target_type.body(&target_name, &task.target.color, task.target.size, p, yaw),
     )?;
     scene.objects.push(target);
+    let label = |name: &str, kind: &str, color: &str, size: Size, is_container: bool| BodyLabel {
+        name: name.to_string(),
+        kind: kind.to_string(),
+        color: color.to_string(),
+        size,
+        is_container,
+    };
+    let mut labels = vec![label(
+        &target_name,
+        &task.target.object,
+        &task.target.color,
+        task.target.size,
+        false,
+    )];
     let [lo, hi] = split.distractors;
     let n = rng.random_range(lo..=hi);
     for k in 0..n {
@@ -295,6 +328,13 @@ fn draw_once(
         *q = (*q + noise).clamp(qlo[d], qhi[d]);
     }
     let template = rng.random_range(0..language::TEMPLATES.len());
+    labels.push(label(
+        &container_name,
+        &task.container.object,
+        &task.container.color,
+        Size::Regular,
+        true,
+    ));
     Ok(EpisodeSetup {
         task: task.clone(),
         split: split.name.clone(),
@@ -302,6 +342,7 @@ fn draw_once(
         prompt: task.prompt(template),
         scene,
         target: target_name,
+        labels,
         container: container_name,
         start,
     })
