@@ -1,0 +1,235 @@
+//! Checkpoints: a folder with `model.safetensors` (every parameter as f32, named by its path
+//! in the module tree, e.g. `blocks.0.attention.query.weight`) and `config.json` (the
+//! [`Config`] it was built from). Training adds `optimizer.bpk` (burn's AdamW state) and
+//! `state.json` (epoch and step) so a run can resume.
+//!
+//! Loading checks every tensor: a missing or unexpected name, a shape that differs from the
+//! configuration's, a truncated or corrupt file: each is a [`PolicyError::Checkpoint`] naming
+//! the tensor and the file. Files are written to a temporary name and renamed, so an
+//! interrupted save never leaves a half-written checkpoint behind.
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
+use burn::tensor::{Device, Tensor, TensorData};
+use safetensors::tensor::{Dtype, View};
+
+use crate::PolicyError;
+use crate::config::Config;
+use crate::model::Astra;
+
+/// File names inside a checkpoint folder.
+pub const WEIGHTS: &str = "model.safetensors";
+/// The configuration.
+pub const CONFIG: &str = "config.json";
+
+struct Owned {
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+}
+
+impl View for &Owned {
+    fn dtype(&self) -> Dtype {
+        Dtype::F32
+    }
+    fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+    fn data(&self) -> Cow<'_, [u8]> {
+        Cow::Borrowed(&self.bytes)
+    }
+    fn data_len(&self) -> usize {
+        self.bytes.len()
+    }
+}
+
+#[derive(Default)]
+struct Collect {
+    path: Vec<String>,
+    tensors: BTreeMap<String, Owned>,
+    ids: BTreeMap<String, String>,
+}
+
+impl ModuleVisitor for Collect {
+    fn enter_module(&mut self, name: &str, _: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _: &str, _: &str) {
+        self.path.pop();
+    }
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        let shape = t.shape().to_vec();
+        let data: Vec<f32> = t
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_default();
+        let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let name = self.path.join(".");
+        self.ids.insert(name.clone(), param.id.val().to_string());
+        self.tensors.insert(name, Owned { shape, bytes });
+    }
+}
+
+/// Every parameter of `model` by name.
+pub fn named_parameters(model: &Astra) -> BTreeMap<String, Vec<usize>> {
+    let mut c = Collect::default();
+    model.visit(&mut c);
+    c.tensors.into_iter().map(|(k, v)| (k, v.shape)).collect()
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))
+}
+
+/// Saves `model` and `config` into `dir` (created if needed).
+pub fn save(model: &Astra, config: &Config, dir: &Path) -> Result<(), PolicyError> {
+    std::fs::create_dir_all(dir).map_err(|e| PolicyError::Io(format!("{}: {e}", dir.display())))?;
+    let mut c = Collect::default();
+    model.visit(&mut c);
+    let mut info = std::collections::HashMap::new();
+    info.insert("format".to_string(), "astra-policy-v1".to_string());
+    // Parameter ids, so a resumed optimiser (whose state is keyed by them) finds its moments.
+    info.insert(
+        "param_ids".to_string(),
+        serde_json::to_string(&c.ids).map_err(|e| PolicyError::Checkpoint(e.to_string()))?,
+    );
+    let bytes =
+        safetensors::serialize(c.tensors.iter().map(|(k, v)| (k.clone(), v)), Some(info))
+            .map_err(|e| PolicyError::Checkpoint(format!("serialising {}: {e}", dir.display())))?;
+    write_atomic(&dir.join(WEIGHTS), &bytes)?;
+    let json = serde_json::to_string_pretty(config)
+        .map_err(|e| PolicyError::Checkpoint(format!("config: {e}")))?;
+    write_atomic(&dir.join(CONFIG), json.as_bytes())
+}
+
+struct Load<'a> {
+    path: Vec<String>,
+    file: &'a safetensors::SafeTensors<'a>,
+    source: String,
+    error: Option<PolicyError>,
+    seen: Vec<String>,
+    ids: BTreeMap<String, String>,
+}
+
+impl ModuleMapper for Load<'_> {
+    fn enter_module(&mut self, name: &str, _: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _: &str, _: &str) {
+        self.path.pop();
+    }
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        if self.error.is_some() {
+            return param;
+        }
+        let name = self.path.join(".");
+        self.seen.push(name.clone());
+        let view = match self.file.tensor(&name) {
+            Ok(v) => v,
+            Err(_) => {
+                self.error = Some(PolicyError::Checkpoint(format!(
+                    "{}: tensor {name} is missing",
+                    self.source
+                )));
+                return param;
+            }
+        };
+        let expected = param.val().shape().to_vec();
+        if view.dtype() != Dtype::F32 {
+            self.error = Some(PolicyError::Checkpoint(format!(
+                "{}: tensor {name} is {:?}, expected F32",
+                self.source,
+                view.dtype()
+            )));
+            return param;
+        }
+        if view.shape() != expected.as_slice() {
+            self.error = Some(PolicyError::Checkpoint(format!(
+                "{}: tensor {name} has shape {:?}, the configuration gives {:?}",
+                self.source,
+                view.shape(),
+                expected
+            )));
+            return param;
+        }
+        let values: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+            self.error = Some(PolicyError::Checkpoint(format!(
+                "{}: tensor {name} holds a non-finite value {x}",
+                self.source
+            )));
+            return param;
+        }
+        let id = self.ids.get(&name).and_then(|s| s.parse::<u64>().ok());
+        let (old_id, t, mapper) = param.consume();
+        let device: Device = t.device();
+        let mut fresh = Tensor::<D>::from_data(TensorData::new(values, expected), &device);
+        if t.is_require_grad() {
+            fresh = fresh.require_grad();
+        }
+        Param::from_mapped_value(id.map_or(old_id, ParamId::from), fresh, mapper)
+    }
+}
+
+/// Loads the weights of `dir/model.safetensors` into `model` (built from the same config).
+pub fn load_weights(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
+    let path = dir.join(WEIGHTS);
+    let bytes = std::fs::read(&path)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
+    let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| {
+        PolicyError::Checkpoint(format!(
+            "{}: not a readable safetensors file ({e})",
+            path.display()
+        ))
+    })?;
+    let ids = safetensors::SafeTensors::read_metadata(&bytes)
+        .ok()
+        .and_then(|(_, meta)| meta.metadata().as_ref()?.get("param_ids").cloned())
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or_default();
+    let mut m = Load {
+        path: Vec::new(),
+        file: &file,
+        source: path.display().to_string(),
+        error: None,
+        seen: Vec::new(),
+        ids,
+    };
+    let model = model.map(&mut m);
+    if let Some(e) = m.error {
+        return Err(e);
+    }
+    if let Some(extra) = file
+        .names()
+        .into_iter()
+        .find(|n| !m.seen.iter().any(|s| s == n))
+    {
+        return Err(PolicyError::Checkpoint(format!(
+            "{}: tensor {extra} is not a parameter of this configuration",
+            path.display()
+        )));
+    }
+    Ok(model)
+}
+
+/// Loads a checkpoint folder: its configuration and the model with its weights.
+pub fn load(dir: &Path, device: &Device) -> Result<(Astra, Config), PolicyError> {
+    let cpath = dir.join(CONFIG);
+    let text = std::fs::read_to_string(&cpath)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", cpath.display())))?;
+    let config = Config::from_json(&text, &cpath.display().to_string())?;
+    let model = Astra::new(&config.model, device)?;
+    Ok((load_weights(model, dir)?, config))
+}

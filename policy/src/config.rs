@@ -1,0 +1,392 @@
+//! Model and training configuration: serde structs read from TOML (or JSON) files.
+//!
+//! The paper's sizes are files in `policy/configs/`: `astra-19m.toml` (6 layers, 8 heads,
+//! width 512), `astra-38m.toml` (12 layers, 16 heads, 512) and `tiny.toml` for tests. The
+//! baselines of the paper's ablation are the same files with one flag changed
+//! ([`Attention::Causal`], [`Decoding::Autoregressive`], or both for a Gato-like model).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::PolicyError;
+
+/// Which attention matrix the transformer uses (astra-paper.tex §3.2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Attention {
+    /// Causal between segments, bidirectional inside every segment (the prompt too).
+    Trajectory,
+    /// Plain causal (lower-triangular) attention over the token sequence: the baseline.
+    Causal,
+}
+
+/// How an action segment is decoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Decoding {
+    /// N learnable action queries after each state segment; all dimensions from one pass.
+    Queries,
+    /// Token-level autoregressive decoding: dimension `i` is predicted from the token before
+    /// it (the proprioception token for the first, action token `i-1` for the others); N passes
+    /// at inference. Inside an action segment attention is then causal (under trajectory
+    /// attention too): a token that predicts the next dimension must not see it.
+    Autoregressive,
+}
+
+/// The model: sizes, token layout and the two switches of the ablation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Transformer blocks.
+    pub layers: usize,
+    /// Attention heads (must divide `width`).
+    pub heads: usize,
+    /// Embedding width.
+    pub width: usize,
+    /// Hidden width of the MLP as a multiple of `width`.
+    #[serde(default = "default_mlp_ratio")]
+    pub mlp_ratio: usize,
+    /// Dropout probability (attention weights, residual branches, embeddings).
+    #[serde(default = "default_dropout")]
+    pub dropout: f64,
+    /// Vocabulary size (prompt words; object ids index the same table).
+    pub vocab_size: usize,
+    /// Longest prompt in tokens.
+    #[serde(default = "default_max_prompt")]
+    pub max_prompt_len: usize,
+    /// Most object tokens in a state segment (the proprioception token comes on top).
+    #[serde(default = "default_max_objects")]
+    pub max_objects: usize,
+    /// Longest history in decision steps.
+    #[serde(default = "default_max_steps")]
+    pub max_steps: usize,
+    /// Features of an object token. The first `object_id_features` are vocabulary ids
+    /// (kind, colour, size words) and go through the word embedding; the rest are numbers.
+    pub object_features: usize,
+    /// How many of the leading object features are vocabulary ids.
+    #[serde(default)]
+    pub object_id_features: usize,
+    /// Indices of the object features that hold its position (jittered by CDL's state
+    /// augmentation).
+    #[serde(default)]
+    pub object_position_features: Vec<usize>,
+    /// Features of the proprioception token.
+    pub proprio_features: usize,
+    /// Bins per action dimension (N = the number of entries).
+    pub action_bins: Vec<usize>,
+    /// Trajectory (Astra) or causal attention.
+    #[serde(default = "default_attention")]
+    pub attention: Attention,
+    /// Action queries (Astra) or token-level autoregressive decoding.
+    #[serde(default = "default_decoding")]
+    pub decoding: Decoding,
+    /// Width of the CDL trajectory embedding `f(τ)`.
+    #[serde(default = "default_cdl_dim")]
+    pub cdl_dim: usize,
+}
+
+fn default_mlp_ratio() -> usize {
+    4
+}
+fn default_dropout() -> f64 {
+    0.1
+}
+fn default_max_prompt() -> usize {
+    32
+}
+fn default_max_objects() -> usize {
+    12
+}
+fn default_max_steps() -> usize {
+    32
+}
+fn default_attention() -> Attention {
+    Attention::Trajectory
+}
+fn default_decoding() -> Decoding {
+    Decoding::Queries
+}
+fn default_cdl_dim() -> usize {
+    128
+}
+
+impl ModelConfig {
+    /// N: the number of action dimensions.
+    pub fn action_dims(&self) -> usize {
+        self.action_bins.len()
+    }
+
+    /// Number of numeric (non-id) object features.
+    pub fn object_numeric_features(&self) -> usize {
+        self.object_features - self.object_id_features
+    }
+
+    /// Checks sizes and indices; the error names the field.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        let bad = |field: &str, why: String| Err(PolicyError::Config(format!("{field}: {why}")));
+        if self.layers == 0 {
+            return bad("layers", "must be at least 1".into());
+        }
+        if self.heads == 0 || !self.width.is_multiple_of(self.heads) {
+            return bad(
+                "heads",
+                format!("{} heads do not divide width {}", self.heads, self.width),
+            );
+        }
+        if self.mlp_ratio == 0 {
+            return bad("mlp_ratio", "must be at least 1".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout", format!("{} is not in [0, 1)", self.dropout));
+        }
+        if self.vocab_size == 0 {
+            return bad("vocab_size", "must be at least 1".into());
+        }
+        for (f, v) in [
+            ("max_prompt_len", self.max_prompt_len),
+            ("max_objects", self.max_objects),
+            ("max_steps", self.max_steps),
+            ("proprio_features", self.proprio_features),
+            ("cdl_dim", self.cdl_dim),
+        ] {
+            if v == 0 {
+                return bad(f, "must be at least 1".into());
+            }
+        }
+        if self.object_id_features > self.object_features {
+            return bad(
+                "object_id_features",
+                format!(
+                    "{} > object_features {}",
+                    self.object_id_features, self.object_features
+                ),
+            );
+        }
+        if let Some(i) = self
+            .object_position_features
+            .iter()
+            .find(|&&i| i < self.object_id_features || i >= self.object_features)
+        {
+            return bad(
+                "object_position_features",
+                format!("index {i} is not a numeric object feature"),
+            );
+        }
+        if self.action_bins.is_empty() {
+            return bad("action_bins", "needs at least one dimension".into());
+        }
+        if self.action_bins.contains(&0) {
+            return bad(
+                "action_bins",
+                "every dimension needs at least one bin".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Training hyper-parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Passes over the training set.
+    #[serde(default = "default_epochs")]
+    pub epochs: usize,
+    /// Trajectories per batch.
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+    /// Peak learning rate.
+    #[serde(default = "default_lr")]
+    pub learning_rate: f64,
+    /// Learning rate at the end of the cosine decay.
+    #[serde(default)]
+    pub min_learning_rate: f64,
+    /// Linear warm-up steps.
+    #[serde(default = "default_warmup")]
+    pub warmup_steps: usize,
+    /// AdamW's decoupled weight decay.
+    #[serde(default = "default_wd")]
+    pub weight_decay: f64,
+    /// Clip the global gradient norm to this (0 disables).
+    #[serde(default = "default_clip")]
+    pub grad_clip_norm: f64,
+    /// Weight α of the CDL loss (0 disables CDL; the baselines use 0).
+    #[serde(default)]
+    pub cdl_alpha: f64,
+    /// Negatives per anchor.
+    #[serde(default = "default_negatives")]
+    pub cdl_negatives: usize,
+    /// Standard deviation of the object position jitter (m).
+    #[serde(default = "default_pose_jitter")]
+    pub cdl_pose_jitter: f64,
+    /// Standard deviation of the noise added to every numeric object and proprio feature.
+    #[serde(default = "default_feature_noise")]
+    pub cdl_feature_noise: f64,
+    /// Probability that an object token is dropped from a state segment.
+    #[serde(default = "default_token_dropout")]
+    pub cdl_token_dropout: f64,
+    /// Largest bin shift of the action perturbation (dimensions with more than two bins).
+    #[serde(default = "default_action_shift")]
+    pub cdl_action_shift: usize,
+    /// Fraction of the trajectories held out for validation.
+    #[serde(default = "default_val")]
+    pub validation_fraction: f64,
+    /// Train on successful episodes only.
+    #[serde(default = "default_true")]
+    pub only_successful: bool,
+    /// Seed of initialisation, shuffling, augmentation and dropout.
+    #[serde(default)]
+    pub seed: u64,
+    /// Write a checkpoint every this many epochs (and at the end).
+    #[serde(default = "default_ckpt")]
+    pub checkpoint_every: usize,
+}
+
+fn default_epochs() -> usize {
+    5
+}
+fn default_batch() -> usize {
+    16
+}
+fn default_lr() -> f64 {
+    1e-4
+}
+fn default_warmup() -> usize {
+    100
+}
+fn default_wd() -> f64 {
+    1e-4
+}
+fn default_clip() -> f64 {
+    1.0
+}
+fn default_negatives() -> usize {
+    2
+}
+fn default_pose_jitter() -> f64 {
+    0.005
+}
+fn default_feature_noise() -> f64 {
+    0.01
+}
+fn default_token_dropout() -> f64 {
+    0.1
+}
+fn default_action_shift() -> usize {
+    1
+}
+fn default_val() -> f64 {
+    0.1
+}
+fn default_true() -> bool {
+    true
+}
+fn default_ckpt() -> usize {
+    1
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        toml::from_str("").unwrap_or_else(|_| unreachable!("every field has a default"))
+    }
+}
+
+impl TrainConfig {
+    /// Checks ranges; the error names the field.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        let bad = |field: &str, why: String| Err(PolicyError::Config(format!("{field}: {why}")));
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be at least 1".into());
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad(
+                "learning_rate",
+                format!("{} is not positive", self.learning_rate),
+            );
+        }
+        if !(0.0..=self.learning_rate).contains(&self.min_learning_rate) {
+            return bad(
+                "min_learning_rate",
+                format!("{} is not in [0, learning_rate]", self.min_learning_rate),
+            );
+        }
+        if !(0.0..1.0).contains(&self.validation_fraction) {
+            return bad(
+                "validation_fraction",
+                format!("{} is not in [0, 1)", self.validation_fraction),
+            );
+        }
+        if !(0.0..1.0).contains(&self.cdl_token_dropout) {
+            return bad(
+                "cdl_token_dropout",
+                format!("{} is not in [0, 1)", self.cdl_token_dropout),
+            );
+        }
+        for (f, v) in [
+            ("weight_decay", self.weight_decay),
+            ("grad_clip_norm", self.grad_clip_norm),
+            ("cdl_alpha", self.cdl_alpha),
+            ("cdl_pose_jitter", self.cdl_pose_jitter),
+            ("cdl_feature_noise", self.cdl_feature_noise),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(f, format!("{v} is not a non-negative number"));
+            }
+        }
+        if self.cdl_alpha > 0.0 && self.cdl_negatives == 0 {
+            return bad("cdl_negatives", "CDL needs at least one negative".into());
+        }
+        if self.checkpoint_every == 0 {
+            return bad("checkpoint_every", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// A configuration file: `[model]` and optional `[train]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The model.
+    pub model: ModelConfig,
+    /// Training (defaults when absent).
+    #[serde(default)]
+    pub train: TrainConfig,
+}
+
+impl Config {
+    /// Parses TOML text (`source` names the file in errors).
+    pub fn from_toml(text: &str, source: &str) -> Result<Self, PolicyError> {
+        let c: Config =
+            toml::from_str(text).map_err(|e| PolicyError::Config(format!("{source}: {e}")))?;
+        c.validate().map_err(|e| e.context(source))?;
+        Ok(c)
+    }
+
+    /// Parses JSON text (a checkpoint's `config.json`).
+    pub fn from_json(text: &str, source: &str) -> Result<Self, PolicyError> {
+        let c: Config = serde_json::from_str(text)
+            .map_err(|e| PolicyError::Config(format!("{source}: {e}")))?;
+        c.validate().map_err(|e| e.context(source))?;
+        Ok(c)
+    }
+
+    /// Reads a `.toml` or `.json` file.
+    pub fn load(path: &Path) -> Result<Self, PolicyError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
+        let name = path.display().to_string();
+        if path.extension().is_some_and(|e| e == "json") {
+            Self::from_json(&text, &name)
+        } else {
+            Self::from_toml(&text, &name)
+        }
+    }
+
+    /// Both parts validated.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        self.model.validate()?;
+        self.train.validate()
+    }
+}

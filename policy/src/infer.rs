@@ -1,0 +1,360 @@
+//! Decisions with a KV cache across timesteps, batched over episodes.
+//!
+//! A [`Session`] holds, per layer, the keys and values of every token fed so far. Each
+//! [`Session::act`] feeds only the new segments: the previous decision's action tokens, the
+//! new state segment and the N action queries, reads the queries' outputs (segment-level
+//! decoding: every dimension in one pass), and keeps the new trajectory tokens' keys and
+//! values (never the queries': no token reads a query). Under autoregressive decoding it
+//! feeds the state, then one action token at a time (N passes).
+//!
+//! The episodes of a session advance in lockstep (one state each per call); their object
+//! counts may differ (padding), fixed by the first call's largest.
+
+use burn::tensor::{Tensor, TensorData};
+
+use crate::PolicyError;
+use crate::batch::{Batch, State, validate_state};
+use crate::config::Decoding;
+use crate::mask::{Token, TokenKind};
+use crate::model::{Astra, MASKED};
+
+/// One decision for every episode of the session.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decision {
+    /// The chosen (argmax) bin per dimension, `[B][N]`.
+    pub actions: Vec<Vec<u32>>,
+    /// The logits, `[B][N][bins]`.
+    pub logits: Vec<Vec<Vec<f32>>>,
+}
+
+/// An inference session over `B` episodes.
+pub struct Session<'m> {
+    model: &'m Astra,
+    b: usize,
+    objects: Option<usize>,
+    tokens: Vec<Token>,
+    positions: Vec<usize>,
+    key_valid: Vec<Vec<bool>>,
+    cache: Vec<Option<(Tensor<4>, Tensor<4>)>>,
+    step: usize,
+    pending: Option<(Vec<Vec<u32>>, usize)>,
+}
+
+impl<'m> Session<'m> {
+    /// Starts episodes with these prompts (one per episode) and feeds them.
+    pub fn new(model: &'m Astra, prompts: &[Vec<u32>]) -> Result<Self, PolicyError> {
+        let c = model.config();
+        if prompts.is_empty() {
+            return Err(PolicyError::Session("no episodes".into()));
+        }
+        for (i, p) in prompts.iter().enumerate() {
+            let t = crate::Trajectory {
+                prompt: p.clone(),
+                steps: Vec::new(),
+            };
+            t.validate(c)
+                .map_err(|e| e.context(&format!("episode {i}")))?;
+        }
+        let b = prompts.len();
+        let l = prompts.iter().map(Vec::len).max().unwrap_or(0);
+        let mut s = Self {
+            model,
+            b,
+            objects: None,
+            tokens: Vec::new(),
+            positions: Vec::new(),
+            key_valid: vec![Vec::new(); b],
+            cache: vec![None; c.layers],
+            step: 0,
+            pending: None,
+        };
+        let mut batch = Batch::empty(b, 0, 0, c);
+        batch.prompt_len = l;
+        batch.prompt = vec![0; b * l];
+        batch.prompt_valid = vec![false; b * l];
+        for (bi, p) in prompts.iter().enumerate() {
+            for (i, &id) in p.iter().enumerate() {
+                batch.prompt[bi * l + i] = i64::from(id);
+                batch.prompt_valid[bi * l + i] = true;
+            }
+        }
+        let x = model.embed_prompt(&batch);
+        let tokens = (0..l)
+            .map(|index| Token {
+                kind: TokenKind::Prompt,
+                step: None,
+                index,
+            })
+            .collect();
+        let valid = (0..b)
+            .map(|bi| batch.prompt_valid[bi * l..(bi + 1) * l].to_vec())
+            .collect();
+        s.feed(tokens, x, valid, l);
+        Ok(s)
+    }
+
+    /// Episodes in the session.
+    pub fn episodes(&self) -> usize {
+        self.b
+    }
+
+    /// Decisions made so far.
+    pub fn steps(&self) -> usize {
+        self.step
+    }
+
+    /// Tokens held in the cache.
+    pub fn cached_tokens(&self) -> usize {
+        self.tokens.len()
+    }
+
+    /// Feeds `tokens` (embedded as `x` `[B, n, W]`) and returns their final hidden states;
+    /// the first `commit` of them stay in the cache.
+    fn feed(
+        &mut self,
+        tokens: Vec<Token>,
+        x: Tensor<3>,
+        valid: Vec<Vec<bool>>,
+        commit: usize,
+    ) -> Tensor<3> {
+        let model = self.model;
+        let c = model.config();
+        let layout = crate::mask::Layout {
+            prompt_len: 0,
+            state_len: 0,
+            action_len: c.action_dims(),
+            steps: 0,
+            attention: c.attention,
+            decoding: c.decoding,
+        };
+        let old = self.tokens.len();
+        let n = tokens.len();
+        let mut positions = self.positions.clone();
+        // Causal positions count trajectory tokens only (queries never stay in the cache).
+        let mut next = self.positions.last().map_or(0, |p| p + 1);
+        for t in &tokens {
+            positions.push(next);
+            if t.kind != TokenKind::Query {
+                next += 1;
+            }
+        }
+        let all: Vec<Token> = self.tokens.iter().chain(tokens.iter()).copied().collect();
+        let s = old + n;
+        let mut mask = vec![0f32; self.b * n * s];
+        for bi in 0..self.b {
+            for i in 0..n {
+                for j in 0..s {
+                    let kv = if j < old {
+                        self.key_valid[bi][j]
+                    } else {
+                        valid[bi][j - old]
+                    };
+                    let ok = kv
+                        && layout.allowed(&all[old + i], positions[old + i], &all[j], positions[j]);
+                    mask[(bi * n + i) * s + j] = if ok { 0.0 } else { MASKED };
+                }
+            }
+        }
+        let dev = x.device();
+        let mask = Tensor::<4>::from_data(TensorData::new(mask, [self.b, 1, n, s]), &dev);
+        let mut x = x;
+        for (li, block) in model.blocks.iter().enumerate() {
+            let h = block.attention_input(&x);
+            let (k, v) = block.attention.keys_values(&h);
+            let (keys, values) = match &self.cache[li] {
+                Some((ck, cv)) => (
+                    Tensor::cat(vec![ck.clone(), k.clone()], 2),
+                    Tensor::cat(vec![cv.clone(), v.clone()], 2),
+                ),
+                None => (k.clone(), v.clone()),
+            };
+            x = block.forward_with(x, h, keys, values, mask.clone());
+            if commit > 0 {
+                let (kc, vc) = (k.narrow(2, 0, commit), v.narrow(2, 0, commit));
+                self.cache[li] = Some(match self.cache[li].take() {
+                    Some((ck, cv)) => (Tensor::cat(vec![ck, kc], 2), Tensor::cat(vec![cv, vc], 2)),
+                    None => (kc, vc),
+                });
+            }
+        }
+        self.tokens.extend(tokens.iter().take(commit).copied());
+        self.positions
+            .extend(positions[old..old + commit].iter().copied());
+        for (bi, v) in valid.into_iter().enumerate() {
+            self.key_valid[bi].extend(v.into_iter().take(commit));
+        }
+        model.norm.forward(x)
+    }
+
+    /// Feeds the action tokens of the last decision that are not yet in the cache.
+    fn flush_pending(&mut self) {
+        let Some((actions, from)) = self.pending.take() else {
+            return;
+        };
+        let c = self.model.config();
+        let n = c.action_dims();
+        if from >= n {
+            return;
+        }
+        let step = self.step - 1;
+        let mut batch = Batch::empty(self.b, 1, 0, c);
+        for (bi, a) in actions.iter().enumerate() {
+            for (d, &bin) in a.iter().enumerate() {
+                batch.actions[bi * n + d] = i64::from(bin);
+            }
+        }
+        let w = c.width;
+        let e = self
+            .model
+            .embed_actions(&batch, step)
+            .reshape([self.b, n, w])
+            .narrow(1, from, n - from);
+        let tokens = (from..n)
+            .map(|index| Token {
+                kind: TokenKind::Action,
+                step: Some(step),
+                index,
+            })
+            .collect();
+        self.feed(tokens, e, vec![vec![true; n - from]; self.b], n - from);
+    }
+
+    /// Logits of dimension `d` from hidden states `[B, 1, W]`.
+    fn head(&self, d: usize, h: Tensor<3>) -> Vec<Vec<f32>> {
+        let [b, _, w] = h.dims();
+        let logits = self.model.heads[d].forward(h.reshape([b, w]));
+        let bins = self.model.config().action_bins[d];
+        let data: Vec<f32> = logits
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_default();
+        data.chunks(bins).map(<[f32]>::to_vec).collect()
+    }
+
+    /// One decision: feeds each episode's new state and returns the actions.
+    pub fn act(&mut self, states: &[State]) -> Result<Decision, PolicyError> {
+        let c = self.model.config();
+        if states.len() != self.b {
+            return Err(PolicyError::Session(format!(
+                "{} states for {} episodes",
+                states.len(),
+                self.b
+            )));
+        }
+        if self.step >= c.max_steps {
+            return Err(PolicyError::Session(format!(
+                "the history is full: max_steps {} decisions",
+                c.max_steps
+            )));
+        }
+        for (i, s) in states.iter().enumerate() {
+            validate_state(&s.objects, &s.proprio, c)
+                .map_err(|e| e.context(&format!("episode {i}")))?;
+        }
+        let most = states.iter().map(|s| s.objects.len()).max().unwrap_or(0);
+        let o = *self.objects.get_or_insert(most);
+        if most > o {
+            return Err(PolicyError::Session(format!(
+                "{most} objects, but the session's states hold {o} (fixed by the first decision)"
+            )));
+        }
+        self.flush_pending();
+        let (b, w, n, m) = (self.b, c.width, c.action_dims(), o + 1);
+        let step = self.step;
+        let mut batch = Batch::empty(b, 1, o, c);
+        for (bi, s) in states.iter().enumerate() {
+            batch.set_state(bi, &s.objects, &s.proprio, c);
+        }
+        let states_e = self.model.embed_states(&batch, step).reshape([b, m, w]);
+        let mut tokens: Vec<Token> = (0..m)
+            .map(|index| Token {
+                kind: TokenKind::State,
+                step: Some(step),
+                index,
+            })
+            .collect();
+        let mut valid: Vec<Vec<bool>> = (0..b)
+            .map(|bi| {
+                let mut v = batch.object_valid[bi * o..(bi + 1) * o].to_vec();
+                v.push(true);
+                v
+            })
+            .collect();
+        let mut actions = vec![vec![0u32; n]; b];
+        let mut logits = vec![vec![Vec::new(); n]; b];
+        let mut take = |d: usize, l: Vec<Vec<f32>>, actions: &mut Vec<Vec<u32>>| {
+            for (bi, row) in l.into_iter().enumerate() {
+                let best = row
+                    .iter()
+                    .enumerate()
+                    .fold(
+                        (0, f32::NEG_INFINITY),
+                        |acc, (i, &x)| if x > acc.1 { (i, x) } else { acc },
+                    );
+                actions[bi][d] = best.0 as u32;
+                logits[bi][d] = row;
+            }
+        };
+        match c.decoding {
+            Decoding::Queries => {
+                let q = self
+                    .model
+                    .embed_queries(b, 1, step)
+                    .map(|q| q.reshape([b, n, w]));
+                let Some(q) = q else {
+                    return Err(PolicyError::Session(
+                        "the model has no action queries".into(),
+                    ));
+                };
+                tokens.extend((0..n).map(|index| Token {
+                    kind: TokenKind::Query,
+                    step: Some(step),
+                    index,
+                }));
+                for v in &mut valid {
+                    v.extend(std::iter::repeat_n(true, n));
+                }
+                let h = self.feed(tokens, Tensor::cat(vec![states_e, q], 1), valid, m);
+                for d in 0..n {
+                    let l = self.head(d, h.clone().narrow(1, m + d, 1));
+                    take(d, l, &mut actions);
+                }
+                self.step += 1;
+                self.pending = Some((actions.clone(), 0));
+            }
+            Decoding::Autoregressive => {
+                let h = self.feed(tokens, states_e, valid, m);
+                let l = self.head(0, h.narrow(1, m - 1, 1));
+                take(0, l, &mut actions);
+                self.step += 1;
+                for d in 1..n {
+                    self.pending = Some((actions.clone(), d - 1));
+                    // Feed action token d-1 only, read dimension d from it.
+                    let (acts, from) = self.pending.take().unwrap_or_default();
+                    let mut ab = Batch::empty(b, 1, 0, c);
+                    for (bi, a) in acts.iter().enumerate() {
+                        for (dd, &bin) in a.iter().enumerate() {
+                            ab.actions[bi * n + dd] = i64::from(bin);
+                        }
+                    }
+                    let e = self
+                        .model
+                        .embed_actions(&ab, step)
+                        .reshape([b, n, w])
+                        .narrow(1, from, 1);
+                    let tok = vec![Token {
+                        kind: TokenKind::Action,
+                        step: Some(step),
+                        index: from,
+                    }];
+                    let h = self.feed(tok, e, vec![vec![true]; b], 1);
+                    let l = self.head(d, h);
+                    take(d, l, &mut actions);
+                }
+                self.pending = Some((actions.clone(), n - 1));
+            }
+        }
+        Ok(Decision { actions, logits })
+    }
+}

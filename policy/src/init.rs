@@ -1,0 +1,88 @@
+//! Seeded, reproducible initialisation.
+//!
+//! burn draws initial weights from a per-device generator that other threads share; to make
+//! "same seed, same model" hold whatever else runs, [`reinitialise`] overwrites every parameter
+//! from a ChaCha generator in module order, GPT-2 style: linear weights and embeddings
+//! `N(0, 0.02²)`, biases 0, layer-norm scales 1 and shifts 0, action queries `N(0, 0.02²)`.
+
+use burn::module::{Module, ModuleMapper, Param};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr_lite::normal;
+
+use crate::PolicyError;
+use crate::config::ModelConfig;
+use crate::model::Astra;
+
+/// A standard normal sample by Box–Muller (rand 0.9 has no `Normal` without rand_distr).
+pub(crate) mod rand_distr_lite {
+    use rand::Rng;
+
+    /// One `N(0, 1)` sample.
+    pub fn normal(rng: &mut impl Rng) -> f64 {
+        let u1: f64 = rng.random::<f64>().max(1e-300);
+        let u2: f64 = rng.random::<f64>();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+struct Reinit {
+    rng: ChaCha8Rng,
+    path: Vec<String>,
+}
+
+impl ModuleMapper for Reinit {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let last = self.path.last().map(String::as_str).unwrap_or("");
+        let parent = self
+            .path
+            .iter()
+            .rev()
+            .nth(1)
+            .map(String::as_str)
+            .unwrap_or("");
+        let rng = &mut self.rng;
+        param.map(|t| {
+            let shape = t.shape();
+            let n = shape.num_elements();
+            let values: Vec<f32> = match (parent, last) {
+                (p, "gamma") if p.starts_with("norm") => vec![1.0; n],
+                (p, "beta") if p.starts_with("norm") => vec![0.0; n],
+                (_, "bias") => vec![0.0; n],
+                _ => (0..n).map(|_| (0.02 * normal(rng)) as f32).collect(),
+            };
+            let device: Device = t.device();
+            let fresh = Tensor::<D>::from_data(TensorData::new(values, shape), &device);
+            if t.is_require_grad() {
+                fresh.require_grad()
+            } else {
+                fresh
+            }
+        })
+    }
+}
+
+/// Overwrites every parameter of `model` from `seed`.
+pub fn reinitialise(model: Astra, seed: u64) -> Astra {
+    let mut m = Reinit {
+        rng: ChaCha8Rng::seed_from_u64(seed),
+        path: Vec::new(),
+    };
+    model.map(&mut m)
+}
+
+impl Astra {
+    /// A model whose weights depend only on `config` and `seed`.
+    pub fn seeded(config: &ModelConfig, seed: u64, device: &Device) -> Result<Self, PolicyError> {
+        Ok(reinitialise(Astra::new(config, device)?, seed))
+    }
+}

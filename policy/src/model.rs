@@ -1,0 +1,544 @@
+//! The Astra transformer (astra-paper.tex §3): embeddings, pre-LN blocks with an additive
+//! attention mask, per-dimension action heads and the CDL head.
+//!
+//! One forward pass over a [`Batch`] builds the token sequence of [`crate::mask`] (prompt,
+//! then per step the state segment, the action queries and the action segment), adds the
+//! token-type, timestep and position-in-segment embeddings, runs the blocks under the
+//! decoding or encoding matrix combined with the batch's key-padding mask, and reads:
+//!
+//! - the action logits of every step: from the query outputs (segment-level decoding, all N
+//!   dimensions in one pass), or from the preceding token's output under autoregressive
+//!   decoding;
+//! - the trajectory embedding `f(τ)`: the mean of the outputs of the last valid step's action
+//!   segment, through a linear layer.
+
+use burn::module::{Module, Param};
+use burn::nn::{
+    Dropout, DropoutConfig, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear,
+    LinearConfig,
+};
+use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use crate::PolicyError;
+use crate::batch::Batch;
+use crate::config::{Decoding, ModelConfig};
+use crate::mask::{Layout, Mask, TokenKind};
+
+/// Additive value of a masked attention entry.
+pub(crate) const MASKED: f32 = -1.0e9;
+
+/// Token types (the row of the type embedding).
+pub(crate) mod kind {
+    pub const PROMPT: i64 = 0;
+    pub const OBJECT: i64 = 1;
+    pub const PROPRIO: i64 = 2;
+    pub const QUERY: i64 = 3;
+    pub const ACTION: i64 = 4;
+}
+
+/// Multi-head self-attention with an additive mask.
+#[derive(Module, Debug)]
+pub struct SelfAttention {
+    query: Linear,
+    key: Linear,
+    value: Linear,
+    output: Linear,
+    dropout: Dropout,
+    heads: usize,
+    head_dim: usize,
+}
+
+impl SelfAttention {
+    fn new(width: usize, heads: usize, dropout: f64, device: &Device) -> Self {
+        let lin = || LinearConfig::new(width, width).init(device);
+        Self {
+            query: lin(),
+            key: lin(),
+            value: lin(),
+            output: lin(),
+            dropout: DropoutConfig::new(dropout).init(),
+            heads,
+            head_dim: width / heads,
+        }
+    }
+
+    /// `[B, S, W]` → `[B, H, S, W/H]`.
+    fn split(&self, x: Tensor<3>) -> Tensor<4> {
+        let [b, s, _] = x.dims();
+        x.reshape([b, s, self.heads, self.head_dim]).swap_dims(1, 2)
+    }
+
+    /// Keys and values of `x`, `[B, H, S, W/H]` each.
+    pub(crate) fn keys_values(&self, x: &Tensor<3>) -> (Tensor<4>, Tensor<4>) {
+        (
+            self.split(self.key.forward(x.clone())),
+            self.split(self.value.forward(x.clone())),
+        )
+    }
+
+    /// Attention of the queries of `x` over `keys`/`values` (which include `x`'s own),
+    /// `mask` `[B or 1, 1, S_x, S_k]` additive.
+    pub(crate) fn attend(
+        &self,
+        x: Tensor<3>,
+        keys: Tensor<4>,
+        values: Tensor<4>,
+        mask: Tensor<4>,
+    ) -> Tensor<3> {
+        let [b, s, w] = x.dims();
+        let q = self.split(self.query.forward(x));
+        let scale = 1.0 / (self.head_dim as f64).sqrt();
+        let scores = q.matmul(keys.swap_dims(2, 3)).mul_scalar(scale) + mask;
+        let weights = self.dropout.forward(softmax(scores, 3));
+        let ctx = weights.matmul(values).swap_dims(1, 2).reshape([b, s, w]);
+        self.output.forward(ctx)
+    }
+}
+
+/// A pre-LN transformer block: `x + Attn(LN(x))`, then `x + MLP(LN(x))` with GELU.
+#[derive(Module, Debug)]
+pub struct Block {
+    norm1: LayerNorm,
+    pub(crate) attention: SelfAttention,
+    norm2: LayerNorm,
+    fc1: Linear,
+    fc2: Linear,
+    dropout: Dropout,
+}
+
+impl Block {
+    fn new(c: &ModelConfig, device: &Device) -> Self {
+        Self {
+            norm1: LayerNormConfig::new(c.width).init(device),
+            attention: SelfAttention::new(c.width, c.heads, c.dropout, device),
+            norm2: LayerNormConfig::new(c.width).init(device),
+            fc1: LinearConfig::new(c.width, c.width * c.mlp_ratio).init(device),
+            fc2: LinearConfig::new(c.width * c.mlp_ratio, c.width).init(device),
+            dropout: DropoutConfig::new(c.dropout).init(),
+        }
+    }
+
+    /// Normalised input of the attention (what keys and values are computed from).
+    pub(crate) fn attention_input(&self, x: &Tensor<3>) -> Tensor<3> {
+        self.norm1.forward(x.clone())
+    }
+
+    /// The block on `x` whose attention reads `keys`/`values` (computed from
+    /// [`Self::attention_input`] of the context and of `x`).
+    pub(crate) fn forward_with(
+        &self,
+        x: Tensor<3>,
+        h: Tensor<3>,
+        keys: Tensor<4>,
+        values: Tensor<4>,
+        mask: Tensor<4>,
+    ) -> Tensor<3> {
+        let x = x + self
+            .dropout
+            .forward(self.attention.attend(h, keys, values, mask));
+        let m = self
+            .fc2
+            .forward(gelu(self.fc1.forward(self.norm2.forward(x.clone()))));
+        x + self.dropout.forward(m)
+    }
+
+    /// The block over a whole sequence.
+    pub fn forward(&self, x: Tensor<3>, mask: Tensor<4>) -> Tensor<3> {
+        let h = self.attention_input(&x);
+        let (k, v) = self.attention.keys_values(&h);
+        self.forward_with(x, h, k, v, mask)
+    }
+}
+
+/// The Astra policy network.
+#[derive(Module, Debug)]
+pub struct Astra {
+    /// Prompt words and the id features of object tokens.
+    pub(crate) word: Embedding,
+    /// Numeric object features.
+    pub(crate) object: Option<Linear>,
+    /// Proprioception.
+    pub(crate) proprio: Linear,
+    /// Action bins of every dimension (one table, dimension `i` starting at `offset[i]`).
+    pub(crate) action: Embedding,
+    /// Token type.
+    pub(crate) token_type: Embedding,
+    /// Decision step.
+    pub(crate) timestep: Embedding,
+    /// Position inside a segment.
+    pub(crate) position: Embedding,
+    /// The N learnable action queries (absent with autoregressive decoding).
+    pub queries: Option<Param<Tensor<2>>>,
+    pub(crate) dropout: Dropout,
+    pub(crate) blocks: Vec<Block>,
+    pub(crate) norm: LayerNorm,
+    /// One classifier per action dimension.
+    pub(crate) heads: Vec<Linear>,
+    /// CDL head: linear layer after pooling the final action segment.
+    pub(crate) cdl: Linear,
+    #[module(skip)]
+    pub(crate) config: ModelConfig,
+}
+
+/// What one forward pass returns.
+#[derive(Debug, Clone)]
+pub struct Output {
+    /// Logits per action dimension, `[B, T, bins_i]`.
+    pub logits: Vec<Tensor<3>>,
+    /// Final hidden states `[B, S, W]` of the whole sequence.
+    pub hidden: Tensor<3>,
+    /// The sequence layout.
+    pub layout: Layout,
+}
+
+impl Astra {
+    /// A freshly initialised model (weights from `device`'s random generator; see
+    /// [`crate::init::reinitialise`] for seeded, reproducible weights).
+    pub fn new(config: &ModelConfig, device: &Device) -> Result<Self, PolicyError> {
+        config.validate()?;
+        let c = config;
+        let emb = |n, w| EmbeddingConfig::new(n, w).init(device);
+        let total_bins: usize = c.action_bins.iter().sum();
+        let max_segment = c.max_prompt_len.max(c.max_objects + 1).max(c.action_dims());
+        let numeric = c.object_numeric_features();
+        Ok(Self {
+            word: emb(c.vocab_size, c.width),
+            object: (numeric > 0).then(|| LinearConfig::new(numeric, c.width).init(device)),
+            proprio: LinearConfig::new(c.proprio_features, c.width).init(device),
+            action: emb(total_bins, c.width),
+            token_type: emb(5, c.width),
+            timestep: emb(c.max_steps, c.width),
+            position: emb(max_segment, c.width),
+            queries: (c.decoding == Decoding::Queries).then(|| {
+                burn::nn::Initializer::Normal {
+                    mean: 0.0,
+                    std: 0.02,
+                }
+                .init([c.action_dims(), c.width], device)
+            }),
+            dropout: DropoutConfig::new(c.dropout).init(),
+            blocks: (0..c.layers).map(|_| Block::new(c, device)).collect(),
+            norm: LayerNormConfig::new(c.width).init(device),
+            heads: c
+                .action_bins
+                .iter()
+                .map(|&b| LinearConfig::new(c.width, b).init(device))
+                .collect(),
+            cdl: LinearConfig::new(c.width, c.cdl_dim).init(device),
+            config: c.clone(),
+        })
+    }
+
+    /// The configuration it was built from.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// Number of trainable scalars.
+    pub fn parameters(&self) -> usize {
+        self.num_params()
+    }
+
+    /// First bin of every action dimension in the shared action table.
+    pub(crate) fn action_offsets(&self) -> Vec<i64> {
+        let mut o = Vec::with_capacity(self.config.action_bins.len());
+        let mut acc = 0i64;
+        for &b in &self.config.action_bins {
+            o.push(acc);
+            acc += b as i64;
+        }
+        o
+    }
+
+    /// Position embedding index of the proprioception token (fixed, after every object slot).
+    pub(crate) fn proprio_position(&self) -> i64 {
+        self.config.max_objects as i64
+    }
+
+    pub(crate) fn device(&self) -> Device {
+        self.proprio.weight.val().device()
+    }
+
+    /// Embeddings `[B, n, W]` of `ids` `[B, n]` in a table, plus type/step/position.
+    fn extras(&self, b: usize, n: usize, ty: i64, steps: Option<&[i64]>, pos: &[i64]) -> Tensor<3> {
+        let dev = self.device();
+        let ints = |v: Vec<i64>| Tensor::<2, Int>::from_data(TensorData::new(v, [b, n]), &dev);
+        let mut e = self.token_type.forward(ints(vec![ty; b * n]));
+        e = e + self
+            .position
+            .forward(ints(pos.iter().copied().cycle().take(b * n).collect()));
+        if let Some(s) = steps {
+            e = e + self.timestep.forward(ints(s.to_vec()));
+        }
+        e
+    }
+
+    /// Embeds the prompt, `[B, L, W]`.
+    pub(crate) fn embed_prompt(&self, batch: &Batch) -> Tensor<3> {
+        let dev = self.device();
+        let (b, l) = (batch.batch, batch.prompt_len);
+        let ids = Tensor::<2, Int>::from_data(TensorData::new(batch.prompt.clone(), [b, l]), &dev);
+        let pos: Vec<i64> = (0..l as i64).collect();
+        self.word.forward(ids) + self.extras(b, l, kind::PROMPT, None, &pos)
+    }
+
+    /// Embeds the state segments of steps `first..first + batch.steps`: `[B, T, M, W]`
+    /// (objects, then the proprioception token).
+    pub(crate) fn embed_states(&self, batch: &Batch, first: usize) -> Tensor<4> {
+        let c = &self.config;
+        let dev = self.device();
+        let (b, t, o, w) = (batch.batch, batch.steps, batch.objects, c.width);
+        let steps_of = |per: usize| -> Vec<i64> {
+            (0..b * t * per)
+                .map(|i| ((i / per) % t + first) as i64)
+                .collect()
+        };
+        let prop = {
+            let x = Tensor::<3>::from_data(
+                TensorData::new(batch.proprio.clone(), [b, t, c.proprio_features]),
+                &dev,
+            );
+            let e = self.proprio.forward(x).reshape([b, t, w]);
+            let ex = self.extras(
+                b,
+                t,
+                kind::PROPRIO,
+                Some(&steps_of(1)),
+                &[self.proprio_position()],
+            );
+            (e + ex).reshape([b, t, 1, w])
+        };
+        if o == 0 {
+            return prop;
+        }
+        let n = t * o;
+        let mut e = Tensor::<3>::zeros([b, n, w], &dev);
+        let k = c.object_id_features;
+        for f in 0..k {
+            let ids: Vec<i64> = (0..b * n).map(|i| batch.object_ids[i * k + f]).collect();
+            e = e + self.word.forward(Tensor::<2, Int>::from_data(
+                TensorData::new(ids, [b, n]),
+                &dev,
+            ));
+        }
+        if let Some(lin) = &self.object {
+            let x = Tensor::<3>::from_data(
+                TensorData::new(
+                    batch.object_numeric.clone(),
+                    [b, n, c.object_numeric_features()],
+                ),
+                &dev,
+            );
+            e = e + lin.forward(x);
+        }
+        let pos: Vec<i64> = (0..o as i64).collect();
+        e = e + self.extras(b, n, kind::OBJECT, Some(&steps_of(o)), &pos);
+        Tensor::cat(vec![e.reshape([b, t, o, w]), prop], 2)
+    }
+
+    /// Embeds action segments `[B, T, N, W]` of steps `first..`.
+    pub(crate) fn embed_actions(&self, batch: &Batch, first: usize) -> Tensor<4> {
+        let c = &self.config;
+        let dev = self.device();
+        let (b, t, n, w) = (batch.batch, batch.steps, c.action_dims(), c.width);
+        let off = self.action_offsets();
+        let ids: Vec<i64> = batch
+            .actions
+            .iter()
+            .enumerate()
+            .map(|(i, &a)| a + off[i % n])
+            .collect();
+        let e = self.action.forward(Tensor::<2, Int>::from_data(
+            TensorData::new(ids, [b, t * n]),
+            &dev,
+        ));
+        let steps: Vec<i64> = (0..b * t * n)
+            .map(|i| ((i / n) % t + first) as i64)
+            .collect();
+        let pos: Vec<i64> = (0..n as i64).collect();
+        (e + self.extras(b, t * n, kind::ACTION, Some(&steps), &pos)).reshape([b, t, n, w])
+    }
+
+    /// The action queries of steps `first..first + t`, `[B, T, N, W]`.
+    pub(crate) fn embed_queries(&self, b: usize, t: usize, first: usize) -> Option<Tensor<4>> {
+        let q = self.queries.as_ref()?.val();
+        let [n, w] = q.dims();
+        let steps: Vec<i64> = (0..b * t * n)
+            .map(|i| ((i / n) % t + first) as i64)
+            .collect();
+        let pos: Vec<i64> = (0..n as i64).collect();
+        let ex = self.extras(b, t * n, kind::QUERY, Some(&steps), &pos);
+        let q = q.reshape([1, 1, n, w]).expand([b, t, n, w]);
+        Some(q + ex.reshape([b, t, n, w]))
+    }
+
+    /// The layout of a batch's sequence.
+    pub fn layout(&self, batch: &Batch) -> Layout {
+        Layout {
+            prompt_len: batch.prompt_len,
+            state_len: batch.objects + 1,
+            action_len: self.config.action_dims(),
+            steps: batch.steps,
+            attention: self.config.attention,
+            decoding: self.config.decoding,
+        }
+    }
+
+    /// Key validity of every token of the sequence (`with_queries`: decoding order).
+    pub(crate) fn key_valid(&self, batch: &Batch, with_queries: bool) -> Vec<bool> {
+        let layout = self.layout(batch);
+        let tokens = layout.tokens(with_queries);
+        let mut v = Vec::with_capacity(batch.batch * tokens.len());
+        for b in 0..batch.batch {
+            for tok in &tokens {
+                v.push(match (tok.kind, tok.step) {
+                    (TokenKind::Prompt, _) => batch.prompt_valid[b * batch.prompt_len + tok.index],
+                    (_, Some(s)) => {
+                        batch.step_valid[b * batch.steps + s]
+                            && (tok.kind != TokenKind::State
+                                || tok.index == batch.objects
+                                || batch.object_valid
+                                    [(b * batch.steps + s) * batch.objects + tok.index])
+                    }
+                    _ => false,
+                });
+            }
+        }
+        v
+    }
+
+    /// Additive mask `[B, 1, S, S]`: the structural matrix plus key padding.
+    pub(crate) fn additive_mask(
+        &self,
+        structure: &Mask,
+        key_valid: &[bool],
+        b: usize,
+    ) -> Tensor<4> {
+        let dev = self.device();
+        let n = structure.n;
+        let s: Vec<f32> = structure
+            .data
+            .iter()
+            .map(|&ok| if ok { 0.0 } else { MASKED })
+            .collect();
+        let k: Vec<f32> = key_valid
+            .iter()
+            .map(|&ok| if ok { 0.0 } else { MASKED })
+            .collect();
+        Tensor::<4>::from_data(TensorData::new(s, [1, 1, n, n]), &dev)
+            + Tensor::<4>::from_data(TensorData::new(k, [b, 1, 1, n]), &dev)
+    }
+
+    /// Token embeddings of the whole sequence `[B, S, W]`.
+    pub(crate) fn embed(&self, batch: &Batch, with_queries: bool) -> Tensor<3> {
+        let (b, t, w) = (batch.batch, batch.steps, self.config.width);
+        let prompt = self.embed_prompt(batch);
+        if t == 0 {
+            return self.dropout.forward(prompt);
+        }
+        let mut parts = vec![self.embed_states(batch, 0)];
+        if with_queries && let Some(q) = self.embed_queries(b, t, 0) {
+            parts.push(q);
+        }
+        parts.push(self.embed_actions(batch, 0));
+        let steps = Tensor::cat(parts, 2);
+        let per = steps.dims()[2];
+        let x = Tensor::cat(vec![prompt, steps.reshape([b, t * per, w])], 1);
+        self.dropout.forward(x)
+    }
+
+    /// The transformer over the whole batch. `decode`: the decoding matrix (with queries) and
+    /// the action logits; otherwise the encoding matrix and no logits.
+    pub fn forward(&self, batch: &Batch, decode: bool) -> Output {
+        let layout = self.layout(batch);
+        let structure = if decode {
+            layout.decoding()
+        } else {
+            layout.encoding()
+        };
+        let mask = self.additive_mask(&structure, &self.key_valid(batch, decode), batch.batch);
+        let mut x = self.embed(batch, decode);
+        for block in &self.blocks {
+            x = block.forward(x, mask.clone());
+        }
+        let hidden = self.norm.forward(x);
+        let logits = if decode {
+            self.read_logits(&hidden, &layout)
+        } else {
+            Vec::new()
+        };
+        Output {
+            logits,
+            hidden,
+            layout,
+        }
+    }
+
+    /// Sequence positions whose outputs predict each action dimension, `[T][N]`.
+    pub(crate) fn predictor_positions(&self, layout: &Layout) -> Vec<Vec<usize>> {
+        let with_q = layout.has_queries();
+        let tokens = layout.tokens(true);
+        let mut out = vec![vec![0; layout.action_len]; layout.steps];
+        for (p, tok) in tokens.iter().enumerate() {
+            let Some(s) = tok.step else { continue };
+            match (with_q, tok.kind) {
+                (true, TokenKind::Query) => out[s][tok.index] = p,
+                (false, TokenKind::State) if tok.index + 1 == layout.state_len => out[s][0] = p,
+                (false, TokenKind::Action) if tok.index + 1 < layout.action_len => {
+                    out[s][tok.index + 1] = p
+                }
+                _ => {}
+            }
+        }
+        out
+    }
+
+    /// Logits `[B, T, bins_i]` of every dimension from the final hidden states.
+    fn read_logits(&self, hidden: &Tensor<3>, layout: &Layout) -> Vec<Tensor<3>> {
+        let [b, _, w] = hidden.dims();
+        let (t, n) = (layout.steps, layout.action_len);
+        if t == 0 {
+            return Vec::new();
+        }
+        let pos: Vec<i64> = self
+            .predictor_positions(layout)
+            .into_iter()
+            .flatten()
+            .map(|p| p as i64)
+            .collect();
+        let idx = Tensor::<1, Int>::from_data(TensorData::new(pos, [t * n]), &hidden.device());
+        let h = hidden.clone().select(1, idx).reshape([b, t, n, w]);
+        self.heads
+            .iter()
+            .enumerate()
+            .map(|(i, head)| head.forward(h.clone().narrow(2, i, 1).reshape([b, t, w])))
+            .collect()
+    }
+
+    /// `f(τ)`, `[B, cdl_dim]`: the mean of the final hidden states of each trajectory's last
+    /// valid action segment through the CDL head. Works on the outputs of either matrix (the
+    /// queries are never read, so the trajectory tokens' outputs agree).
+    pub fn trajectory_embedding(&self, out: &Output, batch: &Batch) -> Tensor<2> {
+        let tokens = out
+            .layout
+            .tokens(out.hidden.dims()[1] == out.layout.len(true));
+        let (b, s) = (batch.batch, tokens.len());
+        let n = out.layout.action_len as f32;
+        let mut wts = vec![0f32; b * s];
+        for bi in 0..b {
+            let last = (0..batch.steps)
+                .rev()
+                .find(|&t| batch.step_valid[bi * batch.steps + t]);
+            for (p, tok) in tokens.iter().enumerate() {
+                if tok.kind == TokenKind::Action && tok.step.is_some() && tok.step == last {
+                    wts[bi * s + p] = 1.0 / n;
+                }
+            }
+        }
+        let w = Tensor::<3>::from_data(TensorData::new(wts, [b, 1, s]), &out.hidden.device());
+        let pooled = w.matmul(out.hidden.clone());
+        let [_, _, width] = pooled.dims();
+        self.cdl.forward(pooled.reshape([b, width]))
+    }
+}

@@ -1,0 +1,255 @@
+//! The network: queries are invisible, encoding equals decoding, every parameter learns,
+//! the KV cache agrees with a full pass, seeds reproduce.
+
+use astra_policy::batch::{Batch, State, Trajectory};
+use astra_policy::data::synthetic;
+use astra_policy::loss::{behaviour_cloning, contrastive_samples, info_nce};
+use astra_policy::mask::TokenKind;
+use astra_policy::{Astra, Attention, Config, Decoding, ModelConfig, Session, configs, device};
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::tensor::{Tensor, TensorData};
+use rand::SeedableRng;
+
+fn tiny() -> Config {
+    Config::from_toml(configs::TINY, "tiny.toml").expect("tiny config")
+}
+
+fn variant(attention: Attention, decoding: Decoding) -> ModelConfig {
+    let mut c = tiny().model;
+    c.attention = attention;
+    c.decoding = decoding;
+    c
+}
+
+fn values(t: Tensor<3>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32")
+}
+
+fn data(c: &ModelConfig, n: usize, steps: usize, seed: u64) -> Vec<Trajectory> {
+    synthetic(c, n, steps, seed)
+}
+
+#[test]
+fn perturbing_a_query_changes_no_other_token() {
+    let c = tiny().model;
+    let dev = device();
+    let model = Astra::seeded(&c, 1, &dev).unwrap();
+    let trs = data(&c, 3, 4, 2);
+    let refs: Vec<&Trajectory> = trs.iter().collect();
+    let batch = Batch::new(&refs, &c).unwrap();
+    let before = model.forward(&batch, true);
+    let mut other = model.clone();
+    let q = other.queries.take().unwrap();
+    let noise = Tensor::<2>::from_data(
+        TensorData::new(
+            (0..q.val().shape().num_elements())
+                .map(|i| (i as f32).sin())
+                .collect::<Vec<f32>>(),
+            q.val().shape(),
+        ),
+        &dev,
+    );
+    other.queries = Some(Param::from_tensor(q.val() + noise));
+    let after = other.forward(&batch, true);
+    let toks = before.layout.tokens(true);
+    let (h0, h1) = (values(before.hidden), values(after.hidden));
+    let w = c.width;
+    let (mut changed, mut same) = (0.0f32, 0.0f32);
+    for b in 0..batch.batch {
+        for (p, t) in toks.iter().enumerate() {
+            let base = (b * toks.len() + p) * w;
+            let d = (0..w)
+                .map(|k| (h0[base + k] - h1[base + k]).abs())
+                .fold(0.0, f32::max);
+            if t.kind == TokenKind::Query {
+                changed = changed.max(d);
+            } else {
+                same = same.max(d);
+            }
+        }
+    }
+    assert_eq!(same, 0.0, "a trajectory token's output moved");
+    assert!(
+        changed > 1e-3,
+        "the queries' own outputs must move ({changed})"
+    );
+}
+
+#[test]
+fn encoding_and_decoding_give_the_same_trajectory_embedding() {
+    for (a, d) in [
+        (Attention::Trajectory, Decoding::Queries),
+        (Attention::Causal, Decoding::Queries),
+    ] {
+        let c = variant(a, d);
+        let model = Astra::seeded(&c, 3, &device()).unwrap();
+        let trs = data(&c, 4, 5, 4);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).unwrap();
+        let dec = model.forward(&batch, true);
+        let enc = model.forward(&batch, false);
+        assert_eq!(
+            dec.hidden.dims()[1],
+            enc.hidden.dims()[1] + 5 * c.action_dims()
+        );
+        let fd = model.trajectory_embedding(&dec, &batch).into_data();
+        let fe = model.trajectory_embedding(&enc, &batch).into_data();
+        let (fd, fe) = (
+            fd.convert::<f32>().try_into_vec::<f32>().unwrap(),
+            fe.convert::<f32>().try_into_vec::<f32>().unwrap(),
+        );
+        let diff = fd
+            .iter()
+            .zip(&fe)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(diff <= 1e-5, "{a:?}: embeddings differ by {diff}");
+    }
+}
+
+struct GradCheck<'a> {
+    grads: &'a burn::tensor::Gradients,
+    path: Vec<String>,
+    missing: Vec<String>,
+    checked: usize,
+}
+
+impl ModuleVisitor for GradCheck<'_> {
+    fn enter_module(&mut self, name: &str, _: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _: &str, _: &str) {
+        self.path.pop();
+    }
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.checked += 1;
+        let ok = param
+            .val()
+            .grad(self.grads)
+            .map(|g| g.abs().sum().into_scalar::<f32>() > 0.0)
+            .unwrap_or(false);
+        if !ok {
+            self.missing.push(self.path.join("."));
+        }
+    }
+}
+
+#[test]
+fn every_parameter_receives_a_gradient() {
+    for (a, d) in [
+        (Attention::Trajectory, Decoding::Queries),
+        (Attention::Causal, Decoding::Autoregressive),
+    ] {
+        let mut cfg = tiny();
+        cfg.model.attention = a;
+        cfg.model.decoding = d;
+        cfg.model.dropout = 0.1;
+        cfg.train.cdl_alpha = 0.5;
+        let c = &cfg.model;
+        let dev = device().autodiff();
+        let model = Astra::seeded(c, 5, &dev).unwrap();
+        let trs = data(c, 4, 4, 6);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, c).unwrap();
+        let out = model.forward(&batch, true);
+        let (bc, _) = behaviour_cloning(&out, &batch);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let (pos, neg) = contrastive_samples(&refs, c, &cfg.train, &mut rng).unwrap();
+        let pn: Vec<&Trajectory> = pos.iter().chain(neg.iter().flatten()).collect();
+        let pn_batch = Batch::new(&pn, c).unwrap();
+        let pn_out = model.forward(&pn_batch, false);
+        let f = model.trajectory_embedding(&pn_out, &pn_batch);
+        let fa = model.trajectory_embedding(&out, &batch);
+        let cdl = info_nce(
+            fa,
+            f.clone().narrow(0, 0, 4),
+            f.narrow(0, 4, 4 * cfg.train.cdl_negatives),
+        );
+        let loss = bc + cdl.mul_scalar(cfg.train.cdl_alpha);
+        let grads = loss.backward();
+        let mut v = GradCheck {
+            grads: &grads,
+            path: Vec::new(),
+            missing: Vec::new(),
+            checked: 0,
+        };
+        model.visit(&mut v);
+        assert!(v.checked > 20, "{} parameters visited", v.checked);
+        assert!(
+            v.missing.is_empty(),
+            "{a:?}/{d:?}: no gradient for {:?}",
+            v.missing
+        );
+        assert_eq!(model.queries.is_some(), d == Decoding::Queries);
+    }
+}
+
+fn cache_agrees(c: &ModelConfig) {
+    let model = Astra::seeded(c, 9, &device()).unwrap();
+    let trs = data(c, 3, 6, 10);
+    let prompts: Vec<Vec<u32>> = trs.iter().map(|t| t.prompt.clone()).collect();
+    let mut session = Session::new(&model, &prompts).unwrap();
+    let mut chosen: Vec<Vec<Vec<u32>>> = vec![Vec::new(); 3];
+    for t in 0..6 {
+        let states: Vec<State> = trs
+            .iter()
+            .map(|tr| State {
+                objects: tr.steps[t].objects.clone(),
+                proprio: tr.steps[t].proprio.clone(),
+            })
+            .collect();
+        let decision = session.act(&states).unwrap();
+        // The uncached pass over the history the session has seen: its own earlier actions.
+        for (b, a) in decision.actions.iter().enumerate() {
+            chosen[b].push(a.clone());
+        }
+        let hist: Vec<Trajectory> = trs
+            .iter()
+            .enumerate()
+            .map(|(b, tr)| {
+                let mut h = tr.clone();
+                h.steps.truncate(t + 1);
+                for (s, a) in h.steps.iter_mut().zip(&chosen[b]) {
+                    s.action = a.clone();
+                }
+                h
+            })
+            .collect();
+        let refs: Vec<&Trajectory> = hist.iter().collect();
+        let batch = Batch::new(&refs, c).unwrap();
+        let out = model.forward(&batch, true);
+        let mut worst = 0.0f32;
+        for (d, logits) in out.logits.iter().enumerate() {
+            let bins = c.action_bins[d];
+            let v = values(logits.clone());
+            for b in 0..3 {
+                let row = &v[(b * (t + 1) + t) * bins..(b * (t + 1) + t + 1) * bins];
+                for (x, y) in row.iter().zip(&decision.logits[b][d]) {
+                    worst = worst.max((x - y).abs());
+                }
+            }
+        }
+        assert!(
+            worst <= 1e-5,
+            "{:?}/{:?} step {t}: cached and full logits differ by {worst}",
+            c.attention,
+            c.decoding
+        );
+    }
+    assert_eq!(session.steps(), 6);
+}
+
+#[test]
+fn kv_cache_matches_the_full_pass() {
+    for (a, d) in [
+        (Attention::Trajectory, Decoding::Queries),
+        (Attention::Causal, Decoding::Queries),
+        (Attention::Trajectory, Decoding::Autoregressive),
+        (Attention::Causal, Decoding::Autoregressive),
+    ] {
+        cache_agrees(&variant(a, d));
+    }
+}

@@ -1,0 +1,297 @@
+//! Training: the tiny model fits a small synthetic set, the loss falls, checkpoints round-trip
+//! and reject bad files, a resumed run continues exactly, the schedule and clipping hold.
+
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+
+use astra_policy::batch::{Batch, Trajectory};
+use astra_policy::checkpoint;
+use astra_policy::data::{Dataset, synthetic};
+use astra_policy::train::{clip_global_norm, evaluate, learning_rate, split, train};
+use astra_policy::{Astra, Config, PolicyError, configs, device};
+use burn::optim::GradientsParams;
+
+fn tiny() -> Config {
+    Config::from_toml(configs::TINY, "tiny.toml").expect("tiny config")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("astra-policy-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn logits(model: &Astra, data: &[Trajectory]) -> Vec<f32> {
+    let refs: Vec<&Trajectory> = data.iter().collect();
+    let batch = Batch::new(&refs, model.config()).unwrap();
+    let out = model.forward(&batch, true);
+    out.logits
+        .into_iter()
+        .flat_map(|l| {
+            l.into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn tiny_model_overfits_a_small_synthetic_set() {
+    let mut cfg = tiny();
+    cfg.train.validation_fraction = 0.0;
+    cfg.train.epochs = 300;
+    cfg.train.batch_size = 4;
+    let data = synthetic(&cfg.model, 8, 4, 11);
+    let out = tmp("overfit");
+    let report = train(&cfg, &data, &out, false, |_| ControlFlow::Continue(())).unwrap();
+    let first = report.epochs.first().unwrap().train_loss;
+    let last = report.epochs.last().unwrap().train_loss;
+    assert!(last < 0.05 * first, "loss {first} -> {last}");
+    let (model, _) = checkpoint::load(&out.join("last"), &device()).unwrap();
+    let refs: Vec<&Trajectory> = data.iter().collect();
+    let (_, acc) = evaluate(&model, &refs, 8);
+    assert_eq!(
+        acc.rates(),
+        vec![1.0; cfg.model.action_dims()],
+        "accuracy {:?}",
+        acc.rates()
+    );
+    for f in [
+        "metrics.jsonl",
+        "curves.png",
+        "last/model.safetensors",
+        "last/config.json",
+        "best/model.safetensors",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let lines = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap();
+    assert_eq!(
+        lines
+            .lines()
+            .filter(|l| l.contains("\"kind\":\"epoch\""))
+            .count(),
+        300
+    );
+}
+
+#[test]
+fn a_resumed_run_continues_exactly() {
+    let mut cfg = tiny();
+    cfg.train.epochs = 4;
+    cfg.train.cdl_alpha = 0.2;
+    let data = synthetic(&cfg.model, 10, 3, 12);
+    let whole = tmp("whole");
+    let r = train(&cfg, &data, &whole, false, |_| ControlFlow::Continue(())).unwrap();
+    assert!(!r.interrupted);
+    let steps_per_epoch = 9usize.div_ceil(cfg.train.batch_size);
+    // Interrupt in the middle of the third epoch: the checkpoint holds two epochs.
+    let parts = tmp("parts");
+    let r = train(&cfg, &data, &parts, false, |p| {
+        if p.step == 2 * steps_per_epoch + 1 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    })
+    .unwrap();
+    assert!(r.interrupted);
+    assert_eq!(r.epochs.len(), 2);
+    let r = train(&cfg, &data, &parts, true, |_| ControlFlow::Continue(())).unwrap();
+    assert_eq!(
+        r.epochs.iter().map(|e| e.epoch).collect::<Vec<_>>(),
+        vec![2, 3]
+    );
+    let a = checkpoint::load(&whole.join("last"), &device()).unwrap().0;
+    let b = checkpoint::load(&parts.join("last"), &device()).unwrap().0;
+    let (la, lb) = (logits(&a, &data), logits(&b, &data));
+    let diff = la
+        .iter()
+        .zip(&lb)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
+    assert_eq!(diff, 0.0, "resumed run differs by {diff}");
+    let metrics = |d: &PathBuf| {
+        std::fs::read_to_string(d.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    assert_eq!(metrics(&whole), metrics(&parts));
+    // A different configuration cannot resume this run.
+    let mut other = cfg.clone();
+    other.model.width = 48;
+    assert!(matches!(
+        train(&other, &data, &parts, true, |_| ControlFlow::Continue(())),
+        Err(PolicyError::Checkpoint(_))
+    ));
+}
+
+#[test]
+fn checkpoints_round_trip_and_reject_bad_files() {
+    let cfg = tiny();
+    let dev = device();
+    let model = Astra::seeded(&cfg.model, 21, &dev).unwrap();
+    let data = synthetic(&cfg.model, 3, 3, 22);
+    let dir = tmp("ckpt");
+    checkpoint::save(&model, &cfg, &dir).unwrap();
+    let (back, back_cfg) = checkpoint::load(&dir, &dev).unwrap();
+    assert_eq!(back_cfg, cfg);
+    assert!(
+        logits(&model, &data) == logits(&back, &data),
+        "round trip changed outputs"
+    );
+
+    // Wrong shapes: a checkpoint of a wider model.
+    let mut wide = cfg.clone();
+    wide.model.width = 48;
+    let other = Astra::seeded(&wide.model, 1, &dev).unwrap();
+    let wrong = tmp("ckpt-wrong");
+    checkpoint::save(&other, &wide, &wrong).unwrap();
+    let err = checkpoint::load_weights(Astra::new(&cfg.model, &dev).unwrap(), &wrong).unwrap_err();
+    assert!(
+        matches!(&err, PolicyError::Checkpoint(m) if m.contains("shape")),
+        "{err}"
+    );
+
+    // Truncated file.
+    let bytes = std::fs::read(dir.join(checkpoint::WEIGHTS)).unwrap();
+    std::fs::write(dir.join(checkpoint::WEIGHTS), &bytes[..bytes.len() / 2]).unwrap();
+    let err = checkpoint::load(&dir, &dev).unwrap_err();
+    assert!(
+        matches!(&err, PolicyError::Checkpoint(m) if m.contains("safetensors")),
+        "{err}"
+    );
+
+    // Garbage config.
+    std::fs::write(dir.join(checkpoint::CONFIG), "{\"model\": 3}").unwrap();
+    assert!(matches!(
+        checkpoint::load(&dir, &dev),
+        Err(PolicyError::Config(_))
+    ));
+
+    // Missing folder.
+    assert!(matches!(
+        checkpoint::load(&dir.join("nope"), &dev),
+        Err(PolicyError::Checkpoint(_))
+    ));
+}
+
+#[test]
+fn same_seed_same_model() {
+    let cfg = tiny();
+    let data = synthetic(&cfg.model, 2, 3, 1);
+    let a = Astra::seeded(&cfg.model, 4, &device()).unwrap();
+    let b = Astra::seeded(&cfg.model, 4, &device()).unwrap();
+    let c = Astra::seeded(&cfg.model, 5, &device()).unwrap();
+    assert!(
+        logits(&a, &data) == logits(&b, &data),
+        "same seed, different models"
+    );
+    assert!(
+        logits(&a, &data) != logits(&c, &data),
+        "different seeds, same model"
+    );
+}
+
+#[test]
+fn schedule_warms_up_then_decays_to_the_floor() {
+    let mut c = tiny().train;
+    c.learning_rate = 1e-3;
+    c.min_learning_rate = 1e-5;
+    c.warmup_steps = 10;
+    let lr: Vec<f64> = (0..=110).map(|s| learning_rate(s, 110, &c)).collect();
+    assert!((lr[9] - 1e-3).abs() < 1e-12);
+    assert!(lr[..10].windows(2).all(|w| w[1] > w[0]));
+    assert!(lr[10..].windows(2).all(|w| w[1] <= w[0] + 1e-15));
+    assert!((lr[110] - 1e-5).abs() < 1e-12);
+    assert!((lr[60] - (1e-5 + 0.5 * (1e-3 - 1e-5))).abs() < 1e-9);
+}
+
+#[test]
+fn clipping_bounds_the_global_norm() {
+    let cfg = tiny();
+    let dev = device().autodiff();
+    let model = Astra::seeded(&cfg.model, 2, &dev).unwrap();
+    let data = synthetic(&cfg.model, 4, 3, 3);
+    let refs: Vec<&Trajectory> = data.iter().collect();
+    let batch = Batch::new(&refs, &cfg.model).unwrap();
+    let out = model.forward(&batch, true);
+    let (loss, _) = astra_policy::loss::behaviour_cloning(&out, &batch);
+    let mut grads = GradientsParams::from_grads(loss.backward(), &model);
+    let before = clip_global_norm(&model, &mut grads, 0.01);
+    assert!(before > 0.01, "norm {before}");
+    let after = clip_global_norm(&model, &mut grads, 0.0);
+    assert!((after - 0.01).abs() < 1e-4, "clipped norm {after}");
+}
+
+#[test]
+fn split_is_seeded_and_disjoint() {
+    let (a, b) = split(50, 0.1, 3);
+    assert_eq!((a.len(), b.len()), (45, 5));
+    assert_eq!(split(50, 0.1, 3), (a.clone(), b.clone()));
+    assert!(b.iter().all(|i| !a.contains(i)));
+    assert_ne!(split(50, 0.1, 4).1, b);
+}
+
+#[test]
+fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
+    let cfg = tiny();
+    let c = &cfg.model;
+    let dir = tmp("dataset");
+    std::fs::create_dir_all(dir.join("episodes")).unwrap();
+    let meta = serde_json::json!({
+        "format": "astra-demos-v1",
+        "object_features": vec!["f"; c.object_features],
+        "proprio_features": vec!["p"; c.proprio_features],
+        "action_space": {"bins": c.action_bins},
+    });
+    std::fs::write(dir.join("dataset.json"), meta.to_string()).unwrap();
+    std::fs::write(dir.join("vocab.txt"), "regular\npick\nred\n").unwrap();
+    let obj = |id: f64| {
+        let mut v = vec![0.0; c.object_features];
+        v[0] = id;
+        v
+    };
+    let ep = serde_json::json!({
+        "task": "t", "success": true, "prompt_tokens": [1, 2],
+        "steps": [
+            {"objects": [obj(1.0), obj(2.0), obj(3.0)], "proprio": vec![0.5; c.proprio_features], "action": [1, 2, 3, 4, 5, 6, 1]},
+            {"objects": [obj(1.0), obj(2.0), obj(3.0)], "proprio": vec![0.5; c.proprio_features], "action": []},
+        ],
+    });
+    std::fs::write(dir.join("episodes/000000.json"), ep.to_string()).unwrap();
+    let ds = Dataset::load(&dir, c, 0).unwrap();
+    assert_eq!(ds.trajectories.len(), 1);
+    assert_eq!(ds.vocab_size, 3);
+    let t = &ds.trajectories[0];
+    assert_eq!(t.prompt, vec![1, 2]);
+    assert_eq!(t.steps.len(), 1, "a step without an action is left out");
+    let mut ids: Vec<f32> = t.steps[0].objects.iter().map(|o| o[0]).collect();
+    ids.sort_by(f32::total_cmp);
+    assert_eq!(ids, vec![1.0, 2.0, 3.0]);
+
+    // A bin out of range names the file and step.
+    let bad = ep.to_string().replace("[1,2,3,4,5,6,1]", "[1,2,3,4,5,6,7]");
+    std::fs::write(dir.join("episodes/000001.json"), bad).unwrap();
+    let err = Dataset::load(&dir, c, 0).unwrap_err().to_string();
+    assert!(
+        err.contains("000001.json") && err.contains("step 0"),
+        "{err}"
+    );
+    std::fs::write(dir.join("episodes/000001.json"), "{ not json").unwrap();
+    let err = Dataset::load(&dir, c, 0).unwrap_err().to_string();
+    assert!(err.contains("000001.json"), "{err}");
+    std::fs::remove_file(dir.join("episodes/000001.json")).unwrap();
+
+    // A dataset for other bins.
+    let mut m2 = c.clone();
+    m2.action_bins[0] = 11;
+    let err = Dataset::load(&dir, &m2, 0).unwrap_err().to_string();
+    assert!(
+        err.contains("dataset.json") && err.contains("bins"),
+        "{err}"
+    );
+}
