@@ -12,6 +12,9 @@
 //!   IK, jerk-limited trajectories, motion planning and the tracking controller.
 //! - `scenarios` (feature `physics`): the object catalogue, pick-and-place task suites with seen/unseen splits,
 //!   prompts and their tokenizer, and the discrete keypose action space.
+//! - `policy` (feature `policy`, on by default): the Astra transformer policy in burn:
+//!   trajectory attention, action queries, contrastive dynamics learning, training and
+//!   KV-cached inference.
 //! - `physics` (feature `physics`, on by default): the rapier3d simulation of the robot and
 //!   its scene. Planning alone needs neither it nor its dependencies:
 //!   `astra-mpc = { default-features = false }`.
@@ -30,6 +33,8 @@
 pub use astra_control as control;
 #[cfg(feature = "physics")]
 pub use astra_physics as physics;
+#[cfg(feature = "policy")]
+pub use astra_policy as policy;
 pub use astra_robots as robots;
 #[cfg(feature = "physics")]
 pub use astra_scenarios as scenarios;

@@ -187,3 +187,81 @@ pub fn write_png(path: &Path, panels: &[Panel]) -> Result<(), PolicyError> {
     }
     crate::checkpoint::write_atomic(path, &bytes)
 }
+
+/// Draws the decoding (left) and encoding (right) matrices of `layout` like the paper's
+/// figure: row = output token, column = input token; dark = masked, light = attended, green =
+/// entries trajectory attention adds over causal attention, blue = a query's row; grey lines
+/// separate segments.
+pub fn write_mask_png(path: &Path, layout: &crate::mask::Layout) -> Result<(), PolicyError> {
+    use crate::config::Attention;
+    use crate::mask::TokenKind;
+    let causal = crate::mask::Layout {
+        attention: Attention::Causal,
+        ..*layout
+    };
+    let mats = [
+        (layout.decoding(), causal.decoding(), layout.tokens(true)),
+        (layout.encoding(), causal.encoding(), layout.tokens(false)),
+    ];
+    let n_max = mats[0].0.n.max(1);
+    let cell = (720 / n_max).clamp(2, 14);
+    let gap = 16;
+    let w = mats.iter().map(|m| m.0.n * cell).sum::<usize>() + 3 * gap;
+    let h = n_max * cell + 2 * gap;
+    let mut px = vec![255u8; w * h * 3];
+    let mut put = |x: usize, y: usize, c: [u8; 3]| {
+        if x < w && y < h {
+            let i = (y * w + x) * 3;
+            px[i..i + 3].copy_from_slice(&c);
+        }
+    };
+    let mut ox = gap;
+    for (m, c, toks) in &mats {
+        let seg = |t: &crate::mask::Token| (t.kind, t.step);
+        for i in 0..m.n {
+            for j in 0..m.n {
+                let colour = if !m.get(i, j) {
+                    [55, 55, 65]
+                } else if toks[i].kind == TokenKind::Query {
+                    [140, 180, 235]
+                } else if !c.get(i, j) {
+                    [120, 200, 120]
+                } else {
+                    [235, 235, 235]
+                };
+                for dy in 0..cell {
+                    for dx in 0..cell {
+                        let edge = cell >= 4 && (dx == cell - 1 || dy == cell - 1);
+                        put(
+                            ox + j * cell + dx,
+                            gap + i * cell + dy,
+                            if edge { [200, 200, 200] } else { colour },
+                        );
+                    }
+                }
+            }
+        }
+        // Segment boundaries.
+        for k in 1..m.n {
+            if seg(&toks[k]) != seg(&toks[k - 1]) {
+                for t in 0..m.n * cell {
+                    put(ox + k * cell, gap + t, [120, 120, 120]);
+                    put(ox + t, gap + k * cell, [120, 120, 120]);
+                }
+            }
+        }
+        ox += m.n * cell + gap;
+    }
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc
+            .write_header()
+            .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
+        wr.write_image_data(&px)
+            .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
+    }
+    crate::checkpoint::write_atomic(path, &bytes)
+}

@@ -7,6 +7,8 @@ mod episode;
 mod generate;
 mod ik;
 mod plan;
+#[cfg(feature = "policy")]
+mod policy;
 mod robot;
 #[cfg(feature = "physics")]
 mod sim;
@@ -61,6 +63,15 @@ enum Command {
     /// bins, outcome) and a summary per shard. The same seed gives byte-identical files.
     #[cfg(feature = "physics")]
     Generate(generate::GenerateArgs),
+    /// Inspect the Astra policy: its attention matrices and model configurations.
+    #[cfg(feature = "policy")]
+    #[command(subcommand)]
+    Policy(policy::PolicyCommand),
+    /// Train Astra on a demonstration dataset (`astra generate`) or synthetic trajectories:
+    /// AdamW with warm-up and cosine decay, checkpoints (safetensors + JSON config) in
+    /// OUT/last and OUT/best, metrics as JSON lines, a PNG of the curves; --resume continues.
+    #[cfg(feature = "policy")]
+    Train(policy::TrainArgs),
 }
 
 /// Writes `text` to standard output. A closed pipe (`astra ... | head`) is reported as
@@ -107,5 +118,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => episode::eval(args),
         #[cfg(feature = "physics")]
         Command::Generate(args) => generate::run(args),
+        #[cfg(feature = "policy")]
+        Command::Policy(cmd) => policy::run(cmd),
+        #[cfg(feature = "policy")]
+        Command::Train(args) => policy::run_train(args),
     }
 }

@@ -1,0 +1,266 @@
+//! `astra policy mask`, `astra policy info` and `astra train` as a user runs them.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn astra(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(args)
+        .output()
+        .expect("run astra")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("astra-cli-policy-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn config(name: &str) -> String {
+    format!("{}/policy/configs/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn mask_json_lists_tokens_and_both_matrices() {
+    let out = astra(&[
+        "policy",
+        "mask",
+        "--prompt-len",
+        "3",
+        "--state-len",
+        "2",
+        "--action-len",
+        "2",
+        "--steps",
+        "2",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let tokens = v["tokens"].as_array().unwrap();
+    assert_eq!(tokens.len(), 3 + 2 * (2 + 2 + 2));
+    assert_eq!(tokens[0]["kind"], "prompt");
+    assert!(tokens[0]["step"].is_null());
+    assert_eq!(tokens[5]["kind"], "query");
+    assert_eq!(tokens[5]["step"], 0);
+    let dec = v["decoding"].as_array().unwrap();
+    let enc = v["encoding"].as_array().unwrap();
+    assert_eq!(dec.len(), 15);
+    assert_eq!(enc.len(), 11);
+    // L(L-1)/2 + T(M(M-1)/2 + N(N-1)/2) = 3 + 2 * (1 + 1).
+    assert_eq!(v["extra_entries"], 7);
+    // No token other than a query reads a query column (5, 6).
+    for (i, row) in dec.iter().enumerate() {
+        let kind = tokens[i]["kind"].as_str().unwrap();
+        for j in [5, 6] {
+            if kind != "query" {
+                assert_eq!(row[j], 0, "row {i} reads query {j}");
+            }
+        }
+    }
+    let causal = astra(&[
+        "policy",
+        "mask",
+        "--prompt-len",
+        "3",
+        "--state-len",
+        "2",
+        "--action-len",
+        "2",
+        "--steps",
+        "2",
+        "--json",
+        "--causal",
+    ]);
+    let c: serde_json::Value = serde_json::from_slice(&causal.stdout).unwrap();
+    let ones = |m: &serde_json::Value| -> u64 {
+        m.as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|r| r.as_array().unwrap())
+            .map(|x| x.as_u64().unwrap())
+            .sum()
+    };
+    assert_eq!(ones(&v["encoding"]) - ones(&c["encoding"]), 7);
+}
+
+#[test]
+fn mask_png_and_bad_layouts() {
+    let dir = tmp("mask");
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("mask.png");
+    let out = astra(&[
+        "policy",
+        "mask",
+        "--prompt-len",
+        "4",
+        "--state-len",
+        "3",
+        "--action-len",
+        "7",
+        "--steps",
+        "3",
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+    let info = dec.read_info().unwrap().info().clone();
+    assert!(info.width > info.height && info.height > 50);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("decoding matrix") && text.contains("q7_3"),
+        "{text}"
+    );
+    let bad = astra(&[
+        "policy",
+        "mask",
+        "--prompt-len",
+        "0",
+        "--state-len",
+        "3",
+        "--action-len",
+        "7",
+        "--steps",
+        "3",
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--prompt-len"));
+}
+
+#[test]
+fn info_counts_the_paper_sizes() {
+    for (file, lo, hi) in [
+        ("astra-19m.toml", 18.5e6, 20.5e6),
+        ("astra-38m.toml", 37.5e6, 39.5e6),
+    ] {
+        let out = astra(&["policy", "info", "--config", &config(file), "--json"]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let p = v["parameters"].as_f64().unwrap();
+        assert!(p > lo && p < hi, "{file}: {p} parameters");
+    }
+}
+
+#[test]
+fn train_writes_checkpoints_resumes_and_reports_bad_input() {
+    let dir = tmp("train");
+    let cfg = config("tiny.toml");
+    let out = astra(&[
+        "train",
+        "--config",
+        &cfg,
+        "--synthetic",
+        "24",
+        "--out",
+        dir.to_str().unwrap(),
+        "--epochs",
+        "3",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["epochs"].as_array().unwrap().len(), 3);
+    assert_eq!(v["val_trajectories"], 2);
+    for f in [
+        "last/model.safetensors",
+        "last/config.json",
+        "last/optimizer.bpk",
+        "best/config.json",
+        "metrics.jsonl",
+        "curves.png",
+    ] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+    // Resume to 5 epochs: two more.
+    let out = astra(&[
+        "train",
+        "--config",
+        &cfg,
+        "--synthetic",
+        "24",
+        "--out",
+        dir.to_str().unwrap(),
+        "--epochs",
+        "5",
+        "--resume",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let epochs: Vec<u64> = v["epochs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["epoch"].as_u64().unwrap())
+        .collect();
+    assert_eq!(epochs, vec![3, 4]);
+    // A truncated checkpoint is named, nothing panics.
+    let w = dir.join("last/model.safetensors");
+    let bytes = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &bytes[..100]).unwrap();
+    let out = astra(&[
+        "train",
+        "--config",
+        &cfg,
+        "--synthetic",
+        "24",
+        "--out",
+        dir.to_str().unwrap(),
+        "--epochs",
+        "6",
+        "--resume",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("model.safetensors") && !err.contains("panicked"),
+        "{err}"
+    );
+    // A malformed configuration names the field.
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[model]\nlayers = 2\nheads = 3\nwidth = 32\nvocab_size = 8\nobject_features = 4\nproprio_features = 2\naction_bins = [4]\n").unwrap();
+    let out = astra(&[
+        "train",
+        "--config",
+        bad.to_str().unwrap(),
+        "--synthetic",
+        "4",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("heads"));
+    // A missing dataset.
+    let out = astra(&[
+        "train",
+        "--config",
+        &cfg,
+        "--data",
+        "/nonexistent/dir",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("dataset.json"));
+}
