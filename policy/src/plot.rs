@@ -218,11 +218,11 @@ pub fn write_mask_png(path: &Path, layout: &crate::mask::Layout) -> Result<(), P
     let mut ox = gap;
     for (m, c, toks) in &mats {
         let seg = |t: &crate::mask::Token| (t.kind, t.step);
-        for i in 0..m.n {
+        for (i, ti) in toks.iter().enumerate() {
             for j in 0..m.n {
                 let colour = if !m.get(i, j) {
                     [55, 55, 65]
-                } else if toks[i].kind == TokenKind::Query {
+                } else if ti.kind == TokenKind::Query {
                     [140, 180, 235]
                 } else if !c.get(i, j) {
                     [120, 200, 120]
