@@ -264,3 +264,83 @@ fn train_writes_checkpoints_resumes_and_reports_bad_input() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("dataset.json"));
 }
+
+#[test]
+fn run_with_a_trained_checkpoint() {
+    let dir = tmp("run");
+    std::fs::create_dir_all(&dir).unwrap();
+    // The shipped 19M layout (the dataset's features and bins) at a test size.
+    let text = std::fs::read_to_string(config("astra-19m.toml"))
+        .unwrap()
+        .replace("layers = 6", "layers = 1")
+        .replace("heads = 8", "heads = 2")
+        .replace("width = 512", "width = 32")
+        .replace("cdl_dim = 128", "cdl_dim = 8");
+    let cfg = dir.join("small.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let out_dir = dir.join("out");
+    let out = astra(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--synthetic",
+        "8",
+        "--epochs",
+        "1",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let suite = format!("{}/scenarios/suites/train.toml", env!("CARGO_MANIFEST_DIR"));
+    let ckpt = out_dir.join("best");
+    let out = astra(&[
+        "run",
+        &suite,
+        "--policy",
+        "astra",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--seed",
+        "2",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["policy"], "astra");
+    assert!(v["decision_steps"].as_u64().unwrap() >= 1);
+    // --policy astra needs a checkpoint, and a checkpoint of another layout is refused.
+    let out = astra(&["run", &suite, "--policy", "astra"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--checkpoint"));
+    let tiny_dir = dir.join("tiny");
+    let out = astra(&[
+        "train",
+        "--config",
+        &config("tiny.toml"),
+        "--synthetic",
+        "4",
+        "--epochs",
+        "1",
+        "--out",
+        tiny_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let out = astra(&[
+        "run",
+        &suite,
+        "--policy",
+        "astra",
+        "--checkpoint",
+        tiny_dir.join("last").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("action bins"));
+}

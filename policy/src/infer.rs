@@ -10,6 +10,9 @@
 //! The episodes of a session advance in lockstep (one state each per call); their object
 //! counts may differ (padding), fixed by the first call's largest.
 
+use std::sync::Arc;
+
+use burn::module::Module;
 use burn::tensor::{Tensor, TensorData};
 
 use crate::PolicyError;
@@ -27,9 +30,11 @@ pub struct Decision {
     pub logits: Vec<Vec<Vec<f32>>>,
 }
 
-/// An inference session over `B` episodes.
-pub struct Session<'m> {
-    model: &'m Astra,
+/// An inference session over `B` episodes. Cloning it forks the episode (the cache is
+/// shared until either side feeds more tokens).
+#[derive(Clone)]
+pub struct Session {
+    model: Arc<Astra>,
     b: usize,
     objects: Option<usize>,
     tokens: Vec<Token>,
@@ -40,9 +45,11 @@ pub struct Session<'m> {
     pending: Option<(Vec<Vec<u32>>, usize)>,
 }
 
-impl<'m> Session<'m> {
-    /// Starts episodes with these prompts (one per episode) and feeds them.
-    pub fn new(model: &'m Astra, prompts: &[Vec<u32>]) -> Result<Self, PolicyError> {
+impl Session {
+    /// Starts episodes with these prompts (one per episode) and feeds them. The session keeps
+    /// its own handle on the model (a clone shares the weights).
+    pub fn new(model: &Astra, prompts: &[Vec<u32>]) -> Result<Self, PolicyError> {
+        let model = Arc::new(model.valid());
         let c = model.config();
         if prompts.is_empty() {
             return Err(PolicyError::Session("no episodes".into()));
@@ -58,7 +65,7 @@ impl<'m> Session<'m> {
         let b = prompts.len();
         let l = prompts.iter().map(Vec::len).max().unwrap_or(0);
         let mut s = Self {
-            model,
+            model: Arc::clone(&model),
             b,
             objects: None,
             tokens: Vec::new(),
@@ -117,7 +124,7 @@ impl<'m> Session<'m> {
         valid: Vec<Vec<bool>>,
         commit: usize,
     ) -> Tensor<3> {
-        let model = self.model;
+        let model = Arc::clone(&self.model);
         let c = model.config();
         let layout = crate::mask::Layout {
             prompt_len: 0,
@@ -191,7 +198,8 @@ impl<'m> Session<'m> {
         let Some((actions, from)) = self.pending.take() else {
             return;
         };
-        let c = self.model.config();
+        let model = Arc::clone(&self.model);
+        let c = model.config();
         let n = c.action_dims();
         if from >= n {
             return;
@@ -234,7 +242,8 @@ impl<'m> Session<'m> {
 
     /// One decision: feeds each episode's new state and returns the actions.
     pub fn act(&mut self, states: &[State]) -> Result<Decision, PolicyError> {
-        let c = self.model.config();
+        let model = Arc::clone(&self.model);
+        let c = model.config();
         if states.len() != self.b {
             return Err(PolicyError::Session(format!(
                 "{} states for {} episodes",

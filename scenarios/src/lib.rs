@@ -21,6 +21,7 @@ pub mod episode;
 pub mod eval;
 pub mod expert;
 pub mod language;
+pub mod learned;
 pub mod sample;
 pub mod suite;
 

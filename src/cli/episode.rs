@@ -9,6 +9,7 @@ use astra_mpc::physics::{Camera, Frame, save_gif};
 use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
 use astra_mpc::scenarios::eval::{Tally, episode_seed, evaluate_split, run_task};
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
+use astra_mpc::scenarios::learned::AstraPolicy;
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::{Args, ValueEnum};
 use nalgebra::{IsometryMatrix3, UnitQuaternion};
@@ -22,12 +23,40 @@ use super::table::render;
 pub enum PolicyKind {
     /// The scripted expert (privileged state, regrasps on failure).
     Expert,
+    /// A trained Astra checkpoint (--checkpoint DIR, as `astra train` writes: OUT/best).
+    Astra,
 }
 
 impl PolicyKind {
     fn name(self) -> &'static str {
         match self {
             PolicyKind::Expert => "expert",
+            PolicyKind::Astra => "astra",
+        }
+    }
+}
+
+/// The policy to act, loaded once and shared by every episode.
+enum Acting {
+    Expert,
+    Astra(Box<AstraPolicy>),
+}
+
+impl Acting {
+    fn load(kind: PolicyKind, checkpoint: Option<&PathBuf>, suite: &Suite) -> anyhow::Result<Self> {
+        match (kind, checkpoint) {
+            (PolicyKind::Expert, None) => Ok(Acting::Expert),
+            (PolicyKind::Expert, Some(_)) => bail!("--checkpoint needs --policy astra"),
+            (PolicyKind::Astra, None) => bail!("--policy astra needs --checkpoint DIR"),
+            (PolicyKind::Astra, Some(dir)) => {
+                let p = AstraPolicy::load(
+                    dir,
+                    astra_mpc::scenarios::language::vocabulary(&suite.catalogue),
+                    ActionSpace::default(),
+                )
+                .with_context(|| format!("loading the checkpoint {}", dir.display()))?;
+                Ok(Acting::Astra(Box::new(p)))
+            }
         }
     }
 }
@@ -39,6 +68,9 @@ pub struct RunArgs {
     /// The policy.
     #[arg(long, value_enum, default_value_t = PolicyKind::Expert)]
     policy: PolicyKind,
+    /// The checkpoint folder of --policy astra.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Seed of the episode (placement, start, prompt, policy noise).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -70,6 +102,9 @@ pub struct EvalArgs {
     /// The policy.
     #[arg(long, value_enum, default_value_t = PolicyKind::Expert)]
     policy: PolicyKind,
+    /// The checkpoint folder of --policy astra.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Episodes per split.
     #[arg(long, default_value_t = 20)]
     episodes: usize,
@@ -117,14 +152,15 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 }
 
 fn make_policy(
-    kind: PolicyKind,
+    kind: &Acting,
     suite: &Suite,
     seed: u64,
     grasp_noise: f64,
     miss_first: usize,
 ) -> Box<dyn Policy> {
     match kind {
-        PolicyKind::Expert => Box::new(Expert::new(
+        Acting::Astra(p) => Box::new(p.fresh()),
+        Acting::Expert => Box::new(Expert::new(
             suite.catalogue.clone(),
             ExpertOptions {
                 seed,
@@ -248,8 +284,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         );
     }
     let model = astra_mpc::robots::panda();
+    let acting = Acting::load(args.policy, args.checkpoint.as_ref(), &suite)?;
     let mut policy = make_policy(
-        args.policy,
+        &acting,
         &suite,
         args.seed,
         args.grasp_noise,
@@ -472,6 +509,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         }
         args.splits.clone()
     };
+    let acting = Acting::load(args.policy, args.checkpoint.as_ref(), &suite)?;
     let indices: Vec<usize> = match args.shard {
         Some((i, n)) => (0..args.episodes).filter(|k| k % n == i).collect(),
         None => (0..args.episodes).collect(),
@@ -489,7 +527,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             name,
             &indices,
             args.seed,
-            &|s| make_policy(args.policy, &suite, s, args.grasp_noise, args.miss_first),
+            &|s| make_policy(&acting, &suite, s, args.grasp_noise, args.miss_first),
             &|| progress.tick(name),
         )?;
         let mut t = Tally::default();

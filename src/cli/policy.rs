@@ -306,6 +306,21 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     if show {
         eprintln!();
     }
+    // The checkpoints carry the dataset's vocabulary, so `astra run --policy astra` tokenises
+    // prompts the way the training data was.
+    if let Some(dir) = &a.data {
+        let vocab = dir.join("vocab.txt");
+        if vocab.is_file() {
+            for sub in ["last", "best"] {
+                let to = a.out.join(sub).join("vocab.txt");
+                if to.parent().is_some_and(|p| p.is_dir()) {
+                    std::fs::copy(&vocab, &to).with_context(|| {
+                        format!("copying {} to {}", vocab.display(), to.display())
+                    })?;
+                }
+            }
+        }
+    }
     let mean = |v: &[f64]| {
         if v.is_empty() {
             f64::NAN

@@ -1,0 +1,101 @@
+//! Policy speed: decision latency with the KV cache (19M, 10-step history), the same without
+//! the cache, segment-level vs autoregressive decoding, and training throughput (tokens/s) of
+//! the tiny and 19M configurations. `cargo bench -p astra-policy --bench policy`.
+
+use std::hint::black_box;
+
+use astra_policy::batch::{Batch, State, Trajectory};
+use astra_policy::data::synthetic;
+use astra_policy::loss::behaviour_cloning;
+use astra_policy::train::clip_global_norm;
+use astra_policy::{Astra, Config, Decoding, ModelConfig, Session, configs, device};
+use burn::optim::{AdamWConfig, GradientsParams};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+
+fn config(text: &str) -> Config {
+    Config::from_toml(text, "bench").expect("config")
+}
+
+fn states(t: &Trajectory, k: usize) -> State {
+    State {
+        objects: t.steps[k].objects.clone(),
+        proprio: t.steps[k].proprio.clone(),
+    }
+}
+
+/// A session that has made `history` decisions; returns it and the next state.
+fn primed(model: &Astra, c: &ModelConfig, history: usize) -> (Session, State) {
+    let mut m = c.clone();
+    m.max_objects = 5;
+    let t = &synthetic(&m, 1, history + 1, 3)[0];
+    let mut s = Session::new(model, std::slice::from_ref(&t.prompt)).expect("session");
+    for k in 0..history {
+        s.act(&[states(t, k)]).expect("act");
+    }
+    (s, states(t, history))
+}
+
+fn decision(c: &mut Criterion) {
+    let mut g = c.benchmark_group("decision_19m");
+    g.sample_size(20);
+    let cfg = config(configs::ASTRA_19M);
+    for decoding in [Decoding::Queries, Decoding::Autoregressive] {
+        let mut m = cfg.model.clone();
+        m.decoding = decoding;
+        let model = Astra::seeded(&m, 0, &device()).expect("model");
+        let (session, next) = primed(&model, &m, 9);
+        let name = match decoding {
+            Decoding::Queries => "kv_cache_queries_step10",
+            Decoding::Autoregressive => "kv_cache_autoregressive_step10",
+        };
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let mut s = session.clone();
+                black_box(s.act(std::slice::from_ref(&next)).expect("act"))
+            })
+        });
+    }
+    // Without the cache: the whole 10-step sequence through the model for one decision.
+    let model = Astra::seeded(&cfg.model, 0, &device()).expect("model");
+    let mut m = cfg.model.clone();
+    m.max_objects = 5;
+    let t = synthetic(&m, 1, 10, 3);
+    let refs: Vec<&Trajectory> = t.iter().collect();
+    let batch = Batch::new(&refs, &cfg.model).expect("batch");
+    g.bench_function("uncached_full_pass_step10", |b| {
+        b.iter(|| black_box(model.forward(&batch, true).logits.len()))
+    });
+    g.finish();
+}
+
+fn training(c: &mut Criterion) {
+    let mut g = c.benchmark_group("train_step");
+    g.sample_size(10);
+    for (name, text, batch_size) in [("tiny", configs::TINY, 16), ("19m", configs::ASTRA_19M, 16)] {
+        let cfg = config(text);
+        let mut m = cfg.model.clone();
+        m.dropout = 0.1;
+        m.max_objects = m.max_objects.min(5);
+        let dev = device().autodiff();
+        let data = synthetic(&m, batch_size, 8, 1);
+        let refs: Vec<&Trajectory> = data.iter().collect();
+        let batch = Batch::new(&refs, &cfg.model).expect("batch");
+        let mut model = Some(Astra::seeded(&cfg.model, 0, &dev).expect("model"));
+        let mut optim = AdamWConfig::new().init();
+        g.throughput(Throughput::Elements(batch.tokens(&cfg.model) as u64));
+        g.bench_function(format!("{name}_bc_batch16_8steps"), |b| {
+            b.iter(|| {
+                let mdl = model.take().expect("model");
+                let out = mdl.forward(&batch, true);
+                let (loss, _) = behaviour_cloning(&out, &batch);
+                let mut grads = GradientsParams::from_grads(loss.backward(), &mdl);
+                clip_global_norm(&mdl, &mut grads, 1.0);
+                model = Some(optim.step(1e-4, mdl, grads));
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, decision, training);
+criterion_main!(benches);

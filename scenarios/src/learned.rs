@@ -1,0 +1,112 @@
+//! A trained Astra checkpoint as a [`Policy`] of the episode runner.
+//!
+//! Each decision turns the observation into the tokens the dataset stores
+//! ([`crate::dataset::object_tokens`], [`crate::dataset::proprio`]), feeds them to a KV-cached
+//! [`astra_policy::Session`] (only the new segments are computed), and turns the predicted bins
+//! back into a keypose with the suite's [`ActionSpace`] (every bin at its centre).
+
+use std::path::Path;
+
+use astra_policy::{Astra, PolicyError, Session, State};
+
+use crate::action::{ActionSpace, Bins, Keypose};
+use crate::dataset::{object_tokens, proprio};
+use crate::episode::{Observation, Policy, StepRecord};
+use crate::language::Tokenizer;
+
+/// Astra acting through the runner.
+pub struct AstraPolicy {
+    model: Astra,
+    vocab: Tokenizer,
+    space: ActionSpace,
+    session: Result<Session, String>,
+}
+
+impl AstraPolicy {
+    /// Wraps a loaded model; `vocab` must be the one its training data was tokenised with.
+    pub fn new(model: Astra, vocab: Tokenizer, space: ActionSpace) -> Result<Self, PolicyError> {
+        let bins: Vec<usize> = space.bins().to_vec();
+        if bins != model.config().action_bins {
+            return Err(PolicyError::Config(format!(
+                "the model's action bins {:?} differ from the action space's {bins:?}",
+                model.config().action_bins
+            )));
+        }
+        if vocab.len() > model.config().vocab_size {
+            return Err(PolicyError::Config(format!(
+                "the vocabulary has {} words, the model {}",
+                vocab.len(),
+                model.config().vocab_size
+            )));
+        }
+        Ok(Self {
+            model,
+            vocab,
+            space,
+            session: Err("reset was not called".into()),
+        })
+    }
+
+    /// Loads a checkpoint folder ([`astra_policy::checkpoint`]). Its `vocab.txt` (which
+    /// `astra train` copies from the dataset) is the tokenizer when present, else `vocab`.
+    pub fn load(dir: &Path, vocab: Tokenizer, space: ActionSpace) -> Result<Self, PolicyError> {
+        let (model, _) = astra_policy::checkpoint::load(dir, &astra_policy::device())?;
+        let file = dir.join("vocab.txt");
+        let vocab = if file.is_file() {
+            Tokenizer::from_file(&file)
+                .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", file.display())))?
+        } else {
+            vocab
+        };
+        Self::new(model, vocab, space)
+    }
+
+    /// A new policy sharing this one's weights, with no episode started (for parallel
+    /// episodes: one per episode).
+    pub fn fresh(&self) -> Self {
+        Self {
+            model: self.model.clone(),
+            vocab: self.vocab.clone(),
+            space: self.space.clone(),
+            session: Err("reset was not called".into()),
+        }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Astra {
+        &self.model
+    }
+
+    fn state(&self, obs: &Observation) -> State {
+        State {
+            objects: object_tokens(obs, &self.vocab)
+                .into_iter()
+                .map(|o| o.into_iter().map(|x| x as f32).collect())
+                .collect(),
+            proprio: proprio(obs).into_iter().map(|x| x as f32).collect(),
+        }
+    }
+}
+
+impl Policy for AstraPolicy {
+    fn reset(&mut self, prompt: &str, _observation: &Observation) {
+        let tokens = self.vocab.encode(prompt);
+        self.session = Session::new(&self.model, &[tokens]).map_err(|e| e.to_string());
+    }
+
+    fn act(
+        &mut self,
+        _history: &[StepRecord],
+        observation: &Observation,
+    ) -> Result<Keypose, String> {
+        let state = self.state(observation);
+        let session = self.session.as_mut().map_err(|e| e.clone())?;
+        let decision = session.act(&[state]).map_err(|e| e.to_string())?;
+        let chosen = decision.actions.first().ok_or("no decision")?;
+        let mut bins: Bins = [0; crate::ACTION_DIMS];
+        for (b, &a) in bins.iter_mut().zip(chosen) {
+            *b = a as usize;
+        }
+        self.space.continuous(&bins).map_err(|e| e.to_string())
+    }
+}

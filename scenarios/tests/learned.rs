@@ -1,0 +1,93 @@
+//! Astra as a policy of the runner: observations become the dataset's tokens, decisions come
+//! from the KV-cached session, bins become keyposes; mismatched models are refused.
+
+use astra_policy::{Astra, Config, configs, device};
+use astra_scenarios::episode::{Observation, Policy, run_episode};
+use astra_scenarios::language::vocabulary;
+use astra_scenarios::learned::AstraPolicy;
+use astra_scenarios::sample::{Placement, draw};
+use astra_scenarios::{ActionSpace, Suite};
+
+fn suite() -> Suite {
+    Suite::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/suites/train.toml")).unwrap()
+}
+
+/// A small model with the dataset's layout (the shipped small configuration, fewer layers).
+fn model() -> Astra {
+    let mut c = Config::from_toml(configs::ASTRA_19M, "astra-19m.toml")
+        .unwrap()
+        .model;
+    c.layers = 1;
+    c.width = 32;
+    c.heads = 2;
+    c.cdl_dim = 8;
+    Astra::seeded(&c, 1, &device()).unwrap()
+}
+
+#[test]
+fn an_astra_policy_drives_an_episode_to_its_end() {
+    let suite = suite();
+    let split = &suite.splits[0];
+    let task = suite.split_tasks(split).next().unwrap();
+    let setup = draw(&suite, split, task, 3, &Placement::default()).unwrap();
+    let interior = suite
+        .catalogue
+        .container(&task.container.object)
+        .unwrap()
+        .interior();
+    let proto = AstraPolicy::new(
+        model(),
+        vocabulary(&suite.catalogue),
+        ActionSpace::default(),
+    )
+    .unwrap();
+    let mut policy = proto.fresh();
+    let record = run_episode(
+        &astra_robots::panda(),
+        &setup,
+        interior,
+        &mut policy,
+        3,
+        20.0,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(
+        !record.steps.is_empty() && record.steps.len() <= 3,
+        "{} decisions",
+        record.steps.len()
+    );
+    // Every action is a keypose inside the action space (bins at their centres).
+    let space = ActionSpace::default();
+    for s in &record.steps {
+        assert!(space.discretise(&s.action).is_ok(), "{:?}", s.action);
+    }
+}
+
+#[test]
+fn acting_before_reset_and_mismatched_models_are_errors() {
+    let suite = suite();
+    let vocab = vocabulary(&suite.catalogue);
+    let mut p = AstraPolicy::new(model(), vocab.clone(), ActionSpace::default()).unwrap();
+    let obs = Observation {
+        time: 0.0,
+        q: vec![0.0; 9],
+        tcp: nalgebra::IsometryMatrix3::identity(),
+        gripper_width: 0.08,
+        grasped: false,
+        objects: Vec::new(),
+        held: None,
+    };
+    assert!(p.act(&[], &obs).unwrap_err().contains("reset"));
+    p.reset("pick the red apple and place it into the blue bin", &obs);
+    assert!(p.act(&[], &obs).is_ok());
+    let tiny = Config::from_toml(configs::TINY, "tiny.toml").unwrap().model;
+    let err = AstraPolicy::new(
+        Astra::seeded(&tiny, 0, &device()).unwrap(),
+        vocab,
+        ActionSpace::default(),
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("action bins"), "{err}");
+}
