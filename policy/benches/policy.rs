@@ -62,8 +62,19 @@ fn decision(c: &mut Criterion) {
     let t = synthetic(&m, 1, 10, 3);
     let refs: Vec<&Trajectory> = t.iter().collect();
     let batch = Batch::new(&refs, &cfg.model).expect("batch");
-    g.bench_function("uncached_full_pass_step10", |b| {
+    g.bench_function("uncached_queries_step10", |b| {
         b.iter(|| black_box(model.forward(&batch, true).logits.len()))
+    });
+    // Autoregressive decoding without a cache: one full pass per action dimension.
+    let mut ar = cfg.model.clone();
+    ar.decoding = Decoding::Autoregressive;
+    let ar_model = Astra::seeded(&ar, 0, &device()).expect("model");
+    g.bench_function("uncached_autoregressive_step10", |b| {
+        b.iter(|| {
+            for _ in 0..ar.action_dims() {
+                black_box(ar_model.forward(&batch, true).logits.len());
+            }
+        })
     });
     g.finish();
 }

@@ -193,16 +193,15 @@ impl Session {
         model.norm.forward(x)
     }
 
-    /// Feeds the action tokens of the last decision that are not yet in the cache.
-    fn flush_pending(&mut self) {
-        let Some((actions, from)) = self.pending.take() else {
-            return;
-        };
+    /// The action tokens of the last decision that are not yet in the cache, embedded
+    /// (`[B, k, W]`), to be fed in front of the next segment in the same pass.
+    fn take_pending(&mut self) -> Option<(Vec<Token>, Tensor<3>)> {
+        let (actions, from) = self.pending.take()?;
         let model = Arc::clone(&self.model);
         let c = model.config();
         let n = c.action_dims();
         if from >= n {
-            return;
+            return None;
         }
         let step = self.step - 1;
         let mut batch = Batch::empty(self.b, 1, 0, c);
@@ -211,11 +210,9 @@ impl Session {
                 batch.actions[bi * n + d] = i64::from(bin);
             }
         }
-        let w = c.width;
-        let e = self
-            .model
+        let e = model
             .embed_actions(&batch, step)
-            .reshape([self.b, n, w])
+            .reshape([self.b, n, c.width])
             .narrow(1, from, n - from);
         let tokens = (from..n)
             .map(|index| Token {
@@ -224,7 +221,7 @@ impl Session {
                 index,
             })
             .collect();
-        self.feed(tokens, e, vec![vec![true; n - from]; self.b], n - from);
+        Some((tokens, e))
     }
 
     /// Logits of dimension `d` from hidden states `[B, 1, W]`.
@@ -268,28 +265,35 @@ impl Session {
                 "{most} objects, but the session's states hold {o} (fixed by the first decision)"
             )));
         }
-        self.flush_pending();
+        // The previous decision's action tokens go in the same pass as the new state.
+        let pending = self.take_pending();
+        let p = pending.as_ref().map_or(0, |(t, _)| t.len());
         let (b, w, n, m) = (self.b, c.width, c.action_dims(), o + 1);
         let step = self.step;
         let mut batch = Batch::empty(b, 1, o, c);
         for (bi, s) in states.iter().enumerate() {
             batch.set_state(bi, &s.objects, &s.proprio, c);
         }
-        let states_e = self.model.embed_states(&batch, step).reshape([b, m, w]);
-        let mut tokens: Vec<Token> = (0..m)
-            .map(|index| Token {
-                kind: TokenKind::State,
-                step: Some(step),
-                index,
-            })
-            .collect();
+        let mut states_e = self.model.embed_states(&batch, step).reshape([b, m, w]);
+        let mut tokens: Vec<Token> = Vec::with_capacity(p + m + n);
+        if let Some((t, e)) = pending {
+            tokens.extend(t);
+            states_e = Tensor::cat(vec![e, states_e], 1);
+        }
+        tokens.extend((0..m).map(|index| Token {
+            kind: TokenKind::State,
+            step: Some(step),
+            index,
+        }));
         let mut valid: Vec<Vec<bool>> = (0..b)
             .map(|bi| {
-                let mut v = batch.object_valid[bi * o..(bi + 1) * o].to_vec();
+                let mut v = vec![true; p];
+                v.extend_from_slice(&batch.object_valid[bi * o..(bi + 1) * o]);
                 v.push(true);
                 v
             })
             .collect();
+        let m_all = p + m;
         let mut actions = vec![vec![0u32; n]; b];
         let mut logits = vec![vec![Vec::new(); n]; b];
         let mut take = |d: usize, l: Vec<Vec<f32>>, actions: &mut Vec<Vec<u32>>| {
@@ -324,17 +328,17 @@ impl Session {
                 for v in &mut valid {
                     v.extend(std::iter::repeat_n(true, n));
                 }
-                let h = self.feed(tokens, Tensor::cat(vec![states_e, q], 1), valid, m);
+                let h = self.feed(tokens, Tensor::cat(vec![states_e, q], 1), valid, m_all);
                 for d in 0..n {
-                    let l = self.head(d, h.clone().narrow(1, m + d, 1));
+                    let l = self.head(d, h.clone().narrow(1, m_all + d, 1));
                     take(d, l, &mut actions);
                 }
                 self.step += 1;
                 self.pending = Some((actions.clone(), 0));
             }
             Decoding::Autoregressive => {
-                let h = self.feed(tokens, states_e, valid, m);
-                let l = self.head(0, h.narrow(1, m - 1, 1));
+                let h = self.feed(tokens, states_e, valid, m_all);
+                let l = self.head(0, h.narrow(1, m_all - 1, 1));
                 take(0, l, &mut actions);
                 self.step += 1;
                 for d in 1..n {
