@@ -342,11 +342,10 @@ impl Session {
                 take(0, l, &mut actions);
                 self.step += 1;
                 for d in 1..n {
-                    self.pending = Some((actions.clone(), d - 1));
-                    // Feed action token d-1 only, read dimension d from it.
-                    let (acts, from) = self.pending.take().unwrap_or_default();
+                    // Feed action token d-1 only, read dimension d from its output.
+                    let from = d - 1;
                     let mut ab = Batch::empty(b, 1, 0, c);
-                    for (bi, a) in acts.iter().enumerate() {
+                    for (bi, a) in actions.iter().enumerate() {
                         for (dd, &bin) in a.iter().enumerate() {
                             ab.actions[bi * n + dd] = i64::from(bin);
                         }

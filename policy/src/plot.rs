@@ -174,16 +174,19 @@ pub fn write_png(path: &Path, panels: &[Panel]) -> Result<(), PolicyError> {
             }
         }
     }
+    encode(path, w, H, &cv.px)
+}
+
+/// Writes an RGB image (`px`: `w * h * 3` bytes) as a PNG, atomically.
+fn encode(path: &Path, w: usize, h: usize, px: &[u8]) -> Result<(), PolicyError> {
+    let io = |e: png::EncodingError| PolicyError::Io(format!("{}: {e}", path.display()));
     let mut bytes = Vec::new();
     {
-        let mut enc = png::Encoder::new(&mut bytes, w as u32, H as u32);
+        let mut enc = png::Encoder::new(&mut bytes, w as u32, h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let mut wr = enc
-            .write_header()
-            .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
-        wr.write_image_data(&cv.px)
-            .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
+        let mut wr = enc.write_header().map_err(io)?;
+        wr.write_image_data(px).map_err(io)?;
     }
     crate::checkpoint::write_atomic(path, &bytes)
 }
@@ -252,16 +255,5 @@ pub fn write_mask_png(path: &Path, layout: &crate::mask::Layout) -> Result<(), P
         }
         ox += m.n * cell + gap;
     }
-    let mut bytes = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut bytes, w as u32, h as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut wr = enc
-            .write_header()
-            .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
-        wr.write_image_data(&px)
-            .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
-    }
-    crate::checkpoint::write_atomic(path, &bytes)
+    encode(path, w, h, &px)
 }
