@@ -71,6 +71,11 @@ pub struct ModelConfig {
     /// augmentation).
     #[serde(default)]
     pub object_position_features: Vec<usize>,
+    /// Fourier features of the object positions: with `k > 0`, each position feature `x` also
+    /// enters the object embedding as `sin(2^j π x)` and `cos(2^j π x)` for `j < k`, so a small
+    /// network can tell positions a bin apart (0: the raw numbers only).
+    #[serde(default)]
+    pub position_frequencies: usize,
     /// Features of the proprioception token.
     pub proprio_features: usize,
     /// Bins per action dimension (N = the number of entries).
@@ -122,6 +127,12 @@ impl ModelConfig {
         self.object_features - self.object_id_features
     }
 
+    /// Width of the numeric object input after the Fourier features.
+    pub fn object_input_width(&self) -> usize {
+        self.object_numeric_features()
+            + 2 * self.position_frequencies * self.object_position_features.len()
+    }
+
     /// Checks sizes and indices; the error names the field.
     pub fn validate(&self) -> Result<(), PolicyError> {
         let bad = |field: &str, why: String| Err(PolicyError::Config(format!("{field}: {why}")));
@@ -171,6 +182,12 @@ impl ModelConfig {
             return bad(
                 "object_position_features",
                 format!("index {i} is not a numeric object feature"),
+            );
+        }
+        if self.position_frequencies > 16 {
+            return bad(
+                "position_frequencies",
+                format!("{} is more than 16", self.position_frequencies),
             );
         }
         if self.action_bins.is_empty() {

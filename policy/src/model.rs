@@ -201,7 +201,7 @@ impl Astra {
         let emb = |n, w| EmbeddingConfig::new(n, w).init(device);
         let total_bins: usize = c.action_bins.iter().sum();
         let max_segment = c.max_prompt_len.max(c.max_objects + 1).max(c.action_dims());
-        let numeric = c.object_numeric_features();
+        let numeric = c.object_input_width();
         Ok(Self {
             word: emb(c.vocab_size, c.width),
             object: (numeric > 0).then(|| LinearConfig::new(numeric, c.width).init(device)),
@@ -324,10 +324,7 @@ impl Astra {
         }
         if let Some(lin) = &self.object {
             let x = Tensor::<3>::from_data(
-                TensorData::new(
-                    batch.object_numeric.clone(),
-                    [b, n, c.object_numeric_features()],
-                ),
+                TensorData::new(self.object_inputs(batch), [b, n, c.object_input_width()]),
                 &dev,
             );
             e = e + lin.forward(x);
@@ -335,6 +332,36 @@ impl Astra {
         let pos: Vec<i64> = (0..o as i64).collect();
         e = e + self.extras(b, n, kind::OBJECT, Some(&steps_of(o)), &pos);
         Tensor::cat(vec![e.reshape([b, t, o, w]), prop], 2)
+    }
+
+    /// The numeric object inputs `[B·T·O, object_input_width]`: the features, then the
+    /// Fourier features of the position features.
+    fn object_inputs(&self, batch: &Batch) -> Vec<f32> {
+        let c = &self.config;
+        let f = c.object_numeric_features();
+        let k = c.position_frequencies;
+        if k == 0 {
+            return batch.object_numeric.clone();
+        }
+        let pos: Vec<usize> = c
+            .object_position_features
+            .iter()
+            .map(|&i| i - c.object_id_features)
+            .collect();
+        let mut out =
+            Vec::with_capacity(batch.object_numeric.len() / f.max(1) * c.object_input_width());
+        for row in batch.object_numeric.chunks(f.max(1)) {
+            out.extend_from_slice(row);
+            for &p in &pos {
+                let x = row.get(p).copied().unwrap_or(0.0);
+                for j in 0..k {
+                    let a = std::f32::consts::PI * (1u32 << j) as f32 * x;
+                    out.push(a.sin());
+                    out.push(a.cos());
+                }
+            }
+        }
+        out
     }
 
     /// Embeds action segments `[B, T, N, W]` of steps `first..`.

@@ -147,6 +147,7 @@ fn every_parameter_receives_a_gradient() {
         cfg.model.attention = a;
         cfg.model.decoding = d;
         cfg.model.dropout = 0.1;
+        cfg.model.position_frequencies = 3;
         cfg.train.cdl_alpha = 0.5;
         let c = &cfg.model;
         let dev = device().autodiff();
@@ -252,4 +253,7 @@ fn kv_cache_matches_the_full_pass() {
     ] {
         cache_agrees(&variant(a, d));
     }
+    let mut fourier = variant(Attention::Trajectory, Decoding::Queries);
+    fourier.position_frequencies = 4;
+    cache_agrees(&fourier);
 }
