@@ -193,35 +193,44 @@ impl Session {
         model.norm.forward(x)
     }
 
-    /// The action tokens of the last decision that are not yet in the cache, embedded
-    /// (`[B, k, W]`), to be fed in front of the next segment in the same pass.
-    fn take_pending(&mut self) -> Option<(Vec<Token>, Tensor<3>)> {
-        let (actions, from) = self.pending.take()?;
-        let model = Arc::clone(&self.model);
-        let c = model.config();
+    /// Action tokens `from..to` of `step` for every episode's `actions`, embedded
+    /// (`[B, to - from, W]`), with their token descriptions.
+    fn action_tokens(
+        &self,
+        actions: &[Vec<u32>],
+        step: usize,
+        from: usize,
+        to: usize,
+    ) -> (Vec<Token>, Tensor<3>) {
+        let c = self.model.config();
         let n = c.action_dims();
-        if from >= n {
-            return None;
-        }
-        let step = self.step - 1;
         let mut batch = Batch::empty(self.b, 1, 0, c);
         for (bi, a) in actions.iter().enumerate() {
             for (d, &bin) in a.iter().enumerate() {
                 batch.actions[bi * n + d] = i64::from(bin);
             }
         }
-        let e = model
+        let e = self
+            .model
             .embed_actions(&batch, step)
             .reshape([self.b, n, c.width])
-            .narrow(1, from, n - from);
-        let tokens = (from..n)
+            .narrow(1, from, to - from);
+        let tokens = (from..to)
             .map(|index| Token {
                 kind: TokenKind::Action,
                 step: Some(step),
                 index,
             })
             .collect();
-        Some((tokens, e))
+        (tokens, e)
+    }
+
+    /// The action tokens of the last decision that are not yet in the cache, embedded, to be
+    /// fed in front of the next segment in the same pass.
+    fn take_pending(&mut self) -> Option<(Vec<Token>, Tensor<3>)> {
+        let (actions, from) = self.pending.take()?;
+        let n = self.model.config().action_dims();
+        (from < n).then(|| self.action_tokens(&actions, self.step - 1, from, n))
     }
 
     /// Logits of dimension `d` from hidden states `[B, 1, W]`.
@@ -343,23 +352,7 @@ impl Session {
                 self.step += 1;
                 for d in 1..n {
                     // Feed action token d-1 only, read dimension d from its output.
-                    let from = d - 1;
-                    let mut ab = Batch::empty(b, 1, 0, c);
-                    for (bi, a) in actions.iter().enumerate() {
-                        for (dd, &bin) in a.iter().enumerate() {
-                            ab.actions[bi * n + dd] = i64::from(bin);
-                        }
-                    }
-                    let e = self
-                        .model
-                        .embed_actions(&ab, step)
-                        .reshape([b, n, w])
-                        .narrow(1, from, 1);
-                    let tok = vec![Token {
-                        kind: TokenKind::Action,
-                        step: Some(step),
-                        index: from,
-                    }];
+                    let (tok, e) = self.action_tokens(&actions, step, d - 1, d);
                     let h = self.feed(tok, e, vec![vec![true]; b], 1);
                     let l = self.head(d, h);
                     take(d, l, &mut actions);

@@ -51,8 +51,7 @@ impl Accuracy {
             .collect()
     }
 
-    /// Fraction of steps whose every dimension is right is not tracked; this is the mean of
-    /// the per-dimension rates.
+    /// The mean of the per-dimension rates.
     pub fn mean(&self) -> f64 {
         let r = self.rates();
         r.iter().sum::<f64>() / r.len().max(1) as f64

@@ -288,7 +288,8 @@ pub fn train(
             let out_d = model.forward(&batch, true);
             let (bc, a) = behaviour_cloning(&out_d, &batch);
             acc.add(&a);
-            tokens += batch.tokens(m);
+            let batch_tokens = batch.tokens(m);
+            tokens += batch_tokens;
             let mut cdl_value = 0.0;
             let loss = if c.cdl_alpha > 0.0
                 && let Some((pos, neg)) = contrastive_samples(&trs, m, c, &mut rng)
@@ -325,7 +326,7 @@ pub fn train(
             write_line(json!({
                 "kind": "step", "epoch": epoch, "step": step, "lr": lr, "loss": loss_value,
                 "bc": f64::from(bc.into_scalar::<f32>()), "cdl": cdl_value,
-                "grad_norm": grad_norm, "tokens": batch.tokens(m),
+                "grad_norm": grad_norm, "tokens": batch_tokens,
             }))?;
             if progress(&Progress {
                 epoch,
