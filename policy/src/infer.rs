@@ -9,15 +9,19 @@
 //!
 //! The episodes of a session advance in lockstep (one state each per call); their object
 //! counts may differ (padding), fixed by the first call's largest.
+//!
+//! The blocks run on [`crate::engine::Engine`] (packed weights and small-batch kernels, to
+//! 1e-5 of burn's forward pass); the token embeddings are the model's own burn layers.
 
+use std::ops::Range;
 use std::sync::Arc;
 
-use burn::module::Module;
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::Tensor;
 
 use crate::PolicyError;
 use crate::batch::{Batch, State, validate_state};
 use crate::config::Decoding;
+use crate::engine::{Chunk, Engine, Segment};
 use crate::mask::{Token, TokenKind};
 use crate::model::{Astra, MASKED};
 
@@ -30,26 +34,32 @@ pub struct Decision {
     pub logits: Vec<Vec<Vec<f32>>>,
 }
 
-/// An inference session over `B` episodes. Cloning it forks the episode (the cache is
-/// shared until either side feeds more tokens).
-#[derive(Clone)]
+/// An inference session over `B` episodes. Cloning it forks the episodes (the cached
+/// segments are shared, never copied).
+#[derive(Clone, Debug)]
 pub struct Session {
-    model: Arc<Astra>,
+    engine: Arc<Engine>,
     b: usize,
     objects: Option<usize>,
     tokens: Vec<Token>,
     positions: Vec<usize>,
     key_valid: Vec<Vec<bool>>,
-    cache: Vec<Option<(Tensor<4>, Tensor<4>)>>,
+    segments: Vec<Arc<Segment>>,
     step: usize,
     pending: Option<(Vec<Vec<u32>>, usize)>,
 }
 
 impl Session {
-    /// Starts episodes with these prompts (one per episode) and feeds them. The session keeps
-    /// its own handle on the model (a clone shares the weights).
+    /// Starts episodes with these prompts (one per episode) and feeds them. Packs the model's
+    /// weights for this session alone; to start many sessions on the same weights pack them
+    /// once ([`Engine::new`]) and use [`Session::start`].
     pub fn new(model: &Astra, prompts: &[Vec<u32>]) -> Result<Self, PolicyError> {
-        let model = Arc::new(model.valid());
+        Self::start(&Arc::new(Engine::new(model)), prompts)
+    }
+
+    /// Starts episodes with these prompts on packed weights shared with other sessions.
+    pub fn start(engine: &Arc<Engine>, prompts: &[Vec<u32>]) -> Result<Self, PolicyError> {
+        let model = engine.model();
         let c = model.config();
         if prompts.is_empty() {
             return Err(PolicyError::Session("no episodes".into()));
@@ -65,13 +75,13 @@ impl Session {
         let b = prompts.len();
         let l = prompts.iter().map(Vec::len).max().unwrap_or(0);
         let mut s = Self {
-            model: Arc::clone(&model),
+            engine: Arc::clone(engine),
             b,
             objects: None,
             tokens: Vec::new(),
             positions: Vec::new(),
             key_valid: vec![Vec::new(); b],
-            cache: vec![None; c.layers],
+            segments: Vec::new(),
             step: 0,
             pending: None,
         };
@@ -96,7 +106,7 @@ impl Session {
         let valid = (0..b)
             .map(|bi| batch.prompt_valid[bi * l..(bi + 1) * l].to_vec())
             .collect();
-        s.feed(tokens, x, valid, l);
+        s.feed(tokens, x, valid, l, 0..0);
         Ok(s)
     }
 
@@ -115,17 +125,18 @@ impl Session {
         self.tokens.len()
     }
 
-    /// Feeds `tokens` (embedded as `x` `[B, n, W]`) and returns their final hidden states;
-    /// the first `commit` of them stay in the cache.
+    /// Feeds `tokens` (embedded as `x` `[B, n, W]`) and returns the final hidden states of
+    /// those in `read` (`[B][read.len()][W]`); the first `commit` of them stay in the cache.
     fn feed(
         &mut self,
         tokens: Vec<Token>,
         x: Tensor<3>,
         valid: Vec<Vec<bool>>,
         commit: usize,
-    ) -> Tensor<3> {
-        let model = Arc::clone(&self.model);
-        let c = model.config();
+        read: Range<usize>,
+    ) -> Vec<f32> {
+        let engine = Arc::clone(&self.engine);
+        let c = engine.model().config();
         let layout = crate::mask::Layout {
             prompt_len: 0,
             state_len: 0,
@@ -162,27 +173,22 @@ impl Session {
                 }
             }
         }
-        let dev = x.device();
-        let mask = Tensor::<4>::from_data(TensorData::new(mask, [self.b, 1, n, s]), &dev);
-        let mut x = x;
-        for (li, block) in model.blocks.iter().enumerate() {
-            let h = block.attention_input(&x);
-            let (k, v) = block.attention.keys_values(&h);
-            let (keys, values) = match &self.cache[li] {
-                Some((ck, cv)) => (
-                    Tensor::cat(vec![ck.clone(), k.clone()], 2),
-                    Tensor::cat(vec![cv.clone(), v.clone()], 2),
-                ),
-                None => (k.clone(), v.clone()),
-            };
-            x = block.forward_with(x, h, keys, values, mask.clone());
-            if commit > 0 {
-                let (kc, vc) = (k.narrow(2, 0, commit), v.narrow(2, 0, commit));
-                self.cache[li] = Some(match self.cache[li].take() {
-                    Some((ck, cv)) => (Tensor::cat(vec![ck, kc], 2), Tensor::cat(vec![cv, vc], 2)),
-                    None => (kc, vc),
-                });
-            }
+        let x: Vec<f32> = x
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .unwrap_or_default();
+        let chunk = Chunk {
+            x,
+            episodes: self.b,
+            tokens: n,
+            mask: &mask,
+            read,
+            commit,
+        };
+        let (segment, hidden) = engine.feed(&self.segments, chunk);
+        if commit > 0 {
+            self.segments.push(Arc::new(segment));
         }
         self.tokens.extend(tokens.iter().take(commit).copied());
         self.positions
@@ -190,7 +196,7 @@ impl Session {
         for (bi, v) in valid.into_iter().enumerate() {
             self.key_valid[bi].extend(v.into_iter().take(commit));
         }
-        model.norm.forward(x)
+        hidden
     }
 
     /// Action tokens `from..to` of `step` for every episode's `actions`, embedded
@@ -202,7 +208,7 @@ impl Session {
         from: usize,
         to: usize,
     ) -> (Vec<Token>, Tensor<3>) {
-        let c = self.model.config();
+        let c = self.engine.model().config();
         let n = c.action_dims();
         let mut batch = Batch::empty(self.b, 1, 0, c);
         for (bi, a) in actions.iter().enumerate() {
@@ -211,7 +217,8 @@ impl Session {
             }
         }
         let e = self
-            .model
+            .engine
+            .model()
             .embed_actions(&batch, step)
             .reshape([self.b, n, c.width])
             .narrow(1, from, to - from);
@@ -229,26 +236,24 @@ impl Session {
     /// fed in front of the next segment in the same pass.
     fn take_pending(&mut self) -> Option<(Vec<Token>, Tensor<3>)> {
         let (actions, from) = self.pending.take()?;
-        let n = self.model.config().action_dims();
+        let n = self.engine.model().config().action_dims();
         (from < n).then(|| self.action_tokens(&actions, self.step - 1, from, n))
     }
 
-    /// Logits of dimension `d` from hidden states `[B, 1, W]`.
-    fn head(&self, d: usize, h: Tensor<3>) -> Vec<Vec<f32>> {
-        let [b, _, w] = h.dims();
-        let logits = self.model.heads[d].forward(h.reshape([b, w]));
-        let bins = self.model.config().action_bins[d];
-        let data: Vec<f32> = logits
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_default();
-        data.chunks(bins).map(<[f32]>::to_vec).collect()
+    /// Logits of dimension `d` from one final hidden row per episode (`[B][W]`).
+    fn head(&self, d: usize, h: &[f32]) -> Vec<Vec<f32>> {
+        let bins = self.engine.model().config().action_bins[d];
+        self.engine
+            .head(d, h)
+            .chunks(bins)
+            .map(<[f32]>::to_vec)
+            .collect()
     }
 
     /// One decision: feeds each episode's new state and returns the actions.
     pub fn act(&mut self, states: &[State]) -> Result<Decision, PolicyError> {
-        let model = Arc::clone(&self.model);
+        let engine = Arc::clone(&self.engine);
+        let model = engine.model();
         let c = model.config();
         if states.len() != self.b {
             return Err(PolicyError::Session(format!(
@@ -283,7 +288,7 @@ impl Session {
         for (bi, s) in states.iter().enumerate() {
             batch.set_state(bi, &s.objects, &s.proprio, c);
         }
-        let mut states_e = self.model.embed_states(&batch, step).reshape([b, m, w]);
+        let mut states_e = model.embed_states(&batch, step).reshape([b, m, w]);
         let mut tokens: Vec<Token> = Vec::with_capacity(p + m + n);
         if let Some((t, e)) = pending {
             tokens.extend(t);
@@ -320,8 +325,7 @@ impl Session {
         };
         match c.decoding {
             Decoding::Queries => {
-                let q = self
-                    .model
+                let q = model
                     .embed_queries(b, 1, step)
                     .map(|q| q.reshape([b, n, w]));
                 let Some(q) = q else {
@@ -337,24 +341,35 @@ impl Session {
                 for v in &mut valid {
                     v.extend(std::iter::repeat_n(true, n));
                 }
-                let h = self.feed(tokens, Tensor::cat(vec![states_e, q], 1), valid, m_all);
+                let h = self.feed(
+                    tokens,
+                    Tensor::cat(vec![states_e, q], 1),
+                    valid,
+                    m_all,
+                    m_all..m_all + n,
+                );
+                let w = c.width;
                 for d in 0..n {
-                    let l = self.head(d, h.clone().narrow(1, m_all + d, 1));
+                    // Query d's output of every episode: rows d, n + d, ….
+                    let rows: Vec<f32> = (0..b)
+                        .flat_map(|bi| h[(bi * n + d) * w..(bi * n + d + 1) * w].iter().copied())
+                        .collect();
+                    let l = self.head(d, &rows);
                     take(d, l, &mut actions);
                 }
                 self.step += 1;
                 self.pending = Some((actions.clone(), 0));
             }
             Decoding::Autoregressive => {
-                let h = self.feed(tokens, states_e, valid, m_all);
-                let l = self.head(0, h.narrow(1, m_all - 1, 1));
+                let h = self.feed(tokens, states_e, valid, m_all, m_all - 1..m_all);
+                let l = self.head(0, &h);
                 take(0, l, &mut actions);
                 self.step += 1;
                 for d in 1..n {
                     // Feed action token d-1 only, read dimension d from its output.
                     let (tok, e) = self.action_tokens(&actions, step, d - 1, d);
-                    let h = self.feed(tok, e, vec![vec![true]; b], 1);
-                    let l = self.head(d, h);
+                    let h = self.feed(tok, e, vec![vec![true]; b], 1, 0..1);
+                    let l = self.head(d, &h);
                     take(d, l, &mut actions);
                 }
                 self.pending = Some((actions.clone(), n - 1));

@@ -39,6 +39,7 @@ pub mod batch;
 pub mod checkpoint;
 pub mod config;
 pub mod data;
+pub mod engine;
 pub mod infer;
 pub mod init;
 pub mod loss;
@@ -49,6 +50,7 @@ pub mod train;
 
 pub use batch::{Batch, State, Step, Trajectory};
 pub use config::{Attention, Config, Decoding, ModelConfig, TrainConfig};
+pub use engine::Engine;
 pub use infer::Session;
 pub use model::Astra;
 

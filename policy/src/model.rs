@@ -40,10 +40,10 @@ pub(crate) mod kind {
 /// Multi-head self-attention with an additive mask.
 #[derive(Module, Debug)]
 pub struct SelfAttention {
-    query: Linear,
-    key: Linear,
-    value: Linear,
-    output: Linear,
+    pub(crate) query: Linear,
+    pub(crate) key: Linear,
+    pub(crate) value: Linear,
+    pub(crate) output: Linear,
     dropout: Dropout,
     heads: usize,
     head_dim: usize,
@@ -99,11 +99,11 @@ impl SelfAttention {
 /// A pre-LN transformer block: `x + Attn(LN(x))`, then `x + MLP(LN(x))` with GELU.
 #[derive(Module, Debug)]
 pub struct Block {
-    norm1: LayerNorm,
+    pub(crate) norm1: LayerNorm,
     pub(crate) attention: SelfAttention,
-    norm2: LayerNorm,
-    fc1: Linear,
-    fc2: Linear,
+    pub(crate) norm2: LayerNorm,
+    pub(crate) fc1: Linear,
+    pub(crate) fc2: Linear,
     dropout: Dropout,
 }
 

@@ -257,3 +257,17 @@ fn kv_cache_matches_the_full_pass() {
     fourier.position_frequencies = 4;
     cache_agrees(&fourier);
 }
+
+#[test]
+fn kv_cache_matches_the_full_pass_at_a_realistic_width() {
+    // Several packed column blocks (width 192 = 3 blocks, MLP 768 = 12), heads of 48
+    // (three 16-lane chunks), three layers: the engine's tiles and lanes without remainders
+    // and with them.
+    for decoding in [Decoding::Queries, Decoding::Autoregressive] {
+        let mut c = variant(Attention::Trajectory, decoding);
+        c.width = 192;
+        c.heads = 4;
+        c.layers = 3;
+        cache_agrees(&c);
+    }
+}

@@ -6,8 +6,9 @@
 //! back into a keypose with the suite's [`ActionSpace`] (every bin at its centre).
 
 use std::path::Path;
+use std::sync::Arc;
 
-use astra_policy::{Astra, PolicyError, Session, State};
+use astra_policy::{Astra, Engine, PolicyError, Session, State};
 
 use crate::action::{ActionSpace, Bins, Keypose};
 use crate::dataset::{object_tokens, proprio};
@@ -17,6 +18,8 @@ use crate::language::Tokenizer;
 /// Astra acting through the runner.
 pub struct AstraPolicy {
     model: Astra,
+    /// The weights packed for inference, shared by every [`Self::fresh`] copy.
+    engine: Arc<Engine>,
     vocab: Tokenizer,
     space: ActionSpace,
     session: Result<Session, String>,
@@ -40,6 +43,7 @@ impl AstraPolicy {
             )));
         }
         Ok(Self {
+            engine: Arc::new(Engine::new(&model)),
             model,
             vocab,
             space,
@@ -66,6 +70,7 @@ impl AstraPolicy {
     pub fn fresh(&self) -> Self {
         Self {
             model: self.model.clone(),
+            engine: Arc::clone(&self.engine),
             vocab: self.vocab.clone(),
             space: self.space.clone(),
             session: Err("reset was not called".into()),
@@ -91,7 +96,7 @@ impl AstraPolicy {
 impl Policy for AstraPolicy {
     fn reset(&mut self, prompt: &str, _observation: &Observation) {
         let tokens = self.vocab.encode(prompt);
-        self.session = Session::new(&self.model, &[tokens]).map_err(|e| e.to_string());
+        self.session = Session::start(&self.engine, &[tokens]).map_err(|e| e.to_string());
     }
 
     fn act(
