@@ -534,8 +534,18 @@ fn head_kernel<const FMA: bool>(job: &HeadJob<'_>) -> Vec<f32> {
     for (qi, q) in job.queries.iter().enumerate() {
         let mut max = f32::NEG_INFINITY;
         for ((sc, k), m) in scores.iter_mut().zip(&job.keys).zip(job.mask[qi]) {
-            *sc = dot::<FMA>(q, k) * job.scale + m;
+            *sc = if m.is_finite() {
+                dot::<FMA>(q, k) * job.scale + m
+            } else {
+                f32::NEG_INFINITY
+            };
             max = max.max(*sc);
+        }
+        if max == f32::NEG_INFINITY {
+            // A row that may read nothing (the model never builds one): attend uniformly
+            // rather than divide by zero.
+            scores.fill(0.0);
+            max = 0.0;
         }
         let mut sum = 0.0;
         for sc in &mut scores {

@@ -25,8 +25,12 @@ use crate::batch::Batch;
 use crate::config::{Decoding, ModelConfig};
 use crate::mask::{Layout, Mask, TokenKind};
 
-/// Additive value of a masked attention entry.
-pub(crate) const MASKED: f32 = -1.0e9;
+/// Additive value of a masked attention entry: `-inf`, whose `exp` is an exact 0 on the fast
+/// path of libm's `expf` (a large finite value such as -1e9 underflows through its slow,
+/// errno-setting path: a quarter of the tiny model's training time went there). No row is
+/// masked entirely (every token reads the first prompt token, and prompts are never empty:
+/// `Trajectory::validate`), so the softmax never sees a row of `-inf` alone.
+pub(crate) const MASKED: f32 = f32::NEG_INFINITY;
 
 /// Token types (the row of the type embedding).
 pub(crate) mod kind {
@@ -567,5 +571,75 @@ impl Astra {
         let pooled = w.matmul(out.hidden.clone());
         let [_, _, width] = pooled.dims();
         self.cdl.forward(pooled.reshape([b, width]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Attention, Config};
+    use crate::data::synthetic;
+    use crate::{Trajectory, configs, device};
+
+    /// With `-inf` as the masked value a row that reads nothing would turn the softmax into
+    /// NaN: every row of the additive mask, padded tokens' included, must allow a key, and a
+    /// forward pass over a padded batch stays finite everywhere.
+    #[test]
+    fn no_mask_row_is_empty_and_padded_batches_stay_finite() {
+        for attention in [Attention::Trajectory, Attention::Causal] {
+            for decoding in [Decoding::Queries, Decoding::Autoregressive] {
+                let mut c = Config::from_toml(configs::TINY, "tiny")
+                    .expect("tiny")
+                    .model;
+                c.attention = attention;
+                c.decoding = decoding;
+                let mut trs = synthetic(&c, 3, 5, 4);
+                // Different prompt lengths, object counts and step counts: padding of each kind.
+                trs[0].prompt.truncate(1);
+                trs[1].steps.truncate(2);
+                for s in &mut trs[2].steps {
+                    s.objects.truncate(1);
+                }
+                let refs: Vec<&Trajectory> = trs.iter().collect();
+                let batch = Batch::new(&refs, &c).expect("batch");
+                let model = Astra::seeded(&c, 3, &device()).expect("model");
+                for decode in [true, false] {
+                    let layout = model.layout(&batch);
+                    let structure = if decode {
+                        layout.decoding()
+                    } else {
+                        layout.encoding()
+                    };
+                    let mask = model.additive_mask(
+                        &structure,
+                        &model.key_valid(&batch, decode),
+                        batch.batch,
+                    );
+                    let [b, _, n, s] = mask.dims();
+                    let v = mask
+                        .into_data()
+                        .convert::<f32>()
+                        .try_into_vec::<f32>()
+                        .expect("f32");
+                    for (r, row) in v.chunks(s).enumerate() {
+                        assert!(
+                            row.iter().any(|x| x.is_finite()),
+                            "{attention:?}/{decoding:?} decode {decode}: row {} of episode {} reads nothing",
+                            r % n,
+                            r / n
+                        );
+                    }
+                    assert_eq!(v.len(), b * n * s);
+                    let out = model.forward(&batch, decode);
+                    let h = out
+                        .hidden
+                        .into_data()
+                        .convert::<f32>()
+                        .try_into_vec::<f32>()
+                        .expect("f32");
+                    assert!(h.iter().all(|x| x.is_finite()), "non-finite hidden state");
+                }
+            }
+        }
     }
 }
