@@ -263,6 +263,35 @@ fn train_writes_checkpoints_resumes_and_reports_bad_input() {
     ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("dataset.json"));
+    // A device this build lacks, or no device at all, is named before anything is written.
+    let fresh = dir.join("never");
+    for (device, says) in [
+        ("wgpu:0", "wgpu"),
+        ("tpu", "unknown device"),
+        ("wgpu:x", "index"),
+    ] {
+        if device == "wgpu:0" && cfg!(feature = "wgpu") {
+            continue;
+        }
+        let out = astra(&[
+            "train",
+            "--config",
+            &cfg,
+            "--synthetic",
+            "4",
+            "--out",
+            fresh.to_str().unwrap(),
+            "--device",
+            device,
+        ]);
+        assert!(!out.status.success(), "{device}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(says) && !err.contains("panicked"),
+            "{device}: {err}"
+        );
+        assert!(!fresh.exists(), "{device}: wrote {}", fresh.display());
+    }
 }
 
 #[test]
@@ -316,6 +345,60 @@ fn run_with_a_trained_checkpoint() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["policy"], "astra");
     assert!(v["decision_steps"].as_u64().unwrap() >= 1);
+    // `eval --failures` lists every failed episode, and each line replays with `run`.
+    let eval_suite = format!("{}/scenarios/suites/eval.toml", env!("CARGO_MANIFEST_DIR"));
+    let failures = dir.join("failures.jsonl");
+    let out = astra(&[
+        "eval",
+        &eval_suite,
+        "--policy",
+        "astra",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--split",
+        "seen_0",
+        "--failures",
+        failures.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let split = &e["splits"]["seen_0"];
+    let failed = split["episodes"].as_u64().unwrap() - split["successes"].as_u64().unwrap();
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&failures)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len() as u64, failed);
+    for f in &lines {
+        assert_eq!(f["split"], "seen_0");
+        assert!(f["failure"].is_string(), "{f}");
+        let replay = astra(&[
+            "run",
+            &eval_suite,
+            "--policy",
+            "astra",
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--split",
+            "seen_0",
+            "--task",
+            f["task"].as_str().unwrap(),
+            "--seed",
+            &f["seed"].to_string(),
+            "--json",
+        ]);
+        let r: serde_json::Value = serde_json::from_slice(&replay.stdout).unwrap();
+        assert_eq!(r["success"], false);
+        assert_eq!(r["decision_steps"], f["decision_steps"], "{f}");
+    }
     // --policy astra needs a checkpoint, and a checkpoint of another layout is refused.
     let out = astra(&["run", &suite, "--policy", "astra"]);
     assert!(!out.status.success());

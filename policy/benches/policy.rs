@@ -1,15 +1,18 @@
 //! Policy speed: decision latency with the KV cache (19M, 10-step history), the same without
-//! the cache, segment-level vs autoregressive decoding, and training throughput (tokens/s) of
-//! the tiny and 19M configurations. `cargo bench -p astra-policy --bench policy`.
+//! the cache, segment-level vs autoregressive decoding, the matrix products of a decision
+//! (burn's matmul against the inference engine's packed kernels), and training throughput
+//! (tokens/s) of the tiny and 19M configurations. `cargo bench -p astra-policy --bench policy`.
 
 use std::hint::black_box;
 
 use astra_policy::batch::{Batch, State, Trajectory};
 use astra_policy::data::synthetic;
+use astra_policy::engine::Packed;
 use astra_policy::loss::behaviour_cloning;
 use astra_policy::train::clip_global_norm;
 use astra_policy::{Astra, Config, Decoding, ModelConfig, Session, configs, device};
 use burn::optim::{AdamWConfig, GradientsParams};
+use burn::tensor::{Distribution, Tensor};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
 fn config(text: &str) -> Config {
@@ -79,6 +82,66 @@ fn decision(c: &mut Criterion) {
     g.finish();
 }
 
+/// The 36 weight matrices of the 19M model's blocks (per layer Q, K, V, output 512×512,
+/// MLP 512×2048 and 2048×512) applied to 20 rows, the new tokens of one decision: burn's
+/// matmul (gemm) against the engine's packed kernels.
+fn products(c: &mut Criterion) {
+    let mut g = c.benchmark_group("products_19m_20rows");
+    g.sample_size(20);
+    let dev = device();
+    let shapes: Vec<(usize, usize)> = (0..6)
+        .flat_map(|_| {
+            [
+                (512, 512),
+                (512, 512),
+                (512, 512),
+                (512, 512),
+                (512, 2048),
+                (2048, 512),
+            ]
+        })
+        .collect();
+    let flops: usize = shapes.iter().map(|(k, n)| 2 * 20 * k * n).sum();
+    g.throughput(Throughput::Elements(flops as u64));
+    let weights: Vec<Tensor<2>> = shapes
+        .iter()
+        .map(|&(k, n)| Tensor::<2>::random([k, n], Distribution::Uniform(-0.05, 0.05), &dev))
+        .collect();
+    let inputs: Vec<Tensor<2>> = [512, 2048]
+        .iter()
+        .map(|&k| Tensor::<2>::random([20, k], Distribution::Uniform(-1.0, 1.0), &dev))
+        .collect();
+    g.bench_function("burn_matmul", |b| {
+        b.iter(|| {
+            for w in &weights {
+                let x = &inputs[usize::from(w.dims()[0] == 2048)];
+                black_box(x.clone().matmul(w.clone()).into_data());
+            }
+        })
+    });
+    let packed: Vec<Packed> = weights
+        .iter()
+        .map(|w| {
+            let [k, n] = w.dims();
+            let v = w.to_data().convert::<f32>().into_vec::<f32>().expect("f32");
+            Packed::new(&v, &vec![0.0; n], k, n)
+        })
+        .collect();
+    let xs: Vec<Vec<f32>> = inputs
+        .iter()
+        .map(|x| x.to_data().convert::<f32>().into_vec::<f32>().expect("f32"))
+        .collect();
+    g.bench_function("engine_packed", |b| {
+        b.iter(|| {
+            for p in &packed {
+                let x = &xs[usize::from(p.inputs() == 2048)];
+                black_box(p.forward(x, 20));
+            }
+        })
+    });
+    g.finish();
+}
+
 fn training(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_step");
     g.sample_size(10);
@@ -108,5 +171,5 @@ fn training(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, decision, training);
+criterion_group!(benches, decision, products, training);
 criterion_main!(benches);

@@ -69,6 +69,59 @@ pub fn device() -> burn::tensor::Device {
     burn::tensor::Device::flex()
 }
 
+/// The device names [`device_named`] takes in this build.
+pub fn device_names() -> Vec<&'static str> {
+    let mut v = vec!["cpu"];
+    if cfg!(feature = "wgpu") {
+        v.push("wgpu[:N]");
+    }
+    v
+}
+
+/// A device by name, for training: `cpu` (burn's flex backend, always built), `wgpu` or
+/// `wgpu:N` (the crate feature `wgpu`: burn's cubecl backend over wgpu, so Vulkan on Linux and
+/// Windows, Metal on macOS; the default adapter, or discrete GPU N). Decisions ([`Session`])
+/// always run on the CPU engine.
+///
+/// (burn's CUDA backend is not offered: its build downloads a bundled LLVM, which a build
+/// without network access cannot do.)
+pub fn device_named(name: &str) -> Result<burn::tensor::Device, PolicyError> {
+    let (kind, index) = match name.split_once(':') {
+        Some((k, i)) => {
+            let i: usize = i.parse().map_err(|_| {
+                PolicyError::Config(format!("device {name:?}: {i:?} is not a device index"))
+            })?;
+            (k, Some(i))
+        }
+        None => (name, None),
+    };
+    match (kind, index) {
+        ("cpu" | "flex", None) => Ok(device()),
+        ("wgpu", i) => wgpu_device(name, i),
+        _ => Err(PolicyError::Config(format!(
+            "unknown device {name:?}; devices here: {}",
+            device_names().join(", ")
+        ))),
+    }
+}
+
+#[cfg(feature = "wgpu")]
+fn wgpu_device(_name: &str, index: Option<usize>) -> Result<burn::tensor::Device, PolicyError> {
+    use burn::tensor::DeviceKind;
+    Ok(burn::tensor::Device::wgpu(index.map_or(
+        DeviceKind::DefaultDevice,
+        DeviceKind::DiscreteGpu,
+    )))
+}
+
+#[cfg(not(feature = "wgpu"))]
+fn wgpu_device(name: &str, _index: Option<usize>) -> Result<burn::tensor::Device, PolicyError> {
+    Err(PolicyError::Config(format!(
+        "device {name:?}: this build has no wgpu backend (rebuild with `--features wgpu`); devices here: {}",
+        device_names().join(", ")
+    )))
+}
+
 /// Everything that can go wrong, with what and where.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PolicyError {

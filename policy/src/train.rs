@@ -179,11 +179,24 @@ pub fn evaluate(model: &Astra, data: &[&Trajectory], batch_size: usize) -> (f64,
     (loss / steps.max(1) as f64, acc)
 }
 
-/// Trains a model of `config` on `data`, writing into `out`. With `resume`, continues from
-/// `out/last`. `progress` is called after every optimiser step; returning
+/// Trains a model of `config` on `data` on the CPU, writing into `out`. With `resume`,
+/// continues from `out/last`. `progress` is called after every optimiser step; returning
 /// `ControlFlow::Break` stops the run there (what was checkpointed stays, the partial epoch
 /// is lost, and a resume repeats it exactly).
 pub fn train(
+    config: &Config,
+    data: &[Trajectory],
+    out: &Path,
+    resume: bool,
+    progress: impl FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<Report, PolicyError> {
+    train_on(&crate::device(), config, data, out, resume, progress)
+}
+
+/// [`train`] on `device` (from [`crate::device_named`]; the checkpoints are the same files
+/// whatever the device).
+pub fn train_on(
+    device: &Device,
     config: &Config,
     data: &[Trajectory],
     out: &Path,
@@ -201,7 +214,7 @@ pub fn train(
     }
     std::fs::create_dir_all(out).map_err(|e| PolicyError::Io(format!("{}: {e}", out.display())))?;
     let (train_idx, val_idx) = split(data.len(), c.validation_fraction, c.seed);
-    let device: Device = crate::device().autodiff();
+    let device: Device = device.clone().autodiff();
     let last = out.join("last");
     let mut optim = AdamWConfig::new()
         .with_weight_decay(c.weight_decay as f32)

@@ -125,6 +125,11 @@ pub struct EvalArgs {
     /// recovery: the success rate is then the share of injected failures recovered).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
+    /// Write every failed episode to FILE, one JSON object per line (split, index, task, seed,
+    /// why, decisions, grasp attempts): `astra run SUITE --split S --task T --seed SEED`
+    /// replays one.
+    #[arg(long)]
+    failures: Option<PathBuf>,
     /// Merge the JSON outputs of shards instead of running.
     #[arg(long, num_args = 1.., conflicts_with = "suite")]
     merge: Vec<PathBuf>,
@@ -521,6 +526,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     };
     let mut per_split = serde_json::Map::new();
     let mut overall = Tally::default();
+    let mut failed: Vec<Value> = Vec::new();
     for name in &splits {
         let records = evaluate_split(
             &suite,
@@ -531,11 +537,32 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             &|| progress.tick(name),
         )?;
         let mut t = Tally::default();
-        for r in &records {
+        for (r, &index) in records.iter().zip(&indices) {
             t.add(r);
+            if !r.success {
+                failed.push(json!({
+                    "split": r.split,
+                    "index": index,
+                    "task": r.task,
+                    "seed": r.seed,
+                    "failure": r.failure,
+                    "decision_steps": r.decision_steps,
+                    "grasp_attempts": r.grasp_attempts,
+                    "regrasps": r.regrasps,
+                    "planning_failures": r.planning_failures,
+                }));
+            }
         }
         overall.merge(&t);
         per_split.insert(name.clone(), tally_json(&t));
+    }
+    if let Some(file) = &args.failures {
+        let mut text = String::new();
+        for f in &failed {
+            text.push_str(&serde_json::to_string(f)?);
+            text.push('\n');
+        }
+        std::fs::write(file, text).with_context(|| format!("writing {}", file.display()))?;
     }
     let v = json!({
         "policy": args.policy.name(),

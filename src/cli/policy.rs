@@ -8,7 +8,7 @@ use anyhow::{Context, bail};
 use astra_mpc::policy::data::{Dataset, synthetic};
 use astra_mpc::policy::mask::{Layout, Mask, TokenKind};
 use astra_mpc::policy::plot::write_mask_png;
-use astra_mpc::policy::train::train;
+use astra_mpc::policy::train::train_on;
 use astra_mpc::policy::{Attention, Config, Decoding};
 use clap::{Args, Subcommand};
 use serde_json::json;
@@ -241,6 +241,10 @@ pub struct TrainArgs {
     /// Override the configuration's seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// Where to train: `cpu` (default), or `wgpu` / `wgpu:N` (a GPU through Vulkan or Metal) in
+    /// a build with `--features wgpu`.
+    #[arg(long, default_value = "cpu")]
+    device: String,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -255,6 +259,7 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
         config.train.seed = s;
     }
     config.validate()?;
+    let device = astra_mpc::policy::device_named(&a.device)?;
     let (data, source) = match (&a.data, a.synthetic) {
         (Some(dir), _) => {
             let ds = Dataset::load(dir, &config.model, config.train.seed)?;
@@ -287,7 +292,7 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     if show {
         eprintln!("training on {source}");
     }
-    let report = train(&config, &data, &a.out, a.resume, |p| {
+    let report = train_on(&device, &config, &data, &a.out, a.resume, |p| {
         if show {
             let w = 30;
             let filled = p.step * w / p.total_steps.max(1);
