@@ -68,6 +68,16 @@ pub struct SimOptions {
     /// the bowls, plates and mugs of a tabletop (16 wall slabs each, all within 2 cm of the
     /// table) make rapier's default expensive; objects also have CCD.
     pub prediction_distance: f64,
+    /// Stiffness of the contacts of the gripper's fingers (with the objects they squeeze and
+    /// anything else they touch), as a multiple of rapier's. Rapier's soft contacts scale with the bodies' masses, so at 20 N its own
+    /// stiffness lets the 15 g fingers sink 5 mm into a 50–100 g object (the width read 34.6
+    /// mm on a 45 mm remote), and a thin or long object then turns out of the hand as it is
+    /// carried. Values above 1 scale the penetration the solver sees in those contacts (a
+    /// contact-modification hook), so it pushes back that much harder at the same depth; 1
+    /// leaves rapier's contacts as they are. The default, 4, keeps the pads within 1–1.5 mm of the
+    /// faces they squeeze (42.6 mm on that remote; 37.2 mm on a 40 mm, 50 g bar, against
+    /// 30.6 mm at 1: `tests/grasp.rs`).
+    pub finger_contact_stiffness: f64,
 }
 
 impl Default for SimOptions {
@@ -84,6 +94,27 @@ impl Default for SimOptions {
             robot_friction: 1.0,
             objects_can_sleep: true,
             prediction_distance: 0.004,
+            finger_contact_stiffness: 4.0,
+        }
+    }
+}
+
+/// The contact hook of [`SimOptions::finger_contact_stiffness`]: penetrating solver contacts
+/// of finger colliders (the only colliders with the hook active) have their depth scaled.
+/// Rapier bakes a changed depth into the contact's anchors, so the solver pushes as if the
+/// bodies overlapped that much.
+struct FingerContacts {
+    stiffness: f32,
+}
+
+impl PhysicsHooks for FingerContacts {
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        if let Some(rigid) = context.rigid_mut() {
+            for c in rigid.solver_contacts.iter_mut() {
+                if c.dist < 0.0 {
+                    c.dist *= self.stiffness;
+                }
+            }
         }
     }
 }
@@ -207,6 +238,7 @@ pub struct Sim {
     /// Objects that fell out of the world, in the order they did.
     lost: Vec<String>,
     gripper: Option<Gripper>,
+    finger_contacts: FingerContacts,
     /// Colour of every collider, for cameras.
     colors: std::collections::HashMap<ColliderHandle, [f32; 3]>,
 }
@@ -321,6 +353,14 @@ impl Sim {
             return Err(SimError::Options(
                 "solver_iterations and pgs_iterations must be ≥ 1".into(),
             ));
+        }
+        if !(options.finger_contact_stiffness.is_finite()
+            && options.finger_contact_stiffness >= 1.0)
+        {
+            return Err(SimError::Options(format!(
+                "finger_contact_stiffness must be ≥ 1, got {}",
+                options.finger_contact_stiffness
+            )));
         }
         let nq = model.nq();
         check_vector("start configuration", q0, nq)?;
@@ -537,6 +577,9 @@ impl Sim {
             object_colliders: Vec::new(),
             lost: Vec::new(),
             gripper: None,
+            finger_contacts: FingerContacts {
+                stiffness: options.finger_contact_stiffness as f32,
+            },
             colors: std::collections::HashMap::new(),
         };
         // Panda colours: white arm, dark hand and fingers.
@@ -552,6 +595,17 @@ impl Sim {
             }
         }
         sim.gripper = find_gripper(model, &sim.dofs, q0);
+        if let Some(g) = &sim.gripper
+            && options.finger_contact_stiffness > 1.0
+        {
+            for f in &g.fingers {
+                for h in &sim.link_colliders[f.0] {
+                    if let Some(c) = sim.world.colliders.get_mut(*h) {
+                        c.set_active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
+                    }
+                }
+            }
+        }
         if let Some(g) = &sim.gripper {
             // Couple the mimic fingers exactly (rapier3d-urdf would ignore <mimic>).
             let src = sim.dofs[g.dof].clone();
@@ -1021,7 +1075,7 @@ impl Sim {
             self.apply_targets()?;
         }
         self.apply_gripper();
-        self.world.step();
+        self.world.step_with_events(&self.finger_contacts, &());
         self.time += self.dt;
         self.steps += 1;
         // Objects that fell out of the world (off the table, past any floor) leave the

@@ -119,6 +119,21 @@ fn bad_inputs_are_typed_errors() {
         ),
         Err(SimError::Options(_))
     ));
+    for k in [0.5, f64::NAN, f64::INFINITY] {
+        let r = Sim::new(
+            &panda,
+            &Scene::default(),
+            &ready(),
+            &SimOptions {
+                finger_contact_stiffness: k,
+                ..SimOptions::default()
+            },
+        );
+        assert!(
+            matches!(&r, Err(SimError::Options(m)) if m.contains("finger_contact_stiffness")),
+            "{k}"
+        );
+    }
     let mut sim = Sim::new(&panda, &Scene::default(), &ready(), &SimOptions::default()).unwrap();
     let mut nan = ready();
     nan[2] = f64::NAN;
