@@ -49,4 +49,18 @@ fn physics_report() {
             status.width * 1e3
         );
     }
+    for k in [1.0, 2.0, 4.0, 8.0] {
+        let options = SimOptions {
+            finger_contact_stiffness: k,
+            ..SimOptions::default()
+        };
+        let (_, slip, status) = carry(&options, 0.4);
+        let (width, held) = grasp_bar(&options);
+        println!(
+            "finger contacts {k}x rapier's: 40 mm, 50 g bar grasped at {:.1} mm, held after carrying: {held}; cube carry slip {:.2} mm, width {:.1} mm",
+            width * 1e3,
+            slip * 1e3,
+            status.width * 1e3
+        );
+    }
 }

@@ -182,3 +182,52 @@ pub fn worst_deviation_holding(options: &SimOptions, seconds: f64) -> f64 {
     }
     worst
 }
+
+/// A table with a spatula-like bar (22 × 4 × 1 cm, 50 g) lying along x at (0.5, 0).
+pub fn bar_scene() -> astra_control::Scene {
+    astra_control::Scene::from_toml_str(
+        r#"
+        [[obstacle]]
+        name = "table"
+        shape = "box"
+        size = [1.4, 1.8, 0.04]
+        position = [0.35, 0.0, -0.02]
+        [[object]]
+        name = "bar"
+        shape = "box"
+        size = [0.22, 0.04, 0.01]
+        position = [0.5, 0.0, 0.005]
+        mass = 0.05
+        friction = 0.9
+        "#,
+        "<bar>",
+        None,
+    )
+    .unwrap()
+}
+
+/// Grasps the bar across its 4 cm at 20 N (the pads' centre 1 cm over the table, as the
+/// expert does), lifts it 20 cm and carries it to y = 0.2 m and back: the opening after
+/// closing and whether the bar is still held at the end.
+pub fn grasp_bar(options: &SimOptions) -> (f64, bool) {
+    let panda = astra_robots::panda();
+    let open = panda.configuration("ready_open").unwrap().to_vec();
+    let mut sim = Sim::new(&panda, &bar_scene(), &open, options).unwrap();
+    let mut generator = TrajectoryGenerator::new(&panda, 0.4).unwrap();
+    let mut ik = PoseIk::new(&panda, "panda_hand_tcp").unwrap();
+    let above = ik_at(&mut ik, &open, 0.5, 0.0, 0.15);
+    let at = ik_at(&mut ik, &above, 0.5, 0.0, 0.01);
+    let lifted = ik_at(&mut ik, &at, 0.5, 0.0, 0.21);
+    let aside = ik_at(&mut ik, &lifted, 0.5, 0.2, 0.21);
+    go(&mut sim, &mut generator, &above, 0.2);
+    go(&mut sim, &mut generator, &at, 0.3);
+    sim.gripper_grasp(0.0, 0.1, 20.0, 0.0, 0.08).unwrap();
+    for _ in 0..800 {
+        sim.step().unwrap();
+    }
+    let width = sim.gripper_status().unwrap().width;
+    for goal in [&lifted, &aside, &lifted] {
+        go(&mut sim, &mut generator, goal, 0.3);
+    }
+    (width, sim.object_held("bar"))
+}
