@@ -123,13 +123,22 @@ fn products(c: &mut Criterion) {
         .iter()
         .map(|w| {
             let [k, n] = w.dims();
-            let v = w.to_data().convert::<f32>().into_vec::<f32>().expect("f32");
+            let v = w
+                .to_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32");
             Packed::new(&v, &vec![0.0; n], k, n)
         })
         .collect();
     let xs: Vec<Vec<f32>> = inputs
         .iter()
-        .map(|x| x.to_data().convert::<f32>().into_vec::<f32>().expect("f32"))
+        .map(|x| {
+            x.to_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("f32")
+        })
         .collect();
     g.bench_function("engine_packed", |b| {
         b.iter(|| {
