@@ -15,6 +15,9 @@
 //! - [`loss`]: behaviour cloning and CDL (augmentation, positives, negatives).
 //! - [`train`]: AdamW with warm-up and cosine decay, clipping, validation, checkpoints.
 //! - [`infer`]: decisions with a KV cache across timesteps, batched over episodes.
+//! - [`engine`]: the small-batch CPU kernels decisions run on (packed weights, AVX-512/AVX2
+//!   chosen at run time; equal to burn's forward pass to 1e-5).
+//! - [`device_named`]: where to train (`cpu`, or `wgpu` with the `wgpu` feature).
 //! - [`checkpoint`]: safetensors weights plus a JSON config.
 //! - [`data`]: the `astra-demos-v1` datasets written by `astra generate`, and synthetic data.
 //!
