@@ -62,11 +62,7 @@ impl ModuleVisitor for Collect {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         let t = param.val();
         let shape = t.shape().to_vec();
-        let data: Vec<f32> = t
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_default();
+        let data = crate::engine::values(t);
         let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
         let name = self.path.join(".");
         self.ids.insert(name.clone(), param.id.val().to_string());

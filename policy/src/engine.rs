@@ -79,20 +79,22 @@ fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
 /// not a library call).
 const BASELINE_FMA: bool = cfg!(any(target_feature = "fma", target_arch = "aarch64"));
 
-/// Defines `$name(isa, args…)`, which runs the `#[inline(always)]` generic `$body::<FMA>` compiled
-/// for the best instruction set.
+/// Defines `$name(isa, args…)`, which runs `$body` (an `#[inline(always)]` generic function
+/// whose first const parameter says whether `mul_add` is fused) compiled for the best
+/// instruction set; `[$c512, $c256, $cbase]` are further const arguments per instruction set
+/// (the register tile of the matrix kernel), if the body takes any.
 macro_rules! dispatch {
-    ($name:ident, $body:ident, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {
+    ($name:ident, $body:ident $([$c512:expr, $c256:expr, $cbase:expr])?, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {
         fn $name(isa: Isa, $($arg: $ty),*) -> $ret {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx2,fma")]
                 unsafe fn avx512($($arg: $ty),*) -> $ret {
-                    $body::<true>($($arg),*)
+                    $body::<true $(, $c512)?>($($arg),*)
                 }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn avx2($($arg: $ty),*) -> $ret {
-                    $body::<true>($($arg),*)
+                    $body::<true $(, $c256)?>($($arg),*)
                 }
                 match isa {
                     // SAFETY: `isa()` returns these only where the CPU has the features.
@@ -102,7 +104,7 @@ macro_rules! dispatch {
                 }
             }
             let _ = isa;
-            $body::<BASELINE_FMA>($($arg),*)
+            $body::<BASELINE_FMA $(, $cbase)?>($($arg),*)
         }
     };
 }
@@ -173,44 +175,9 @@ fn block_kernel<const FMA: bool, const C: usize>(
     }
 }
 
-/// [`block_kernel`] for the best instruction set: 64 columns (4 registers) per row with
-/// AVX-512, 16 (2) with AVX2, 8 on the baseline.
-fn block_product(
-    isa: Isa,
-    x: &[f32],
-    rows: usize,
-    k: usize,
-    w: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn avx512(
-            x: &[f32],
-            rows: usize,
-            k: usize,
-            w: &[f32],
-            bias: &[f32],
-            out: &mut [f32],
-        ) {
-            block_kernel::<true, 64>(x, rows, k, w, bias, out)
-        }
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2(x: &[f32], rows: usize, k: usize, w: &[f32], bias: &[f32], out: &mut [f32]) {
-            block_kernel::<true, 16>(x, rows, k, w, bias, out)
-        }
-        match isa {
-            // SAFETY: `isa()` returns these only where the CPU has the features.
-            Isa::Avx512 => return unsafe { avx512(x, rows, k, w, bias, out) },
-            Isa::Avx2 => return unsafe { avx2(x, rows, k, w, bias, out) },
-            Isa::Baseline => {}
-        }
-    }
-    let _ = isa;
-    block_kernel::<BASELINE_FMA, 8>(x, rows, k, w, bias, out)
-}
+// [`block_kernel`] for the best instruction set: 64 columns (4 registers) per row with
+// AVX-512, 16 (2) with AVX2, 8 on the baseline.
+dispatch!(block_product, block_kernel [64, 16, 8], (x: &[f32], rows: usize, k: usize, w: &[f32], bias: &[f32], out: &mut [f32]) -> ());
 
 /// A linear layer `y = x · W + b` packed into column blocks.
 #[derive(Clone, Debug)]
@@ -223,7 +190,8 @@ pub struct Packed {
     bias: Vec<f32>,
 }
 
-fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+/// A tensor's values as `f32`, in row-major order.
+pub(crate) fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
         .convert::<f32>()
         .try_into_vec::<f32>()

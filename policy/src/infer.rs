@@ -173,13 +173,8 @@ impl Session {
                 }
             }
         }
-        let x: Vec<f32> = x
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .unwrap_or_default();
         let chunk = Chunk {
-            x,
+            x: crate::engine::values(x),
             episodes: self.b,
             tokens: n,
             mask: &mask,

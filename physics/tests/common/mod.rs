@@ -31,9 +31,17 @@ pub fn ready() -> Vec<f64> {
         .to_vec()
 }
 
-/// A table with a 5 cm, 0.1 kg cube at (0.5, 0, 0.025).
-pub fn cube_scene() -> Scene {
-    Scene::from_toml_str(
+/// A table (top at z = 0) with one box object `name` of `size` (m) resting centred at
+/// (`x`, `y`), its `mass` (kg) and `friction`.
+pub fn table_with_box(
+    name: &str,
+    size: [f64; 3],
+    x: f64,
+    y: f64,
+    mass: f64,
+    friction: f64,
+) -> Scene {
+    let text = format!(
         r#"
         [[obstacle]]
         name = "table"
@@ -41,17 +49,24 @@ pub fn cube_scene() -> Scene {
         size = [1.4, 1.8, 0.04]
         position = [0.35, 0.0, -0.02]
         [[object]]
-        name = "cube"
+        name = "{name}"
         shape = "box"
-        size = [0.05, 0.05, 0.05]
-        position = [0.5, 0.0, 0.025]
-        mass = 0.1
-        friction = 0.8
+        size = [{}, {}, {}]
+        position = [{x}, {y}, {}]
+        mass = {mass}
+        friction = {friction}
         "#,
-        "<cube>",
-        None,
-    )
-    .unwrap()
+        size[0],
+        size[1],
+        size[2],
+        size[2] / 2.0
+    );
+    Scene::from_toml_str(&text, name, None).unwrap()
+}
+
+/// A table with a 5 cm, 0.1 kg cube at (0.5, 0, 0.025).
+pub fn cube_scene() -> Scene {
+    table_with_box("cube", [0.05, 0.05, 0.05], 0.5, 0.0, 0.1, 0.8)
 }
 
 // Grasps use libfranka's default epsilons (5 mm): rapier's soft contacts let the pads sink
@@ -184,26 +199,8 @@ pub fn worst_deviation_holding(options: &SimOptions, seconds: f64) -> f64 {
 }
 
 /// A table with a spatula-like bar (22 × 4 × 1 cm, 50 g) lying along x at (0.5, 0).
-pub fn bar_scene() -> astra_control::Scene {
-    astra_control::Scene::from_toml_str(
-        r#"
-        [[obstacle]]
-        name = "table"
-        shape = "box"
-        size = [1.4, 1.8, 0.04]
-        position = [0.35, 0.0, -0.02]
-        [[object]]
-        name = "bar"
-        shape = "box"
-        size = [0.22, 0.04, 0.01]
-        position = [0.5, 0.0, 0.005]
-        mass = 0.05
-        friction = 0.9
-        "#,
-        "<bar>",
-        None,
-    )
-    .unwrap()
+pub fn bar_scene() -> Scene {
+    table_with_box("bar", [0.22, 0.04, 0.01], 0.5, 0.0, 0.05, 0.9)
 }
 
 /// Grasps the bar across its 4 cm at 20 N (the pads' centre 1 cm over the table, as the
