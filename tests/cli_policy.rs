@@ -399,8 +399,15 @@ fn run_with_a_trained_checkpoint() {
         assert_eq!(r["success"], false);
         assert_eq!(r["decision_steps"], f["decision_steps"], "{f}");
     }
-    // --policy astra needs a checkpoint, and a checkpoint of another layout is refused.
-    let out = astra(&["run", &suite, "--policy", "astra"]);
+    // The expert takes no checkpoint, and a checkpoint of another layout is refused.
+    let out = astra(&[
+        "run",
+        &suite,
+        "--policy",
+        "expert",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--checkpoint"));
     let tiny_dir = dir.join("tiny");
@@ -426,4 +433,90 @@ fn run_with_a_trained_checkpoint() {
     ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("action bins"));
+}
+
+/// With no policy named, `run` acts with the built-in checkpoint from any directory; `policy
+/// info` names it with its recipe; `policy export` writes a half-precision copy that loads
+/// and decides exactly like the built-in one (the built-in weights are f16 already).
+#[test]
+fn the_builtin_checkpoint_is_the_default_policy() {
+    let suite = format!("{}/scenarios/suites/train.toml", env!("CARGO_MANIFEST_DIR"));
+    let dir = tmp("builtin");
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let mut a = vec!["run", &suite, "--seed", "1", "--json"];
+        a.extend_from_slice(extra);
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_astra"))
+            .args(&a)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let v = run(&[]);
+    assert_eq!(v["policy"], "astra");
+    let info = astra(&["policy", "info", "--json"]);
+    assert!(info.status.success());
+    let i: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(i["builtin"], "astra-small");
+    assert!(
+        i["card"]["recipe"]
+            .as_str()
+            .unwrap()
+            .contains("policy/recipes/astra-small.sh")
+    );
+    // Export the shipped folder again (f16 of f16 is the same numbers) and run from the copy:
+    // the same decisions, step for step.
+    let shipped = format!(
+        "{}/policy/checkpoints/astra-small",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let copy = dir.join("copy");
+    let out = astra(&[
+        "policy",
+        "export",
+        "--checkpoint",
+        &shipped,
+        "--out",
+        copy.to_str().unwrap(),
+        "--f16",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let w = run(&["--checkpoint", copy.to_str().unwrap()]);
+    let bins = |v: &serde_json::Value| -> Vec<serde_json::Value> {
+        v["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["action"]["bins"].clone())
+            .collect()
+    };
+    assert_eq!(bins(&v), bins(&w));
+    assert_eq!(
+        std::fs::read(copy.join("model.safetensors")).unwrap(),
+        std::fs::read(format!("{shipped}/model.safetensors")).unwrap()
+    );
+    // A checkpoint whose vocabulary lacks a word of the suite's is refused before the
+    // episode starts, naming the word and both sizes.
+    let vocab = std::fs::read_to_string(copy.join("vocab.txt")).unwrap();
+    let last = vocab.lines().last().unwrap().to_string();
+    let fewer: String = vocab
+        .lines()
+        .filter(|l| *l != last)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(copy.join("vocab.txt"), fewer).unwrap();
+    let out = astra(&["run", &suite, "--checkpoint", copy.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("lacks 1 word") && err.contains(&last), "{err}");
 }

@@ -12,8 +12,20 @@ pub struct Step {
     pub objects: Vec<Vec<f32>>,
     /// The proprioception token.
     pub proprio: Vec<f32>,
-    /// The action's bin per dimension.
+    /// The action's bin per dimension: what was executed, the history later steps read.
     pub action: Vec<u32>,
+    /// The bins the policy should have chosen, when they differ from what was executed (an
+    /// expert's label for a state a noisy or learned actor reached: DART, DAgger). Training
+    /// targets are the label where there is one, else the action.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<Vec<u32>>,
+}
+
+impl Step {
+    /// The training target: the label, else the action.
+    pub fn target(&self) -> &[u32] {
+        self.label.as_deref().unwrap_or(&self.action)
+    }
 }
 
 /// A prompt and its steps.
@@ -65,6 +77,9 @@ impl Trajectory {
             validate_state(&s.objects, &s.proprio, c)
                 .map_err(|e| e.context(&format!("step {t}")))?;
             validate_action(&s.action, c).map_err(|e| e.context(&format!("step {t}")))?;
+            if let Some(l) = &s.label {
+                validate_action(l, c).map_err(|e| e.context(&format!("step {t} label")))?;
+            }
         }
         Ok(())
     }
@@ -159,8 +174,10 @@ pub struct Batch {
     pub object_valid: Vec<bool>,
     /// `[B, T, P]`.
     pub proprio: Vec<f32>,
-    /// `[B, T, N]` bins (0 where padded).
+    /// `[B, T, N]` bins (0 where padded): the executed actions, embedded as the history.
     pub actions: Vec<i64>,
+    /// `[B, T, N]` training targets ([`Step::target`]; 0 where padded).
+    pub targets: Vec<i64>,
     /// `[B, T]`.
     pub step_valid: Vec<bool>,
 }
@@ -211,6 +228,7 @@ impl Batch {
             object_valid: vec![false; b * t * o],
             proprio: vec![0.0; b * t * p],
             actions: vec![0; b * t * n],
+            targets: vec![0; b * t * n],
             step_valid: vec![false; b * t],
         };
         for (bi, tr) in trajectories.iter().enumerate() {
@@ -224,6 +242,9 @@ impl Batch {
                 batch.set_state(st, &s.objects, &s.proprio, c);
                 for (d, &a) in s.action.iter().enumerate() {
                     batch.actions[st * n + d] = i64::from(a);
+                }
+                for (d, &a) in s.target().iter().enumerate() {
+                    batch.targets[st * n + d] = i64::from(a);
                 }
             }
         }
@@ -279,6 +300,7 @@ impl Batch {
             object_valid: vec![false; b * t * o],
             proprio: vec![0.0; b * t * p],
             actions: vec![0; b * t * n],
+            targets: vec![0; b * t * n],
             step_valid: vec![true; b * t],
         }
     }

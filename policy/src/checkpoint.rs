@@ -28,11 +28,12 @@ pub const CONFIG: &str = "config.json";
 struct Owned {
     shape: Vec<usize>,
     bytes: Vec<u8>,
+    dtype: Dtype,
 }
 
 impl View for &Owned {
     fn dtype(&self) -> Dtype {
-        Dtype::F32
+        self.dtype
     }
     fn shape(&self) -> &[usize] {
         &self.shape
@@ -66,7 +67,14 @@ impl ModuleVisitor for Collect {
         let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
         let name = self.path.join(".");
         self.ids.insert(name.clone(), param.id.val().to_string());
-        self.tensors.insert(name, Owned { shape, bytes });
+        self.tensors.insert(
+            name,
+            Owned {
+                shape,
+                bytes,
+                dtype: Dtype::F32,
+            },
+        );
     }
 }
 
@@ -87,9 +95,31 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
 
 /// Saves `model` and `config` into `dir` (created if needed).
 pub fn save(model: &Astra, config: &Config, dir: &Path) -> Result<(), PolicyError> {
+    save_as(model, config, dir, false)
+}
+
+/// [`save`] with every parameter rounded to IEEE half precision (`f16`: half the bytes, for
+/// a checkpoint that ships; [`load`] reads both). No optimiser state is involved.
+pub fn save_f16(model: &Astra, config: &Config, dir: &Path) -> Result<(), PolicyError> {
+    save_as(model, config, dir, true)
+}
+
+fn save_as(model: &Astra, config: &Config, dir: &Path, f16: bool) -> Result<(), PolicyError> {
     std::fs::create_dir_all(dir).map_err(|e| PolicyError::Io(format!("{}: {e}", dir.display())))?;
     let mut c = Collect::default();
     model.visit(&mut c);
+    if f16 {
+        for t in c.tensors.values_mut() {
+            t.bytes = t
+                .bytes
+                .chunks_exact(4)
+                .flat_map(|b| {
+                    half::f16::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])).to_le_bytes()
+                })
+                .collect();
+            t.dtype = Dtype::F16;
+        }
+    }
     let mut info = std::collections::HashMap::new();
     info.insert("format".to_string(), "astra-policy-v1".to_string());
     // Parameter ids, so a resumed optimiser (whose state is keyed by them) finds its moments.
@@ -139,9 +169,9 @@ impl ModuleMapper for Load<'_> {
             }
         };
         let expected = param.val().shape().to_vec();
-        if view.dtype() != Dtype::F32 {
+        if !matches!(view.dtype(), Dtype::F32 | Dtype::F16) {
             self.error = Some(PolicyError::Checkpoint(format!(
-                "{}: tensor {name} is {:?}, expected F32",
+                "{}: tensor {name} is {:?}, expected F32 or F16",
                 self.source,
                 view.dtype()
             )));
@@ -156,11 +186,17 @@ impl ModuleMapper for Load<'_> {
             )));
             return param;
         }
-        let values: Vec<f32> = view
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
+        let values: Vec<f32> = if view.dtype() == Dtype::F16 {
+            view.data()
+                .chunks_exact(2)
+                .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+                .collect()
+        } else {
+            view.data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect()
+        };
         if let Some(x) = values.iter().find(|x| !x.is_finite()) {
             self.error = Some(PolicyError::Checkpoint(format!(
                 "{}: tensor {name} holds a non-finite value {x}",
@@ -184,13 +220,16 @@ pub fn load_weights(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
     let path = dir.join(WEIGHTS);
     let bytes = std::fs::read(&path)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
-    let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| {
-        PolicyError::Checkpoint(format!(
-            "{}: not a readable safetensors file ({e})",
-            path.display()
-        ))
+    load_weights_from(model, &bytes, &path.display().to_string())
+}
+
+/// Loads the weights of a safetensors file's `bytes` (named `source` in errors) into `model`.
+pub fn load_weights_from(model: Astra, bytes: &[u8], source: &str) -> Result<Astra, PolicyError> {
+    let path = source;
+    let file = safetensors::SafeTensors::deserialize(bytes).map_err(|e| {
+        PolicyError::Checkpoint(format!("{path}: not a readable safetensors file ({e})"))
     })?;
-    let ids = safetensors::SafeTensors::read_metadata(&bytes)
+    let ids = safetensors::SafeTensors::read_metadata(bytes)
         .ok()
         .and_then(|(_, meta)| meta.metadata().as_ref()?.get("param_ids").cloned())
         .and_then(|s| serde_json::from_str(&s).ok())
@@ -198,7 +237,7 @@ pub fn load_weights(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
     let mut m = Load {
         path: Vec::new(),
         file: &file,
-        source: path.display().to_string(),
+        source: path.to_string(),
         error: None,
         seen: Vec::new(),
         ids,
@@ -213,11 +252,26 @@ pub fn load_weights(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
         .find(|n| !m.seen.iter().any(|s| s == n))
     {
         return Err(PolicyError::Checkpoint(format!(
-            "{}: tensor {extra} is not a parameter of this configuration",
-            path.display()
+            "{path}: tensor {extra} is not a parameter of this configuration"
         )));
     }
     Ok(model)
+}
+
+/// Loads a checkpoint from memory: the bytes of its `config.json` and `model.safetensors`
+/// (a checkpoint built into a binary with `include_bytes!`), `source` naming it in errors.
+pub fn load_from(
+    config_json: &str,
+    weights: &[u8],
+    source: &str,
+    device: &Device,
+) -> Result<(Astra, Config), PolicyError> {
+    let config = Config::from_json(config_json, &format!("{source}/{CONFIG}"))?;
+    let model = Astra::new(&config.model, device)?;
+    Ok((
+        load_weights_from(model, weights, &format!("{source}/{WEIGHTS}"))?,
+        config,
+    ))
 }
 
 /// Loads a checkpoint folder: its configuration and the model with its weights.

@@ -89,6 +89,65 @@ pub struct ModelConfig {
     /// Width of the CDL trajectory embedding `f(τ)`.
     #[serde(default = "default_cdl_dim")]
     pub cdl_dim: usize,
+    /// Numeric object features that also index the action table: each listed feature (an
+    /// index into the whole object token, like `object_position_features`) is mapped onto the
+    /// bins of action dimension `dim` over `[lo, hi)` and embeds as the linear interpolation
+    /// of the two nearest bins' rows of the action table (the table previous actions are
+    /// embedded with). An object at `x` then carries the very vector a keypose at `x`
+    /// carries, so "go to the target" is a copy (see [`Self::tie_heads`]).
+    #[serde(default)]
+    pub object_bins: Vec<FeatureBins>,
+    /// The same for proprioception features (the TCP position).
+    #[serde(default)]
+    pub proprio_bins: Vec<FeatureBins>,
+    /// Adds the action table's rows of each dimension to that dimension's classifier
+    /// (`logits_d = head_d(h) + h·E_dᵀ`): a query output that copied the target's binned
+    /// embedding scores its bin highest.
+    #[serde(default)]
+    pub tie_heads: bool,
+}
+
+/// A numeric feature mapped onto the bins of an action dimension ([`ModelConfig::object_bins`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeatureBins {
+    /// Index of the feature in its token.
+    pub feature: usize,
+    /// The action dimension whose bins it is measured in.
+    pub dim: usize,
+    /// Lower end of the dimension's range (bin 0 starts here).
+    pub lo: f64,
+    /// Upper end (the last bin ends here).
+    pub hi: f64,
+}
+
+impl FeatureBins {
+    /// The two bins around `x` (in the dimension's own numbering) and the weight of the
+    /// second: bin centres sit at `lo + (i + ½)·(hi − lo)/n`, and outside the first and last
+    /// centre the nearest bin takes all the weight.
+    ///
+    /// ```
+    /// use astra_policy::config::FeatureBins;
+    /// let f = FeatureBins { feature: 0, dim: 0, lo: 0.0, hi: 1.0 };
+    /// assert_eq!(f.interpolate(0.25, 10), (2, 3, 0.0)); // bin 2's centre
+    /// let (a, b, w) = f.interpolate(0.30, 10);
+    /// assert_eq!((a, b), (2, 3));
+    /// assert!((w - 0.5).abs() < 1e-9);
+    /// assert_eq!(f.interpolate(-5.0, 10), (0, 0, 0.0));
+    /// assert_eq!(f.interpolate(5.0, 10), (9, 9, 0.0));
+    /// ```
+    pub fn interpolate(&self, x: f64, bins: usize) -> (usize, usize, f64) {
+        let u = (x - self.lo) / (self.hi - self.lo) * bins as f64 - 0.5;
+        let last = bins.saturating_sub(1);
+        if !u.is_finite() || u <= 0.0 {
+            return (0, 0, 0.0);
+        }
+        if u >= last as f64 {
+            return (last, last, 0.0);
+        }
+        let k = u.floor() as usize;
+        (k, k + 1, u - k as f64)
+    }
 }
 
 fn default_mlp_ratio() -> usize {
@@ -199,6 +258,40 @@ impl ModelConfig {
                 "every dimension needs at least one bin".into(),
             );
         }
+        for (field, list, lo_idx, width) in [
+            (
+                "object_bins",
+                &self.object_bins,
+                self.object_id_features,
+                self.object_features,
+            ),
+            ("proprio_bins", &self.proprio_bins, 0, self.proprio_features),
+        ] {
+            for (i, f) in list.iter().enumerate() {
+                if f.feature < lo_idx || f.feature >= width {
+                    return bad(
+                        &format!("{field}[{i}].feature"),
+                        format!("{} is not a numeric feature (0..{width})", f.feature),
+                    );
+                }
+                if f.dim >= self.action_bins.len() {
+                    return bad(
+                        &format!("{field}[{i}].dim"),
+                        format!(
+                            "{} is not an action dimension (0..{})",
+                            f.dim,
+                            self.action_bins.len()
+                        ),
+                    );
+                }
+                if !(f.lo.is_finite() && f.hi.is_finite() && f.lo < f.hi) {
+                    return bad(
+                        &format!("{field}[{i}]"),
+                        format!("lo {} must be below hi {}", f.lo, f.hi),
+                    );
+                }
+            }
+        }
         Ok(())
     }
 }
@@ -258,6 +351,19 @@ pub struct TrainConfig {
     /// Write a checkpoint every this many epochs (and at the end).
     #[serde(default = "default_ckpt")]
     pub checkpoint_every: usize,
+    /// Standard deviation, in bins, of a Gaussian over the neighbouring bins that replaces the
+    /// one-hot target of each action dimension's cross-entropy (one per dimension; empty or 0:
+    /// one-hot). A one-bin miss then costs little and a fifty-bin miss a lot.
+    #[serde(default)]
+    pub label_sigma: Vec<f64>,
+    /// Dimensions whose bins wrap around (angles), for [`Self::label_sigma`].
+    #[serde(default)]
+    pub circular_dims: Vec<usize>,
+    /// Length bucketing of the training batches ([`crate::train::bucketed`]): runs of this
+    /// many batches are sorted by trajectory length before they are cut, so short episodes
+    /// are not padded to the longest of the data (0 or 1: plain shuffled batches).
+    #[serde(default)]
+    pub length_buckets: usize,
 }
 
 fn default_epochs() -> usize {
@@ -356,6 +462,13 @@ impl TrainConfig {
         }
         if self.checkpoint_every == 0 {
             return bad("checkpoint_every", "must be at least 1".into());
+        }
+        if let Some(s) = self
+            .label_sigma
+            .iter()
+            .find(|s| !(s.is_finite() && **s >= 0.0))
+        {
+            return bad("label_sigma", format!("{s} is not a non-negative number"));
         }
         Ok(())
     }

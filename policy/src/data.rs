@@ -1,4 +1,4 @@
-//! Training data: the `astra-demos-v1` datasets `astra generate` writes (format documented in
+//! Training data: the `astra-demos-v1`/`-v2` datasets `astra generate` writes (format documented in
 //! `scenarios/src/dataset.rs`), and a synthetic generator for tests and smoke runs.
 //!
 //! The loader reads `dataset.json` (checks the format, the feature counts and the action
@@ -18,6 +18,10 @@ use crate::PolicyError;
 use crate::batch::{Step, Trajectory};
 use crate::config::ModelConfig;
 
+/// The dataset formats the loader reads: `astra-demos-v2` is v1 plus an optional `label`
+/// (the expert's bins for the state, when another actor acted) and `actor` per step.
+pub const FORMATS: [&str; 2] = ["astra-demos-v1", "astra-demos-v2"];
+
 /// A loaded dataset.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dataset {
@@ -27,6 +31,9 @@ pub struct Dataset {
     pub success: Vec<bool>,
     /// Each episode's task name.
     pub tasks: Vec<String>,
+    /// Whether each episode's steps carry expert labels (DART or DAgger data: every step is a
+    /// lesson, successful episode or not).
+    pub labelled: Vec<bool>,
     /// Vocabulary size of the dataset's `vocab.txt` (0 when absent).
     pub vocab_size: usize,
 }
@@ -57,10 +64,10 @@ impl Dataset {
         let meta_path = dir.join("dataset.json");
         let meta = read_json(&meta_path)?;
         let format = meta.get("format").and_then(Value::as_str).unwrap_or("");
-        if format != "astra-demos-v1" {
+        if !FORMATS.contains(&format) {
             return Err(ds_err(
                 &meta_path,
-                format!("format {format:?}, expected \"astra-demos-v1\""),
+                format!("format {format:?}, this version reads {FORMATS:?}"),
             ));
         }
         let count = |key: &str| meta.get(key).and_then(Value::as_array).map_or(0, Vec::len);
@@ -128,11 +135,13 @@ impl Dataset {
             trajectories: Vec::with_capacity(files.len()),
             success: Vec::with_capacity(files.len()),
             tasks: Vec::with_capacity(files.len()),
+            labelled: Vec::with_capacity(files.len()),
             vocab_size,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for f in &files {
             let (t, ok, task) = read_episode(f, config, &mut rng)?;
+            out.labelled.push(t.steps.iter().any(|s| s.label.is_some()));
             out.trajectories.push(t);
             out.success.push(ok);
             out.tasks.push(task);
@@ -202,7 +211,16 @@ fn read_episode(
         .into_iter()
         .map(|x| x as u32)
         .collect();
-        if action.is_empty() {
+        let label: Option<Vec<u32>> = match s.get("label") {
+            None | Some(Value::Null) => None,
+            Some(l) => Some(
+                numbers(l, path, &what("label"))?
+                    .into_iter()
+                    .map(|x| x as u32)
+                    .collect(),
+            ),
+        };
+        if action.is_empty() || label.as_ref().is_some_and(Vec::is_empty) {
             // The generator writes an empty action for a keypose outside the action space.
             continue;
         }
@@ -210,6 +228,7 @@ fn read_episode(
             objects,
             proprio,
             action,
+            label,
         });
     }
     let t = Trajectory { prompt, steps };
@@ -316,6 +335,7 @@ pub fn synthetic(
                         objects,
                         proprio,
                         action,
+                        label: None,
                     }
                 })
                 .collect();

@@ -560,7 +560,26 @@ impl Engine {
         let heads = model
             .heads
             .iter()
-            .map(|h| Packed::from_linears(&[h]))
+            .enumerate()
+            .map(|(d, h)| {
+                if !c.tie_heads {
+                    return Packed::from_linears(&[h]);
+                }
+                // logits = h·W + b + h·E_dᵀ: one packed matrix W + E_dᵀ.
+                let [k, n] = h.weight.dims();
+                let mut w = values(h.weight.val());
+                let e = values(model.action_rows(d));
+                for kk in 0..k {
+                    for j in 0..n {
+                        w[kk * n + j] += e[j * k + kk];
+                    }
+                }
+                let b = h
+                    .bias
+                    .as_ref()
+                    .map_or_else(|| vec![0.0; n], |b| values(b.val()));
+                Packed::new(&w, &b, k, n)
+            })
             .collect();
         Self {
             model,

@@ -372,4 +372,32 @@ impl Session {
         }
         Ok(Decision { actions, logits })
     }
+
+    /// Replaces the actions of the last decision, before the next one feeds them as history:
+    /// what was executed instead of what the model chose (a DAgger β-mixture executing the
+    /// expert's keypose). Only for segment-level decoding (the autoregressive baseline has
+    /// already cached all but the last action token).
+    pub fn replace_last_actions(&mut self, actions: &[Vec<u32>]) -> Result<(), PolicyError> {
+        let c = self.engine.model().config();
+        if actions.len() != self.b {
+            return Err(PolicyError::Session(format!(
+                "{} actions for {} episodes",
+                actions.len(),
+                self.b
+            )));
+        }
+        for a in actions {
+            crate::batch::validate_action(a, c)?;
+        }
+        match &mut self.pending {
+            Some((pending, 0)) => {
+                *pending = actions.to_vec();
+                Ok(())
+            }
+            Some(_) => Err(PolicyError::Session(
+                "the autoregressive decoding has cached the last actions already".into(),
+            )),
+            None => Err(PolicyError::Session("no decision to replace".into())),
+        }
+    }
 }

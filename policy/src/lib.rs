@@ -18,8 +18,9 @@
 //! - [`engine`]: the small-batch CPU kernels decisions run on (packed weights, AVX-512/AVX2
 //!   chosen at run time; equal to burn's forward pass to 1e-5).
 //! - [`device_named`]: where to train (`cpu`, or `wgpu` with the `wgpu` feature).
-//! - [`checkpoint`]: safetensors weights plus a JSON config.
-//! - [`data`]: the `astra-demos-v1` datasets written by `astra generate`, and synthetic data.
+//! - [`checkpoint`]: safetensors weights (f32, or f16 for shipping) plus a JSON config.
+//! - [`builtin`]: the checkpoint built into the binary (`policy/checkpoints/astra-small/`).
+//! - [`data`]: the `astra-demos-v1`/`-v2` datasets written by `astra generate`, and synthetic data.
 //!
 //! ```
 //! use astra_policy::{Astra, Config, Session, State, device};
@@ -39,6 +40,7 @@
 //! ```
 
 pub mod batch;
+pub mod builtin;
 pub mod checkpoint;
 pub mod config;
 pub mod data;

@@ -58,8 +58,58 @@ impl Accuracy {
     }
 }
 
-/// `L_BC` of a decoding pass and the accuracy of its argmax predictions.
+/// `L_BC` of a decoding pass and the accuracy of its argmax predictions, against one-hot
+/// targets (see [`behaviour_cloning_smoothed`]).
 pub fn behaviour_cloning(out: &Output, batch: &Batch) -> (Tensor<1>, Accuracy) {
+    behaviour_cloning_smoothed(out, batch, &[], &[])
+}
+
+/// The target distribution of one dimension: a Gaussian of `sigma` bins around `target`
+/// (wrapping around when `circular`), normalised; one-hot when `sigma` is 0.
+///
+/// ```
+/// let p = astra_policy::loss::smoothed_target(3, 10, 1.0, false);
+/// assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+/// assert!(p[3] > p[2] && (p[2] - p[4]).abs() < 1e-7 && p[2] > p[1]);
+/// let w = astra_policy::loss::smoothed_target(0, 10, 1.0, true);
+/// assert!((w[1] - w[9]).abs() < 1e-7); // bin 9 neighbours bin 0
+/// assert_eq!(astra_policy::loss::smoothed_target(3, 10, 0.0, false)[3], 1.0);
+/// ```
+pub fn smoothed_target(target: usize, bins: usize, sigma: f64, circular: bool) -> Vec<f32> {
+    let mut p = vec![0f32; bins];
+    if sigma <= 0.0 || bins <= 1 {
+        if let Some(x) = p.get_mut(target) {
+            *x = 1.0;
+        }
+        return p;
+    }
+    let mut sum = 0.0;
+    for (i, x) in p.iter_mut().enumerate() {
+        let mut d = (i as f64 - target as f64).abs();
+        if circular {
+            d = d.min(bins as f64 - d);
+        }
+        let v = (-0.5 * (d / sigma).powi(2)).exp();
+        *x = v as f32;
+        sum += v;
+    }
+    for x in &mut p {
+        *x /= sum as f32;
+    }
+    p
+}
+
+/// `L_BC` with each dimension's one-hot target replaced by [`smoothed_target`] of
+/// `sigma[d]` bins (a dimension without an entry, or 0, stays one-hot): the cross-entropy
+/// `−Σ_k p_k log π_k`, summed over dimensions and averaged over real steps. The targets are
+/// [`Batch::targets`] (an expert's labels where the data has them). Accuracy counts exact
+/// argmax hits of the targets.
+pub fn behaviour_cloning_smoothed(
+    out: &Output,
+    batch: &Batch,
+    sigma: &[f64],
+    circular: &[usize],
+) -> (Tensor<1>, Accuracy) {
     let dev = out.hidden.device();
     let (b, t) = (batch.batch, batch.steps);
     let n = out.logits.len();
@@ -76,10 +126,25 @@ pub fn behaviour_cloning(out: &Output, batch: &Batch) -> (Tensor<1>, Accuracy) {
         steps: batch.valid_steps(),
     };
     for (d, logits) in out.logits.iter().enumerate() {
-        let targets: Vec<i64> = (0..b * t).map(|i| batch.actions[i * n + d]).collect();
-        let tt = Tensor::<3, Int>::from_data(TensorData::new(targets.clone(), [b, t, 1]), &dev);
-        let logp = log_softmax(logits.clone(), 2).gather(2, tt).reshape([b, t]);
-        let nll = (logp * valid.clone()).sum().neg();
+        let targets: Vec<i64> = (0..b * t).map(|i| batch.targets[i * n + d]).collect();
+        let s = sigma.get(d).copied().unwrap_or(0.0);
+        let nll = if s > 0.0 {
+            let bins = logits.dims()[2];
+            let mut p = Vec::with_capacity(b * t * bins);
+            for (i, &tg) in targets.iter().enumerate() {
+                if batch.step_valid[i] {
+                    p.extend(smoothed_target(tg as usize, bins, s, circular.contains(&d)));
+                } else {
+                    p.extend(std::iter::repeat_n(0.0, bins));
+                }
+            }
+            let p = Tensor::<3>::from_data(TensorData::new(p, [b, t, bins]), &dev);
+            (log_softmax(logits.clone(), 2) * p).sum().neg()
+        } else {
+            let tt = Tensor::<3, Int>::from_data(TensorData::new(targets.clone(), [b, t, 1]), &dev);
+            let logp = log_softmax(logits.clone(), 2).gather(2, tt).reshape([b, t]);
+            (logp * valid.clone()).sum().neg()
+        };
         total = Some(match total {
             Some(x) => x + nll,
             None => nll,
@@ -215,4 +280,75 @@ pub fn info_nce(anchor: Tensor<2>, positive: Tensor<2>, negatives: Tensor<2>) ->
         .reshape([b, k]);
     let logits = Tensor::cat(vec![pos, neg], 1);
     log_softmax(logits, 1).narrow(1, 0, 1).mean().neg()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::data::synthetic;
+    use crate::{Astra, configs, device};
+
+    fn logsoftmax(row: &[f32]) -> Vec<f64> {
+        let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+        let z: f64 = row.iter().map(|&x| (x as f64 - m).exp()).sum::<f64>().ln() + m;
+        row.iter().map(|&x| x as f64 - z).collect()
+    }
+
+    /// The smoothed loss is `−Σ_d Σ_k p_dk log π_dk` over real steps, divided by their count,
+    /// with the targets taken from the labels where the steps have them.
+    #[test]
+    fn smoothed_behaviour_cloning_is_the_cross_entropy_against_labels() {
+        let c = Config::from_toml(configs::TINY, "tiny")
+            .expect("tiny")
+            .model;
+        let mut trs = synthetic(&c, 3, 4, 7);
+        trs[1].steps.truncate(2); // padding
+        // Labels that differ from the executed actions on two steps.
+        trs[0].steps[1].label = Some(vec![3, 4, 1, 0, 7, 2, 1]);
+        trs[2].steps[3].label = Some(vec![9, 0, 4, 5, 1, 6, 0]);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).expect("batch");
+        let model = Astra::seeded(&c, 2, &device()).expect("model");
+        let out = model.forward(&batch, true);
+        let sigma = [1.0, 0.5, 0.0, 2.0, 1.0, 1.0, 0.0];
+        let circular = [3, 4, 5];
+        let (loss, acc) = behaviour_cloning_smoothed(&out, &batch, &sigma, &circular);
+        let n = c.action_dims();
+        let mut want = 0.0;
+        let mut steps = 0;
+        for (bi, tr) in trs.iter().enumerate() {
+            for (ti, s) in tr.steps.iter().enumerate() {
+                steps += 1;
+                for d in 0..n {
+                    let bins = c.action_bins[d];
+                    let v = engine_values(out.logits[d].clone());
+                    let at = (bi * batch.steps + ti) * bins;
+                    let lp = logsoftmax(&v[at..at + bins]);
+                    let p = smoothed_target(
+                        s.target()[d] as usize,
+                        bins,
+                        sigma[d],
+                        circular.contains(&d),
+                    );
+                    want -= p.iter().zip(&lp).map(|(p, l)| *p as f64 * l).sum::<f64>();
+                }
+            }
+        }
+        want /= steps as f64;
+        let got = f64::from(loss.into_scalar::<f32>());
+        assert!(
+            (got - want).abs() < 1e-4 * want.abs().max(1.0),
+            "{got} vs {want}"
+        );
+        assert_eq!(acc.steps, steps);
+        // One-hot (all sigmas 0) is the plain BC loss.
+        let (a, _) = behaviour_cloning_smoothed(&out, &batch, &[0.0; 7], &[]);
+        let (b, _) = behaviour_cloning(&out, &batch);
+        assert_eq!(a.into_scalar::<f32>(), b.into_scalar::<f32>());
+    }
+
+    fn engine_values(t: Tensor<3>) -> Vec<f32> {
+        crate::engine::values(t)
+    }
 }

@@ -303,7 +303,11 @@ impl Astra {
                 TensorData::new(batch.proprio.clone(), [b, t, c.proprio_features]),
                 &dev,
             );
-            let e = self.proprio.forward(x).reshape([b, t, w]);
+            let mut e = self.proprio.forward(x).reshape([b, t, w]);
+            if !c.proprio_bins.is_empty() {
+                let rows = binned_rows(&batch.proprio, c.proprio_features, 0, &c.proprio_bins, c);
+                e = e + self.binned(rows, b * t).reshape([b, t, w]);
+            }
             let ex = self.extras(
                 b,
                 t,
@@ -333,9 +337,36 @@ impl Astra {
             );
             e = e + lin.forward(x);
         }
+        if !c.object_bins.is_empty() {
+            let rows = binned_rows(
+                &batch.object_numeric,
+                c.object_numeric_features(),
+                c.object_id_features,
+                &c.object_bins,
+                c,
+            );
+            e = e + self.binned(rows, b * n).reshape([b, n, w]);
+        }
         let pos: Vec<i64> = (0..o as i64).collect();
         e = e + self.extras(b, n, kind::OBJECT, Some(&steps_of(o)), &pos);
         Tensor::cat(vec![e.reshape([b, t, o, w]), prop], 2)
+    }
+
+    /// `[rows, W]`: the interpolation weights `rows` (`[rows][total bins]`, from
+    /// [`binned_rows`]) times the action table.
+    fn binned(&self, weights: Vec<f32>, rows: usize) -> Tensor<2> {
+        let total: usize = self.config.action_bins.iter().sum();
+        Tensor::<2>::from_data(TensorData::new(weights, [rows, total]), &self.device())
+            .matmul(self.action.weight.val())
+    }
+
+    /// The rows of the action table of dimension `d`, `[bins_d, W]`.
+    pub(crate) fn action_rows(&self, d: usize) -> Tensor<2> {
+        let off = self.action_offsets();
+        self.action
+            .weight
+            .val()
+            .narrow(0, off[d] as usize, self.config.action_bins[d])
     }
 
     /// The numeric object inputs `[B·T·O, object_input_width]`: the features, then the
@@ -543,7 +574,20 @@ impl Astra {
         self.heads
             .iter()
             .enumerate()
-            .map(|(i, head)| head.forward(h.clone().narrow(2, i, 1).reshape([b, t, w])))
+            .map(|(i, head)| {
+                let hi = h.clone().narrow(2, i, 1).reshape([b, t, w]);
+                let logits = head.forward(hi.clone());
+                if self.config.tie_heads {
+                    let bins = self.config.action_bins[i];
+                    let tied = hi
+                        .reshape([b * t, w])
+                        .matmul(self.action_rows(i).transpose())
+                        .reshape([b, t, bins]);
+                    logits + tied
+                } else {
+                    logits
+                }
+            })
             .collect()
     }
 
@@ -572,6 +616,39 @@ impl Astra {
         let [_, _, width] = pooled.dims();
         self.cdl.forward(pooled.reshape([b, width]))
     }
+}
+
+/// Interpolation weights `[rows][total bins]` of the binned features of `values` (rows of
+/// `width` numbers whose first entry is feature `first` of the token): for each
+/// [`FeatureBins`] its two nearest bins of its dimension, at that dimension's offset in the
+/// shared action table.
+pub(crate) fn binned_rows(
+    values: &[f32],
+    width: usize,
+    first: usize,
+    features: &[crate::config::FeatureBins],
+    c: &ModelConfig,
+) -> Vec<f32> {
+    let total: usize = c.action_bins.iter().sum();
+    let mut offsets = Vec::with_capacity(c.action_bins.len());
+    let mut acc = 0;
+    for &b in &c.action_bins {
+        offsets.push(acc);
+        acc += b;
+    }
+    let rows = values.len() / width.max(1);
+    let mut out = vec![0f32; rows * total];
+    for (r, row) in values.chunks(width.max(1)).enumerate() {
+        for f in features {
+            let x = row.get(f.feature - first).copied().unwrap_or(0.0);
+            let bins = c.action_bins[f.dim];
+            let (a, b, wb) = f.interpolate(f64::from(x), bins);
+            let base = r * total + offsets[f.dim];
+            out[base + a] += (1.0 - wb) as f32;
+            out[base + b] += wb as f32;
+        }
+    }
+    out
 }
 
 #[cfg(test)]

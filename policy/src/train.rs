@@ -34,7 +34,9 @@ use crate::PolicyError;
 use crate::batch::{Batch, Trajectory};
 use crate::checkpoint;
 use crate::config::Config;
-use crate::loss::{Accuracy, behaviour_cloning, contrastive_samples, info_nce};
+use crate::loss::{
+    Accuracy, behaviour_cloning, behaviour_cloning_smoothed, contrastive_samples, info_nce,
+};
 use crate::model::Astra;
 use crate::plot::{Panel, Series, write_png};
 
@@ -159,6 +161,31 @@ pub fn split(n: usize, fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
     (idx, v)
 }
 
+/// The batches of an epoch from the shuffled `order`: with `buckets` > 1, each run of
+/// `buckets · batch_size` trajectories is sorted by length before it is cut into batches, and
+/// the batches are shuffled, so a batch pads to a length near its members' own (a few
+/// 20-step episodes no longer pad every batch of 7-step ones). Deterministic given `rng`.
+pub fn bucketed(
+    order: &[usize],
+    data: &[Trajectory],
+    batch_size: usize,
+    buckets: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<usize>> {
+    let batch_size = batch_size.max(1);
+    if buckets <= 1 {
+        return order.chunks(batch_size).map(<[usize]>::to_vec).collect();
+    }
+    let mut batches: Vec<Vec<usize>> = Vec::new();
+    for run in order.chunks(batch_size * buckets) {
+        let mut run = run.to_vec();
+        run.sort_by_key(|&i| data[i].steps.len());
+        batches.extend(run.chunks(batch_size).map(<[usize]>::to_vec));
+    }
+    batches.shuffle(rng);
+    batches
+}
+
 fn epoch_rng(seed: u64, epoch: usize) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ epoch as u64)
 }
@@ -201,6 +228,21 @@ pub fn train_on(
     data: &[Trajectory],
     out: &Path,
     resume: bool,
+    progress: impl FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<Report, PolicyError> {
+    train_from(device, config, data, out, resume, None, progress)
+}
+
+/// [`train_on`], starting (unless resuming) from the weights of the checkpoint `init` instead
+/// of a seeded initialisation: a warm start, e.g. the next DAgger round from the last one's
+/// model. The optimiser starts fresh; `init`'s model configuration must equal `config`'s.
+pub fn train_from(
+    device: &Device,
+    config: &Config,
+    data: &[Trajectory],
+    out: &Path,
+    resume: bool,
+    init: Option<&Path>,
     mut progress: impl FnMut(&Progress) -> ControlFlow<()>,
 ) -> Result<Report, PolicyError> {
     config.validate()?;
@@ -249,7 +291,20 @@ pub fn train_on(
             .unwrap_or(0) as usize;
         (model, epoch, step)
     } else {
-        (Astra::seeded(m, c.seed, &device)?, 0, 0)
+        let model = match init {
+            Some(dir) => {
+                let (model, saved) = checkpoint::load(dir, &device)?;
+                if saved.model != *m {
+                    return Err(PolicyError::Checkpoint(format!(
+                        "{}: the checkpoint's model configuration differs from the one given",
+                        dir.display()
+                    )));
+                }
+                model
+            }
+            None => Astra::seeded(m, c.seed, &device)?,
+        };
+        (model, 0, 0)
     };
     let batches_per_epoch = train_idx.len().div_ceil(c.batch_size);
     let total_steps = batches_per_epoch * c.epochs;
@@ -293,13 +348,15 @@ pub fn train_on(
         device.seed(c.seed ^ (epoch as u64 + 1));
         let mut order = train_idx.clone();
         order.shuffle(&mut rng);
+        let batches = bucketed(&order, data, c.batch_size, c.length_buckets, &mut rng);
         let started = Instant::now();
         let (mut sum_loss, mut tokens, mut acc) = (0.0, 0usize, Accuracy::default());
-        for chunk in order.chunks(c.batch_size) {
+        for chunk in &batches {
             let trs: Vec<&Trajectory> = chunk.iter().map(|&i| &data[i]).collect();
             let batch = Batch::build(&trs, m);
             let out_d = model.forward(&batch, true);
-            let (bc, a) = behaviour_cloning(&out_d, &batch);
+            let (bc, a) =
+                behaviour_cloning_smoothed(&out_d, &batch, &c.label_sigma, &c.circular_dims);
             acc.add(&a);
             let batch_tokens = batch.tokens(m);
             tokens += batch_tokens;

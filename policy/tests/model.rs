@@ -137,6 +137,18 @@ impl ModuleVisitor for GradCheck<'_> {
     }
 }
 
+/// Which parameters of `model` got no (or an all-zero) gradient.
+fn gradient_check<'a>(model: &Astra, grads: &'a burn::tensor::Gradients) -> GradCheck<'a> {
+    let mut v = GradCheck {
+        grads,
+        path: Vec::new(),
+        missing: Vec::new(),
+        checked: 0,
+    };
+    model.visit(&mut v);
+    v
+}
+
 #[test]
 fn every_parameter_receives_a_gradient() {
     for (a, d) in [
@@ -171,13 +183,7 @@ fn every_parameter_receives_a_gradient() {
         );
         let loss = bc + cdl.mul_scalar(cfg.train.cdl_alpha);
         let grads = loss.backward();
-        let mut v = GradCheck {
-            grads: &grads,
-            path: Vec::new(),
-            missing: Vec::new(),
-            checked: 0,
-        };
-        model.visit(&mut v);
+        let v = gradient_check(&model, &grads);
         assert!(v.checked > 20, "{} parameters visited", v.checked);
         assert!(
             v.missing.is_empty(),
@@ -256,6 +262,71 @@ fn kv_cache_matches_the_full_pass() {
     let mut fourier = variant(Attention::Trajectory, Decoding::Queries);
     fourier.position_frequencies = 4;
     cache_agrees(&fourier);
+}
+
+/// The tiny configuration with object and proprioception positions binned onto the action
+/// table and tied heads (synthetic objects lie in the unit square).
+fn binned() -> ModelConfig {
+    let mut c = variant(Attention::Trajectory, Decoding::Queries);
+    let fb = |feature, dim| astra_policy::config::FeatureBins {
+        feature,
+        dim,
+        lo: 0.0,
+        hi: 1.0,
+    };
+    c.object_bins = vec![fb(4, 0), fb(5, 1)];
+    c.proprio_bins = vec![fb(0, 2)];
+    c.tie_heads = true;
+    c.validate().expect("valid");
+    c
+}
+
+#[test]
+fn kv_cache_matches_the_full_pass_with_binned_positions_and_tied_heads() {
+    // The engine packs head + action-table rows into one matrix; burn adds the two products.
+    cache_agrees(&binned());
+}
+
+#[test]
+fn binned_positions_and_tied_heads_receive_gradients_and_change_the_output() {
+    let c = binned();
+    let dev = device();
+    let model = Astra::seeded(&c, 5, &dev).unwrap();
+    let trs = data(&c, 3, 4, 6);
+    let refs: Vec<&Trajectory> = trs.iter().collect();
+    let batch = Batch::new(&refs, &c).unwrap();
+    // The same seed and shapes give the same weights; without the binned embeddings, or
+    // without the tie, the logits differ, so neither option is silently ignored.
+    let logits = |c: &ModelConfig| {
+        let m = Astra::seeded(c, 5, &dev).unwrap();
+        values(m.forward(&batch, true).logits[0].clone())
+    };
+    let a = values(model.forward(&batch, true).logits[0].clone());
+    assert_eq!(a, logits(&c), "seeded weights are not reproducible");
+    let mut plain = c.clone();
+    plain.object_bins.clear();
+    plain.proprio_bins.clear();
+    let mut notie = c.clone();
+    notie.tie_heads = false;
+    for (what, other) in [("the binned embeddings", plain), ("the tie", notie)] {
+        let b = logits(&other);
+        let diff = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(diff > 1e-4, "{what} changed nothing ({diff})");
+    }
+    // Gradients reach every parameter (the action table through both paths).
+    let dev = device().autodiff();
+    let model = Astra::seeded(&c, 5, &dev).unwrap();
+    let out = model.forward(&batch, true);
+    let (bc, _) = behaviour_cloning(&out, &batch);
+    let grads = bc.backward();
+    let mut v = gradient_check(&model, &grads);
+    // The CDL head gets no gradient from BC alone.
+    v.missing.retain(|m| !m.starts_with("cdl"));
+    assert!(v.missing.is_empty(), "no gradient for {:?}", v.missing);
 }
 
 #[test]

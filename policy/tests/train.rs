@@ -294,4 +294,33 @@ fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
         err.contains("dataset.json") && err.contains("bins"),
         "{err}"
     );
+
+    // v2: labels are the targets, the executed actions stay the history; a labelled episode
+    // is marked as such; a label out of range names the step.
+    let mut meta2 = meta.clone();
+    meta2["format"] = "astra-demos-v2".into();
+    std::fs::write(dir.join("dataset.json"), meta2.to_string()).unwrap();
+    let mut labelled = ep.clone();
+    labelled["success"] = false.into();
+    labelled["steps"][0]["label"] = serde_json::json!([2, 2, 3, 4, 5, 6, 0]);
+    labelled["steps"][0]["actor"] = "expert".into();
+    std::fs::write(dir.join("episodes/000000.json"), labelled.to_string()).unwrap();
+    let ds = Dataset::load(&dir, c, 0).unwrap();
+    assert_eq!(ds.labelled, vec![true]);
+    let s0 = &ds.trajectories[0].steps[0];
+    assert_eq!(s0.action, vec![1, 2, 3, 4, 5, 6, 1]);
+    assert_eq!(s0.target(), &[2, 2, 3, 4, 5, 6, 0]);
+    labelled["steps"][0]["label"] = serde_json::json!([2, 2, 3, 4, 5, 6, 9]);
+    std::fs::write(dir.join("episodes/000000.json"), labelled.to_string()).unwrap();
+    let err = Dataset::load(&dir, c, 0).unwrap_err().to_string();
+    assert!(err.contains("step 0 label"), "{err}");
+
+    // Another format version is refused, naming it.
+    meta2["format"] = "astra-demos-v9".into();
+    std::fs::write(dir.join("dataset.json"), meta2.to_string()).unwrap();
+    let err = Dataset::load(&dir, c, 0).unwrap_err().to_string();
+    assert!(
+        err.contains("astra-demos-v9") && err.contains("dataset.json"),
+        "{err}"
+    );
 }

@@ -10,7 +10,10 @@
 //! - `episodes/NNNNNN.json`, one per episode (its global index, six digits): `{"index",
 //!   "task", "split", "seed", "prompt", "prompt_tokens": [ids], "success", "grasp_attempts",
 //!   "regrasps", "steps": [{"objects": [[F numbers], ...], "proprio": [P numbers],
-//!   "action": [7 bins], "outcome"}]}`. `objects` holds one token per object in the scene
+//!   "action": [7 bins], "outcome"}]}`. Format `astra-demos-v2` (labelled data: DART,
+//!   DAgger) adds to every step `"label": [7 bins]` (the expert's keypose for the observation,
+//!   [`crate::expert::Expert::label`]; the training target) and `"actor"` (`expert` or
+//!   `learner`: who chose the executed `action`). `objects` holds one token per object in the scene
 //!   (target, distractors and container, in scene order; the number varies between episodes)
 //!   with the features [`OBJECT_FEATURES`]: the vocabulary ids of its kind, colour and size
 //!   words (`regular` has id 0, the padding id), whether it is a container, its position (m)
@@ -136,17 +139,27 @@ pub fn episode_json(
         "success": r.success,
         "grasp_attempts": r.grasp_attempts,
         "regrasps": r.regrasps,
-        "steps": r.steps.iter().map(|s| json!({
-            "objects": object_tokens(&s.observation, vocab),
-            "proprio": proprio(&s.observation),
-            "action": space.discretise(&s.action).map(|b| b.to_vec()).unwrap_or_default(),
-            "outcome": match &s.outcome {
-                Outcome::Reached => "reached",
-                Outcome::Preempted => "preempted",
-                Outcome::TimedOut => "timed_out",
-                Outcome::PlanningFailed(_) => "planning_failed",
-            },
-        })).collect::<Vec<_>>(),
+        "steps": r.steps.iter().map(|s| {
+            let mut step = json!({
+                "objects": object_tokens(&s.observation, vocab),
+                "proprio": proprio(&s.observation),
+                "action": space.discretise(&s.action).map(|b| b.to_vec()).unwrap_or_default(),
+                "outcome": match &s.outcome {
+                    Outcome::Reached => "reached",
+                    Outcome::Preempted => "preempted",
+                    Outcome::TimedOut => "timed_out",
+                    Outcome::PlanningFailed(_) => "planning_failed",
+                },
+            });
+            if let Some(l) = &s.label {
+                step["label"] =
+                    json!(space.discretise(l).map(|b| b.to_vec()).unwrap_or_default());
+            }
+            if let Some(a) = s.actor {
+                step["actor"] = json!(a.name());
+            }
+            step
+        }).collect::<Vec<_>>(),
     })
 }
 

@@ -119,6 +119,39 @@ pub struct StepRecord {
     pub action: Keypose,
     /// How it ended.
     pub outcome: Outcome,
+    /// The expert's keypose for this observation when an expert labelled the step (DART,
+    /// DAgger: [`crate::expert::Labelled`]); what a learner should have answered.
+    pub label: Option<Keypose>,
+    /// Who chose the executed action, when a policy says ([`Policy::take_label`]).
+    pub actor: Option<Actor>,
+}
+
+/// Who chose an executed keypose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Actor {
+    /// The scripted expert.
+    Expert,
+    /// A learned policy.
+    Learner,
+}
+
+impl Actor {
+    /// `expert` or `learner`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Actor::Expert => "expert",
+            Actor::Learner => "learner",
+        }
+    }
+}
+
+/// What a labelling policy says of its last decision ([`Policy::take_label`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Label {
+    /// The expert's keypose for the observation.
+    pub keypose: Keypose,
+    /// Who chose the keypose that was returned (and executed).
+    pub actor: Actor,
 }
 
 /// A policy: anything that turns observations into keyposes.
@@ -128,6 +161,17 @@ pub trait Policy {
     /// The next keypose, given every step so far and the current observation.
     fn act(&mut self, history: &[StepRecord], observation: &Observation)
     -> Result<Keypose, String>;
+    /// The expert's label of the last decision, when this policy labels its steps (the runner
+    /// stores it in the step's record; a dataset trains on it). Default: none.
+    fn take_label(&mut self) -> Option<Label> {
+        None
+    }
+    /// Tells the policy that the keypose executed after its last answer was `keypose` instead
+    /// (a β-mix of learner and expert executed the expert's), so that its history holds what
+    /// happened. Default: nothing to do.
+    fn executed_instead(&mut self, _keypose: &Keypose) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// An episode's record.
@@ -141,6 +185,10 @@ pub struct EpisodeRecord {
     pub seed: u64,
     /// The prompt.
     pub prompt: String,
+    /// The target object's body name.
+    pub target: String,
+    /// The container's body name.
+    pub container: String,
     /// Whether it succeeded.
     pub success: bool,
     /// Decisions taken.
@@ -268,6 +316,7 @@ pub fn run_episode(
                 break;
             }
         };
+        let label = policy.take_label();
         let outcome = execute(
             model,
             &hand,
@@ -290,6 +339,8 @@ pub fn run_episode(
             observation: obs,
             action,
             outcome,
+            actor: label.as_ref().map(|l| l.actor),
+            label: label.map(|l| l.keypose),
         });
         obs = observe(&sim);
         // Let things settle a moment before judging success after a release.
@@ -300,6 +351,8 @@ pub fn run_episode(
         split: setup.split.clone(),
         seed: setup.seed,
         prompt: setup.prompt.clone(),
+        target: setup.target.clone(),
+        container: setup.container.clone(),
         success: succeeded,
         decision_steps: steps.len(),
         grasp_attempts,

@@ -133,8 +133,180 @@ pub fn evaluate_split(
         .collect()
 }
 
+/// Why an episode failed: the failure taxonomy `astra eval` counts per split.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum FailureCause {
+    /// The hand closed on (or lifted) an object other than the target.
+    WrongObject,
+    /// It closed on nothing (or beside the target) and never tried again.
+    GraspMissed,
+    /// Decisions ran out while it kept regrasping (two or more grasps, the target never
+    /// carried to the container).
+    RegraspsExhausted,
+    /// The target was lifted, then left the hand before it was released.
+    Dropped,
+    /// The hand opened while carrying the target, and the target is not in the container.
+    ReleasedOutside,
+    /// The target was carried but never released before the decisions ran out.
+    NotReleased,
+    /// Most decisions' keyposes could not be planned (unreachable, colliding).
+    PlanningFailed,
+    /// The hand never closed at all (the policy lost track of the task's phase).
+    NeverClosed,
+    /// The suite's time limit.
+    TimedOut,
+    /// The policy gave up (an error).
+    PolicyError,
+}
+
+impl FailureCause {
+    /// Every cause, in table order.
+    pub const ALL: [FailureCause; 10] = [
+        FailureCause::WrongObject,
+        FailureCause::GraspMissed,
+        FailureCause::RegraspsExhausted,
+        FailureCause::Dropped,
+        FailureCause::ReleasedOutside,
+        FailureCause::NotReleased,
+        FailureCause::PlanningFailed,
+        FailureCause::NeverClosed,
+        FailureCause::TimedOut,
+        FailureCause::PolicyError,
+    ];
+
+    /// The snake-case name used in JSON and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            FailureCause::WrongObject => "wrong_object",
+            FailureCause::GraspMissed => "grasp_missed",
+            FailureCause::RegraspsExhausted => "regrasps_exhausted",
+            FailureCause::Dropped => "dropped",
+            FailureCause::ReleasedOutside => "released_outside",
+            FailureCause::NotReleased => "not_released",
+            FailureCause::PlanningFailed => "planning_failed",
+            FailureCause::NeverClosed => "never_closed",
+            FailureCause::TimedOut => "timed_out",
+            FailureCause::PolicyError => "policy_error",
+        }
+    }
+
+    /// The cause named `name` ([`Self::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+}
+
+/// The observation after step `i` of `r` (the next step's, or the final one).
+fn after(r: &EpisodeRecord, i: usize) -> &crate::episode::Observation {
+    r.steps
+        .get(i + 1)
+        .map_or(&r.final_observation, |s| &s.observation)
+}
+
+/// The object nearest to a keypose's TCP position (horizontally), and its distance, among the
+/// non-container objects of `obs`.
+fn nearest_object<'a>(
+    obs: &'a crate::episode::Observation,
+    p: &nalgebra::Vector3<f64>,
+) -> Option<(&'a str, f64)> {
+    obs.objects
+        .iter()
+        .filter(|o| !o.is_container)
+        .map(|o| {
+            (
+                o.name.as_str(),
+                (o.pose.translation.vector.xy() - p.xy()).norm(),
+            )
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// The cause of a failed episode (`None` for a success). Read from the record alone, in this
+/// order: a time-out or a policy error as such; then, if the target was ever lifted, whether
+/// it was released outside the container, dropped, or never released; if not, whether most
+/// grasps closed nearer another object, most decisions failed to plan, the hand never
+/// closed, one grasp missed, or several did.
+pub fn classify(r: &EpisodeRecord) -> Option<FailureCause> {
+    use crate::action::Gripper;
+    use crate::episode::Outcome;
+    if r.success {
+        return None;
+    }
+    let why = r.failure.as_deref().unwrap_or("");
+    if why.starts_with("time limit") {
+        return Some(FailureCause::TimedOut);
+    }
+    if why.starts_with("the policy gave up") {
+        return Some(FailureCause::PolicyError);
+    }
+    let target = r.target.as_str();
+    let lifted = |o: &crate::episode::Observation| o.held.as_deref() == Some(target);
+    let ever_lifted =
+        r.steps.iter().any(|s| lifted(&s.observation)) || lifted(&r.final_observation);
+    if ever_lifted {
+        // Releases: an Open reached while the target was in the hand.
+        let released = r.steps.iter().enumerate().any(|(i, s)| {
+            s.action.gripper == Gripper::Open
+                && s.outcome == Outcome::Reached
+                && lifted(&s.observation)
+                && !lifted(after(r, i))
+        });
+        if released {
+            return Some(FailureCause::ReleasedOutside);
+        }
+        // Not released: still in the hand at the end, or it fell out on the way.
+        return Some(if lifted(&r.final_observation) {
+            FailureCause::NotReleased
+        } else {
+            FailureCause::Dropped
+        });
+    }
+    let closes: Vec<usize> = r
+        .steps
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.action.gripper == Gripper::Close && s.outcome == Outcome::Reached)
+        .map(|(i, _)| i)
+        .collect();
+    let wrong = closes
+        .iter()
+        .filter(|&&i| {
+            let s = &r.steps[i];
+            let p = s.action.pose.translation.vector;
+            let grasped_other = after(r, i).held.as_deref().is_some_and(|h| h != target);
+            let nearer_other =
+                nearest_object(&s.observation, &p).is_some_and(|(n, d)| n != target && d < 0.03);
+            grasped_other || nearer_other
+        })
+        .count();
+    if !closes.is_empty() && 2 * wrong > closes.len() {
+        return Some(FailureCause::WrongObject);
+    }
+    if 2 * r.planning_failures > r.decision_steps.max(1) {
+        return Some(FailureCause::PlanningFailed);
+    }
+    if r.grasp_attempts == 0 {
+        return Some(FailureCause::NeverClosed);
+    }
+    if r.grasp_attempts == 1 {
+        return Some(FailureCause::GraspMissed);
+    }
+    Some(FailureCause::RegraspsExhausted)
+}
+
+/// The horizontal distance (m) from the first grasp (the first `Close` keypose reached) to
+/// the target's centre as observed then; `None` when the hand never closed.
+pub fn first_grasp_error(r: &EpisodeRecord) -> Option<f64> {
+    use crate::action::Gripper;
+    let s = r.steps.iter().find(|s| {
+        s.action.gripper == Gripper::Close && s.outcome == crate::episode::Outcome::Reached
+    })?;
+    let t = s.observation.object(&r.target)?;
+    Some((t.pose.translation.vector.xy() - s.action.pose.translation.vector.xy()).norm())
+}
+
 /// Episode counts of a split or overall.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Tally {
     /// Episodes run.
     pub episodes: usize,
@@ -150,6 +322,16 @@ pub struct Tally {
     pub sim_time_s: f64,
     /// Wall seconds, summed over episodes (not elapsed time: episodes run in parallel).
     pub wall_time_s: f64,
+    /// Failed episodes by cause ([`classify`]).
+    pub causes: std::collections::BTreeMap<FailureCause, usize>,
+    /// Episodes whose hand closed at least once ([`first_grasp_error`]).
+    pub first_grasps: usize,
+    /// Their first grasps' distances to the target's centre, summed (m).
+    pub first_grasp_error_sum: f64,
+    /// Those within 1 cm of the target's centre.
+    pub first_grasps_within_1cm: usize,
+    /// Those within 2 cm.
+    pub first_grasps_within_2cm: usize,
 }
 
 impl Tally {
@@ -162,6 +344,20 @@ impl Tally {
         self.decision_steps += r.decision_steps;
         self.sim_time_s += r.sim_time_s;
         self.wall_time_s += r.wall_time_s;
+        if let Some(c) = classify(r) {
+            *self.causes.entry(c).or_default() += 1;
+        }
+        if let Some(e) = first_grasp_error(r) {
+            self.first_grasps += 1;
+            self.first_grasp_error_sum += e;
+            self.first_grasps_within_1cm += usize::from(e <= 0.01);
+            self.first_grasps_within_2cm += usize::from(e <= 0.02);
+        }
+    }
+
+    /// Mean distance of the first grasps to the target's centre (m; `None` without any).
+    pub fn mean_first_grasp_error(&self) -> Option<f64> {
+        (self.first_grasps > 0).then(|| self.first_grasp_error_sum / self.first_grasps as f64)
     }
 
     /// Adds another tally (merging shards).
@@ -173,6 +369,13 @@ impl Tally {
         self.decision_steps += o.decision_steps;
         self.sim_time_s += o.sim_time_s;
         self.wall_time_s += o.wall_time_s;
+        for (c, n) in &o.causes {
+            *self.causes.entry(*c).or_default() += n;
+        }
+        self.first_grasps += o.first_grasps;
+        self.first_grasp_error_sum += o.first_grasp_error_sum;
+        self.first_grasps_within_1cm += o.first_grasps_within_1cm;
+        self.first_grasps_within_2cm += o.first_grasps_within_2cm;
     }
 
     /// Success rate (0 for no episodes).

@@ -63,6 +63,54 @@ enum Stage {
     Retreat,
 }
 
+/// What the expert's grasp is computed from.
+#[derive(Debug, Clone)]
+struct GraspGeometry {
+    centre: Vector3<f64>,
+    /// Horizontal closing direction (unit).
+    dir: Vector3<f64>,
+    top: f64,
+    bottom: f64,
+    /// Half extents of the target's local bounding box.
+    half: Vector3<f64>,
+    /// `R_WO` of the target.
+    rotation: Matrix3<f64>,
+}
+
+impl GraspGeometry {
+    /// The shift along the pads' width `x_axis` (unit) that puts a grasp beside the object:
+    /// its extent that way plus the pads' half width (8.75 mm) and 1.2 cm.
+    fn miss_offset(&self, x_axis: &Vector3<f64>) -> Vector3<f64> {
+        let reach: f64 = (0..3)
+            .map(|i| self.rotation.column(i).dot(x_axis).abs() * self.half[i])
+            .sum();
+        x_axis * (reach + 0.00875 + 0.012)
+    }
+
+    /// The grasp closing along `dir` (or its opposite, whichever is nearer the hand's closing
+    /// axis `current_y`), at the centre's height raised so the pads stay within 2.5 cm of the
+    /// top and 1 cm over the table; and the TCP's height above the target's bottom there.
+    fn pose(&self, dir: Vector3<f64>, current_y: &Vector3<f64>) -> (IsometryMatrix3<f64>, f64) {
+        let dir = if dir.dot(current_y) < 0.0 { -dir } else { dir };
+        let z_axis = Vector3::new(0.0, 0.0, -1.0);
+        let x_axis = dir.cross(&z_axis);
+        let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x_axis, dir, z_axis]));
+        let height = self
+            .centre
+            .z
+            .max(self.top - 0.025)
+            .max(self.bottom + 0.01)
+            .max(0.01);
+        (
+            IsometryMatrix3::from_parts(
+                Translation3::from(Vector3::new(self.centre.x, self.centre.y, height)),
+                rot,
+            ),
+            height - self.bottom,
+        )
+    }
+}
+
 /// The scripted expert.
 #[derive(Debug, Clone)]
 pub struct Expert {
@@ -96,8 +144,9 @@ impl Expert {
         }
     }
 
-    /// The grasp pose of the target as observed now (with this grasp's noise).
-    fn plan_grasp(&mut self, obs: &Observation) -> Result<IsometryMatrix3<f64>, String> {
+    /// The clean grasp of the target as observed now: the pose, its closing (pads') axis
+    /// `x`, the target's extent along `x`, and the TCP's height above the target's bottom.
+    fn grasp_geometry(&self, obs: &Observation) -> Result<GraspGeometry, String> {
         let name = self.target.as_deref().ok_or("no target")?;
         let o = obs
             .object(name)
@@ -136,41 +185,276 @@ impl Expert {
             dir = Vector3::y();
         }
         dir.normalize_mut();
+        Ok(GraspGeometry {
+            centre,
+            dir,
+            top,
+            bottom,
+            half,
+            rotation: *o.pose.rotation.matrix(),
+        })
+    }
+
+    /// The grasp pose of the target as observed now (with this grasp's noise).
+    fn plan_grasp(&mut self, obs: &Observation) -> Result<IsometryMatrix3<f64>, String> {
+        let g = self.grasp_geometry(obs)?;
+        let current_y = obs.tcp.rotation.matrix().column(1).into_owned();
         let (sigma_p, sigma_yaw) = self.options.grasp_noise;
         let yaw_noise = normal(&mut self.rng) * sigma_yaw;
-        dir = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_noise) * dir;
-        if dir.dot(&current_y) < 0.0 {
-            dir = -dir;
-        }
-        let z_axis = Vector3::new(0.0, 0.0, -1.0);
-        let x_axis = dir.cross(&z_axis);
-        let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x_axis, dir, z_axis]));
-        let height = centre.z.max(top - 0.025).max(bottom + 0.01).max(0.01);
-        self.grasp_height = height - bottom;
+        let dir = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_noise) * g.dir;
         let mut offset = Vector3::new(
             normal(&mut self.rng) * sigma_p,
             normal(&mut self.rng) * sigma_p,
             0.0,
         );
+        let (pose, height) = g.pose(dir, &current_y);
+        self.grasp_height = height;
         if self.grasps_planned < self.options.miss_first {
-            // Beside the object along the pads' width: its extent that way plus the pads'
-            // half width (8.75 mm) and 1.2 cm.
-            let reach: f64 = (0..3)
-                .map(|i| r.column(i).dot(&x_axis).abs() * half[i])
-                .sum();
-            offset += x_axis * (reach + 0.00875 + 0.012);
+            offset += g.miss_offset(&pose.rotation.matrix().column(0).into_owned());
         }
         self.grasps_planned += 1;
-        Ok(IsometryMatrix3::from_parts(
-            Translation3::from(Vector3::new(centre.x, centre.y, height) + offset),
-            rot,
-        ))
+        let mut pose = pose;
+        pose.translation.vector += offset;
+        Ok(pose)
     }
 
     fn above(pose: &IsometryMatrix3<f64>, dz: f64) -> IsometryMatrix3<f64> {
         let mut p = *pose;
         p.translation.vector.z += dz;
         p
+    }
+
+    /// The expert's keypose for `obs`, inferred from what it sees alone (no stage memory, no
+    /// noise): what [`Self::act`] would answer from a clean run in the same situation, for
+    /// observations any actor reached (DAgger, DART). Needs [`Policy::reset`] first (the
+    /// prompt names the target and the container).
+    ///
+    /// The stage is read off the observation:
+    /// - the target in the hand (lifted, or grasped with its centre within 4 cm of the TCP):
+    ///   more than 2 cm from over the container's centre: *lift* straight up to the carry
+    ///   height, or, once there (within 3 cm), go *over* the container; over it: *lower*
+    ///   until the object's bottom is 2 cm over the rim, then *release* where the hand is;
+    /// - something else grasped: *release* it where the hand is;
+    /// - the target inside the container's walls with the hand open and within 15 cm over
+    ///   the rim: *retreat* 10 cm up;
+    /// - the hand open and turned within 10° of the clean grasp: at the grasp's height
+    ///   (±1.5 cm) and within 2 cm of it horizontally, *close* at the clean grasp; 5–15 cm
+    ///   above it and within 3 cm, *descend* to it (correcting a pre-grasp that is off);
+    /// - otherwise: the *pre-grasp* 12 cm over the clean grasp, hand open (this is also the
+    ///   regrasp after a miss or a drop).
+    pub fn label(&self, obs: &Observation, _history: &[StepRecord]) -> Result<Keypose, String> {
+        let target = self
+            .target
+            .as_deref()
+            .ok_or("the prompt names no observed object")?;
+        let container = self
+            .container
+            .as_deref()
+            .ok_or("the prompt names no observed container")?;
+        let t = obs
+            .object(target)
+            .ok_or_else(|| format!("{target} is not observed"))?;
+        let c = obs
+            .object(container)
+            .ok_or_else(|| format!("{container} is not observed"))?;
+        let interior = self
+            .catalogue
+            .container(&c.kind)
+            .map(|k| k.interior())
+            .ok_or_else(|| format!("{} is not in the catalogue", c.kind))?;
+        let g = self.grasp_geometry(obs)?;
+        let tcp = obs.tcp.translation.vector;
+        let to_target = t.pose.translation.vector - tcp;
+        let in_hand = obs.held.as_deref() == Some(target)
+            || (obs.grasped && to_target.xy().norm() < 0.04 && to_target.z.abs() < 0.04);
+        let at = |pose: IsometryMatrix3<f64>, gripper| Keypose { pose, gripper };
+        if in_hand {
+            let cp = c.pose.translation.vector;
+            let mut over = obs.tcp;
+            over.translation.vector = Vector3::new(cp.x, cp.y, self.options.carry_height);
+            let lower_z = cp.z + interior.rim() + (tcp.z - g.bottom) + 0.02;
+            let off_centre = (tcp.xy() - cp.xy()).norm();
+            return Ok(if off_centre <= 0.02 {
+                if tcp.z <= lower_z + 0.02 {
+                    at(obs.tcp, Gripper::Open)
+                } else {
+                    let mut p = over;
+                    p.translation.vector.z = lower_z;
+                    at(p, Gripper::Close)
+                }
+            } else if tcp.z >= self.options.carry_height - 0.03 {
+                at(over, Gripper::Close)
+            } else {
+                let mut p = obs.tcp;
+                p.translation.vector.z = self.options.carry_height;
+                at(p, Gripper::Close)
+            });
+        }
+        if obs.grasped {
+            return Ok(at(obs.tcp, Gripper::Open));
+        }
+        let local = c
+            .pose
+            .inverse_transform_point(&nalgebra::Point3::from(t.pose.translation.vector));
+        let hand_open = obs.gripper_width > 0.06;
+        if hand_open
+            && interior.contains(&local, 0.05)
+            && tcp.z < c.pose.translation.vector.z + interior.rim() + 0.15
+        {
+            return Ok(at(Self::above(&obs.tcp, 0.1), Gripper::Open));
+        }
+        let current_y = obs.tcp.rotation.matrix().column(1).into_owned();
+        let (grasp, _) = g.pose(g.dir, &current_y);
+        let lateral = (tcp.xy() - grasp.translation.vector.xy()).norm();
+        let turned = obs.tcp.rotation.angle_to(&grasp.rotation);
+        if hand_open && turned <= 10f64.to_radians() {
+            let dz = tcp.z - grasp.translation.vector.z;
+            if dz.abs() <= 0.015 && lateral <= 0.02 {
+                return Ok(at(grasp, Gripper::Close));
+            }
+            if (0.05..=0.15).contains(&dz) && lateral <= 0.03 {
+                return Ok(at(grasp, Gripper::Open));
+            }
+        }
+        Ok(at(
+            Self::above(&grasp, self.options.pregrasp_height),
+            Gripper::Open,
+        ))
+    }
+}
+
+/// A policy whose every decision is labelled by the expert ([`Expert::label`]): the actor
+/// (a learner, or a noisy expert for DART) acts, or, with probability `beta` per decision,
+/// the expert's label is executed instead (DAgger's β-mixture). The step records keep the
+/// label and who acted; a dataset trains on the labels.
+pub struct Labelled {
+    actor: Box<dyn Policy + Send>,
+    actor_kind: crate::episode::Actor,
+    labeller: Expert,
+    beta: f64,
+    rng: ChaCha8Rng,
+    last: Option<crate::episode::Label>,
+}
+
+impl Labelled {
+    /// `actor` labelled by `labeller` (a clean expert: its noise and injected misses are not
+    /// used by [`Expert::label`]); `beta` in [0, 1] is the chance that the label is executed.
+    pub fn new(
+        actor: Box<dyn Policy + Send>,
+        actor_kind: crate::episode::Actor,
+        labeller: Expert,
+        beta: f64,
+        seed: u64,
+    ) -> Self {
+        Self {
+            actor,
+            actor_kind,
+            labeller,
+            beta: beta.clamp(0.0, 1.0),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_DA66),
+            last: None,
+        }
+    }
+}
+
+/// Injected failures for any policy (`astra eval --miss-first K` with a learned policy): the
+/// first `K` grasps are moved sideways, along the pads' width, until the pads clear the
+/// target by 1.2 cm (as [`ExpertOptions::miss_first`] does for the expert), so they close on
+/// nothing and the policy must notice and regrasp. A grasp is the policy's descent (an open
+/// keypose below the target's top + 5 cm) and the close that follows; both are moved by the
+/// same offset, and the policy is told what was executed ([`Policy::executed_instead`]).
+pub struct ForcedMiss {
+    inner: Box<dyn Policy + Send>,
+    geometry: Expert,
+    left: usize,
+    offset: Option<Vector3<f64>>,
+}
+
+impl ForcedMiss {
+    /// `inner` with its first `misses` grasps forced beside the target (the catalogue gives
+    /// the target's extent).
+    pub fn new(inner: Box<dyn Policy + Send>, catalogue: Catalogue, misses: usize) -> Self {
+        Self {
+            inner,
+            geometry: Expert::new(catalogue, ExpertOptions::default()),
+            left: misses,
+            offset: None,
+        }
+    }
+}
+
+impl Policy for ForcedMiss {
+    fn reset(&mut self, prompt: &str, observation: &Observation) {
+        self.inner.reset(prompt, observation);
+        self.geometry.reset(prompt, observation);
+        self.offset = None;
+    }
+
+    fn act(&mut self, history: &[StepRecord], obs: &Observation) -> Result<Keypose, String> {
+        let mut k = self.inner.act(history, obs)?;
+        if self.left == 0 {
+            return Ok(k);
+        }
+        let g = self.geometry.grasp_geometry(obs)?;
+        let descent = k.gripper == Gripper::Open && k.pose.translation.vector.z < g.top + 0.05;
+        let close = k.gripper == Gripper::Close && !obs.grasped && obs.gripper_width > 0.02;
+        if !(descent || close) {
+            return Ok(k);
+        }
+        let offset = *self.offset.get_or_insert_with(|| {
+            let x_axis = k.pose.rotation.matrix().column(0).into_owned();
+            g.miss_offset(
+                &Vector3::new(x_axis.x, x_axis.y, 0.0)
+                    .try_normalize(1e-9)
+                    .unwrap_or_else(Vector3::x),
+            )
+        });
+        k.pose.translation.vector += offset;
+        self.inner.executed_instead(&k)?;
+        if close {
+            self.left -= 1;
+            self.offset = None;
+        }
+        Ok(k)
+    }
+
+    fn take_label(&mut self) -> Option<crate::episode::Label> {
+        self.inner.take_label()
+    }
+
+    fn executed_instead(&mut self, keypose: &Keypose) -> Result<(), String> {
+        self.inner.executed_instead(keypose)
+    }
+}
+
+impl Policy for Labelled {
+    fn reset(&mut self, prompt: &str, observation: &Observation) {
+        self.actor.reset(prompt, observation);
+        self.labeller.reset(prompt, observation);
+        self.last = None;
+    }
+
+    fn act(&mut self, history: &[StepRecord], obs: &Observation) -> Result<Keypose, String> {
+        use rand::Rng;
+        let label = self.labeller.label(obs, history)?;
+        // The actor decides every step (its history stays whole); the mixture may override.
+        let own = self.actor.act(history, obs)?;
+        let expert_acts = self.beta > 0.0 && self.rng.random::<f64>() < self.beta;
+        let (action, actor) = if expert_acts {
+            self.actor.executed_instead(&label)?;
+            (label.clone(), crate::episode::Actor::Expert)
+        } else {
+            (own, self.actor_kind)
+        };
+        self.last = Some(crate::episode::Label {
+            keypose: label,
+            actor,
+        });
+        Ok(action)
+    }
+
+    fn take_label(&mut self) -> Option<crate::episode::Label> {
+        self.last.take()
     }
 }
 

@@ -132,6 +132,11 @@ impl Tokenizer {
         Self { words, ids }
     }
 
+    /// The words, in id order (`<pad>` and `<unk>` first).
+    pub fn words(&self) -> &[String] {
+        &self.words
+    }
+
     /// Reads a vocabulary file (one word per line, `<pad>` and `<unk>` first).
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, VocabError> {
         let path = path.as_ref();
@@ -139,6 +144,13 @@ impl Tokenizer {
             path: path.to_path_buf(),
             reason,
         })?;
+        Self::from_text(&text, path)
+    }
+
+    /// Parses the text of a vocabulary file (`path` names it in errors; the file format of
+    /// [`Self::from_file`]), e.g. one built into the binary.
+    pub fn from_text(text: &str, path: impl AsRef<Path>) -> Result<Self, VocabError> {
+        let path = path.as_ref();
         let invalid = |line: usize, message: String| VocabError::Invalid {
             path: path.to_path_buf(),
             line,

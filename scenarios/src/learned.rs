@@ -35,6 +35,25 @@ impl AstraPolicy {
                 model.config().action_bins
             )));
         }
+        let c = model.config();
+        for (what, have, want) in [
+            (
+                "object features",
+                c.object_features,
+                crate::dataset::OBJECT_FEATURES.len(),
+            ),
+            (
+                "proprioception features",
+                c.proprio_features,
+                crate::dataset::PROPRIO_FEATURES.len(),
+            ),
+        ] {
+            if have != want {
+                return Err(PolicyError::Config(format!(
+                    "the model takes {have} {what}, the runner's observations have {want}"
+                )));
+            }
+        }
         if vocab.len() > model.config().vocab_size {
             return Err(PolicyError::Config(format!(
                 "the vocabulary has {} words, the model {}",
@@ -57,12 +76,25 @@ impl AstraPolicy {
         let (model, _) = astra_policy::checkpoint::load(dir, &astra_policy::device())?;
         let file = dir.join("vocab.txt");
         let vocab = if file.is_file() {
-            Tokenizer::from_file(&file)
-                .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", file.display())))?
+            let own = Tokenizer::from_file(&file)
+                .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", file.display())))?;
+            check_vocabulary(&own, &vocab, &file.display().to_string())?;
+            own
         } else {
             vocab
         };
         Self::new(model, vocab, space)
+    }
+
+    /// The checkpoint built into the binary ([`astra_policy::builtin`]), checked against the
+    /// suite's vocabulary `vocab` and action space like any other.
+    pub fn builtin(vocab: Tokenizer, space: ActionSpace) -> Result<Self, PolicyError> {
+        let (model, _) = astra_policy::builtin::load(&astra_policy::device())?;
+        let source = format!("built-in {}", astra_policy::builtin::NAME);
+        let own = Tokenizer::from_text(astra_policy::builtin::VOCAB, format!("{source}/vocab.txt"))
+            .map_err(|e| PolicyError::Checkpoint(format!("{source}: {e}")))?;
+        check_vocabulary(&own, &vocab, &source)?;
+        Self::new(model, own, space)
     }
 
     /// A new policy sharing this one's weights, with no episode started (for parallel
@@ -93,6 +125,28 @@ impl AstraPolicy {
     }
 }
 
+/// The checkpoint's vocabulary must hold every word of the suite's (`needed`): a word it
+/// lacks would read as `<unk>`, so a prompt or object it was never trained on is refused
+/// before any episode starts, naming the words on both sides.
+fn check_vocabulary(own: &Tokenizer, needed: &Tokenizer, source: &str) -> Result<(), PolicyError> {
+    let missing: Vec<&str> = needed
+        .words()
+        .iter()
+        .filter(|w| own.id(w).is_none())
+        .map(String::as_str)
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    Err(PolicyError::Config(format!(
+        "{source}: the checkpoint's vocabulary ({} words) lacks {} word(s) of the suite's ({} words): {}",
+        own.len(),
+        missing.len(),
+        needed.len(),
+        missing.join(", ")
+    )))
+}
+
 impl Policy for AstraPolicy {
     fn reset(&mut self, prompt: &str, _observation: &Observation) {
         let tokens = self.vocab.encode(prompt);
@@ -113,5 +167,13 @@ impl Policy for AstraPolicy {
             *b = a as usize;
         }
         self.space.continuous(&bins).map_err(|e| e.to_string())
+    }
+
+    fn executed_instead(&mut self, keypose: &Keypose) -> Result<(), String> {
+        let bins = self.space.discretise(keypose).map_err(|e| e.to_string())?;
+        let session = self.session.as_mut().map_err(|e| e.clone())?;
+        session
+            .replace_last_actions(&[bins.iter().map(|&b| b as u32).collect()])
+            .map_err(|e| e.to_string())
     }
 }

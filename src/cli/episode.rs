@@ -7,8 +7,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, Frame, save_gif};
 use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
-use astra_mpc::scenarios::eval::{Tally, episode_seed, evaluate_split, run_task};
-use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
+use astra_mpc::scenarios::eval::{
+    FailureCause, Tally, classify, episode_seed, evaluate_split, first_grasp_error, run_task,
+};
+use astra_mpc::scenarios::expert::{Expert, ExpertOptions, ForcedMiss};
 use astra_mpc::scenarios::learned::AstraPolicy;
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::{Args, ValueEnum};
@@ -23,12 +25,13 @@ use super::table::render;
 pub enum PolicyKind {
     /// The scripted expert (privileged state, regrasps on failure).
     Expert,
-    /// A trained Astra checkpoint (--checkpoint DIR, as `astra train` writes: OUT/best).
+    /// Astra: the checkpoint built into the binary (policy/checkpoints/astra-small), or
+    /// --checkpoint DIR (as `astra train` writes: OUT/best).
     Astra,
 }
 
 impl PolicyKind {
-    fn name(self) -> &'static str {
+    pub(crate) fn name(self) -> &'static str {
         match self {
             PolicyKind::Expert => "expert",
             PolicyKind::Astra => "astra",
@@ -37,17 +40,28 @@ impl PolicyKind {
 }
 
 /// The policy to act, loaded once and shared by every episode.
-enum Acting {
+pub(crate) enum Acting {
     Expert,
     Astra(Box<AstraPolicy>),
 }
 
 impl Acting {
-    fn load(kind: PolicyKind, checkpoint: Option<&PathBuf>, suite: &Suite) -> anyhow::Result<Self> {
+    pub(crate) fn load(
+        kind: PolicyKind,
+        checkpoint: Option<&PathBuf>,
+        suite: &Suite,
+    ) -> anyhow::Result<Self> {
         match (kind, checkpoint) {
             (PolicyKind::Expert, None) => Ok(Acting::Expert),
             (PolicyKind::Expert, Some(_)) => bail!("--checkpoint needs --policy astra"),
-            (PolicyKind::Astra, None) => bail!("--policy astra needs --checkpoint DIR"),
+            (PolicyKind::Astra, None) => {
+                let p = AstraPolicy::builtin(
+                    astra_mpc::scenarios::language::vocabulary(&suite.catalogue),
+                    ActionSpace::default(),
+                )
+                .context("loading the built-in checkpoint")?;
+                Ok(Acting::Astra(Box::new(p)))
+            }
             (PolicyKind::Astra, Some(dir)) => {
                 let p = AstraPolicy::load(
                     dir,
@@ -65,10 +79,10 @@ impl Acting {
 pub struct RunArgs {
     /// A suite file (scenarios/suites/*.toml); a single scenario is a suite with one task.
     file: PathBuf,
-    /// The policy.
-    #[arg(long, value_enum, default_value_t = PolicyKind::Expert)]
+    /// The policy: Astra (default: the built-in checkpoint) or the scripted expert.
+    #[arg(long, value_enum, default_value_t = PolicyKind::Astra)]
     policy: PolicyKind,
-    /// The checkpoint folder of --policy astra.
+    /// A checkpoint folder for --policy astra instead of the built-in one.
     #[arg(long)]
     checkpoint: Option<PathBuf>,
     /// Seed of the episode (placement, start, prompt, policy noise).
@@ -83,7 +97,7 @@ pub struct RunArgs {
     /// Standard deviation of the expert's grasp position (m) in the table plane.
     #[arg(long, default_value_t = 0.0)]
     grasp_noise: f64,
-    /// Injected failures: the expert's first K grasps close beside the object.
+    /// Injected failures: the policy's first K grasps close beside the object.
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
     /// Write an animated GIF of the episode (320×240, 10 frames per simulated second).
@@ -99,10 +113,10 @@ pub struct EvalArgs {
     /// A suite file (scenarios/suites/eval.toml).
     #[arg(required_unless_present = "merge")]
     suite: Option<PathBuf>,
-    /// The policy.
-    #[arg(long, value_enum, default_value_t = PolicyKind::Expert)]
+    /// The policy: Astra (default: the built-in checkpoint) or the scripted expert.
+    #[arg(long, value_enum, default_value_t = PolicyKind::Astra)]
     policy: PolicyKind,
-    /// The checkpoint folder of --policy astra.
+    /// A checkpoint folder for --policy astra instead of the built-in one.
     #[arg(long)]
     checkpoint: Option<PathBuf>,
     /// Episodes per split.
@@ -121,7 +135,7 @@ pub struct EvalArgs {
     /// Standard deviation of the expert's grasp position (m) in the table plane.
     #[arg(long, default_value_t = 0.0)]
     grasp_noise: f64,
-    /// Injected failures: the expert's first K grasps close beside the object (measures
+    /// Injected failures: the policy's first K grasps close beside the object (measures
     /// recovery: the success rate is then the share of injected failures recovered).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
@@ -164,6 +178,11 @@ fn make_policy(
     miss_first: usize,
 ) -> Box<dyn Policy> {
     match kind {
+        Acting::Astra(p) if miss_first > 0 => Box::new(ForcedMiss::new(
+            Box::new(p.fresh()),
+            suite.catalogue.clone(),
+            miss_first,
+        )),
         Acting::Astra(p) => Box::new(p.fresh()),
         Acting::Expert => Box::new(Expert::new(
             suite.catalogue.clone(),
@@ -224,6 +243,8 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
         "sim_time_s": r.sim_time_s,
         "wall_time_s": r.wall_time_s,
         "failure": r.failure,
+        "cause": classify(r).map(FailureCause::name),
+        "first_grasp_error_m": first_grasp_error(r),
         "steps": r.steps.iter().map(|s| json!({
             "observation": observation_json(&s.observation),
             "action": {
@@ -341,6 +362,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(f) = &record.failure {
         text.push_str(&format!("reason: {f}\n"));
     }
+    if let Some(c) = classify(&record) {
+        text.push_str(&format!("cause: {}\n", c.name()));
+    }
+    if let Some(e) = first_grasp_error(&record) {
+        text.push_str(&format!(
+            "first grasp: {:.1} mm from the target's centre\n",
+            1000.0 * e
+        ));
+    }
     let rows: Vec<Vec<String>> = record
         .steps
         .iter()
@@ -407,6 +437,17 @@ fn tally_json(t: &Tally) -> Value {
         "decision_steps": t.decision_steps,
         "sim_time_s": t.sim_time_s,
         "wall_time_s": t.wall_time_s,
+        "failures": FailureCause::ALL
+            .iter()
+            .map(|c| (c.name().to_string(), json!(t.causes.get(c).copied().unwrap_or(0))))
+            .collect::<serde_json::Map<String, Value>>(),
+        "first_grasp": {
+            "episodes": t.first_grasps,
+            "error_sum_m": t.first_grasp_error_sum,
+            "mean_error_m": t.mean_first_grasp_error(),
+            "within_1cm": t.first_grasps_within_1cm,
+            "within_2cm": t.first_grasps_within_2cm,
+        },
     })
 }
 
@@ -425,6 +466,24 @@ fn tally_from(v: &Value) -> anyhow::Result<Tally> {
         decision_steps: u("decision_steps")?,
         sim_time_s: f("sim_time_s")?,
         wall_time_s: f("wall_time_s")?,
+        causes: match v["failures"].as_object() {
+            Some(m) => m
+                .iter()
+                .map(|(k, n)| {
+                    let c = FailureCause::from_name(k)
+                        .with_context(|| format!("unknown failure cause `{k}`"))?;
+                    Ok((
+                        c,
+                        n.as_u64().context("a failure count is not a number")? as usize,
+                    ))
+                })
+                .collect::<anyhow::Result<_>>()?,
+            None => Default::default(),
+        },
+        first_grasps: v["first_grasp"]["episodes"].as_u64().unwrap_or(0) as usize,
+        first_grasp_error_sum: v["first_grasp"]["error_sum_m"].as_f64().unwrap_or(0.0),
+        first_grasps_within_1cm: v["first_grasp"]["within_1cm"].as_u64().unwrap_or(0) as usize,
+        first_grasps_within_2cm: v["first_grasp"]["within_2cm"].as_u64().unwrap_or(0) as usize,
     })
 }
 
@@ -486,6 +545,53 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
         ],
         &rows,
     ));
+    // The failure taxonomy: failed episodes by cause, and how close the first grasps came.
+    let mut names: Vec<Value> = v["split_order"].as_array().cloned().unwrap_or_default();
+    names.push(json!("overall"));
+    let split = |n: &Value| -> Value {
+        match n.as_str() {
+            Some("overall") => v["overall"].clone(),
+            Some(name) => v["splits"][name].clone(),
+            None => Value::Null,
+        }
+    };
+    let used: Vec<FailureCause> = FailureCause::ALL
+        .into_iter()
+        .filter(|c| v["overall"]["failures"][c.name()].as_u64().unwrap_or(0) > 0)
+        .collect();
+    let mut rows = Vec::new();
+    for n in &names {
+        let t = split(n);
+        let fg = &t["first_grasp"];
+        let k = fg["episodes"].as_u64().unwrap_or(0);
+        let pct = |key: &str| {
+            if k == 0 {
+                "-".to_string()
+            } else {
+                format!(
+                    "{:.0}",
+                    100.0 * fg[key].as_u64().unwrap_or(0) as f64 / k as f64
+                )
+            }
+        };
+        let mut r = vec![n.as_str().unwrap_or("?").to_string()];
+        r.extend(
+            used.iter()
+                .map(|c| t["failures"][c.name()].as_u64().unwrap_or(0).to_string()),
+        );
+        r.push(match fg["mean_error_m"].as_f64() {
+            Some(e) => format!("{:.1}", 1000.0 * e),
+            None => "-".into(),
+        });
+        r.push(pct("within_1cm"));
+        r.push(pct("within_2cm"));
+        rows.push(r);
+    }
+    let mut header: Vec<&str> = vec!["split"];
+    header.extend(used.iter().map(|c| c.name()));
+    header.extend(["1st grasp mm", "<=1cm %", "<=2cm %"]);
+    text.push_str("\nfailures by cause; the first grasp's distance to the target's centre\n");
+    text.push_str(&render(&header, &rows));
     Ok(emit(&text)?)
 }
 
@@ -546,6 +652,8 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
                     "task": r.task,
                     "seed": r.seed,
                     "failure": r.failure,
+                    "cause": classify(r).map(FailureCause::name),
+                    "first_grasp_error_m": first_grasp_error(r),
                     "decision_steps": r.decision_steps,
                     "grasp_attempts": r.grasp_attempts,
                     "regrasps": r.regrasps,
@@ -566,6 +674,13 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     }
     let v = json!({
         "policy": args.policy.name(),
+        "checkpoint": match (args.policy, &args.checkpoint) {
+            (PolicyKind::Expert, _) => Value::Null,
+            (PolicyKind::Astra, Some(dir)) => json!(dir.display().to_string()),
+            (PolicyKind::Astra, None) => json!(format!("built-in {}", astra_mpc::policy::builtin::NAME)),
+        },
+        "miss_first": args.miss_first,
+        "split_filter": args.splits,
         "suite": path.display().to_string(),
         "seed": args.seed,
         "episodes_per_split": args.episodes,

@@ -8,7 +8,7 @@ use anyhow::{Context, bail};
 use astra_mpc::policy::data::{Dataset, synthetic};
 use astra_mpc::policy::mask::{Layout, Mask, TokenKind};
 use astra_mpc::policy::plot::write_mask_png;
-use astra_mpc::policy::train::train_on;
+use astra_mpc::policy::train::train_from;
 use astra_mpc::policy::{Attention, Config, Decoding};
 use clap::{Args, Subcommand};
 use serde_json::json;
@@ -24,8 +24,35 @@ pub enum PolicyCommand {
     /// the paper's figure (dark: masked; green: entries trajectory attention adds over causal
     /// attention; blue: action queries).
     Mask(MaskArgs),
-    /// Describe a model configuration: sizes, parameter count, the two ablation switches.
+    /// Describe a model configuration (sizes, parameter count, the ablation switches), or
+    /// without --config the built-in checkpoint.
     Info(InfoArgs),
+    /// Write a checkpoint for shipping: the weights (in half precision with --f16), the
+    /// configuration and the vocabulary, nothing of the optimiser.
+    Export(ExportArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The checkpoint folder (as `astra train` writes: OUT/best).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// The folder to write (created; its model.safetensors, config.json and vocab.txt are
+    /// replaced).
+    #[arg(long)]
+    out: PathBuf,
+    /// Round every weight to IEEE half precision (half the bytes).
+    #[arg(long)]
+    f16: bool,
+    /// Write OUT/card.json: the recipe that made the checkpoint and, with --eval, the success
+    /// rates an `astra eval --json` of it measured (what `astra policy info` shows for the
+    /// built-in checkpoint).
+    #[arg(long)]
+    recipe: Option<String>,
+    /// `astra eval --json` output files of this checkpoint for the card (the first is the
+    /// main table; others, e.g. recovery with --miss-first, are listed after it).
+    #[arg(long, requires = "recipe")]
+    eval: Vec<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -58,9 +85,10 @@ pub struct MaskArgs {
 
 #[derive(Debug, Args)]
 pub struct InfoArgs {
-    /// Configuration file (TOML, or a checkpoint's config.json).
+    /// Configuration file (TOML, or a checkpoint's config.json); without it, the built-in
+    /// checkpoint: its name, recipe and measured success rates.
     #[arg(long)]
-    config: PathBuf,
+    config: Option<PathBuf>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -92,7 +120,97 @@ pub fn run(cmd: PolicyCommand) -> anyhow::Result<()> {
     match cmd {
         PolicyCommand::Mask(a) => mask(a),
         PolicyCommand::Info(a) => info(a),
+        PolicyCommand::Export(a) => export(a),
     }
+}
+
+fn export(a: ExportArgs) -> anyhow::Result<()> {
+    let device = astra_mpc::policy::device();
+    let (model, config) = astra_mpc::policy::checkpoint::load(&a.checkpoint, &device)
+        .with_context(|| format!("loading {}", a.checkpoint.display()))?;
+    if a.out.canonicalize().ok() == a.checkpoint.canonicalize().ok() {
+        bail!("--out must differ from --checkpoint");
+    }
+    if a.f16 {
+        astra_mpc::policy::checkpoint::save_f16(&model, &config, &a.out)?;
+    } else {
+        astra_mpc::policy::checkpoint::save(&model, &config, &a.out)?;
+    }
+    let vocab = a.checkpoint.join("vocab.txt");
+    if vocab.is_file() {
+        let text = std::fs::read(&vocab).with_context(|| format!("reading {}", vocab.display()))?;
+        astra_mpc::policy::checkpoint::write_atomic(&a.out.join("vocab.txt"), &text)?;
+    }
+    if let Some(recipe) = &a.recipe {
+        let mut evals = Vec::new();
+        for f in &a.eval {
+            let v: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?,
+            )
+            .with_context(|| format!("{}: not JSON", f.display()))?;
+            let order: Vec<String> = v["split_order"]
+                .as_array()
+                .with_context(|| format!("{}: not an `astra eval --json` file", f.display()))?
+                .iter()
+                .filter_map(|s| s.as_str().map(str::to_string))
+                .collect();
+            let mut splits: Vec<serde_json::Value> = order
+                .iter()
+                .map(|name| {
+                    let t = &v["splits"][name];
+                    json!({"split": name, "episodes": t["episodes"], "successes": t["successes"],
+                           "success_rate": t["success_rate"], "ci95": t["ci95"],
+                           "failures": t["failures"], "first_grasp": t["first_grasp"]})
+                })
+                .collect();
+            let t = &v["overall"];
+            splits.push(json!({"split": "overall", "episodes": t["episodes"],
+                "successes": t["successes"], "success_rate": t["success_rate"], "ci95": t["ci95"],
+                "failures": t["failures"], "first_grasp": t["first_grasp"]}));
+            let mut command = format!(
+                "astra eval {} --episodes {} --seed {}",
+                v["suite"].as_str().unwrap_or("?"),
+                v["episodes_per_split"],
+                v["seed"]
+            );
+            for s in v["split_filter"].as_array().into_iter().flatten() {
+                command.push_str(&format!(" --split {}", s.as_str().unwrap_or("?")));
+            }
+            if v["miss_first"].as_u64().unwrap_or(0) > 0 {
+                command.push_str(&format!(" --miss-first {}", v["miss_first"]));
+            }
+            evals
+                .push(json!({"command": command, "checkpoint": v["checkpoint"], "splits": splits}));
+        }
+        let mut card = json!({
+            "name": a.out.file_name().map(|n| n.to_string_lossy().into_owned()),
+            "recipe": recipe,
+            "parameters": model.parameters(),
+            "weights": if a.f16 { "f16" } else { "f32" },
+            "source": a.checkpoint.display().to_string(),
+        });
+        if let Some(first) = evals.first() {
+            card["eval"] = first.clone();
+        }
+        if evals.len() > 1 {
+            card["more_evals"] = json!(evals[1..]);
+        }
+        astra_mpc::policy::checkpoint::write_atomic(
+            &a.out.join("card.json"),
+            format!("{card:#}\n").as_bytes(),
+        )?;
+    }
+    let bytes = std::fs::metadata(a.out.join(astra_mpc::policy::checkpoint::WEIGHTS))
+        .map(|m| m.len())
+        .unwrap_or(0);
+    emit(&format!(
+        "wrote {} ({} parameters, {:.2} MB of {} weights)\n",
+        a.out.display(),
+        model.parameters(),
+        bytes as f64 / 1e6,
+        if a.f16 { "f16" } else { "f32" }
+    ))?;
+    Ok(())
 }
 
 fn mask(a: MaskArgs) -> anyhow::Result<()> {
@@ -173,18 +291,66 @@ fn mask(a: MaskArgs) -> anyhow::Result<()> {
 }
 
 fn info(a: InfoArgs) -> anyhow::Result<()> {
-    let config = Config::load(&a.config)?;
+    use astra_mpc::policy::builtin;
     let device = astra_mpc::policy::device();
+    let (config, card) = match &a.config {
+        Some(path) => (Config::load(path)?, None),
+        None => {
+            let (_, config) = builtin::load(&device).context("the built-in checkpoint")?;
+            let card: serde_json::Value = serde_json::from_str(builtin::CARD)
+                .context("the built-in checkpoint's card.json")?;
+            (config, Some(card))
+        }
+    };
     let model = astra_mpc::policy::Astra::new(&config.model, &device)?;
     let m = &config.model;
     let params = model.parameters();
     if a.json {
-        let text = serde_json::to_string(&json!({
+        let mut v = json!({
             "parameters": params,
             "model": m,
             "train": config.train,
-        }))?;
+        });
+        if let Some(card) = &card {
+            v["builtin"] = json!(builtin::NAME);
+            v["card"] = card.clone();
+        }
+        let text = serde_json::to_string(&v)?;
         return Ok(emit(&format!("{text}\n"))?);
+    }
+    let mut text = String::new();
+    if let Some(card) = &card {
+        text.push_str(&format!(
+            "built-in checkpoint {} (policy/checkpoints/{}); recipe: {}\n",
+            builtin::NAME,
+            builtin::NAME,
+            card["recipe"].as_str().unwrap_or("?")
+        ));
+        if let Some(c) = card["eval"]["command"].as_str() {
+            text.push_str(&format!("measured with: {c}\n"));
+        }
+        if let Some(splits) = card["eval"]["splits"].as_array() {
+            let rows: Vec<Vec<String>> = splits
+                .iter()
+                .map(|s| {
+                    vec![
+                        s["split"].as_str().unwrap_or("?").to_string(),
+                        s["episodes"].to_string(),
+                        format!("{:.1}", 100.0 * s["success_rate"].as_f64().unwrap_or(0.0)),
+                        format!(
+                            "{:.1}-{:.1}",
+                            100.0 * s["ci95"][0].as_f64().unwrap_or(0.0),
+                            100.0 * s["ci95"][1].as_f64().unwrap_or(0.0)
+                        ),
+                    ]
+                })
+                .collect();
+            text.push_str(&render(
+                &["split", "episodes", "success %", "95% CI"],
+                &rows,
+            ));
+        }
+        text.push('\n');
     }
     let rows = vec![
         vec![
@@ -209,8 +375,18 @@ fn info(a: InfoArgs) -> anyhow::Result<()> {
             format!("{} / {}", m.object_features, m.proprio_features),
         ],
         vec!["CDL alpha".into(), format!("{}", config.train.cdl_alpha)],
+        vec![
+            "binned positions / tied heads".into(),
+            format!(
+                "{} object, {} proprio / {}",
+                m.object_bins.len(),
+                m.proprio_bins.len(),
+                m.tie_heads
+            ),
+        ],
     ];
-    Ok(emit(&render(&["configuration", "value"], &rows))?)
+    text.push_str(&render(&["configuration", "value"], &rows));
+    Ok(emit(&text)?)
 }
 
 #[derive(Debug, Args)]
@@ -218,13 +394,14 @@ pub struct TrainArgs {
     /// Configuration file (policy/configs/*.toml): [model] and [train].
     #[arg(long)]
     config: PathBuf,
-    /// Dataset folder written by `astra generate`.
+    /// Dataset folder written by `astra generate`; repeat to train on several (DAgger rounds
+    /// aggregate the rounds' datasets; their vocabularies must be the same).
     #[arg(
         long,
         conflicts_with = "synthetic",
         required_unless_present = "synthetic"
     )]
-    data: Option<PathBuf>,
+    data: Vec<PathBuf>,
     /// Train on N synthetic trajectories instead (astra_policy::data::synthetic: the action
     /// is the prompt-coloured object's position and yaw), for smoke tests and benchmarks.
     #[arg(long)]
@@ -235,6 +412,10 @@ pub struct TrainArgs {
     /// Continue from OUT/last (same configuration).
     #[arg(long)]
     resume: bool,
+    /// Start from this checkpoint's weights (same model configuration) instead of a seeded
+    /// initialisation, with a fresh optimiser: a warm start (a DAgger round from the last).
+    #[arg(long)]
+    init: Option<PathBuf>,
     /// Override the configuration's number of epochs.
     #[arg(long)]
     epochs: Option<usize>,
@@ -260,19 +441,39 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     }
     config.validate()?;
     let device = astra_mpc::policy::device_named(&a.device)?;
-    let (data, source) = match (&a.data, a.synthetic) {
-        (Some(dir), _) => {
-            let ds = Dataset::load(dir, &config.model, config.train.seed)?;
-            let total = ds.trajectories.len();
-            let keep: Vec<_> = ds
-                .trajectories
-                .into_iter()
-                .zip(&ds.success)
-                .filter(|(_, ok)| **ok || !config.train.only_successful)
-                .map(|(t, _)| t)
-                .collect();
-            let what = format!("{} ({} of {total} episodes)", dir.display(), keep.len());
-            (keep, what)
+    let (data, source) = match (a.data.first(), a.synthetic) {
+        (Some(first), _) => {
+            let vocab_of = |dir: &PathBuf| std::fs::read_to_string(dir.join("vocab.txt")).ok();
+            let mut keep = Vec::new();
+            let mut parts = Vec::new();
+            for dir in &a.data {
+                if vocab_of(dir) != vocab_of(first) {
+                    bail!(
+                        "{}: its vocab.txt differs from {}'s",
+                        dir.display(),
+                        first.display()
+                    );
+                }
+                let ds = Dataset::load(dir, &config.model, config.train.seed)?;
+                let total = ds.trajectories.len();
+                let before = keep.len();
+                // Labelled episodes (DART, DAgger) teach at every step, failed or not.
+                keep.extend(
+                    ds.trajectories
+                        .into_iter()
+                        .zip(ds.success.iter().zip(&ds.labelled))
+                        .filter(|(_, (ok, labelled))| {
+                            **ok || **labelled || !config.train.only_successful
+                        })
+                        .map(|(t, _)| t),
+                );
+                parts.push(format!(
+                    "{} ({} of {total} episodes)",
+                    dir.display(),
+                    keep.len() - before
+                ));
+            }
+            (keep, parts.join(", "))
         }
         (None, Some(n)) => (
             synthetic(
@@ -292,28 +493,36 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     if show {
         eprintln!("training on {source}");
     }
-    let report = train_on(&device, &config, &data, &a.out, a.resume, |p| {
-        if show {
-            let w = 30;
-            let filled = p.step * w / p.total_steps.max(1);
-            eprint!(
-                "\r[{}{}] step {}/{} epoch {} loss {:.4}   ",
-                "=".repeat(filled.min(w)),
-                " ".repeat(w - filled.min(w)),
-                p.step,
-                p.total_steps,
-                p.epoch + 1,
-                p.loss
-            );
-        }
-        ControlFlow::Continue(())
-    })?;
+    let report = train_from(
+        &device,
+        &config,
+        &data,
+        &a.out,
+        a.resume,
+        a.init.as_deref(),
+        |p| {
+            if show {
+                let w = 30;
+                let filled = p.step * w / p.total_steps.max(1);
+                eprint!(
+                    "\r[{}{}] step {}/{} epoch {} loss {:.4}   ",
+                    "=".repeat(filled.min(w)),
+                    " ".repeat(w - filled.min(w)),
+                    p.step,
+                    p.total_steps,
+                    p.epoch + 1,
+                    p.loss
+                );
+            }
+            ControlFlow::Continue(())
+        },
+    )?;
     if show {
         eprintln!();
     }
     // The checkpoints carry the dataset's vocabulary, so `astra run --policy astra` tokenises
     // prompts the way the training data was.
-    if let Some(dir) = &a.data {
+    if let Some(dir) = a.data.first() {
         let vocab = dir.join("vocab.txt");
         if vocab.is_file() {
             for sub in ["last", "best"] {

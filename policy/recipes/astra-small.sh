@@ -1,0 +1,97 @@
+#!/usr/bin/env bash
+# The recipe of the shipped checkpoint policy/checkpoints/astra-small/: data, training,
+# selection and export, from a fresh clone on a 2-core machine (about 1 h 15 min here: 20 min
+# of data, 30 min of training, then the optional DAgger round). Every stage is resumable and
+# deterministic by its seed: rerun the script after an interruption and it continues where it
+# stopped (finished stages are skipped, an interrupted one resumes).
+#
+#   bash policy/recipes/astra-small.sh              # everything, into work/astra-small/
+#   WORK=/tmp/r DAGGER=500 bash policy/recipes/astra-small.sh
+#
+# Stages:
+#  1. DART demonstrations: the scripted expert acts with 1 cm of grasp noise and every
+#     visited observation is labelled with the expert's clean keypose (`--label expert`,
+#     `Expert::label`), so the data covers the states small errors lead to and the targets say
+#     how to get back; plus episodes whose first grasp is forced beside the object
+#     (`--miss-first 1`), labelled the same way: the recovery from a miss.
+#  2. Astra-small with binned positions, tied heads and smoothed targets
+#     (policy/configs/astra-small-binned.toml) trained on both: round 0. Its best/ is the
+#     epoch with the best validation accuracy (10 % of the trajectories held out; never the
+#     evaluation seeds).
+#  3. Optional (DAGGER=N episodes, default 0: not part of the shipped checkpoint yet): a DAgger
+#     round: round 0 acts (the expert's label executed in a share BETA of the decisions), the
+#     expert labels every observation it visits; round 1 trains on all three datasets,
+#     warm-started from round 0; the round with the higher success on held-out seeds of the
+#     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is exported.
+#  4. Export in half precision to OUT (policy/checkpoints/astra-small).
+# Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+
+WORK=${WORK:-work/astra-small}
+DEMOS=${DEMOS:-1200}
+MISSES=${MISSES:-300}
+NOISE=${NOISE:-0.01}
+EPOCHS=${EPOCHS:-8}
+DAGGER=${DAGGER:-0}
+R1_EPOCHS=${R1_EPOCHS:-3}
+BETA=${BETA:-0.2}
+SELECT=${SELECT:-40}
+CONFIG=policy/configs/astra-small-binned.toml
+SUITE=scenarios/suites/train.toml
+OUT=${OUT:-policy/checkpoints/astra-small}
+mkdir -p "$WORK"
+
+cargo build --release
+ASTRA=./target/release/astra
+
+stage() { echo "== $(date -u +%H:%M:%S) $*" >&2; }
+
+train() { # OUT EPOCHS INIT|- DATA...
+  local out=$1 epochs=$2 init=$3; shift 3
+  [ -f "$out.json" ] && return 0
+  local args=()
+  for d in "$@"; do args+=(--data "$d"); done
+  if [ -f "$out/last/state.json" ]; then
+    args+=(--resume)
+  elif [ "$init" != - ]; then
+    args+=(--init "$init")
+  fi
+  "$ASTRA" train --config "$CONFIG" "${args[@]}" --out "$out" --epochs "$epochs" --json > "$out.json.tmp"
+  mv "$out.json.tmp" "$out.json"
+}
+
+select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
+  local f="$WORK/select-$1.json"
+  if [ ! -f "$f" ]; then
+    "$ASTRA" eval "$SUITE" --checkpoint "$WORK/$1/best" --episodes "$SELECT" --seed 1000 --json > "$f.tmp"
+    mv "$f.tmp" "$f"
+  fi
+  python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['success_rate'])" "$f"
+}
+
+stage "1. DART demonstrations ($DEMOS episodes, $NOISE m grasp noise) and $MISSES with a forced first miss"
+"$ASTRA" generate --suite "$SUITE" --episodes "$DEMOS" --out "$WORK/dart0" --seed 0 \
+  --label expert --grasp-noise "$NOISE" --resume
+"$ASTRA" generate --suite "$SUITE" --episodes "$MISSES" --out "$WORK/miss0" --seed 2 \
+  --label expert --grasp-noise "$NOISE" --miss-first 1 --resume
+
+stage "2. round 0: $CONFIG, $EPOCHS epochs"
+train "$WORK/r0" "$EPOCHS" - "$WORK/dart0" "$WORK/miss0"
+best=r0
+
+if [ "$DAGGER" -gt 0 ]; then
+  stage "3. DAgger round 1: $DAGGER episodes of round 0, beta $BETA"
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER" --out "$WORK/dagger1" --seed 1 \
+    --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" --grasp-noise 0 --resume
+  train "$WORK/r1" "$R1_EPOCHS" "$WORK/r0/best" "$WORK/dart0" "$WORK/miss0" "$WORK/dagger1"
+  r0=$(select_rate r0); r1=$(select_rate r1)
+  echo "selection (train suite, seed 1000, $SELECT episodes): r0 $r0, r1 $r1" >&2
+  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r1" "$r0"; then
+    best=r1
+  fi
+fi
+
+stage "4. export $best to $OUT (f16)"
+"$ASTRA" policy export --checkpoint "$WORK/$best/best" --out "$OUT" --f16 \
+  --recipe "bash policy/recipes/astra-small.sh (round $best of $WORK)"

@@ -1,0 +1,211 @@
+//! The expert's stateless labeller (`Expert::label`, for DART and DAgger data) and the failure
+//! taxonomy of `astra eval`, on real episodes in the simulator.
+
+use astra_scenarios::Suite;
+use astra_scenarios::action::{ActionSpace, Gripper};
+use astra_scenarios::episode::{Actor, EpisodeRecord, Policy, run_episode};
+use astra_scenarios::eval::{FailureCause, classify, first_grasp_error};
+use astra_scenarios::expert::{Expert, ExpertOptions, Labelled};
+use astra_scenarios::sample::{EpisodeSetup, Placement, draw};
+
+fn suite() -> Suite {
+    Suite::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/suites/eval.toml")).unwrap()
+}
+
+fn setup(suite: &Suite, split: &str, task: &str, seed: u64) -> EpisodeSetup {
+    draw(
+        suite,
+        suite.split(split).unwrap(),
+        suite.task(task).unwrap(),
+        seed,
+        &Placement::default(),
+    )
+    .unwrap()
+}
+
+fn run(
+    suite: &Suite,
+    setup: &EpisodeSetup,
+    policy: &mut dyn Policy,
+    steps: usize,
+) -> EpisodeRecord {
+    let interior = suite
+        .catalogue
+        .container(&setup.task.container.object)
+        .unwrap()
+        .interior();
+    run_episode(
+        &astra_robots::panda(),
+        setup,
+        interior,
+        policy,
+        steps,
+        suite.time_limit_s,
+        &mut |_| {},
+    )
+    .unwrap()
+}
+
+/// Bins apart, wrapping around for the rotation dimensions.
+fn bin_distance(a: usize, b: usize, bins: usize, circular: bool) -> usize {
+    let d = a.abs_diff(b);
+    if circular { d.min(bins - d) } else { d }
+}
+
+/// Relabelling the clean expert's own episodes reproduces its actions: at every decision of
+/// successful episodes over tasks of every grasp kind, the stateless label and the stateful
+/// expert's keypose are the same gripper command and within one bin in every dimension.
+#[test]
+fn relabelling_the_experts_own_episodes_reproduces_its_actions() {
+    let suite = suite();
+    let space = ActionSpace::default();
+    let mut compared = 0;
+    for (split, task, seed) in [
+        ("seen_2_4", "white_ball_into_blue_bin", 3),
+        ("seen_2_4", "yellow_banana_into_gray_box", 4),
+        ("seen_2_4", "red_cube_into_blue_bin", 5),
+        ("unseen_shape", "gray_spatula_onto_white_plate", 6),
+    ] {
+        let Some(_) = suite.task(task) else {
+            panic!("{task} is not in the suite");
+        };
+        let s = setup(&suite, split, task, seed);
+        let mut expert = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+        let r = run(&suite, &s, &mut expert, suite.max_decision_steps);
+        assert!(r.success, "{task}: the expert failed ({:?})", r.failure);
+        let mut labeller = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+        labeller.reset(&s.prompt, &r.steps[0].observation);
+        for (i, step) in r.steps.iter().enumerate() {
+            let label = labeller.label(&step.observation, &r.steps[..i]).unwrap();
+            assert_eq!(
+                label.gripper, step.action.gripper,
+                "{task} step {i}: gripper"
+            );
+            let a = space.discretise(&step.action).unwrap();
+            let b = space.discretise(&label).unwrap();
+            for d in 0..7 {
+                let bins = space.bins()[d];
+                assert!(
+                    bin_distance(a[d], b[d], bins, (3..6).contains(&d)) <= 1,
+                    "{task} step {i}: dimension {d}: the expert's bin {} vs the label's {}",
+                    a[d],
+                    b[d]
+                );
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared >= 20, "only {compared} decisions compared");
+}
+
+/// DART: the expert acts with 2 cm grasp noise, the labels stay clean. Every grasp (close)
+/// label is at the target's centre, the executed grasps are not, and the records say the
+/// expert acted.
+#[test]
+fn labels_of_a_noisy_expert_stay_clean() {
+    let suite = suite();
+    let s = setup(&suite, "seen_2_4", "red_cube_into_blue_bin", 11);
+    let noisy = Expert::new(
+        suite.catalogue.clone(),
+        ExpertOptions {
+            grasp_noise: (0.02, 0.0),
+            seed: 5,
+            ..ExpertOptions::default()
+        },
+    );
+    let clean = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+    let mut policy = Labelled::new(Box::new(noisy), Actor::Expert, clean, 0.0, 1);
+    let r = run(&suite, &s, &mut policy, suite.max_decision_steps);
+    let mut closes = 0;
+    let mut executed_off = 0.0f64;
+    for step in &r.steps {
+        let label = step.label.as_ref().expect("every step is labelled");
+        assert_eq!(step.actor, Some(Actor::Expert));
+        let target = step
+            .observation
+            .object(&r.target)
+            .unwrap()
+            .pose
+            .translation
+            .vector;
+        if label.gripper == Gripper::Close && step.action.gripper == Gripper::Close {
+            let off = (label.pose.translation.vector.xy() - target.xy()).norm();
+            if step.observation.held.is_none() && !step.observation.grasped {
+                closes += 1;
+                assert!(off < 1e-6, "a grasp label {off} m off the target's centre");
+                executed_off = executed_off
+                    .max((step.action.pose.translation.vector.xy() - target.xy()).norm());
+            }
+        }
+    }
+    assert!(closes >= 1, "no grasp in the episode");
+    assert!(
+        executed_off > 0.002,
+        "the executed grasps were not noisy ({executed_off})"
+    );
+}
+
+/// The taxonomy on episodes whose failure is known: the expert succeeds (no cause); an
+/// expert whose first grasp is forced beside the object, with too few decisions to regrasp,
+/// missed its grasp; the same with two forced misses and decisions for both regrasped until
+/// the decisions ran out; and the first grasp's distance is what was forced.
+#[test]
+fn the_failure_taxonomy_names_known_failures() {
+    let suite = suite();
+    let s = setup(&suite, "seen_2_4", "red_cube_into_blue_bin", 5);
+    let mut ok = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+    let r = run(&suite, &s, &mut ok, suite.max_decision_steps);
+    assert!(r.success);
+    assert_eq!(classify(&r), None);
+    assert!(first_grasp_error(&r).unwrap() < 1e-6);
+    let miss = |k| {
+        Expert::new(
+            suite.catalogue.clone(),
+            ExpertOptions {
+                miss_first: k,
+                ..ExpertOptions::default()
+            },
+        )
+    };
+    // Pre-grasp, grasp, close, then the regrasp's pre-grasp: decisions run out.
+    let r = run(&suite, &s, &mut miss(1), 4);
+    assert!(!r.success);
+    assert_eq!(
+        classify(&r),
+        Some(FailureCause::GraspMissed),
+        "{:?}",
+        r.failure
+    );
+    // The cube is 5 cm wide: a miss clears it by 1.2 cm plus the pads' half width.
+    let e = first_grasp_error(&r).unwrap();
+    assert!((0.04..0.06).contains(&e), "first grasp {e} m off");
+    let r = run(&suite, &s, &mut miss(5), 8);
+    assert!(!r.success);
+    assert_eq!(classify(&r), Some(FailureCause::RegraspsExhausted));
+    // Lifted, but the decisions run out before the release.
+    let r = run(&suite, &s, &mut miss(0), 5);
+    assert!(!r.success);
+    assert_eq!(
+        classify(&r),
+        Some(FailureCause::NotReleased),
+        "{:?}",
+        r.steps.len()
+    );
+}
+
+/// The policy-agnostic forced miss (`--miss-first` for learned policies) around a clean
+/// expert: its first grasp closes beside the cube, as far off as the expert's own injected
+/// miss, the expert notices and regrasps, and the episode succeeds.
+#[test]
+fn a_forced_miss_closes_beside_the_target_and_the_policy_recovers() {
+    use astra_scenarios::expert::ForcedMiss;
+    let suite = suite();
+    let s = setup(&suite, "seen_2_4", "red_cube_into_blue_bin", 5);
+    let inner = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+    let mut policy = ForcedMiss::new(Box::new(inner), suite.catalogue.clone(), 1);
+    let r = run(&suite, &s, &mut policy, suite.max_decision_steps);
+    let e = first_grasp_error(&r).unwrap();
+    assert!((0.04..0.06).contains(&e), "first grasp {e} m off");
+    assert!(r.grasp_attempts >= 2, "{} grasps", r.grasp_attempts);
+    assert!(r.success, "{:?}", r.failure);
+}
