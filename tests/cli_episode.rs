@@ -238,6 +238,7 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
     let args = |extra: &[&str]| {
         let mut a = vec![
             "generate",
+            "--suite",
             &s,
             "--episodes",
             "2",
@@ -280,6 +281,7 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
     // Another seed into the same folder is refused, naming the field.
     let other = astra(&[
         "generate",
+        "--suite",
         &s,
         "--episodes",
         "2",
@@ -300,6 +302,7 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
         (
             vec![
                 "generate",
+                "--suite",
                 &s,
                 "--episodes",
                 "1",
@@ -313,6 +316,7 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
         (
             vec![
                 "generate",
+                "--suite",
                 &s,
                 "--episodes",
                 "1",

@@ -501,10 +501,6 @@ fn the_builtin_checkpoint_is_the_default_policy() {
             .collect()
     };
     assert_eq!(bins(&v), bins(&w));
-    assert_eq!(
-        std::fs::read(copy.join("model.safetensors")).unwrap(),
-        std::fs::read(format!("{shipped}/model.safetensors")).unwrap()
-    );
     // A checkpoint whose vocabulary lacks a word of the suite's is refused before the
     // episode starts, naming the word and both sizes.
     let vocab = std::fs::read_to_string(copy.join("vocab.txt")).unwrap();

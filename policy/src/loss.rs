@@ -320,8 +320,7 @@ mod tests {
         for (bi, tr) in trs.iter().enumerate() {
             for (ti, s) in tr.steps.iter().enumerate() {
                 steps += 1;
-                for d in 0..n {
-                    let bins = c.action_bins[d];
+                for (d, &bins) in c.action_bins.iter().enumerate().take(n) {
                     let v = engine_values(out.logits[d].clone());
                     let at = (bi * batch.steps + ti) * bins;
                     let lp = logsoftmax(&v[at..at + bins]);

@@ -2,7 +2,7 @@
 //! taxonomy of `astra eval`, on real episodes in the simulator.
 
 use astra_scenarios::Suite;
-use astra_scenarios::action::{ActionSpace, Gripper};
+use astra_scenarios::action::ActionSpace;
 use astra_scenarios::episode::{Actor, EpisodeRecord, Policy, run_episode};
 use astra_scenarios::eval::{FailureCause, classify, first_grasp_error};
 use astra_scenarios::expert::{Expert, ExpertOptions, Labelled};
@@ -54,7 +54,8 @@ fn bin_distance(a: usize, b: usize, bins: usize, circular: bool) -> usize {
 
 /// Relabelling the clean expert's own episodes reproduces its actions: at every decision of
 /// successful episodes over tasks of every grasp kind, the stateless label and the stateful
-/// expert's keypose are the same gripper command and within one bin in every dimension.
+/// expert's keypose are the same gripper command and within one bin in every dimension (two
+/// in z).
 #[test]
 fn relabelling_the_experts_own_episodes_reproduces_its_actions() {
     let suite = suite();
@@ -85,8 +86,11 @@ fn relabelling_the_experts_own_episodes_reproduces_its_actions() {
             let b = space.discretise(&label).unwrap();
             for d in 0..7 {
                 let bins = space.bins()[d];
+                // The lowering height may differ by 1 cm (two z bins): an object settles in
+                // the hand during the carry, and the label measures it as it is now.
+                let tolerance = if d == 2 { 2 } else { 1 };
                 assert!(
-                    bin_distance(a[d], b[d], bins, (3..6).contains(&d)) <= 1,
+                    bin_distance(a[d], b[d], bins, (3..6).contains(&d)) <= tolerance,
                     "{task} step {i}: dimension {d}: the expert's bin {} vs the label's {}",
                     a[d],
                     b[d]
@@ -98,9 +102,9 @@ fn relabelling_the_experts_own_episodes_reproduces_its_actions() {
     assert!(compared >= 20, "only {compared} decisions compared");
 }
 
-/// DART: the expert acts with 2 cm grasp noise, the labels stay clean. Every grasp (close)
-/// label is at the target's centre, the executed grasps are not, and the records say the
-/// expert acted.
+/// DART: the expert acts with 8 mm grasp noise, the labels stay clean: while the hand is
+/// empty every label is over the target's centre, the executed keyposes are not, and the
+/// records say the expert acted.
 #[test]
 fn labels_of_a_noisy_expert_stay_clean() {
     let suite = suite();
@@ -108,7 +112,7 @@ fn labels_of_a_noisy_expert_stay_clean() {
     let noisy = Expert::new(
         suite.catalogue.clone(),
         ExpertOptions {
-            grasp_noise: (0.02, 0.0),
+            grasp_noise: (0.008, 0.0),
             seed: 5,
             ..ExpertOptions::default()
         },
@@ -116,7 +120,7 @@ fn labels_of_a_noisy_expert_stay_clean() {
     let clean = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
     let mut policy = Labelled::new(Box::new(noisy), Actor::Expert, clean, 0.0, 1);
     let r = run(&suite, &s, &mut policy, suite.max_decision_steps);
-    let mut closes = 0;
+    let mut empty_handed = 0;
     let mut executed_off = 0.0f64;
     for step in &r.steps {
         let label = step.label.as_ref().expect("every step is labelled");
@@ -128,20 +132,19 @@ fn labels_of_a_noisy_expert_stay_clean() {
             .pose
             .translation
             .vector;
-        if label.gripper == Gripper::Close && step.action.gripper == Gripper::Close {
+        if step.observation.held.is_none() && !step.observation.grasped {
+            // Hand empty: the label (pre-grasp, descent or close) is over the target's centre.
+            empty_handed += 1;
             let off = (label.pose.translation.vector.xy() - target.xy()).norm();
-            if step.observation.held.is_none() && !step.observation.grasped {
-                closes += 1;
-                assert!(off < 1e-6, "a grasp label {off} m off the target's centre");
-                executed_off = executed_off
-                    .max((step.action.pose.translation.vector.xy() - target.xy()).norm());
-            }
+            assert!(off < 1e-6, "a label {off} m off the target's centre");
+            executed_off =
+                executed_off.max((step.action.pose.translation.vector.xy() - target.xy()).norm());
         }
     }
-    assert!(closes >= 1, "no grasp in the episode");
+    assert!(empty_handed >= 2, "{empty_handed} empty-handed steps");
     assert!(
         executed_off > 0.002,
-        "the executed grasps were not noisy ({executed_off})"
+        "the executed keyposes were not noisy ({executed_off})"
     );
 }
 
