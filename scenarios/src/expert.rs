@@ -5,8 +5,9 @@
 //! Keyposes, in order: pre-grasp (12 cm above the grasp, hand open), grasp (down to it), close,
 //! lift (to 25 cm), over the container, lower (the object's bottom 2 cm over the rim), open,
 //! retreat (up 10 cm). The grasp: the TCP pointing down, the fingers closing across the
-//! object's shorter horizontal side (for objects whose catalogue `grasp` is `short_axis`) or at
-//! the hand's current yaw (`any`), of the two opposite yaws the one nearer the hand's; at the
+//! object's shorter horizontal side (for objects whose catalogue `grasp` is `short_axis`; of a
+//! square footprint, the side nearer the hand's yaw) or at the hand's current yaw (`any`), of
+//! the two opposite yaws the one nearer the hand's; at the
 //! object's centre height, raised so the pads stay within 2.5 cm of its top and at least 1 cm
 //! over the table. After `close` it checks the gripper's grasp status, after every later
 //! keypose that the target is still in the hand; on a failure it goes back to the pre-grasp
@@ -62,6 +63,10 @@ enum Stage {
     Release,
     Retreat,
 }
+
+/// Two horizontal half extents within this fraction of each other make a square footprint,
+/// which the expert closes across on whichever side is nearer the hand's yaw.
+const SQUARE_TOLERANCE: f64 = 0.1;
 
 /// What the expert's grasp is computed from.
 #[derive(Debug, Clone)]
@@ -175,7 +180,19 @@ impl Expert {
                 let mut axes: Vec<usize> = (0..3).collect();
                 axes.sort_by(|a, b| r[(2, *a)].abs().total_cmp(&r[(2, *b)].abs()));
                 let (a, b) = (axes[0], axes[1]);
-                let short = if half[a] <= half[b] { a } else { b };
+                let short = if (half[a] - half[b]).abs() <= SQUARE_TOLERANCE * half[a].max(half[b])
+                {
+                    // A square footprint (a cube, an upright capsule) closes across either
+                    // side: the one nearer the hand's closing axis, so that the choice is the
+                    // same from one observation to the next as the hand turns to it.
+                    let along =
+                        |i: usize| (r[(0, i)] * current_y.x + r[(1, i)] * current_y.y).abs();
+                    if along(a) >= along(b) { a } else { b }
+                } else if half[a] <= half[b] {
+                    a
+                } else {
+                    b
+                };
                 let v = r.column(short).into_owned();
                 Vector3::new(v.x, v.y, 0.0)
             }

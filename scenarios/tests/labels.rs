@@ -2,7 +2,7 @@
 //! taxonomy of `astra eval`, on real episodes in the simulator.
 
 use astra_scenarios::Suite;
-use astra_scenarios::action::ActionSpace;
+use astra_scenarios::action::{ActionSpace, Gripper};
 use astra_scenarios::episode::{Actor, EpisodeRecord, Policy, run_episode};
 use astra_scenarios::eval::{FailureCause, classify, first_grasp_error};
 use astra_scenarios::expert::{Expert, ExpertOptions, Labelled};
@@ -102,46 +102,95 @@ fn relabelling_the_experts_own_episodes_reproduces_its_actions() {
     assert!(compared >= 20, "only {compared} decisions compared");
 }
 
-/// DART: the expert acts with 8 mm grasp noise, the labels stay clean: while the hand is
-/// empty every label is over the target's centre, the executed keyposes are not, and the
-/// records say the expert acted.
+/// DART: the expert acts with 8 mm grasp noise and 5° yaw noise, the labels stay clean:
+/// while the hand is empty every label is over the target's centre, the executed keyposes are
+/// not, and the records say the expert acted. And the labels move the hand on: with the open
+/// hand within 2 cm of the target's centre (over it, or at its height), the label is a
+/// descent or a close, or turns the hand by more than 10° to the clean grasp's nearer yaw
+/// (at most 45° for a square cube, which closes across either side); never the pre-grasp
+/// again where the hand already is (a cube's two closing axes, a banana's one, a ball's any).
 #[test]
 fn labels_of_a_noisy_expert_stay_clean() {
     let suite = suite();
-    let s = setup(&suite, "seen_2_4", "red_cube_into_blue_bin", 11);
-    let noisy = Expert::new(
-        suite.catalogue.clone(),
-        ExpertOptions {
-            grasp_noise: (0.008, 0.0),
-            seed: 5,
-            ..ExpertOptions::default()
-        },
-    );
-    let clean = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
-    let mut policy = Labelled::new(Box::new(noisy), Actor::Expert, clean, 0.0, 1);
-    let r = run(&suite, &s, &mut policy, suite.max_decision_steps);
-    let mut empty_handed = 0;
+    let mut near = 0;
     let mut executed_off = 0.0f64;
-    for step in &r.steps {
-        let label = step.label.as_ref().expect("every step is labelled");
-        assert_eq!(step.actor, Some(Actor::Expert));
-        let target = step
-            .observation
-            .object(&r.target)
-            .unwrap()
-            .pose
-            .translation
-            .vector;
-        if step.observation.held.is_none() && !step.observation.grasped {
+    for (task, seed) in [
+        ("red_cube_into_blue_bin", 11),
+        ("red_cube_into_blue_bin", 15),
+        ("yellow_banana_into_gray_box", 13),
+        ("white_ball_into_blue_bin", 14),
+    ] {
+        let s = setup(&suite, "seen_2_4", task, seed);
+        let noisy = Expert::new(
+            suite.catalogue.clone(),
+            ExpertOptions {
+                grasp_noise: (0.008, 5f64.to_radians()),
+                seed,
+                ..ExpertOptions::default()
+            },
+        );
+        let clean = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+        let mut policy = Labelled::new(Box::new(noisy), Actor::Expert, clean, 0.0, 1);
+        let r = run(&suite, &s, &mut policy, suite.max_decision_steps);
+        let mut empty_handed = 0;
+        let mut lifted = false;
+        for (i, step) in r.steps.iter().enumerate() {
+            let label = step.label.as_ref().expect("every step is labelled");
+            assert_eq!(step.actor, Some(Actor::Expert));
+            let target = step
+                .observation
+                .object(&r.target)
+                .unwrap()
+                .pose
+                .translation
+                .vector;
+            if step.observation.held.is_some() || step.observation.grasped {
+                lifted = true;
+            }
+            if lifted {
+                // Carrying, or the retreat after the release.
+                continue;
+            }
             // Hand empty: the label (pre-grasp, descent or close) is over the target's centre.
             empty_handed += 1;
             let off = (label.pose.translation.vector.xy() - target.xy()).norm();
-            assert!(off < 1e-6, "a label {off} m off the target's centre");
+            assert!(
+                off < 1e-6,
+                "{task}: a label {off} m off the target's centre"
+            );
             executed_off =
                 executed_off.max((step.action.pose.translation.vector.xy() - target.xy()).norm());
+            let tcp = step.observation.tcp.translation.vector;
+            let label_z = label.pose.translation.vector.z;
+            if step.observation.gripper_width > 0.06
+                && (tcp.xy() - target.xy()).norm() <= 0.02
+                && tcp.z - target.z < 0.2
+            {
+                near += 1;
+                // A re-alignment turns the hand to the nearer closing side: at most 45° for
+                // the cube's square footprint, 90° for the others.
+                let turns = step.observation.tcp.rotation.angle_to(&label.pose.rotation);
+                let square = task.contains("cube");
+                let max_turn = if square { 46f64 } else { 91f64 }.to_radians();
+                assert!(
+                    label_z < tcp.z - 0.04
+                        || label.gripper == Gripper::Close
+                        || (10f64.to_radians() < turns && turns <= max_turn),
+                    "{task} step {i}: the open hand {:.3} m over the target's centre is sent \
+                     back up to {label_z:.3} (a pre-grasp loop)",
+                    tcp.z - target.z
+                );
+            }
         }
+        assert!(
+            empty_handed >= 2,
+            "{task}: {empty_handed} empty-handed steps"
+        );
     }
-    assert!(empty_handed >= 2, "{empty_handed} empty-handed steps");
+    assert!(
+        near >= 8,
+        "only {near} decisions with the hand near the target"
+    );
     assert!(
         executed_off > 0.002,
         "the executed keyposes were not noisy ({executed_off})"
