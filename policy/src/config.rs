@@ -119,26 +119,47 @@ pub struct FeatureBins {
     pub lo: f64,
     /// Upper end (the last bin ends here).
     pub hi: f64,
+    /// The range wraps around (an angle over a full turn): beyond the last bin's centre the
+    /// weight passes to bin 0, and values outside the range are taken modulo its length.
+    #[serde(default)]
+    pub circular: bool,
 }
 
 impl FeatureBins {
     /// The two bins around `x` (in the dimension's own numbering) and the weight of the
     /// second: bin centres sit at `lo + (i + ½)·(hi − lo)/n`, and outside the first and last
-    /// centre the nearest bin takes all the weight.
+    /// centre the nearest bin takes all the weight (a [`Self::circular`] range wraps instead).
     ///
     /// ```
     /// use astra_policy::config::FeatureBins;
-    /// let f = FeatureBins { feature: 0, dim: 0, lo: 0.0, hi: 1.0 };
+    /// let f = FeatureBins { feature: 0, dim: 0, lo: 0.0, hi: 1.0, circular: false };
     /// assert_eq!(f.interpolate(0.25, 10), (2, 3, 0.0)); // bin 2's centre
     /// let (a, b, w) = f.interpolate(0.30, 10);
     /// assert_eq!((a, b), (2, 3));
     /// assert!((w - 0.5).abs() < 1e-9);
     /// assert_eq!(f.interpolate(-5.0, 10), (0, 0, 0.0));
     /// assert_eq!(f.interpolate(5.0, 10), (9, 9, 0.0));
+    /// // An angle: past the last centre it blends into bin 0, and it wraps.
+    /// let yaw = FeatureBins { circular: true, ..f };
+    /// let (a, b, w) = yaw.interpolate(1.0, 10);
+    /// assert_eq!((a, b), (9, 0));
+    /// assert!((w - 0.5).abs() < 1e-9);
+    /// assert_eq!(yaw.interpolate(1.25, 10), (2, 3, 0.0)); // 0.25 + one turn
     /// ```
     pub fn interpolate(&self, x: f64, bins: usize) -> (usize, usize, f64) {
-        let u = (x - self.lo) / (self.hi - self.lo) * bins as f64 - 0.5;
+        let mut u = (x - self.lo) / (self.hi - self.lo) * bins as f64 - 0.5;
         let last = bins.saturating_sub(1);
+        if self.circular && u.is_finite() && bins > 0 {
+            // Into [-½, n - ½): between the last centre and the first one (across the wrap)
+            // the two are interpolated.
+            u = (u + 0.5).rem_euclid(bins as f64) - 0.5;
+            if u < 0.0 {
+                return (last, 0, u + 1.0);
+            }
+            if u >= last as f64 {
+                return (last, 0, u - last as f64);
+            }
+        }
         if !u.is_finite() || u <= 0.0 {
             return (0, 0, 0.0);
         }

@@ -273,6 +273,7 @@ fn binned() -> ModelConfig {
         dim,
         lo: 0.0,
         hi: 1.0,
+        circular: false,
     };
     c.object_bins = vec![fb(4, 0), fb(5, 1)];
     c.proprio_bins = vec![fb(0, 2)];

@@ -17,7 +17,9 @@
 //!   (target, distractors and container, in scene order; the number varies between episodes)
 //!   with the features [`OBJECT_FEATURES`]: the vocabulary ids of its kind, colour and size
 //!   words (`regular` has id 0, the padding id), whether it is a container, its position (m)
-//!   and orientation quaternion (x, y, z, w). `proprio` is [`PROPRIO_FEATURES`]: the 8 joint
+//!   and orientation quaternion (x, y, z, w), and the yaw of its clean top-down grasp for the
+//!   hand as it is (`grasp_yaw`, rad; the header's `object_features` lists the names: older
+//!   datasets have the first 11). `proprio` is [`PROPRIO_FEATURES`]: the 8 joint
 //!   positions, the gripper width, whether the gripper reports a grasp, and the TCP position
 //!   and quaternion. Actions are the keypose's bins in [`crate::ACTION_NAMES`] order.
 //! - `summary-I-of-N.json` per shard: `{"shard": [I, N], "episodes", "successes",
@@ -31,12 +33,15 @@ use std::path::Path;
 use serde_json::{Value, json};
 
 use crate::action::ActionSpace;
-use crate::catalogue::Size;
+use crate::catalogue::{Catalogue, Size};
 use crate::episode::{EpisodeRecord, Observation, Outcome};
 use crate::language::Tokenizer;
 
 /// Names of the object-token features.
-pub const OBJECT_FEATURES: [&str; 11] = [
+///
+/// Checkpoints trained on the first 11 (before `grasp_yaw`) still run: the runner gives a
+/// model the first `object_features` of them ([`LEGACY_OBJECT_FEATURES`]).
+pub const OBJECT_FEATURES: [&str; 12] = [
     "kind_id",
     "color_id",
     "size_id",
@@ -48,7 +53,11 @@ pub const OBJECT_FEATURES: [&str; 11] = [
     "qy",
     "qz",
     "qw",
+    "grasp_yaw",
 ];
+
+/// The object features of datasets and checkpoints made before `grasp_yaw`: the first 11.
+pub const LEGACY_OBJECT_FEATURES: usize = 11;
 
 /// Names of the proprioception features.
 pub const PROPRIO_FEATURES: [&str; 17] = [
@@ -76,8 +85,9 @@ fn quat(x: &nalgebra::IsometryMatrix3<f64>) -> [f64; 4] {
     [q.i, q.j, q.k, q.w]
 }
 
-/// The object tokens of an observation.
-pub fn object_tokens(obs: &Observation, vocab: &Tokenizer) -> Vec<Vec<f64>> {
+/// The object tokens of an observation ([`OBJECT_FEATURES`]; `catalogue` gives the shapes
+/// behind `grasp_yaw`, [`crate::expert::grasp_yaw`]).
+pub fn object_tokens(obs: &Observation, vocab: &Tokenizer, catalogue: &Catalogue) -> Vec<Vec<f64>> {
     obs.objects
         .iter()
         .map(|o| {
@@ -101,6 +111,7 @@ pub fn object_tokens(obs: &Observation, vocab: &Tokenizer) -> Vec<Vec<f64>> {
                 q[1],
                 q[2],
                 q[3],
+                crate::expert::grasp_yaw(catalogue, o, &obs.tcp),
             ]
         })
         .collect()
@@ -127,6 +138,7 @@ pub fn episode_json(
     index: usize,
     r: &EpisodeRecord,
     vocab: &Tokenizer,
+    catalogue: &Catalogue,
     space: &ActionSpace,
 ) -> Value {
     json!({
@@ -141,7 +153,7 @@ pub fn episode_json(
         "regrasps": r.regrasps,
         "steps": r.steps.iter().map(|s| {
             let mut step = json!({
-                "objects": object_tokens(&s.observation, vocab),
+                "objects": object_tokens(&s.observation, vocab, catalogue),
                 "proprio": proprio(&s.observation),
                 "action": space.discretise(&s.action).map(|b| b.to_vec()).unwrap_or_default(),
                 "outcome": match &s.outcome {

@@ -38,6 +38,8 @@ pub const FINGER_SPEED: f64 = 0.1;
 pub const FREE_SPEED: f64 = 0.5;
 /// The same with an object in the hand.
 pub const CARRY_SPEED: f64 = 0.3;
+/// A hand within this much of its largest opening (m) is open: it holds nothing.
+const OPEN_SLACK: f64 = 0.005;
 
 /// What an observed object is.
 #[derive(Debug, Clone, PartialEq)]
@@ -408,8 +410,17 @@ impl Hand {
             .any(|f| sim.object_touches_link(name, *f))
     }
 
-    /// The object in the hand, if any.
+    /// The object in the hand, if any: one touching both fingers of a hand that is not wide
+    /// open. An open hand around an object (at a grasp, before the close) holds nothing:
+    /// planning as if it did attaches the object resting on the table to the hand, and no
+    /// pose is free.
     fn in_hand(&self, sim: &Sim) -> Option<String> {
+        if sim
+            .gripper_status()
+            .is_some_and(|s| s.width >= s.max_width - OPEN_SLACK)
+        {
+            return None;
+        }
         sim.object_names()
             .into_iter()
             .find(|n| self.holds(sim, n))

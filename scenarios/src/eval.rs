@@ -305,6 +305,38 @@ pub fn first_grasp_error(r: &EpisodeRecord) -> Option<f64> {
     Some((t.pose.translation.vector.xy() - s.action.pose.translation.vector.xy()).norm())
 }
 
+/// How far the first grasp (the first `Close` keypose reached) was from the clean grasp of
+/// the target as observed then ([`crate::expert::clean_grasp`] for the hand as it was).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GraspError {
+    /// Horizontal distance to the target's centre (m; [`first_grasp_error`]).
+    pub lateral: f64,
+    /// Height above the clean grasp's (m; negative: lower).
+    pub height: f64,
+    /// Yaw from the clean grasp's, modulo a half turn (rad, in `[0, π/2]`: closing the other
+    /// way round is the same grasp).
+    pub yaw: f64,
+}
+
+/// The first grasp's [`GraspError`]; `None` when the hand never closed, or the target is not
+/// a catalogue kind.
+pub fn first_grasp_errors(r: &EpisodeRecord, catalogue: &crate::Catalogue) -> Option<GraspError> {
+    use crate::action::Gripper;
+    let s = r.steps.iter().find(|s| {
+        s.action.gripper == Gripper::Close && s.outcome == crate::episode::Outcome::Reached
+    })?;
+    let t = s.observation.object(&r.target)?;
+    let clean = crate::expert::clean_grasp(catalogue, t, &s.observation.tcp)?;
+    let a = &s.action.pose;
+    let d = (a.rotation.euler_angles().2 - clean.rotation.euler_angles().2)
+        .rem_euclid(std::f64::consts::PI);
+    Some(GraspError {
+        lateral: (t.pose.translation.vector.xy() - a.translation.vector.xy()).norm(),
+        height: a.translation.vector.z - clean.translation.vector.z,
+        yaw: d.min(std::f64::consts::PI - d),
+    })
+}
+
 /// Episode counts of a split or overall.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Tally {
@@ -332,11 +364,18 @@ pub struct Tally {
     pub first_grasps_within_1cm: usize,
     /// Those within 2 cm.
     pub first_grasps_within_2cm: usize,
+    /// First grasps within 1 cm of the clean grasp's height ([`GraspError::height`]).
+    pub first_grasps_height_within_1cm: usize,
+    /// First grasps within 10° of the clean grasp's yaw ([`GraspError::yaw`]).
+    pub first_grasps_yaw_within_10deg: usize,
+    /// Their yaw errors, summed (rad).
+    pub first_grasp_yaw_error_sum: f64,
 }
 
 impl Tally {
-    /// Adds an episode.
-    pub fn add(&mut self, r: &EpisodeRecord) {
+    /// Adds an episode of a suite over `catalogue` (the target's shape for the first grasp's
+    /// height and yaw errors).
+    pub fn add(&mut self, r: &EpisodeRecord, catalogue: &crate::Catalogue) {
         self.episodes += 1;
         self.successes += usize::from(r.success);
         self.grasp_attempts += r.grasp_attempts;
@@ -352,6 +391,11 @@ impl Tally {
             self.first_grasp_error_sum += e;
             self.first_grasps_within_1cm += usize::from(e <= 0.01);
             self.first_grasps_within_2cm += usize::from(e <= 0.02);
+        }
+        if let Some(e) = first_grasp_errors(r, catalogue) {
+            self.first_grasps_height_within_1cm += usize::from(e.height.abs() <= 0.01);
+            self.first_grasps_yaw_within_10deg += usize::from(e.yaw <= 10f64.to_radians());
+            self.first_grasp_yaw_error_sum += e.yaw;
         }
     }
 
@@ -376,6 +420,9 @@ impl Tally {
         self.first_grasp_error_sum += o.first_grasp_error_sum;
         self.first_grasps_within_1cm += o.first_grasps_within_1cm;
         self.first_grasps_within_2cm += o.first_grasps_within_2cm;
+        self.first_grasps_height_within_1cm += o.first_grasps_height_within_1cm;
+        self.first_grasps_yaw_within_10deg += o.first_grasps_yaw_within_10deg;
+        self.first_grasp_yaw_error_sum += o.first_grasp_yaw_error_sum;
     }
 
     /// Success rate (0 for no episodes).

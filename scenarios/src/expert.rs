@@ -21,7 +21,7 @@ use rand_distr_normal::normal;
 
 use crate::action::{Gripper, Keypose};
 use crate::catalogue::{Catalogue, GraspKind};
-use crate::episode::{Observation, Policy, StepRecord};
+use crate::episode::{ObjectObservation, Observation, Policy, StepRecord};
 
 /// Noise and heights of the expert.
 #[derive(Debug, Clone, PartialEq)]
@@ -83,6 +83,69 @@ struct GraspGeometry {
 }
 
 impl GraspGeometry {
+    /// The clean top-down grasp of object `o` (a catalogue kind) for the hand at `hand`:
+    /// closing across its shorter horizontal side (`short_axis`; of a square footprint the side
+    /// nearer the hand's yaw) or along the hand's own closing axis (`any`).
+    fn of(
+        catalogue: &Catalogue,
+        o: &ObjectObservation,
+        hand: &IsometryMatrix3<f64>,
+    ) -> Result<GraspGeometry, String> {
+        let kind = catalogue
+            .object(&o.kind)
+            .ok_or_else(|| format!("{} is not in the catalogue", o.kind))?;
+        let body = kind.body("probe", &o.color, o.size, [0.0; 3], 0.0)?;
+        let local = body.shape.compute_local_aabb();
+        let half = Vector3::new(
+            (local.maxs.x - local.mins.x) as f64 / 2.0,
+            (local.maxs.y - local.mins.y) as f64 / 2.0,
+            (local.maxs.z - local.mins.z) as f64 / 2.0,
+        );
+        let r = o.pose.rotation.matrix();
+        // World-frame extent of the object (its bounding box turned with it).
+        let top_offset: f64 = (0..3).map(|i| r[(2, i)].abs() * half[i]).sum();
+        let centre = o.pose.translation.vector;
+        let (top, bottom) = (centre.z + top_offset, centre.z - top_offset);
+        // Closing direction: across the shorter of the two most horizontal body axes, or the
+        // hand's current closing axis.
+        let current_y = hand.rotation.matrix().column(1).into_owned();
+        let mut dir = match kind.grasp {
+            GraspKind::ShortAxis => {
+                let mut axes: Vec<usize> = (0..3).collect();
+                axes.sort_by(|a, b| r[(2, *a)].abs().total_cmp(&r[(2, *b)].abs()));
+                let (a, b) = (axes[0], axes[1]);
+                let short = if (half[a] - half[b]).abs() <= SQUARE_TOLERANCE * half[a].max(half[b])
+                {
+                    // A square footprint (a cube, an upright capsule) closes across either
+                    // side: the one nearer the hand's closing axis, so that the choice is the
+                    // same from one observation to the next as the hand turns to it.
+                    let along =
+                        |i: usize| (r[(0, i)] * current_y.x + r[(1, i)] * current_y.y).abs();
+                    if along(a) >= along(b) { a } else { b }
+                } else if half[a] <= half[b] {
+                    a
+                } else {
+                    b
+                };
+                let v = r.column(short).into_owned();
+                Vector3::new(v.x, v.y, 0.0)
+            }
+            _ => Vector3::new(current_y.x, current_y.y, 0.0),
+        };
+        if dir.norm() < 1e-6 {
+            dir = Vector3::y();
+        }
+        dir.normalize_mut();
+        Ok(GraspGeometry {
+            centre,
+            dir,
+            top,
+            bottom,
+            half,
+            rotation: *r,
+        })
+    }
+
     /// The shift along the pads' width `x_axis` (unit) that puts a grasp beside the object:
     /// its extent that way plus the pads' half width (8.75 mm) and 1.2 cm.
     fn miss_offset(&self, x_axis: &Vector3<f64>) -> Vector3<f64> {
@@ -113,6 +176,38 @@ impl GraspGeometry {
             ),
             height - self.bottom,
         )
+    }
+}
+
+/// The clean top-down grasp of object `o` for the hand at `hand`: the pose [`Expert`] would
+/// close the hand at (across the object's shorter horizontal side, or at the hand's yaw for
+/// round things; at its centre's height, raised so the pads stay within 2.5 cm of its top and
+/// 1 cm over the table). `None` for containers and kinds the catalogue does not know.
+pub fn clean_grasp(
+    catalogue: &Catalogue,
+    o: &ObjectObservation,
+    hand: &IsometryMatrix3<f64>,
+) -> Option<IsometryMatrix3<f64>> {
+    if o.is_container {
+        return None;
+    }
+    let g = GraspGeometry::of(catalogue, o, hand).ok()?;
+    let current_y = hand.rotation.matrix().column(1).into_owned();
+    Some(g.pose(g.dir, &current_y).0)
+}
+
+/// The yaw (rad, as [`crate::action::ActionSpace`] measures a keypose's: the third of its
+/// `euler_angles`) of [`clean_grasp`]; containers, and kinds the catalogue does not know,
+/// give the yaw of their own x axis. An object token feature
+/// ([`crate::dataset::OBJECT_FEATURES`]): it makes the grasp's rotation a copy for the policy,
+/// as the binned positions make its position one.
+pub fn grasp_yaw(catalogue: &Catalogue, o: &ObjectObservation, hand: &IsometryMatrix3<f64>) -> f64 {
+    match clean_grasp(catalogue, o, hand) {
+        Some(g) => g.rotation.euler_angles().2,
+        None => {
+            let x = o.pose.rotation.matrix().column(0);
+            x.y.atan2(x.x)
+        }
     }
 }
 
@@ -156,60 +251,7 @@ impl Expert {
         let o = obs
             .object(name)
             .ok_or_else(|| format!("{name} is not observed"))?;
-        let kind = self
-            .catalogue
-            .object(&o.kind)
-            .ok_or_else(|| format!("{} is not in the catalogue", o.kind))?;
-        let body = kind.body("probe", &o.color, o.size, [0.0; 3], 0.0)?;
-        let local = body.shape.compute_local_aabb();
-        let half = Vector3::new(
-            (local.maxs.x - local.mins.x) as f64 / 2.0,
-            (local.maxs.y - local.mins.y) as f64 / 2.0,
-            (local.maxs.z - local.mins.z) as f64 / 2.0,
-        );
-        let r = o.pose.rotation.matrix();
-        // World-frame extent of the object (its bounding box turned with it).
-        let top_offset: f64 = (0..3).map(|i| r[(2, i)].abs() * half[i]).sum();
-        let centre = o.pose.translation.vector;
-        let (top, bottom) = (centre.z + top_offset, centre.z - top_offset);
-        // Closing direction: across the shorter of the two most horizontal body axes, or the
-        // hand's current closing axis.
-        let current_y = obs.tcp.rotation.matrix().column(1).into_owned();
-        let mut dir = match kind.grasp {
-            GraspKind::ShortAxis => {
-                let mut axes: Vec<usize> = (0..3).collect();
-                axes.sort_by(|a, b| r[(2, *a)].abs().total_cmp(&r[(2, *b)].abs()));
-                let (a, b) = (axes[0], axes[1]);
-                let short = if (half[a] - half[b]).abs() <= SQUARE_TOLERANCE * half[a].max(half[b])
-                {
-                    // A square footprint (a cube, an upright capsule) closes across either
-                    // side: the one nearer the hand's closing axis, so that the choice is the
-                    // same from one observation to the next as the hand turns to it.
-                    let along =
-                        |i: usize| (r[(0, i)] * current_y.x + r[(1, i)] * current_y.y).abs();
-                    if along(a) >= along(b) { a } else { b }
-                } else if half[a] <= half[b] {
-                    a
-                } else {
-                    b
-                };
-                let v = r.column(short).into_owned();
-                Vector3::new(v.x, v.y, 0.0)
-            }
-            _ => Vector3::new(current_y.x, current_y.y, 0.0),
-        };
-        if dir.norm() < 1e-6 {
-            dir = Vector3::y();
-        }
-        dir.normalize_mut();
-        Ok(GraspGeometry {
-            centre,
-            dir,
-            top,
-            bottom,
-            half,
-            rotation: *o.pose.rotation.matrix(),
-        })
+        GraspGeometry::of(&self.catalogue, o, &obs.tcp)
     }
 
     /// The grasp pose of the target as observed now (with this grasp's noise).

@@ -11,6 +11,7 @@ use std::sync::Arc;
 use astra_policy::{Astra, Engine, PolicyError, Session, State};
 
 use crate::action::{ActionSpace, Bins, Keypose};
+use crate::catalogue::Catalogue;
 use crate::dataset::{object_tokens, proprio};
 use crate::episode::{Observation, Policy, StepRecord};
 use crate::language::Tokenizer;
@@ -21,13 +22,23 @@ pub struct AstraPolicy {
     /// The weights packed for inference, shared by every [`Self::fresh`] copy.
     engine: Arc<Engine>,
     vocab: Tokenizer,
+    /// The shapes behind the `grasp_yaw` feature.
+    catalogue: Catalogue,
     space: ActionSpace,
     session: Result<Session, String>,
 }
 
 impl AstraPolicy {
-    /// Wraps a loaded model; `vocab` must be the one its training data was tokenised with.
-    pub fn new(model: Astra, vocab: Tokenizer, space: ActionSpace) -> Result<Self, PolicyError> {
+    /// Wraps a loaded model; `vocab` must be the one its training data was tokenised with,
+    /// `catalogue` the suite's (object shapes, for the `grasp_yaw` feature). A model trained
+    /// before `grasp_yaw` ([`crate::dataset::LEGACY_OBJECT_FEATURES`] object features) gets
+    /// the first 11 features of each object token.
+    pub fn new(
+        model: Astra,
+        vocab: Tokenizer,
+        catalogue: Catalogue,
+        space: ActionSpace,
+    ) -> Result<Self, PolicyError> {
         let bins: Vec<usize> = space.bins().to_vec();
         if bins != model.config().action_bins {
             return Err(PolicyError::Config(format!(
@@ -36,19 +47,23 @@ impl AstraPolicy {
             )));
         }
         let c = model.config();
-        for (what, have, want) in [
+        let objects = crate::dataset::OBJECT_FEATURES.len();
+        let legacy = crate::dataset::LEGACY_OBJECT_FEATURES;
+        for (what, have, want, accepted) in [
             (
                 "object features",
                 c.object_features,
-                crate::dataset::OBJECT_FEATURES.len(),
+                format!("{objects} (or the older {legacy})"),
+                c.object_features == objects || c.object_features == legacy,
             ),
             (
                 "proprioception features",
                 c.proprio_features,
-                crate::dataset::PROPRIO_FEATURES.len(),
+                crate::dataset::PROPRIO_FEATURES.len().to_string(),
+                c.proprio_features == crate::dataset::PROPRIO_FEATURES.len(),
             ),
         ] {
-            if have != want {
+            if !accepted {
                 return Err(PolicyError::Config(format!(
                     "the model takes {have} {what}, the runner's observations have {want}"
                 )));
@@ -65,6 +80,7 @@ impl AstraPolicy {
             engine: Arc::new(Engine::new(&model)),
             model,
             vocab,
+            catalogue,
             space,
             session: Err("reset was not called".into()),
         })
@@ -72,7 +88,12 @@ impl AstraPolicy {
 
     /// Loads a checkpoint folder ([`astra_policy::checkpoint`]). Its `vocab.txt` (which
     /// `astra train` copies from the dataset) is the tokenizer when present, else `vocab`.
-    pub fn load(dir: &Path, vocab: Tokenizer, space: ActionSpace) -> Result<Self, PolicyError> {
+    pub fn load(
+        dir: &Path,
+        vocab: Tokenizer,
+        catalogue: Catalogue,
+        space: ActionSpace,
+    ) -> Result<Self, PolicyError> {
         let (model, _) = astra_policy::checkpoint::load(dir, &astra_policy::device())?;
         let file = dir.join("vocab.txt");
         let vocab = if file.is_file() {
@@ -83,18 +104,22 @@ impl AstraPolicy {
         } else {
             vocab
         };
-        Self::new(model, vocab, space)
+        Self::new(model, vocab, catalogue, space)
     }
 
     /// The checkpoint built into the binary ([`astra_policy::builtin`]), checked against the
     /// suite's vocabulary `vocab` and action space like any other.
-    pub fn builtin(vocab: Tokenizer, space: ActionSpace) -> Result<Self, PolicyError> {
+    pub fn builtin(
+        vocab: Tokenizer,
+        catalogue: Catalogue,
+        space: ActionSpace,
+    ) -> Result<Self, PolicyError> {
         let (model, _) = astra_policy::builtin::load(&astra_policy::device())?;
         let source = format!("built-in {}", astra_policy::builtin::NAME);
         let own = Tokenizer::from_text(astra_policy::builtin::VOCAB, format!("{source}/vocab.txt"))
             .map_err(|e| PolicyError::Checkpoint(format!("{source}: {e}")))?;
         check_vocabulary(&own, &vocab, &source)?;
-        Self::new(model, own, space)
+        Self::new(model, own, catalogue, space)
     }
 
     /// A new policy sharing this one's weights, with no episode started (for parallel
@@ -104,6 +129,7 @@ impl AstraPolicy {
             model: self.model.clone(),
             engine: Arc::clone(&self.engine),
             vocab: self.vocab.clone(),
+            catalogue: self.catalogue.clone(),
             space: self.space.clone(),
             session: Err("reset was not called".into()),
         }
@@ -116,9 +142,14 @@ impl AstraPolicy {
 
     fn state(&self, obs: &Observation) -> State {
         State {
-            objects: object_tokens(obs, &self.vocab)
+            objects: object_tokens(obs, &self.vocab, &self.catalogue)
                 .into_iter()
-                .map(|o| o.into_iter().map(|x| x as f32).collect())
+                .map(|o| {
+                    o.into_iter()
+                        .take(self.model.config().object_features)
+                        .map(|x| x as f32)
+                        .collect()
+                })
                 .collect(),
             proprio: proprio(obs).into_iter().map(|x| x as f32).collect(),
         }

@@ -102,6 +102,64 @@ fn relabelling_the_experts_own_episodes_reproduces_its_actions() {
     assert!(compared >= 20, "only {compared} decisions compared");
 }
 
+/// The `grasp_yaw` object feature is the yaw of the expert's clean grasp: in the clean
+/// expert's episodes (a ball, a banana, a cube, a spatula), at every decision before the
+/// target is first in the hand, the target token's `grasp_yaw` is the yaw of the keypose the
+/// expert chose (pre-grasp, descent, close), and a container's is its own yaw.
+#[test]
+fn the_grasp_yaw_feature_is_the_experts_grasp_yaw() {
+    use astra_scenarios::dataset::{OBJECT_FEATURES, object_tokens};
+    let suite = suite();
+    let vocab = astra_scenarios::language::vocabulary(&suite.catalogue);
+    let yaw_at = OBJECT_FEATURES
+        .iter()
+        .position(|f| *f == "grasp_yaw")
+        .expect("a grasp_yaw feature");
+    let wrapped = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU);
+    let mut compared = 0;
+    for (split, task, seed) in [
+        ("seen_2_4", "white_ball_into_blue_bin", 3),
+        ("seen_2_4", "yellow_banana_into_gray_box", 4),
+        ("seen_2_4", "red_cube_into_blue_bin", 5),
+        ("unseen_shape", "gray_spatula_onto_white_plate", 6),
+    ] {
+        let s = setup(&suite, split, task, seed);
+        let mut expert = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+        let r = run(&suite, &s, &mut expert, suite.max_decision_steps);
+        assert!(r.success, "{task}: the expert failed ({:?})", r.failure);
+        for (i, step) in r.steps.iter().enumerate() {
+            let obs = &step.observation;
+            if obs.held.is_some() || obs.grasped {
+                break;
+            }
+            let tokens = object_tokens(obs, &vocab, &suite.catalogue);
+            assert_eq!(tokens.len(), obs.objects.len());
+            for (o, t) in obs.objects.iter().zip(&tokens) {
+                assert_eq!(t.len(), OBJECT_FEATURES.len());
+                let want = if o.name == r.target {
+                    step.action.pose.rotation.euler_angles().2
+                } else if o.is_container {
+                    let x = o.pose.rotation.matrix().column(0);
+                    x.y.atan2(x.x)
+                } else {
+                    continue;
+                };
+                let d = (wrapped(t[yaw_at]) - wrapped(want)).abs();
+                let d = d.min(std::f64::consts::TAU - d);
+                // A round thing's grasp turns with the measured hand: tracking error only.
+                assert!(
+                    d < 1e-3,
+                    "{task} step {i}: {}'s grasp_yaw {} vs {want}",
+                    o.name,
+                    t[yaw_at]
+                );
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared >= 16, "only {compared} yaws compared");
+}
+
 /// DART: the expert acts with 8 mm grasp noise and 5° yaw noise, the labels stay clean:
 /// while the hand is empty every label is over the target's centre, the executed keyposes are
 /// not, and the records say the expert acted. And the labels move the hand on: with the open

@@ -38,6 +38,7 @@ fn an_astra_policy_drives_an_episode_to_its_end() {
     let proto = AstraPolicy::new(
         model(),
         vocabulary(&suite.catalogue),
+        suite.catalogue.clone(),
         ActionSpace::default(),
     )
     .unwrap();
@@ -68,7 +69,13 @@ fn an_astra_policy_drives_an_episode_to_its_end() {
 fn acting_before_reset_and_mismatched_models_are_errors() {
     let suite = suite();
     let vocab = vocabulary(&suite.catalogue);
-    let mut p = AstraPolicy::new(model(), vocab.clone(), ActionSpace::default()).unwrap();
+    let mut p = AstraPolicy::new(
+        model(),
+        vocab.clone(),
+        suite.catalogue.clone(),
+        ActionSpace::default(),
+    )
+    .unwrap();
     let obs = Observation {
         time: 0.0,
         q: vec![0.0; 9],
@@ -85,6 +92,7 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
     let err = AstraPolicy::new(
         Astra::seeded(&tiny, 0, &device()).unwrap(),
         vocab,
+        suite.catalogue.clone(),
         ActionSpace::default(),
     )
     .err()

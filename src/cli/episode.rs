@@ -8,7 +8,8 @@ use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, Frame, save_gif};
 use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
 use astra_mpc::scenarios::eval::{
-    FailureCause, Tally, classify, episode_seed, evaluate_split, first_grasp_error, run_task,
+    FailureCause, Tally, classify, episode_seed, evaluate_split, first_grasp_error,
+    first_grasp_errors, run_task,
 };
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions, ForcedMiss};
 use astra_mpc::scenarios::learned::AstraPolicy;
@@ -57,6 +58,7 @@ impl Acting {
             (PolicyKind::Astra, None) => {
                 let p = AstraPolicy::builtin(
                     astra_mpc::scenarios::language::vocabulary(&suite.catalogue),
+                    suite.catalogue.clone(),
                     ActionSpace::default(),
                 )
                 .context("loading the built-in checkpoint")?;
@@ -66,6 +68,7 @@ impl Acting {
                 let p = AstraPolicy::load(
                     dir,
                     astra_mpc::scenarios::language::vocabulary(&suite.catalogue),
+                    suite.catalogue.clone(),
                     ActionSpace::default(),
                 )
                 .with_context(|| format!("loading the checkpoint {}", dir.display()))?;
@@ -365,7 +368,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let Some(c) = classify(&record) {
         text.push_str(&format!("cause: {}\n", c.name()));
     }
-    if let Some(e) = first_grasp_error(&record) {
+    if let Some(e) = first_grasp_errors(&record, &suite.catalogue) {
+        text.push_str(&format!(
+            "first grasp: {:.1} mm from the target's centre, {:+.1} mm over the clean grasp, \
+             its yaw {:.1}° off\n",
+            1000.0 * e.lateral,
+            1000.0 * e.height,
+            e.yaw.to_degrees()
+        ));
+    } else if let Some(e) = first_grasp_error(&record) {
         text.push_str(&format!(
             "first grasp: {:.1} mm from the target's centre\n",
             1000.0 * e
@@ -447,6 +458,9 @@ fn tally_json(t: &Tally) -> Value {
             "mean_error_m": t.mean_first_grasp_error(),
             "within_1cm": t.first_grasps_within_1cm,
             "within_2cm": t.first_grasps_within_2cm,
+            "height_within_1cm": t.first_grasps_height_within_1cm,
+            "yaw_within_10deg": t.first_grasps_yaw_within_10deg,
+            "yaw_error_sum_rad": t.first_grasp_yaw_error_sum,
         },
     })
 }
@@ -484,6 +498,13 @@ fn tally_from(v: &Value) -> anyhow::Result<Tally> {
         first_grasp_error_sum: v["first_grasp"]["error_sum_m"].as_f64().unwrap_or(0.0),
         first_grasps_within_1cm: v["first_grasp"]["within_1cm"].as_u64().unwrap_or(0) as usize,
         first_grasps_within_2cm: v["first_grasp"]["within_2cm"].as_u64().unwrap_or(0) as usize,
+        first_grasps_height_within_1cm: v["first_grasp"]["height_within_1cm"].as_u64().unwrap_or(0)
+            as usize,
+        first_grasps_yaw_within_10deg: v["first_grasp"]["yaw_within_10deg"].as_u64().unwrap_or(0)
+            as usize,
+        first_grasp_yaw_error_sum: v["first_grasp"]["yaw_error_sum_rad"]
+            .as_f64()
+            .unwrap_or(0.0),
     })
 }
 
@@ -585,12 +606,23 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
         });
         r.push(pct("within_1cm"));
         r.push(pct("within_2cm"));
+        r.push(pct("height_within_1cm"));
+        r.push(pct("yaw_within_10deg"));
         rows.push(r);
     }
     let mut header: Vec<&str> = vec!["split"];
     header.extend(used.iter().map(|c| c.name()));
-    header.extend(["1st grasp mm", "<=1cm %", "<=2cm %"]);
-    text.push_str("\nfailures by cause; the first grasp's distance to the target's centre\n");
+    header.extend([
+        "1st grasp mm",
+        "<=1cm %",
+        "<=2cm %",
+        "height<=1cm %",
+        "yaw<=10deg %",
+    ]);
+    text.push_str(
+        "\nfailures by cause; the first grasp's distance to the target's centre, and its height \
+         and yaw against the clean grasp's\n",
+    );
     text.push_str(&render(&header, &rows));
     Ok(emit(&text)?)
 }
@@ -644,7 +676,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         )?;
         let mut t = Tally::default();
         for (r, &index) in records.iter().zip(&indices) {
-            t.add(r);
+            t.add(r, &suite.catalogue);
             if !r.success {
                 failed.push(json!({
                     "split": r.split,
@@ -654,6 +686,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
                     "failure": r.failure,
                     "cause": classify(r).map(FailureCause::name),
                     "first_grasp_error_m": first_grasp_error(r),
+                    "first_grasp": first_grasp_errors(r, &suite.catalogue).map(|e| json!({
+                        "lateral_m": e.lateral, "height_m": e.height, "yaw_deg": e.yaw.to_degrees(),
+                    })),
                     "decision_steps": r.decision_steps,
                     "grasp_attempts": r.grasp_attempts,
                     "regrasps": r.regrasps,

@@ -250,7 +250,10 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
             .with_context(|| format!("episode {i}"))?;
             write_atomic(
                 &path,
-                &format!("{}\n", episode_json(i, &record, &vocab, &space)),
+                &format!(
+                    "{}\n",
+                    episode_json(i, &record, &vocab, &suite.catalogue, &space)
+                ),
             )
             .with_context(|| format!("writing {}", path.display()))?;
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
