@@ -4,7 +4,7 @@
 use astra_scenarios::Suite;
 use astra_scenarios::action::{ActionSpace, Gripper};
 use astra_scenarios::episode::{Actor, EpisodeRecord, Policy, run_episode};
-use astra_scenarios::eval::{FailureCause, classify, first_grasp_error};
+use astra_scenarios::eval::{FailureCause, classify, first_grasp_error, first_grasp_errors};
 use astra_scenarios::expert::{Expert, ExpertOptions, Labelled};
 use astra_scenarios::sample::{EpisodeSetup, Placement, draw};
 
@@ -268,6 +268,27 @@ fn the_failure_taxonomy_names_known_failures() {
     assert!(r.success);
     assert_eq!(classify(&r), None);
     assert!(first_grasp_error(&r).unwrap() < 1e-6);
+    // The clean grasp against itself: no height or yaw error either.
+    let e = first_grasp_errors(&r, &suite.catalogue).unwrap();
+    assert!(
+        e.lateral < 1e-6 && e.height.abs() < 1e-3 && e.yaw < 1e-3,
+        "{e:?}"
+    );
+    // A grasp turned by yaw noise (0.3 rad): the yaw error is what was turned.
+    let mut turned = Expert::new(
+        suite.catalogue.clone(),
+        ExpertOptions {
+            grasp_noise: (0.0, 0.3),
+            seed: 3,
+            ..ExpertOptions::default()
+        },
+    );
+    let r = run(&suite, &s, &mut turned, 3);
+    let e = first_grasp_errors(&r, &suite.catalogue).unwrap();
+    assert!(
+        e.yaw > 1f64.to_radians() && e.yaw <= std::f64::consts::FRAC_PI_2 && e.height.abs() < 1e-3,
+        "{e:?}"
+    );
     let miss = |k| {
         Expert::new(
             suite.catalogue.clone(),
@@ -289,6 +310,8 @@ fn the_failure_taxonomy_names_known_failures() {
     // The cube is 5 cm wide: a miss clears it by 1.2 cm plus the pads' half width.
     let e = first_grasp_error(&r).unwrap();
     assert!((0.04..0.06).contains(&e), "first grasp {e} m off");
+    let e = first_grasp_errors(&r, &suite.catalogue).unwrap();
+    assert!((0.04..0.06).contains(&e.lateral) && e.yaw < 1e-3, "{e:?}");
     let r = run(&suite, &s, &mut miss(5), 8);
     assert!(!r.success);
     assert_eq!(classify(&r), Some(FailureCause::RegraspsExhausted));
