@@ -52,6 +52,27 @@ fn bin_distance(a: usize, b: usize, bins: usize, circular: bool) -> usize {
     if circular { d.min(bins - d) } else { d }
 }
 
+/// Successful clean-expert episodes over tasks of every grasp kind (a ball: any yaw; a banana
+/// and a spatula: across the short side; a cube: either side), with their setups.
+fn clean_episodes(suite: &Suite) -> Vec<(EpisodeSetup, EpisodeRecord)> {
+    [
+        ("seen_2_4", "white_ball_into_blue_bin", 3),
+        ("seen_2_4", "yellow_banana_into_gray_box", 4),
+        ("seen_2_4", "red_cube_into_blue_bin", 5),
+        ("unseen_shape", "gray_spatula_onto_white_plate", 6),
+    ]
+    .into_iter()
+    .map(|(split, task, seed)| {
+        assert!(suite.task(task).is_some(), "{task} is not in the suite");
+        let s = setup(suite, split, task, seed);
+        let mut expert = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+        let r = run(suite, &s, &mut expert, suite.max_decision_steps);
+        assert!(r.success, "{task}: the expert failed ({:?})", r.failure);
+        (s, r)
+    })
+    .collect()
+}
+
 /// Relabelling the clean expert's own episodes reproduces its actions: at every decision of
 /// successful episodes over tasks of every grasp kind, the stateless label and the stateful
 /// expert's keypose are the same gripper command and within one bin in every dimension (two
@@ -61,19 +82,8 @@ fn relabelling_the_experts_own_episodes_reproduces_its_actions() {
     let suite = suite();
     let space = ActionSpace::default();
     let mut compared = 0;
-    for (split, task, seed) in [
-        ("seen_2_4", "white_ball_into_blue_bin", 3),
-        ("seen_2_4", "yellow_banana_into_gray_box", 4),
-        ("seen_2_4", "red_cube_into_blue_bin", 5),
-        ("unseen_shape", "gray_spatula_onto_white_plate", 6),
-    ] {
-        let Some(_) = suite.task(task) else {
-            panic!("{task} is not in the suite");
-        };
-        let s = setup(&suite, split, task, seed);
-        let mut expert = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
-        let r = run(&suite, &s, &mut expert, suite.max_decision_steps);
-        assert!(r.success, "{task}: the expert failed ({:?})", r.failure);
+    for (s, r) in clean_episodes(&suite) {
+        let task = &r.task;
         let mut labeller = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
         labeller.reset(&s.prompt, &r.steps[0].observation);
         for (i, step) in r.steps.iter().enumerate() {
@@ -117,16 +127,8 @@ fn the_grasp_yaw_feature_is_the_experts_grasp_yaw() {
         .expect("a grasp_yaw feature");
     let wrapped = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU);
     let mut compared = 0;
-    for (split, task, seed) in [
-        ("seen_2_4", "white_ball_into_blue_bin", 3),
-        ("seen_2_4", "yellow_banana_into_gray_box", 4),
-        ("seen_2_4", "red_cube_into_blue_bin", 5),
-        ("unseen_shape", "gray_spatula_onto_white_plate", 6),
-    ] {
-        let s = setup(&suite, split, task, seed);
-        let mut expert = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
-        let r = run(&suite, &s, &mut expert, suite.max_decision_steps);
-        assert!(r.success, "{task}: the expert failed ({:?})", r.failure);
+    for (_, r) in clean_episodes(&suite) {
+        let task = &r.task;
         for (i, step) in r.steps.iter().enumerate() {
             let obs = &step.observation;
             if obs.held.is_some() || obs.grasped {
