@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # The recipe of the shipped checkpoint policy/checkpoints/astra-small/: data, training,
-# selection and export, from a fresh clone on a 2-core machine (about 1 h 15 min here: 20 min
-# of data, 30 min of training, then the optional DAgger round). Every stage is resumable and
+# selection and export, from a fresh clone on a 2-core machine (about 1 h 40 min here: 23 min
+# of DART data, 23 min of round 0, 15 min of DAgger data and round 1, 23 min of round 2, the
+# selection runs). Every stage is resumable and
 # deterministic by its seed: rerun the script after an interruption and it continues where it
 # stopped (finished stages are skipped, an interrupted one resumes).
 #
 #   bash policy/recipes/astra-small.sh              # everything, into work/astra-small/
-#   WORK=/tmp/r DAGGER=500 bash policy/recipes/astra-small.sh
+#   WORK=/tmp/r DAGGER=0 R2_EPOCHS=0 bash policy/recipes/astra-small.sh   # round 0 only
 #
 # Stages:
 #  1. DART demonstrations: the scripted expert acts with 1 cm of grasp noise and every
@@ -18,12 +19,15 @@
 #     (policy/configs/astra-small-binned.toml) trained on both: round 0. Its best/ is the
 #     epoch with the best validation accuracy (10 % of the trajectories held out; never the
 #     evaluation seeds).
-#  3. Optional (DAGGER=N episodes, default 0: not part of the shipped checkpoint yet): a DAgger
-#     round: round 0 acts (the expert's label executed in a share BETA of the decisions), the
+#  3. DAgger (DAGGER=N episodes, default 500; 0 skips it): round 0 acts (the expert's label
+#     executed in a share BETA of the decisions), the
 #     expert labels every observation it visits; round 1 trains on all three datasets,
 #     warm-started from round 0; the round with the higher success on held-out seeds of the
-#     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is exported.
-#  4. Export in half precision to OUT (policy/checkpoints/astra-small).
+#     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is kept.
+#  4. Round 2 (R2_EPOCHS=N, default 6; 0 skips it) continues the selected round for N more
+#     epochs on the same data, warm-started with a fresh learning-rate schedule; kept when it
+#     does better on the same selection seeds.
+#  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -33,8 +37,9 @@ DEMOS=${DEMOS:-1200}
 MISSES=${MISSES:-300}
 NOISE=${NOISE:-0.01}
 EPOCHS=${EPOCHS:-8}
-DAGGER=${DAGGER:-0}
+DAGGER=${DAGGER:-500}
 R1_EPOCHS=${R1_EPOCHS:-3}
+R2_EPOCHS=${R2_EPOCHS:-6}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=policy/configs/astra-small-binned.toml
@@ -92,6 +97,19 @@ if [ "$DAGGER" -gt 0 ]; then
   fi
 fi
 
-stage "4. export $best to $OUT (f16)"
+if [ "$R2_EPOCHS" -gt 0 ]; then
+  # DAgger data is used if round 1 ran.
+  data=("$WORK/dart0" "$WORK/miss0")
+  [ "$DAGGER" -gt 0 ] && data+=("$WORK/dagger1")
+  stage "4. round 2: $best continued for $R2_EPOCHS epochs (a fresh learning-rate schedule)"
+  train "$WORK/r2" "$R2_EPOCHS" "$WORK/$best/best" "${data[@]}"
+  rb=$(select_rate "$best"); r2=$(select_rate r2)
+  echo "selection (train suite, seed 1000, $SELECT episodes): $best $rb, r2 $r2" >&2
+  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r2" "$rb"; then
+    best=r2
+  fi
+fi
+
+stage "5. export $best to $OUT (f16)"
 "$ASTRA" policy export --checkpoint "$WORK/$best/best" --out "$OUT" --f16 \
   --recipe "bash policy/recipes/astra-small.sh (round $best of $WORK)"
