@@ -297,6 +297,28 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
     ]);
     assert!(!other.status.success());
     assert!(String::from_utf8_lossy(&other.stderr).contains("seed"));
+    // A folder of an older layout (11 object features, before `grasp_yaw`) is refused too.
+    let mut old = header.clone();
+    old["object_features"].as_array_mut().unwrap().truncate(11);
+    std::fs::write(out.join("dataset.json"), old.to_string()).unwrap();
+    let older = astra(&[
+        "generate",
+        "--suite",
+        &s,
+        "--episodes",
+        "2",
+        "--seed",
+        "5",
+        "--label",
+        "expert",
+        "--grasp-noise",
+        "0.02",
+        "--out",
+        out.to_str().unwrap(),
+        "--resume",
+    ]);
+    assert!(!older.status.success());
+    assert!(String::from_utf8_lossy(&older.stderr).contains("object_features"));
     // DAgger needs labels; beta must be a probability.
     for (a, needle) in [
         (

@@ -25,8 +25,8 @@
 #     warm-started from round 0; the round with the higher success on held-out seeds of the
 #     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is kept.
 #  4. Round 2 (R2_EPOCHS=N, default 6; 0 skips it) continues the selected round for N more
-#     epochs on the same data, warm-started with a fresh learning-rate schedule; kept when it
-#     does better on the same selection seeds.
+#     epochs on all the data (DART, misses, DAgger), warm-started with a fresh learning-rate
+#     schedule; kept when it does better on the same selection seeds.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
 set -euo pipefail

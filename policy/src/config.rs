@@ -145,6 +145,12 @@ impl FeatureBins {
     /// assert_eq!((a, b), (9, 0));
     /// assert!((w - 0.5).abs() < 1e-9);
     /// assert_eq!(yaw.interpolate(1.25, 10), (2, 3, 0.0)); // 0.25 + one turn
+    /// let (a, b, w) = yaw.interpolate(0.97, 10); // past bin 9's centre (0.95)
+    /// assert_eq!((a, b), (9, 0));
+    /// assert!((w - 0.2).abs() < 1e-9);
+    /// let (a, b, w) = yaw.interpolate(-0.02, 10); // 0.98, before bin 0's centre (0.05)
+    /// assert_eq!((a, b), (9, 0));
+    /// assert!((w - 0.3).abs() < 1e-9);
     /// ```
     pub fn interpolate(&self, x: f64, bins: usize) -> (usize, usize, f64) {
         let mut u = (x - self.lo) / (self.hi - self.lo) * bins as f64 - 0.5;

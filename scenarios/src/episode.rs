@@ -410,14 +410,14 @@ impl Hand {
             .any(|f| sim.object_touches_link(name, *f))
     }
 
-    /// The object in the hand, if any: one touching both fingers of a hand that is not wide
-    /// open. An open hand around an object (at a grasp, before the close) holds nothing:
-    /// planning as if it did attaches the object resting on the table to the hand, and no
-    /// pose is free.
+    /// The object in the hand, if any: one touching both fingers of a hand that reports a
+    /// grasp or is not wide open. An open hand around an object (at a grasp, before the
+    /// close) holds nothing: planning as if it did attaches the object resting on the table to
+    /// the hand, and no pose is free.
     fn in_hand(&self, sim: &Sim) -> Option<String> {
         if sim
             .gripper_status()
-            .is_some_and(|s| s.width >= s.max_width - OPEN_SLACK)
+            .is_some_and(|s| !s.is_grasped && s.width >= s.max_width - OPEN_SLACK)
         {
             return None;
         }

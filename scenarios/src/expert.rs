@@ -182,7 +182,8 @@ impl GraspGeometry {
 /// The clean top-down grasp of object `o` for the hand at `hand`: the pose [`Expert`] would
 /// close the hand at (across the object's shorter horizontal side, or at the hand's yaw for
 /// round things; at its centre's height, raised so the pads stay within 2.5 cm of its top and
-/// 1 cm over the table). `None` for containers and kinds the catalogue does not know.
+/// 1 cm over the table). `None` for containers and kinds the catalogue does not know; a kind
+/// the expert does not grasp (`grasp = "none"`) gets the `any` grasp, at the hand's yaw.
 pub fn clean_grasp(
     catalogue: &Catalogue,
     o: &ObjectObservation,

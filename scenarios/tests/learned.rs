@@ -14,9 +14,15 @@ fn suite() -> Suite {
 
 /// A small model with the dataset's layout (the shipped small configuration, fewer layers).
 fn model() -> Astra {
+    model_with(astra_scenarios::dataset::OBJECT_FEATURES.len())
+}
+
+/// The same with `objects` object features.
+fn model_with(objects: usize) -> Astra {
     let mut c = Config::from_toml(configs::ASTRA_19M, "astra-19m.toml")
         .unwrap()
         .model;
+    c.object_features = objects;
     c.layers = 1;
     c.width = 32;
     c.heads = 2;
@@ -82,7 +88,16 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
         tcp: nalgebra::IsometryMatrix3::identity(),
         gripper_width: 0.08,
         grasped: false,
-        objects: Vec::new(),
+        // One object, so that a token's features are counted against the model's.
+        objects: vec![astra_scenarios::episode::ObjectObservation {
+            name: "red_apple".into(),
+            kind: "apple".into(),
+            color: "red".into(),
+            size: astra_scenarios::catalogue::Size::Regular,
+            is_container: false,
+            pose: nalgebra::IsometryMatrix3::translation(0.5, 0.0, 0.036),
+            velocity: nalgebra::Vector3::zeros(),
+        }],
         held: None,
     };
     assert!(p.act(&[], &obs).unwrap_err().contains("reset"));
@@ -98,4 +113,24 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("action bins"), "{err}");
+    // A checkpoint of the older layout (11 object features, before `grasp_yaw`) still acts on
+    // the first 11 of each token; 13 fits neither layout.
+    let mut legacy = AstraPolicy::new(
+        model_with(astra_scenarios::dataset::LEGACY_OBJECT_FEATURES),
+        vocabulary(&suite.catalogue),
+        suite.catalogue.clone(),
+        ActionSpace::default(),
+    )
+    .unwrap();
+    legacy.reset("pick the red apple and place it into the blue bin", &obs);
+    assert!(legacy.act(&[], &obs).is_ok());
+    let err = AstraPolicy::new(
+        model_with(13),
+        vocabulary(&suite.catalogue),
+        suite.catalogue.clone(),
+        ActionSpace::default(),
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("object features"), "{err}");
 }

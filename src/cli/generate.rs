@@ -144,6 +144,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
             ("actor", json!(args.policy.name())),
             ("beta", json!(args.beta)),
             ("miss_first", json!(args.miss_first)),
+            ("object_features", json!(OBJECT_FEATURES)),
         ] {
             if old.get(key).is_some_and(|v| *v != want) {
                 bail!(
