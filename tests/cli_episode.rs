@@ -235,7 +235,8 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
     let s = suite("train.toml");
     let out = tmp("ds_labelled");
     let _ = std::fs::remove_dir_all(&out);
-    let args = |extra: &[&str]| {
+    // `generate` of 2 labelled episodes with seed `seed` into `out`, plus `extra`.
+    let generate = |seed: &str, extra: &[&str]| {
         let mut a = vec![
             "generate",
             "--suite",
@@ -243,7 +244,7 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
             "--episodes",
             "2",
             "--seed",
-            "5",
+            seed,
             "--label",
             "expert",
             "--grasp-noise",
@@ -252,8 +253,9 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
             out.to_str().unwrap(),
         ];
         a.extend_from_slice(extra);
-        ok(&astra(&a))
+        astra(&a)
     };
+    let args = |extra: &[&str]| ok(&generate("5", extra));
     args(&[]);
     let header: Value =
         serde_json::from_slice(&std::fs::read(out.join("dataset.json")).unwrap()).unwrap();
@@ -279,44 +281,14 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
         first
     );
     // Another seed into the same folder is refused, naming the field.
-    let other = astra(&[
-        "generate",
-        "--suite",
-        &s,
-        "--episodes",
-        "2",
-        "--seed",
-        "6",
-        "--label",
-        "expert",
-        "--grasp-noise",
-        "0.02",
-        "--out",
-        out.to_str().unwrap(),
-        "--resume",
-    ]);
+    let other = generate("6", &["--resume"]);
     assert!(!other.status.success());
     assert!(String::from_utf8_lossy(&other.stderr).contains("seed"));
     // A folder of an older layout (11 object features, before `grasp_yaw`) is refused too.
     let mut old = header.clone();
     old["object_features"].as_array_mut().unwrap().truncate(11);
     std::fs::write(out.join("dataset.json"), old.to_string()).unwrap();
-    let older = astra(&[
-        "generate",
-        "--suite",
-        &s,
-        "--episodes",
-        "2",
-        "--seed",
-        "5",
-        "--label",
-        "expert",
-        "--grasp-noise",
-        "0.02",
-        "--out",
-        out.to_str().unwrap(),
-        "--resume",
-    ]);
+    let older = generate("5", &["--resume"]);
     assert!(!older.status.success());
     assert!(String::from_utf8_lossy(&older.stderr).contains("object_features"));
     // DAgger needs labels; beta must be a probability.
