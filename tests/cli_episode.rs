@@ -335,22 +335,26 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
 #[test]
 fn eval_reports_the_failure_taxonomy() {
     let e = suite("eval.toml");
-    let v: Value = serde_json::from_str(&ok(&astra(&[
-        "eval",
-        &e,
-        "--policy",
-        "expert",
-        "--episodes",
-        "2",
-        "--seed",
-        "9",
-        "--split",
-        "seen_0",
-        "--miss-first",
-        "1",
-        "--json",
-    ])))
-    .unwrap();
+    // Two seen_0 episodes of the expert whose first grasp is forced beside the target.
+    let eval = |extra: &[&str]| {
+        let mut a = vec![
+            "eval",
+            &e,
+            "--policy",
+            "expert",
+            "--episodes",
+            "2",
+            "--seed",
+            "9",
+            "--split",
+            "seen_0",
+            "--miss-first",
+            "1",
+        ];
+        a.extend_from_slice(extra);
+        ok(&astra(&a))
+    };
+    let v: Value = serde_json::from_str(&eval(&["--json"])).unwrap();
     let s = &v["splits"]["seen_0"];
     let failures: u64 = s["failures"]
         .as_object()
@@ -367,20 +371,7 @@ fn eval_reports_the_failure_taxonomy() {
     assert_eq!(s["first_grasp"]["episodes"], 2);
     assert!(s["first_grasp"]["mean_error_m"].as_f64().unwrap() > 0.02);
     assert_eq!(s["first_grasp"]["within_1cm"], 0);
-    let text = ok(&astra(&[
-        "eval",
-        &e,
-        "--policy",
-        "expert",
-        "--episodes",
-        "2",
-        "--seed",
-        "9",
-        "--split",
-        "seen_0",
-        "--miss-first",
-        "1",
-    ]));
+    let text = eval(&[]);
     assert!(text.contains("failures by cause"), "{text}");
     assert!(text.contains("1st grasp mm"), "{text}");
 }

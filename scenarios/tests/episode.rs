@@ -2,43 +2,17 @@
 //! injected missed grasp, episodes are deterministic, and the success criterion means what it
 //! says. (Success rates over whole suites: `astra eval`, numbers in BENCHMARKS.md.)
 
-use astra_scenarios::episode::{EpisodeRecord, Observation, Policy, StepRecord, run_episode};
+use astra_scenarios::episode::{EpisodeRecord, Observation, Policy, StepRecord};
 use astra_scenarios::expert::{Expert, ExpertOptions};
-use astra_scenarios::sample::{EpisodeSetup, Placement, draw};
+use astra_scenarios::sample::EpisodeSetup;
 use astra_scenarios::{Keypose, Suite};
 
-fn suite() -> Suite {
-    Suite::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/suites/eval.toml")).unwrap()
-}
+mod common;
+use common::{setup, suite};
 
-fn setup(suite: &Suite, split: &str, task: &str, seed: u64) -> EpisodeSetup {
-    let split = suite.split(split).unwrap();
-    draw(
-        suite,
-        split,
-        suite.task(task).unwrap(),
-        seed,
-        &Placement::default(),
-    )
-    .unwrap()
-}
-
+/// A whole episode (the suite's decision budget).
 fn run(suite: &Suite, setup: &EpisodeSetup, policy: &mut dyn Policy) -> EpisodeRecord {
-    let interior = suite
-        .catalogue
-        .container(&setup.task.container.object)
-        .unwrap()
-        .interior();
-    run_episode(
-        &astra_robots::panda(),
-        setup,
-        interior,
-        policy,
-        suite.max_decision_steps,
-        suite.time_limit_s,
-        &mut |_| {},
-    )
-    .unwrap()
+    common::run(suite, setup, policy, suite.max_decision_steps)
 }
 
 fn expert(suite: &Suite, options: ExpertOptions) -> Expert {

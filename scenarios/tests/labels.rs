@@ -3,48 +3,13 @@
 
 use astra_scenarios::Suite;
 use astra_scenarios::action::{ActionSpace, Gripper};
-use astra_scenarios::episode::{Actor, EpisodeRecord, Policy, run_episode};
+use astra_scenarios::episode::{Actor, EpisodeRecord, Policy};
 use astra_scenarios::eval::{FailureCause, classify, first_grasp_error, first_grasp_errors};
 use astra_scenarios::expert::{Expert, ExpertOptions, Labelled};
-use astra_scenarios::sample::{EpisodeSetup, Placement, draw};
+use astra_scenarios::sample::EpisodeSetup;
 
-fn suite() -> Suite {
-    Suite::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/suites/eval.toml")).unwrap()
-}
-
-fn setup(suite: &Suite, split: &str, task: &str, seed: u64) -> EpisodeSetup {
-    draw(
-        suite,
-        suite.split(split).unwrap(),
-        suite.task(task).unwrap(),
-        seed,
-        &Placement::default(),
-    )
-    .unwrap()
-}
-
-fn run(
-    suite: &Suite,
-    setup: &EpisodeSetup,
-    policy: &mut dyn Policy,
-    steps: usize,
-) -> EpisodeRecord {
-    let interior = suite
-        .catalogue
-        .container(&setup.task.container.object)
-        .unwrap()
-        .interior();
-    run_episode(
-        &astra_robots::panda(),
-        setup,
-        interior,
-        policy,
-        steps,
-        suite.time_limit_s,
-        &mut |_| {},
-    )
-    .unwrap()
-}
+mod common;
+use common::{run, setup, suite};
 
 /// Bins apart, wrapping around for the rotation dimensions.
 fn bin_distance(a: usize, b: usize, bins: usize, circular: bool) -> usize {
