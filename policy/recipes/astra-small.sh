@@ -21,13 +21,17 @@
 #     evaluation seeds).
 #  3. DAgger (DAGGER=N episodes, default 500; 0 skips it): round 0 acts (the expert's label
 #     executed in a share BETA of the decisions), the
-#     expert labels every observation it visits; round 1 trains on all three datasets,
+#     expert labels every observation it visits; and DAGGER_MISSES more (default 150) where
+#     round 0's first grasp is forced beside the object, so that the learner's own recoveries
+#     are labelled too; round 1 trains on all the datasets,
 #     warm-started from round 0; the round with the higher success on held-out seeds of the
 #     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is kept.
 #  4. Round 2 (R2_EPOCHS=N, default 6; 0 skips it) continues the selected round for N more
 #     epochs on all the data (DART, misses, DAgger), warm-started with a fresh learning-rate
 #     schedule; kept when it does better on the same selection seeds.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
+# ASTRA=PATH runs a binary built beforehand instead of building one (a long run that must not
+# pick up a rebuild of the working tree half-way).
 # Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -38,6 +42,7 @@ MISSES=${MISSES:-300}
 NOISE=${NOISE:-0.01}
 EPOCHS=${EPOCHS:-8}
 DAGGER=${DAGGER:-500}
+DAGGER_MISSES=${DAGGER_MISSES:-150}
 R1_EPOCHS=${R1_EPOCHS:-3}
 R2_EPOCHS=${R2_EPOCHS:-6}
 BETA=${BETA:-0.2}
@@ -47,8 +52,10 @@ SUITE=scenarios/suites/train.toml
 OUT=${OUT:-policy/checkpoints/astra-small}
 mkdir -p "$WORK"
 
-cargo build --release
-ASTRA=./target/release/astra
+if [ -z "${ASTRA:-}" ]; then
+  cargo build --release
+  ASTRA=./target/release/astra
+fi
 
 stage() { echo "== $(date -u +%H:%M:%S) $*" >&2; }
 
@@ -89,7 +96,14 @@ if [ "$DAGGER" -gt 0 ]; then
   stage "3. DAgger round 1: $DAGGER episodes of round 0, beta $BETA"
   "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER" --out "$WORK/dagger1" --seed 1 \
     --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" --grasp-noise 0 --resume
-  train "$WORK/r1" "$R1_EPOCHS" "$WORK/r0/best" "$WORK/dart0" "$WORK/miss0" "$WORK/dagger1"
+  dagger=("$WORK/dagger1")
+  if [ "$DAGGER_MISSES" -gt 0 ]; then
+    "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER_MISSES" --out "$WORK/dagger1-miss" \
+      --seed 3 --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" \
+      --grasp-noise 0 --miss-first 1 --resume
+    dagger+=("$WORK/dagger1-miss")
+  fi
+  train "$WORK/r1" "$R1_EPOCHS" "$WORK/r0/best" "$WORK/dart0" "$WORK/miss0" "${dagger[@]}"
   r0=$(select_rate r0); r1=$(select_rate r1)
   echo "selection (train suite, seed 1000, $SELECT episodes): r0 $r0, r1 $r1" >&2
   if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r1" "$r0"; then
@@ -100,7 +114,7 @@ fi
 if [ "$R2_EPOCHS" -gt 0 ]; then
   # DAgger data is used if round 1 ran.
   data=("$WORK/dart0" "$WORK/miss0")
-  [ "$DAGGER" -gt 0 ] && data+=("$WORK/dagger1")
+  [ "$DAGGER" -gt 0 ] && data+=("${dagger[@]}")
   stage "4. round 2: $best continued for $R2_EPOCHS epochs (a fresh learning-rate schedule)"
   train "$WORK/r2" "$R2_EPOCHS" "$WORK/$best/best" "${data[@]}"
   rb=$(select_rate "$best"); r2=$(select_rate r2)

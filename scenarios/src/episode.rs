@@ -443,6 +443,10 @@ fn planner_for(
     Ok(planner)
 }
 
+/// How many times [`execute`] lifts the hand 3 cm out of a contact that makes the start of a
+/// plan collide before it gives the keypose up as a planning failure.
+const ESCAPES: usize = 4;
+
 /// Moves the TCP straight up by `dz` without collision checks (away from a contact the
 /// planner would reject as a start in collision: the table under a grasped object, the
 /// object under the fingers).
@@ -489,15 +493,30 @@ fn execute(
     time_limit_s: f64,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Outcome, EpisodeError> {
-    let mut plan = plan_keypose(model, hand, setup, sim, action);
-    if matches!(
-        plan,
-        Err(astra_control::planner::PlanError::StartInCollision { .. })
-    ) {
-        // In contact with what the hand holds or was about to grasp: lift off, then plan.
-        if escape_up(model, hand, sim, 0.03, on_step)? {
-            plan = plan_keypose(model, hand, setup, sim, action);
+    let mut carried: Option<String> = None;
+    let mut plan = plan_keypose(model, hand, setup, sim, action, None);
+    // In contact with what the hand holds or was about to grasp: lift off 3 cm at a time (up
+    // to ESCAPES times: fingers closed deep in a large object, a tipped load under the
+    // hand), then plan. An object the hand touches that rose with it (2 cm of the 3) is
+    // carried, held by the fingers or not: it is planned as attached.
+    for _ in 0..ESCAPES {
+        let Err(astra_control::planner::PlanError::StartInCollision { a, b }) = &plan else {
+            break;
+        };
+        let touched: Option<(String, f64)> = [a, b].into_iter().find_map(|n| {
+            sim.object_state(n)
+                .map(|(x, _)| (n.clone(), x.translation.vector.z))
+        });
+        if !escape_up(model, hand, sim, 0.03, on_step)? {
+            break;
         }
+        if let Some((name, z)) = touched {
+            let now = sim.object_state(&name).map(|(x, _)| x.translation.vector.z);
+            if now.is_some_and(|now| now - z >= 0.02) && hand.in_hand(sim).is_none() {
+                carried = Some(name);
+            }
+        }
+        plan = plan_keypose(model, hand, setup, sim, action, carried.as_deref());
     }
     let plan = match plan {
         Ok(p) => p,
@@ -528,17 +547,19 @@ fn execute(
     Ok(Outcome::Reached)
 }
 
-/// A plan to the keypose in the scene as it is now.
+/// A plan to the keypose in the scene as it is now, with the object in the hand (or
+/// `carried`, one that moves with the hand without the fingers holding it) attached.
 fn plan_keypose(
     model: &RobotModel,
     hand: &Hand,
     setup: &EpisodeSetup,
     sim: &Sim,
     action: &Keypose,
+    carried: Option<&str>,
 ) -> Result<astra_control::planner::Plan, astra_control::planner::PlanError> {
     use astra_control::planner::PlanError;
     let q = measured_q(model, sim);
-    let held = hand.in_hand(sim);
+    let held = hand.in_hand(sim).or_else(|| carried.map(str::to_string));
     // The scene as it is now.
     let mut scene = setup.scene.clone();
     for b in &mut scene.objects {

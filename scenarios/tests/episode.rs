@@ -132,3 +132,64 @@ fn success_means_resting_inside_the_container_released() {
     let r = run(&suite, &s, &mut Idle);
     assert!(!r.success);
 }
+
+/// Keyposes played in order; then it gives up.
+struct Script(std::vec::IntoIter<Keypose>);
+
+impl Policy for Script {
+    fn reset(&mut self, _: &str, _: &Observation) {}
+    fn act(&mut self, _: &[StepRecord], _: &Observation) -> Result<Keypose, String> {
+        self.0.next().ok_or_else(|| "the script ended".into())
+    }
+}
+
+/// A hand closed 4 cm under the clean grasp of a large lemon, turned 49° from it (the bins
+/// a policy that never saw the size chose in `unseen_all`): the lemon jams against the hand,
+/// the plan of the lift starts in collision, and lifting the hand 3 cm at a time out of the
+/// contact (the lemon rising with it: carried, planned as attached) lets the lift be planned
+/// and carry the lemon up; no keypose fails to plan.
+#[test]
+fn a_hand_closed_deep_in_a_large_object_still_lifts_it() {
+    let suite = suite();
+    let s = setup(
+        &suite,
+        "unseen_all",
+        "large_pink_lemon_into_cyan_bowl",
+        12876328907214874345,
+    );
+    let space = astra_scenarios::ActionSpace::default();
+    let script: Vec<Keypose> = [
+        [70, 68, 14, 0, 36, 31, 1],
+        [70, 68, 2, 0, 36, 31, 1],
+        [70, 68, 2, 0, 36, 31, 0],
+        [70, 68, 25, 71, 35, 31, 0],
+        [37, 0, 25, 71, 35, 31, 0],
+    ]
+    .iter()
+    .map(|b| space.continuous(b).unwrap())
+    .collect();
+    let r = run(&suite, &s, &mut Script(script.into_iter()));
+    assert_eq!(r.steps.len(), 5, "{:?}", r.failure);
+    for (i, step) in r.steps.iter().enumerate() {
+        // The carry may lose the jammed lemon (preempted); every motion was planned.
+        assert!(
+            !matches!(
+                step.outcome,
+                astra_scenarios::episode::Outcome::PlanningFailed(_)
+            ),
+            "keypose {i}: {:?}",
+            step.outcome
+        );
+    }
+    let z = |k: usize| {
+        r.steps[k]
+            .observation
+            .object(&s.target)
+            .unwrap()
+            .pose
+            .translation
+            .vector
+            .z
+    };
+    assert!(z(4) > z(0) + 0.1, "the lemon stayed at {} m", z(4));
+}
