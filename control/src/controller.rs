@@ -164,10 +164,13 @@ pub struct Controller {
     output: OutputParameter,
     brake_input: InputParameter,
     brake_output: OutputParameter,
-    goal: Option<Vec<f64>>,
+    /// The target state: a goal at rest, or a waypoint passed at its via velocity.
+    goal: Option<JointState>,
     status: ControlStatus,
     travel: Vec<f64>,
     stop_q: Vec<f64>,
+    /// Whether the last command moved (a velocity or acceleration not zero).
+    moving: bool,
 }
 
 impl std::fmt::Debug for Controller {
@@ -211,6 +214,29 @@ impl Controller {
         scene: &Scene,
         options: ControllerOptions,
     ) -> Result<Self, ControlError> {
+        let checker = options
+            .check_collisions
+            .then(|| CollisionChecker::new(model, scene));
+        Self::build(model, checker, options)
+    }
+
+    /// A controller whose collision checks use `checker` (one already set up for this motion:
+    /// a planner's, with the object in the hand attached and the bodies a grasp may touch
+    /// left out; [`crate::planner::Planner::checker`]); the options' `check_collisions` is
+    /// ignored.
+    pub fn with_checker(
+        model: &RobotModel,
+        checker: CollisionChecker,
+        options: ControllerOptions,
+    ) -> Result<Self, ControlError> {
+        Self::build(model, Some(checker), options)
+    }
+
+    fn build(
+        model: &RobotModel,
+        checker: Option<CollisionChecker>,
+        options: ControllerOptions,
+    ) -> Result<Self, ControlError> {
         if !(options.dt.is_finite() && options.dt > 0.0) {
             return Err(ControlError::Period(options.dt));
         }
@@ -221,6 +247,8 @@ impl Controller {
         input.max_velocity = limits.velocity.clone();
         input.max_acceleration = limits.acceleration.clone();
         input.max_jerk = limits.jerk.clone();
+        // Set per target (`set_target`): phase synchronisation (straight lines) from rest to
+        // rest, time synchronisation otherwise, as the planner's trajectories.
         input.synchronization = Synchronization::Time;
         input.control_interface = ControlInterface::Position;
         let mut brake_input = InputParameter::new(n);
@@ -229,8 +257,7 @@ impl Controller {
         brake_input.max_jerk = limits.jerk.clone();
         brake_input.synchronization = Synchronization::None;
         brake_input.control_interface = ControlInterface::Velocity;
-        let checker = options.check_collisions.then(|| {
-            let c = CollisionChecker::new(model, scene);
+        let checker = checker.map(|c| {
             let d = c.data();
             (c, d)
         });
@@ -249,6 +276,7 @@ impl Controller {
             status: ControlStatus::Idle,
             travel: vec![0.0; model.nq()],
             stop_q: vec![0.0; model.nq()],
+            moving: false,
         })
     }
 
@@ -272,6 +300,27 @@ impl Controller {
     /// not finite, or in collision.
     pub fn set_goal(&mut self, goal: &[f64]) -> Result<(), ControlError> {
         self.check_vector("goal", goal)?;
+        self.set_target(&JointState::at_rest(goal))
+    }
+
+    /// Sets a target state (full length): a configuration to pass at velocity `target.qd`
+    /// (acceleration zero; `target.qdd` is ignored), a waypoint of a planned path
+    /// ([`crate::planner::Plan::targets`]); at rest, a goal. Takes effect at the next tick;
+    /// the status turns [`ControlStatus::Reached`] on the tick the target state is reached,
+    /// which for a moving target is the moment to set the next one. Rejected when outside
+    /// the position or velocity limits, not finite, or in collision.
+    pub fn set_target(&mut self, target: &JointState) -> Result<(), ControlError> {
+        let goal = &target.q;
+        self.check_vector("goal", goal)?;
+        self.check_vector("target velocity", &target.qd)?;
+        for (i, &d) in self.limits.dofs.iter().enumerate() {
+            if target.qd[d].abs() > self.limits.velocity[i] * (1.0 + 1e-9) {
+                return Err(ControlError::Goal(format!(
+                    "joint {d}'s target velocity {} is beyond its limit {}",
+                    target.qd[d], self.limits.velocity[i]
+                )));
+            }
+        }
         for (i, &d) in self.limits.dofs.iter().enumerate() {
             if goal[d] < self.limits.lower[i] || goal[d] > self.limits.upper[i] {
                 return Err(ControlError::Goal(format!(
@@ -289,7 +338,18 @@ impl Controller {
                 c.body_name(b)
             )));
         }
-        self.goal = Some(goal.to_vec());
+        // From rest to rest the motion is the straight joint-space line the planner checked
+        // (phase synchronisation); otherwise time synchronised, as the planner's via
+        // segments ([`crate::trajectory::TrajectoryGenerator::through`]).
+        let at_rest = !self.moving && self.limits.dofs.iter().all(|&d| target.qd[d] == 0.0);
+        self.input.synchronization = if at_rest {
+            Synchronization::Phase
+        } else {
+            Synchronization::Time
+        };
+        let mut state = target.clone();
+        state.qdd.iter_mut().for_each(|a| *a = 0.0);
+        self.goal = Some(state);
         self.status = ControlStatus::Tracking;
         Ok(())
     }
@@ -335,8 +395,8 @@ impl Controller {
         {
             for i in 0..n {
                 let d = self.limits.dofs[i];
-                self.input.target_position[i] = goal[d];
-                self.input.target_velocity[i] = 0.0;
+                self.input.target_position[i] = goal.q[d];
+                self.input.target_velocity[i] = goal.qd[d];
                 self.input.target_acceleration[i] = 0.0;
             }
             let r = self.track.update(&mut self.input, &mut self.output);
@@ -356,6 +416,7 @@ impl Controller {
                                 ControlStatus::Tracking
                             };
                             out.status = self.status.clone();
+                            self.moving = self.commands_motion(out);
                             return Ok(());
                         }
                         Some(reason) => self.status = ControlStatus::Stopping(reason),
@@ -385,7 +446,15 @@ impl Controller {
             ControlStatus::Tracking | ControlStatus::Reached => {}
         }
         out.status = self.status.clone();
+        self.moving = self.commands_motion(out);
         Ok(())
+    }
+
+    fn commands_motion(&self, out: &Command) -> bool {
+        self.limits
+            .dofs
+            .iter()
+            .any(|&d| out.qd[d] != 0.0 || out.qdd[d] != 0.0)
     }
 
     /// The next command of the fastest jerk-limited stop from the measured state.

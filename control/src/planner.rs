@@ -88,6 +88,12 @@ pub struct Plan {
     pub trajectory: JointTrajectory,
     /// Its geometric waypoints, start and goal included.
     pub path: Vec<Vec<f64>>,
+    /// The states the motion passes through, in order, the goal (at rest) last: each
+    /// waypoint with its via velocity (and a stop's end, for a plan from a moving start that
+    /// brakes first). An online tracker that chains them as targets
+    /// ([`crate::controller::Controller::set_target`]) follows the same motion from the
+    /// measured state.
+    pub targets: Vec<JointState>,
     /// How it was found.
     pub kind: PlanKind,
     /// Time spent planning.
@@ -313,7 +319,9 @@ impl Planner {
         let (prefix, from) = if moving {
             match direct {
                 Ok(traj) if self.first_collision_on(&traj)?.is_none() => {
-                    return self.finish(traj, vec![start.q.clone(), goal_q], PlanKind::Direct, t0);
+                    let targets = vec![JointState::at_rest(&goal_q)];
+                    let path = vec![start.q.clone(), goal_q];
+                    return self.finish(traj, path, targets, PlanKind::Direct, t0);
                 }
                 Ok(_) | Err(TrajectoryError::PositionLimit { .. }) => {
                     let stop = self.generator.brake(start)?;
@@ -328,7 +336,9 @@ impl Planner {
         } else {
             let direct = direct?;
             if self.segment_free(&start.q, &goal_q)? {
-                return self.finish(direct, vec![start.q.clone(), goal_q], PlanKind::Direct, t0);
+                let targets = vec![JointState::at_rest(&goal_q)];
+                let path = vec![start.q.clone(), goal_q];
+                return self.finish(direct, path, targets, PlanKind::Direct, t0);
             }
             (None, start.q.clone())
         };
@@ -346,26 +356,35 @@ impl Planner {
         if self.options.via_fraction > 0.0 && path.len() > 2 {
             let t = self
                 .generator
-                .through(&rest, &path[1..], self.options.via_fraction)?;
-            if self.first_collision_on(&t)?.is_none() {
+                .through_states(&rest, &path[1..], self.options.via_fraction)?;
+            if self.first_collision_on(&t.0)?.is_none() {
                 traj = Some(t);
             }
         }
-        let body = match traj {
+        let (body, body_targets) = match traj {
             Some(t) => t,
-            None => self.generator.through(&rest, &path[1..], 0.0)?,
+            None => self.generator.through_states(&rest, &path[1..], 0.0)?,
         };
         let mut full_path = Vec::new();
+        let mut targets = Vec::new();
         let trajectory = match prefix {
             Some(mut stop) => {
                 full_path.push(start.q.clone());
+                targets.push(stop.end_state());
                 stop.append(&body);
                 stop
             }
             None => body,
         };
         full_path.extend(path);
-        self.finish(trajectory, full_path, PlanKind::Sampled { nodes }, t0)
+        targets.extend(body_targets);
+        self.finish(
+            trajectory,
+            full_path,
+            targets,
+            PlanKind::Sampled { nodes },
+            t0,
+        )
     }
 
     /// A plan from `start` to a collision-free IK solution for `goal` (`X_WT` of the TCP).
@@ -478,7 +497,7 @@ impl Planner {
         let rest = JointState::at_rest(start);
         let axis = x0.rotation.matrix().column(2).into_owned();
         for fraction in [0.9, 0.45, 0.2] {
-            let traj = self.generator.through(&rest, &path[1..], fraction)?;
+            let (traj, targets) = self.generator.through_states(&rest, &path[1..], fraction)?;
             let mut worst: f64 = 0.0;
             for p in traj.samples(0.001) {
                 let x = frame_pose(&self.model, &mut self.kin, &p.q, self.tcp)
@@ -489,11 +508,11 @@ impl Planner {
                 worst = worst.max((rel - axis * along).norm());
             }
             if worst <= 1e-3 && self.first_collision_on(&traj)?.is_none() {
-                return self.finish(traj, thinned, PlanKind::Cartesian, t0);
+                return self.finish(traj, thinned, targets, PlanKind::Cartesian, t0);
             }
         }
-        let traj = self.generator.through(&rest, &path[1..], 0.0)?;
-        self.finish(traj, thinned, PlanKind::Cartesian, t0)
+        let (traj, targets) = self.generator.through_states(&rest, &path[1..], 0.0)?;
+        self.finish(traj, thinned, targets, PlanKind::Cartesian, t0)
     }
 
     /// The first collision along a trajectory at the resolution guarantee: time and bodies.
@@ -551,6 +570,7 @@ impl Planner {
         &mut self,
         trajectory: JointTrajectory,
         path: Vec<Vec<f64>>,
+        targets: Vec<JointState>,
         kind: PlanKind,
         t0: Instant,
     ) -> Result<Plan, PlanError> {
@@ -570,6 +590,7 @@ impl Planner {
         Ok(Plan {
             trajectory,
             path,
+            targets,
             kind,
             planning_time: t0.elapsed(),
         })

@@ -714,13 +714,28 @@ impl TrajectoryGenerator {
         waypoints: &[Vec<f64>],
         via_fraction: f64,
     ) -> Result<JointTrajectory, TrajectoryError> {
+        self.through_states(start, waypoints, via_fraction)
+            .map(|(t, _)| t)
+    }
+
+    /// [`Self::through`], with the state the motion passes each waypoint in (its via
+    /// velocity; acceleration zero; the last at rest): the targets an online tracker chains
+    /// to follow the same motion ([`crate::controller::Controller::set_target`]), one segment
+    /// per target.
+    pub fn through_states(
+        &mut self,
+        start: &JointState,
+        waypoints: &[Vec<f64>],
+        via_fraction: f64,
+    ) -> Result<(JointTrajectory, Vec<JointState>), TrajectoryError> {
         self.check_state("start state", start, true)?;
         for w in waypoints {
             self.check_state("waypoint", &JointState::at_rest(w), false)?;
         }
         let Some(last) = waypoints.last() else {
-            return self.state_to_state(start, start);
+            return Ok((self.state_to_state(start, start)?, Vec::new()));
         };
+        let mut states = Vec::with_capacity(waypoints.len());
         let mut points: Vec<&[f64]> = vec![&start.q];
         points.extend(waypoints.iter().map(|w| w.as_slice()));
         let mut out: Option<JointTrajectory> = None;
@@ -760,13 +775,17 @@ impl TrajectoryGenerator {
             // The segment ends exactly at its target state (to ruckig's 1e-12): continue from
             // that state itself, so that a stop at a waypoint is an exact rest and the next
             // rest-to-rest segment is a straight line.
-            current = target_state;
+            current = target_state.clone();
+            states.push(target_state);
             match &mut out {
                 Some(t) => t.append(&seg),
                 None => out = Some(seg),
             }
         }
-        Ok(out.unwrap_or_else(|| empty(self.nq, &self.limits.dofs, last)))
+        Ok((
+            out.unwrap_or_else(|| empty(self.nq, &self.limits.dofs, last)),
+            states,
+        ))
     }
 }
 

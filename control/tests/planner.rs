@@ -202,3 +202,83 @@ fn failures_are_typed() {
         Err(PlanError::NoPath { .. })
     ));
 }
+
+/// A plan's targets (waypoints with their via velocities) chained through the Controller on a
+/// perfect plant follow the planned motion: every command lies within 1 mrad of the
+/// trajectory (its samples every 0.1 ms; the re-planned segments may share the synchronised
+/// duration out differently among the joints that do not limit it: 0.7 mrad here), the arm ends at rest at the goal, and it takes the
+/// plan's time plus at most two ticks per target (each target is reached on a tick
+/// boundary, and the next segment starts on the tick after).
+/// For an RRT-Connect path around a wall (via velocities) and a Cartesian line (2 mm
+/// waypoints).
+#[test]
+fn chaining_a_plans_targets_through_the_controller_follows_the_plan() {
+    use astra_control::controller::{Command, ControlStatus, Controller, ControllerOptions};
+    let panda = astra_robots::panda();
+    let (sc, a, b) = wall_scene();
+    let mut planner = Planner::new(&panda, &sc, PlanOptions::default()).unwrap();
+    let around = planner
+        .plan_to_config(&JointState::at_rest(&a), &b)
+        .unwrap();
+    assert!(matches!(around.kind, PlanKind::Sampled { .. }));
+    let table = scene("tabletop.toml");
+    let mut on_table = Planner::new(&panda, &table, PlanOptions::default()).unwrap();
+    let line = on_table.cartesian(&ready(), 0.1).unwrap();
+    assert!(matches!(line.kind, PlanKind::Cartesian));
+    for (what, plan, scene) in [("around the wall", around, &sc), ("the line", line, &table)] {
+        assert!(
+            plan.targets.len() >= 2,
+            "{what}: {} targets",
+            plan.targets.len()
+        );
+        let samples = plan.trajectory.samples(0.0001);
+        let mut ctl = Controller::new(&panda, scene, ControllerOptions::default()).unwrap();
+        let mut state = JointState::at_rest(&plan.path[0]);
+        let mut cmd = Command::new(panda.nq());
+        let mut next = 0;
+        ctl.set_target(&plan.targets[0]).unwrap();
+        let mut ticks = 0usize;
+        let mut worst: f64 = 0.0;
+        loop {
+            ctl.tick(&state, &mut cmd).unwrap();
+            ticks += 1;
+            state.q.clone_from(&cmd.q);
+            state.qd.clone_from(&cmd.qd);
+            state.qdd.clone_from(&cmd.qdd);
+            if cmd.status == ControlStatus::Reached {
+                if next + 1 == plan.targets.len() {
+                    break;
+                }
+                next += 1;
+                ctl.set_target(&plan.targets[next]).unwrap();
+            }
+            assert!(
+                !matches!(cmd.status, ControlStatus::Stopping(_)),
+                "{what}: {:?}",
+                cmd.status
+            );
+            let nearest = samples
+                .iter()
+                .map(|p| {
+                    (0..7)
+                        .map(|d| (p.q[d] - cmd.q[d]).abs())
+                        .fold(0.0, f64::max)
+                })
+                .fold(f64::INFINITY, f64::min);
+            worst = worst.max(nearest);
+            assert!(ticks < 100_000, "{what}: never reached");
+        }
+        assert!(worst < 1e-3, "{what}: {worst} rad off the plan");
+        let goal = plan.targets.last().unwrap();
+        for d in 0..7 {
+            assert!((state.q[d] - goal.q[d]).abs() < 1e-9, "{what}: joint {d}");
+        }
+        let planned = plan.trajectory.duration();
+        let took = ticks as f64 * 0.001;
+        assert!(
+            took >= planned - 0.002 && took <= planned + 0.002 * (plan.targets.len() + 1) as f64,
+            "{what}: {took} s for a {planned} s plan of {} targets",
+            plan.targets.len()
+        );
+    }
+}

@@ -19,6 +19,7 @@ pub mod catalogue;
 pub mod dataset;
 pub mod episode;
 pub mod eval;
+pub mod executor;
 pub mod expert;
 pub mod language;
 pub mod learned;

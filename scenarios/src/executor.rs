@@ -1,0 +1,331 @@
+//! The executor: a planned motion run through the 1 kHz [`Controller`] against the simulator.
+//!
+//! Every tick reads the measured joint state from [`Sim`], lets [`Controller::tick`] re-plan
+//! the rest of the motion toward the current target with ruckig's online update (from the
+//! last command while the arm follows it within [`ExecutorOptions::resync_rad`], from the
+//! measured state when it does not: a push, a contact) and check the command (limits, viability, collisions with the scene as it
+//! was when the motion was planned, the object in the hand attached), sends the command with
+//! its acceleration feed-forward, and steps the simulator. The targets are the planned
+//! path's waypoints with their via velocities ([`Plan::targets`]): when the controller
+//! reaches one it takes the next at once, so the arm does not stop between them, and a new
+//! plan ([`Executor::follow`]) takes effect from the moving state. A failed check is a safe
+//! stop: the controller brakes to rest and the motion ends [`MotionEnd::Stopped`] with the
+//! reason.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! use astra_control::planner::{PlanOptions, Planner};
+//! use astra_control::{Scene, trajectory::JointState};
+//! use astra_physics::{Sim, SimOptions};
+//! use astra_scenarios::executor::{Executor, ExecutorOptions};
+//! let panda = astra_robots::panda();
+//! let scene = Scene::default();
+//! let ready = panda.configuration("ready").unwrap().to_vec();
+//! let mut sim = Sim::new(&panda, &scene, &ready, &SimOptions::default())?;
+//! let mut goal = ready.clone();
+//! goal[0] += 0.5;
+//! let mut planner = Planner::new(&panda, &scene, PlanOptions::default())?;
+//! let plan = planner.plan_to_config(&JointState::at_rest(&ready), &goal)?;
+//! let mut exec = Executor::new(&panda, planner.checker().clone(), ExecutorOptions::default())?;
+//! exec.follow(&plan)?;
+//! let report = exec.run(&mut sim, f64::INFINITY, &mut |_| false)?;
+//! println!("{:?} in {:.2} s, tracking within {:.2e} rad", report.end, report.duration, report.max_tracking_error);
+//! # Ok(())
+//! # }
+//! ```
+
+use astra_control::CollisionChecker;
+use astra_control::controller::{
+    Command, ControlError, ControlStatus, Controller, ControllerOptions, StopReason,
+};
+use astra_control::planner::Plan;
+use astra_control::trajectory::JointState;
+use astra_physics::{Sim, SimError};
+use astra_robots::RobotModel;
+
+/// Options of the [`Executor`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExecutorOptions {
+    /// Scale on the velocity, acceleration and jerk limits, in `(0, 1]` (the plan's own:
+    /// [`astra_control::planner::PlanOptions::limit_scale`]).
+    pub limit_scale: f64,
+    /// How long the goal is held after it is reached, so the arm settles on it (s).
+    pub settle_s: f64,
+    /// How far (rad; rad/s: ten times it) the measured state may be from the last command
+    /// before the controller re-plans from the measured state instead of the command.
+    pub resync_rad: f64,
+}
+
+impl Default for ExecutorOptions {
+    fn default() -> Self {
+        Self {
+            limit_scale: 1.0,
+            settle_s: 0.1,
+            resync_rad: 0.01,
+        }
+    }
+}
+
+/// How a motion ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MotionEnd {
+    /// At the goal, held for [`ExecutorOptions::settle_s`].
+    Reached,
+    /// A check failed: the arm braked to rest where it is.
+    Stopped(StopReason),
+    /// The time limit came first (the arm may be moving).
+    TimedOut,
+    /// The watcher asked to stop following (the arm may be moving).
+    Interrupted,
+}
+
+/// What a motion did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionReport {
+    /// How it ended.
+    pub end: MotionEnd,
+    /// The largest joint tracking error over it (rad): the measured position after each step
+    /// against the command of that step.
+    pub max_tracking_error: f64,
+    /// Simulated time spent (s).
+    pub duration: f64,
+    /// Control ticks (simulator steps).
+    pub ticks: usize,
+}
+
+/// Errors of the executor: bad inputs or a simulator failure (a failed check is a
+/// [`MotionEnd::Stopped`], not an error).
+#[derive(Debug, thiserror::Error)]
+pub enum ExecError {
+    /// The controller refused an input (a target outside the limits, a wrong length).
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// The simulator failed.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The simulator's period is not the controller's.
+    #[error("the simulator steps {sim} s, the controller {controller} s")]
+    Period {
+        /// The simulator's step.
+        sim: f64,
+        /// The controller's period.
+        controller: f64,
+    },
+}
+
+/// Runs planned motions through the [`Controller`] against a [`Sim`] (see the module docs).
+pub struct Executor {
+    controller: Controller,
+    options: ExecutorOptions,
+    targets: Vec<JointState>,
+    next: usize,
+    /// The state the controller re-plans from ([`Self::sync_state`]).
+    state: JointState,
+    /// Whether `state` holds a command the arm is following.
+    synced: bool,
+    resyncs: u64,
+    cmd: Command,
+}
+
+impl std::fmt::Debug for Executor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Executor")
+            .field("targets", &self.targets.len())
+            .field("next", &self.next)
+            .field("status", self.controller.status())
+            .finish()
+    }
+}
+
+impl Executor {
+    /// An executor for `model` whose controller checks collisions with `checker` (the
+    /// planner's for the motion: [`astra_control::Planner::checker`]).
+    pub fn new(
+        model: &RobotModel,
+        checker: CollisionChecker,
+        options: ExecutorOptions,
+    ) -> Result<Self, ExecError> {
+        let controller = Controller::with_checker(
+            model,
+            checker,
+            ControllerOptions {
+                limit_scale: options.limit_scale,
+                ..ControllerOptions::default()
+            },
+        )?;
+        let nq = model.nq();
+        Ok(Self {
+            controller,
+            options,
+            targets: Vec::new(),
+            next: 0,
+            state: JointState::at_rest(&vec![0.0; nq]),
+            synced: false,
+            resyncs: 0,
+            cmd: Command::new(nq),
+        })
+    }
+
+    /// The controller's status.
+    pub fn status(&self) -> &ControlStatus {
+        self.controller.status()
+    }
+
+    /// The last command sent to the simulator.
+    pub fn command(&self) -> &Command {
+        &self.cmd
+    }
+
+    /// Follows `plan` from now on: its first target takes effect at the next tick, from
+    /// whatever state the arm is in (moving or not).
+    pub fn follow(&mut self, plan: &Plan) -> Result<(), ExecError> {
+        self.follow_targets(&plan.targets)
+    }
+
+    /// [`Self::follow`] for a list of target states (the last at rest).
+    pub fn follow_targets(&mut self, targets: &[JointState]) -> Result<(), ExecError> {
+        if let Some(first) = targets.first() {
+            self.controller.set_target(first)?;
+        }
+        self.targets = targets.to_vec();
+        self.next = 0;
+        Ok(())
+    }
+
+    /// Brakes to rest (a requested safe stop) at the next ticks.
+    pub fn stop(&mut self) {
+        self.targets.clear();
+        self.next = 0;
+        self.controller.stop();
+    }
+
+    /// The state the controller re-plans from: the last command while the measured state
+    /// follows it (within [`ExecutorOptions::resync_rad`] and ten times that in rad/s), so
+    /// that the motion is the planned one and the drives' small lag does not re-time it;
+    /// otherwise (the first tick, a push, a contact) the measured state, its velocities
+    /// clamped into the limits, and the acceleration of the last command.
+    fn sync_state(&mut self, q: &[f64], qd: &[f64]) {
+        let limits = self.controller.limits();
+        let tol = self.options.resync_rad;
+        let follows = self.synced
+            && limits.dofs.iter().all(|&d| {
+                (q[d] - self.state.q[d]).abs() <= tol
+                    && (qd[d] - self.state.qd[d]).abs() <= 10.0 * tol
+            });
+        if follows {
+            // Joints the controller does not move (the fingers) are measured.
+            for d in 0..q.len() {
+                if !limits.dofs.contains(&d) {
+                    self.state.q[d] = q[d];
+                    self.state.qd[d] = qd[d];
+                }
+            }
+            return;
+        }
+        self.resyncs += u64::from(self.synced);
+        self.state.q.copy_from_slice(q);
+        self.state.qd.copy_from_slice(qd);
+        for (i, &d) in limits.dofs.iter().enumerate() {
+            let v = limits.velocity[i] * (1.0 - 1e-6);
+            self.state.qd[d] = qd[d].clamp(-v, v);
+            let a = limits.acceleration[i] * (1.0 - 1e-6);
+            self.state.qdd[d] = self.state.qdd[d].clamp(-a, a);
+        }
+    }
+
+    /// How many times the controller re-planned from the measured state because the arm had
+    /// left its command by more than [`ExecutorOptions::resync_rad`] (pushes, contacts).
+    pub fn resyncs(&self) -> u64 {
+        self.resyncs
+    }
+
+    /// Whether the last target has been reached (or there is none).
+    fn at_goal(&self) -> bool {
+        self.next + 1 >= self.targets.len()
+            && matches!(
+                self.controller.status(),
+                ControlStatus::Reached | ControlStatus::Idle
+            )
+    }
+
+    /// One control tick: measure, [`Controller::tick`], command, step. Returns the tracking
+    /// error of the step (rad).
+    pub fn tick(&mut self, sim: &mut Sim) -> Result<f64, ExecError> {
+        if (sim.dt() - self.controller.dt()).abs() > 1e-12 {
+            return Err(ExecError::Period {
+                sim: sim.dt(),
+                controller: self.controller.dt(),
+            });
+        }
+        let q = sim.joint_positions();
+        let qd = sim.joint_velocities();
+        self.sync_state(&q, &qd);
+        self.controller.tick(&self.state, &mut self.cmd)?;
+        // A via waypoint reached: on to the next at once (from this tick's state).
+        if self.cmd.status == ControlStatus::Reached && self.next + 1 < self.targets.len() {
+            self.next += 1;
+            self.controller.set_target(&self.targets[self.next])?;
+        }
+        sim.command_with_acceleration(&self.cmd.q, &self.cmd.qd, &self.cmd.qdd)?;
+        self.state.q.clone_from(&self.cmd.q);
+        self.state.qd.clone_from(&self.cmd.qd);
+        self.state.qdd.clone_from(&self.cmd.qdd);
+        self.synced = true;
+        sim.step()?;
+        let q = sim.joint_positions();
+        Ok(self
+            .controller
+            .limits()
+            .dofs
+            .iter()
+            .map(|&d| (q[d] - self.cmd.q[d]).abs())
+            .fold(0.0, f64::max))
+    }
+
+    /// Ticks until the goal is reached and held for [`ExecutorOptions::settle_s`], a check
+    /// stops the arm (it brakes to rest first), the simulator's clock reaches
+    /// `time_limit_s`, or `watch` (called after every step) returns `true`.
+    pub fn run(
+        &mut self,
+        sim: &mut Sim,
+        time_limit_s: f64,
+        watch: &mut dyn FnMut(&mut Sim) -> bool,
+    ) -> Result<MotionReport, ExecError> {
+        let t0 = sim.time();
+        let mut report = MotionReport {
+            end: MotionEnd::Reached,
+            max_tracking_error: 0.0,
+            duration: 0.0,
+            ticks: 0,
+        };
+        let settle = (self.options.settle_s.max(0.0) / sim.dt()).round() as usize;
+        let mut held = 0;
+        loop {
+            if sim.time() >= time_limit_s {
+                report.end = MotionEnd::TimedOut;
+                break;
+            }
+            let e = self.tick(sim)?;
+            report.ticks += 1;
+            report.max_tracking_error = report.max_tracking_error.max(e);
+            if watch(sim) {
+                report.end = MotionEnd::Interrupted;
+                break;
+            }
+            if let ControlStatus::Stopped(reason) = self.controller.status() {
+                report.end = MotionEnd::Stopped(reason.clone());
+                break;
+            }
+            if self.at_goal() {
+                held += 1;
+                if held > settle {
+                    break;
+                }
+            } else {
+                held = 0;
+            }
+        }
+        report.duration = sim.time() - t0;
+        Ok(report)
+    }
+}
