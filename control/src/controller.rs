@@ -1,20 +1,21 @@
 //! Model-predictive tracking at the control rate: every tick re-plans the rest of the motion
-//! from the measured state (ruckig's online update), checks the command, and stops safely when
-//! a check fails.
+//! from the given (measured) state with ruckig's online update, checks the command, and stops
+//! safely when a check fails.
 //!
 //! # Checks on every command
 //!
 //! Before a command leaves [`Controller::tick`] it must be within the position, velocity and
-//! acceleration limits, **viable** (each joint can still stop before its position limit:
-//! `q + sign(q̇)·d_stop` inside the limits, with `d_stop` an upper bound of the jerk-limited
-//! stopping distance, see [`stopping_distance`]), collision-free at the commanded
-//! configuration, and collision-free where a stop from it would end at the latest (each joint
-//! at its stopping-distance bound): a look-ahead, so that braking starts while the stop is
-//! still free (the braking path between is not checked; the motions to track come from the
-//! planner, collision-free by construction). When a check fails the controller switches to a safe stop: the fastest
-//! jerk-limited braking (ruckig's velocity interface) from the measured state, until at rest;
-//! it then holds position until a new goal is set. Because every command it emitted was
-//! viable, the braking stays within the position limits.
+//! acceleration limits, **viable** (the jerk-limited stop from it, all joints braking
+//! together along the direction of motion, ends inside the position limits), collision-free at the commanded
+//! configuration, and collision-free where that stop ends: a look-ahead, so that braking
+//! starts while the stop is still free (the braking path between is not checked; the motions
+//! to track come from the planner, collision-free by construction). A motion that brakes
+//! towards a goal near a limit or a contact passes: its own stop ends before the goal. When a
+//! check fails the controller switches to a safe stop: that jerk-limited braking (ruckig's
+//! velocity interface, phase synchronised) from the measured state, until at rest; it then holds
+//! position until a new goal is set. Because every command it emitted was viable, the braking
+//! stays within the position limits. ([`stopping_distance`] bounds that braking distance in
+//! closed form.)
 
 use astra_robots::RobotModel;
 use ruckig::{
@@ -164,10 +165,13 @@ pub struct Controller {
     output: OutputParameter,
     brake_input: InputParameter,
     brake_output: OutputParameter,
+    /// The fastest stop from each command (offline, for the look-ahead).
+    stop_ruckig: Ruckig,
+    stop_input: InputParameter,
+    stop_traj: ruckig::Trajectory,
     /// The target state: a goal at rest, or a waypoint passed at its via velocity.
     goal: Option<JointState>,
     status: ControlStatus,
-    travel: Vec<f64>,
     stop_q: Vec<f64>,
     /// Whether the last command moved (a velocity or acceleration not zero).
     moving: bool,
@@ -255,8 +259,17 @@ impl Controller {
         brake_input.max_velocity = limits.velocity.clone();
         brake_input.max_acceleration = limits.acceleration.clone();
         brake_input.max_jerk = limits.jerk.clone();
-        brake_input.synchronization = Synchronization::None;
+        // Braking along the direction of motion (phase synchronised: the path's tangent, not
+        // each joint on its own, which swerves off the planned path), time synchronised
+        // where the acceleration is not along the velocity.
+        brake_input.synchronization = Synchronization::Phase;
         brake_input.control_interface = ControlInterface::Velocity;
+        let mut stop_input = InputParameter::new(n);
+        stop_input.max_velocity = limits.velocity.clone();
+        stop_input.max_acceleration = limits.acceleration.clone();
+        stop_input.max_jerk = limits.jerk.clone();
+        stop_input.synchronization = Synchronization::Phase;
+        stop_input.control_interface = ControlInterface::Velocity;
         let checker = checker.map(|c| {
             let d = c.data();
             (c, d)
@@ -272,9 +285,11 @@ impl Controller {
             output: OutputParameter::new_direct(n),
             brake_input,
             brake_output: OutputParameter::new_direct(n),
+            stop_ruckig: Ruckig::new_direct_and_offline(n),
+            stop_input,
+            stop_traj: ruckig::Trajectory::new_direct(n),
             goal: None,
             status: ControlStatus::Idle,
-            travel: vec![0.0; model.nq()],
             stop_q: vec![0.0; model.nq()],
             moving: false,
         })
@@ -500,7 +515,7 @@ impl Controller {
     fn check_command(&mut self, cmd: &Command) -> Result<Option<StopReason>, ControlError> {
         let l = &self.limits;
         const TOL: f64 = 1e-9;
-        self.travel.fill(0.0);
+        let mut moving = false;
         for (i, &d) in l.dofs.iter().enumerate() {
             let (q, v, a) = (cmd.q[d], cmd.qd[d], cmd.qdd[d]);
             let limit = |kind| Some(StopReason::Limit { joint: d, kind });
@@ -513,16 +528,38 @@ impl Controller {
             if a.abs() > l.acceleration[i] * (1.0 + TOL) {
                 return Ok(limit("acceleration"));
             }
-            let travel = if v != 0.0 || a != 0.0 {
-                stopping_distance(v, a, l.acceleration[i], l.jerk[i])
-            } else {
-                0.0
-            };
-            let stop = q + v.signum() * travel;
-            if v != 0.0 && (stop < l.lower[i] || stop > l.upper[i]) {
-                return Ok(limit("viability"));
+            moving |= v != 0.0 || a != 0.0;
+        }
+        // Where the safe stop from this command would end (the braking `brake_step` does):
+        // inside the limits (viable) and, below, collision-free.
+        self.stop_q.clone_from(&cmd.q);
+        if moving {
+            for (i, &d) in l.dofs.iter().enumerate() {
+                self.stop_input.current_position[i] = cmd.q[d];
+                self.stop_input.current_velocity[i] = cmd.qd[d];
+                self.stop_input.current_acceleration[i] = cmd.qdd[d];
+                self.stop_input.target_position[i] = cmd.q[d];
+                self.stop_input.target_velocity[i] = 0.0;
+                self.stop_input.target_acceleration[i] = 0.0;
             }
-            self.travel[d] = travel;
+            let r = self
+                .stop_ruckig
+                .calculate(&mut self.stop_input, &mut self.stop_traj);
+            if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
+                return Ok(Some(StopReason::Ruckig(format!(
+                    "no stop from the command: {r:?}"
+                ))));
+            }
+            let (end, _, _) = self.stop_traj.at_time(self.stop_traj.get_duration());
+            for (i, &d) in l.dofs.iter().enumerate() {
+                if end[i] < l.lower[i] - TOL || end[i] > l.upper[i] + TOL {
+                    return Ok(Some(StopReason::Limit {
+                        joint: d,
+                        kind: "viability",
+                    }));
+                }
+                self.stop_q[d] = end[i];
+            }
         }
         if let Some((c, data)) = &mut self.checker {
             if let Some((a, b)) = c.first_collision(data, &cmd.q)? {
@@ -531,21 +568,13 @@ impl Controller {
                     b: c.body_name(b).to_string(),
                 }));
             }
-            // Look ahead: where a stop from this command would end at the latest (every joint
-            // at its stopping-distance bound) must be free too, so that the controller starts
-            // braking while a stop is still free.
-            if self.travel.iter().any(|v| *v > 0.0) {
-                self.stop_q.clone_from(&cmd.q);
-                for (i, &d) in l.dofs.iter().enumerate() {
-                    let target = cmd.q[d] + cmd.qd[d].signum() * self.travel[d];
-                    self.stop_q[d] = target.clamp(l.lower[i], l.upper[i]);
-                }
-                if let Some((a, b)) = c.first_collision(data, &self.stop_q)? {
-                    return Ok(Some(StopReason::Collision {
-                        a: c.body_name(a).to_string(),
-                        b: c.body_name(b).to_string(),
-                    }));
-                }
+            // Look ahead: where that stop ends must be free too, so that the controller
+            // starts braking while a stop is still free.
+            if moving && let Some((a, b)) = c.first_collision(data, &self.stop_q)? {
+                return Ok(Some(StopReason::Collision {
+                    a: c.body_name(a).to_string(),
+                    b: c.body_name(b).to_string(),
+                }));
             }
         }
         Ok(None)

@@ -54,6 +54,9 @@ pub struct ExecutorOptions {
     /// How far (rad; rad/s: ten times it) the measured state may be from the last command
     /// before the controller re-plans from the measured state instead of the command.
     pub resync_rad: f64,
+    /// How long past the plan's own duration a motion may go on before it ends
+    /// [`MotionEnd::Blocked`] (s): the arm pressed against something it cannot move.
+    pub patience_s: f64,
 }
 
 impl Default for ExecutorOptions {
@@ -62,6 +65,7 @@ impl Default for ExecutorOptions {
             limit_scale: 1.0,
             settle_s: 0.1,
             resync_rad: 0.01,
+            patience_s: 1.0,
         }
     }
 }
@@ -77,6 +81,9 @@ pub enum MotionEnd {
     TimedOut,
     /// The watcher asked to stop following (the arm may be moving).
     Interrupted,
+    /// The goal was not reached [`ExecutorOptions::patience_s`] after the plan's duration
+    /// (something the arm presses against holds it back): the arm braked to rest where it is.
+    Blocked,
 }
 
 /// What a motion did.
@@ -119,6 +126,10 @@ pub struct Executor {
     options: ExecutorOptions,
     targets: Vec<JointState>,
     next: usize,
+    /// Ticks since the targets were set, and how many they should take (the plan's
+    /// duration).
+    ticks: usize,
+    expected_ticks: usize,
     /// The state the controller re-plans from ([`Self::sync_state`]).
     state: JointState,
     /// Whether `state` holds a command the arm is following.
@@ -159,6 +170,8 @@ impl Executor {
             options,
             targets: Vec::new(),
             next: 0,
+            ticks: 0,
+            expected_ticks: 0,
             state: JointState::at_rest(&vec![0.0; nq]),
             synced: false,
             resyncs: 0,
@@ -179,16 +192,25 @@ impl Executor {
     /// Follows `plan` from now on: its first target takes effect at the next tick, from
     /// whatever state the arm is in (moving or not).
     pub fn follow(&mut self, plan: &Plan) -> Result<(), ExecError> {
-        self.follow_targets(&plan.targets)
+        self.follow_targets(&plan.targets, plan.trajectory.duration())
     }
 
-    /// [`Self::follow`] for a list of target states (the last at rest).
-    pub fn follow_targets(&mut self, targets: &[JointState]) -> Result<(), ExecError> {
+    /// [`Self::follow`] for a list of target states (the last at rest) that should take
+    /// `expected_s` seconds.
+    pub fn follow_targets(
+        &mut self,
+        targets: &[JointState],
+        expected_s: f64,
+    ) -> Result<(), ExecError> {
         if let Some(first) = targets.first() {
             self.controller.set_target(first)?;
         }
         self.targets = targets.to_vec();
         self.next = 0;
+        self.ticks = 0;
+        let dt = self.controller.dt();
+        self.expected_ticks =
+            ((expected_s.max(0.0) + self.options.patience_s.max(0.0)) / dt).ceil() as usize;
         Ok(())
     }
 
@@ -261,6 +283,7 @@ impl Executor {
         let qd = sim.joint_velocities();
         self.sync_state(&q, &qd);
         self.controller.tick(&self.state, &mut self.cmd)?;
+        self.ticks += 1;
         // A via waypoint reached: on to the next at once (from this tick's state).
         if self.cmd.status == ControlStatus::Reached && self.next + 1 < self.targets.len() {
             self.next += 1;
@@ -300,6 +323,7 @@ impl Executor {
         };
         let settle = (self.options.settle_s.max(0.0) / sim.dt()).round() as usize;
         let mut held = 0;
+        let mut blocked = false;
         loop {
             if sim.time() >= time_limit_s {
                 report.end = MotionEnd::TimedOut;
@@ -313,8 +337,19 @@ impl Executor {
                 break;
             }
             if let ControlStatus::Stopped(reason) = self.controller.status() {
-                report.end = MotionEnd::Stopped(reason.clone());
+                report.end = match (reason, blocked) {
+                    (StopReason::Requested, true) => MotionEnd::Blocked,
+                    _ => MotionEnd::Stopped(reason.clone()),
+                };
                 break;
+            }
+            if !blocked
+                && !self.at_goal()
+                && !self.targets.is_empty()
+                && self.ticks > self.expected_ticks
+            {
+                blocked = true;
+                self.stop();
             }
             if self.at_goal() {
                 held += 1;
