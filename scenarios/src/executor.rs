@@ -3,7 +3,7 @@
 //! Every tick reads the measured joint state from [`Sim`], lets [`Controller::tick`] re-plan
 //! the rest of the motion toward the current target with ruckig's online update (from the
 //! last command while the arm follows it within [`ExecutorOptions::resync_rad`], from the
-//! measured state when it does not: a push, a contact) and check the command (limits, viability, collisions with the scene as it
+//! measured positions and velocities when it does not: a push, a contact) and check the command (limits, viability, collisions with the scene as it
 //! was when the motion was planned, the object in the hand attached), sends the command with
 //! its acceleration feed-forward, and steps the simulator. The targets are the planned
 //! path's waypoints with their via velocities ([`Plan::targets`]): when the controller
@@ -225,7 +225,7 @@ impl Executor {
     /// follows it (within [`ExecutorOptions::resync_rad`] and ten times that in rad/s), so
     /// that the motion is the planned one and the drives' small lag does not re-time it;
     /// otherwise (the first tick, a push, a contact) the measured state, its velocities
-    /// clamped into the limits, and the acceleration of the last command.
+    /// clamped into the limits, at zero acceleration.
     fn sync_state(&mut self, q: &[f64], qd: &[f64]) {
         let limits = self.controller.limits();
         let tol = self.options.resync_rad;
@@ -250,9 +250,10 @@ impl Executor {
         for (i, &d) in limits.dofs.iter().enumerate() {
             let v = limits.velocity[i] * (1.0 - 1e-6);
             self.state.qd[d] = qd[d].clamp(-v, v);
-            let a = limits.acceleration[i] * (1.0 - 1e-6);
-            self.state.qdd[d] = self.state.qdd[d].clamp(-a, a);
         }
+        // The simulator measures no acceleration; an old command's (a push changed it) could
+        // make overshooting a velocity limit inevitable.
+        self.state.qdd.fill(0.0);
     }
 
     /// How many times the controller re-planned from the measured state because the arm had

@@ -235,3 +235,53 @@ fn an_obstacle_put_into_the_path_after_planning_stops_the_arm_before_contact() {
     let v = sim.joint_velocities();
     assert!(v.iter().all(|x| x.abs() < 1e-2), "not at rest: {v:?}");
 }
+
+/// An obstacle the executor does not know of (its checker is the empty scene the motion was
+/// planned in) blocks the arm in the simulator: the controller re-plans from the measured
+/// state the arm is pushed back to (at zero acceleration, so no limit check fires), and the
+/// motion ends `Blocked` by the plan's duration plus the patience, with the arm braked to
+/// rest; never a hang.
+#[test]
+fn an_arm_held_back_by_an_unknown_obstacle_ends_blocked() {
+    let panda = astra_robots::panda();
+    let scene = Scene::default();
+    let ready = panda.configuration("ready").unwrap().to_vec();
+    let mut planner = planner(&scene);
+    let mut goal = ready.clone();
+    goal[0] += 1.2;
+    let plan = planner
+        .plan_to_config(&JointState::at_rest(&ready), &goal)
+        .unwrap();
+    let p = plan.trajectory.at(plan.trajectory.duration() * 0.5);
+    let mut kin = astra_robots::KinematicsData::new(&panda);
+    let hand = panda.link_id("panda_hand").unwrap();
+    let c = astra_robots::frame_pose(&panda, &mut kin, &p.q, hand)
+        .unwrap()
+        .translation
+        .vector;
+    let wall = Scene::from_toml_str(
+        &format!(
+            "[[obstacle]]\nname = \"wall\"\nshape = \"box\"\nsize = [0.3, 0.3, 0.3]\n\
+             position = [{}, {}, {}]\n",
+            c.x, c.y, c.z
+        ),
+        "wall.toml",
+        None,
+    )
+    .unwrap();
+    let mut sim = sim_at(&wall, &ready);
+    let options = options();
+    let patience = options.patience_s;
+    let mut exec = Executor::new(&panda, planner.checker().clone(), options).unwrap();
+    exec.follow(&plan).unwrap();
+    let r = exec.run(&mut sim, 30.0, &mut |_| false).unwrap();
+    assert_eq!(r.end, MotionEnd::Blocked);
+    assert!(
+        r.duration < plan.trajectory.duration() + patience + 1.0,
+        "{} s",
+        r.duration
+    );
+    assert!(exec.resyncs() > 0, "the arm followed its command through a wall");
+    let v = speed(&sim.joint_velocities());
+    assert!(v < 0.05, "not at rest: {v} rad/s");
+}
