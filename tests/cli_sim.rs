@@ -42,6 +42,8 @@ fn a_planned_trajectory_is_executed_and_held() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let err = v["max_tracking_error_rad"].as_f64().unwrap();
     assert!(err < 5e-3, "tracking error {err}");
+    // Every command passed the controller's checks; none stopped the arm.
+    assert!(v["stopped"].is_null(), "{}", v["stopped"]);
     assert!(v["steps"].as_u64().unwrap() > 1000);
     assert!(v["wall_time_s"].as_f64().unwrap() > 0.0);
     let q: Vec<f64> = v["final"]["q"]

@@ -169,7 +169,8 @@ pub struct Controller {
     stop_ruckig: Ruckig,
     stop_input: InputParameter,
     stop_traj: ruckig::Trajectory,
-    /// The target state: a goal at rest, or a waypoint passed at its via velocity.
+    /// The target state: a goal at rest, or a waypoint passed at its via velocity (and
+    /// acceleration).
     goal: Option<JointState>,
     status: ControlStatus,
     stop_q: Vec<f64>,
@@ -319,8 +320,9 @@ impl Controller {
     }
 
     /// Sets a target state (full length): a configuration to pass at velocity `target.qd`
-    /// (acceleration zero; `target.qdd` is ignored), a waypoint of a planned path
-    /// ([`crate::planner::Plan::targets`]); at rest, a goal. Takes effect at the next tick;
+    /// and acceleration `target.qdd`: a waypoint of a planned path
+    /// ([`crate::planner::Plan::targets`], acceleration zero), a sample of a trajectory; at
+    /// rest, a goal. Takes effect at the next tick;
     /// the status turns [`ControlStatus::Reached`] on the tick the target state is reached,
     /// which for a moving target is the moment to set the next one. Rejected when outside
     /// the position or velocity limits, not finite, or in collision.
@@ -328,11 +330,18 @@ impl Controller {
         let goal = &target.q;
         self.check_vector("goal", goal)?;
         self.check_vector("target velocity", &target.qd)?;
+        self.check_vector("target acceleration", &target.qdd)?;
         for (i, &d) in self.limits.dofs.iter().enumerate() {
             if target.qd[d].abs() > self.limits.velocity[i] * (1.0 + 1e-9) {
                 return Err(ControlError::Goal(format!(
                     "joint {d}'s target velocity {} is beyond its limit {}",
                     target.qd[d], self.limits.velocity[i]
+                )));
+            }
+            if target.qdd[d].abs() > self.limits.acceleration[i] * (1.0 + 1e-9) {
+                return Err(ControlError::Goal(format!(
+                    "joint {d}'s target acceleration {} is beyond its limit {}",
+                    target.qdd[d], self.limits.acceleration[i]
                 )));
             }
         }
@@ -356,15 +365,18 @@ impl Controller {
         // From rest to rest the motion is the straight joint-space line the planner checked
         // (phase synchronisation); otherwise time synchronised, as the planner's via
         // segments ([`crate::trajectory::TrajectoryGenerator::through`]).
-        let at_rest = !self.moving && self.limits.dofs.iter().all(|&d| target.qd[d] == 0.0);
+        let at_rest = !self.moving
+            && self
+                .limits
+                .dofs
+                .iter()
+                .all(|&d| target.qd[d] == 0.0 && target.qdd[d] == 0.0);
         self.input.synchronization = if at_rest {
             Synchronization::Phase
         } else {
             Synchronization::Time
         };
-        let mut state = target.clone();
-        state.qdd.iter_mut().for_each(|a| *a = 0.0);
-        self.goal = Some(state);
+        self.goal = Some(target.clone());
         self.status = ControlStatus::Tracking;
         Ok(())
     }
@@ -412,7 +424,7 @@ impl Controller {
                 let d = self.limits.dofs[i];
                 self.input.target_position[i] = goal.q[d];
                 self.input.target_velocity[i] = goal.qd[d];
-                self.input.target_acceleration[i] = 0.0;
+                self.input.target_acceleration[i] = goal.qdd[d];
             }
             let r = self.track.update(&mut self.input, &mut self.output);
             match r {

@@ -271,17 +271,10 @@ enum GripperMode {
     },
 }
 
-/// One sample of a sampled trajectory: time, positions, velocities, accelerations.
+/// One sample of a sampled trajectory: time, positions, velocities, accelerations (the format
+/// `astra plan` writes; `astra sim` runs them through the executor,
+/// `astra_scenarios::executor`).
 pub type Sample = (f64, Vec<f64>, Vec<f64>, Vec<f64>);
-
-/// How well a trajectory was followed.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TrackingReport {
-    /// The largest joint error (rad or m) over the motion and the hold.
-    pub max_error: f64,
-    /// Simulated time spent (s).
-    pub duration: f64,
-}
 
 /// The gripper's state, like libfranka's `GripperState`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -1111,118 +1104,6 @@ impl Sim {
             }
         }
         Ok(())
-    }
-
-    /// Executes a trajectory through the joint controller, commanding its state one step
-    /// ahead at every step, then holds its last point for `hold` seconds. Reports the largest
-    /// joint tracking error (measured after every step against the trajectory at that time).
-    /// Joints the trajectory does not move (the fingers) are left to the gripper.
-    pub fn execute(
-        &mut self,
-        traj: &astra_control::trajectory::JointTrajectory,
-        hold: f64,
-    ) -> Result<TrackingReport, SimError> {
-        if traj.nq() != self.model.nq() {
-            return Err(SimError::BadInput {
-                what: "trajectory",
-                reason: format!("{} joints, the model has {}", traj.nq(), self.model.nq()),
-            });
-        }
-        let mut report = TrackingReport::default();
-        let steps = ((traj.duration() + hold.max(0.0)) / self.dt).ceil() as usize;
-        let t0 = self.time;
-        let mut q_cmd = self.joint_positions();
-        let mut qd_cmd = vec![0.0; q_cmd.len()];
-        let mut qdd_cmd = vec![0.0; q_cmd.len()];
-        let mut p = astra_control::trajectory::TrajectoryPoint::new(q_cmd.len());
-        for k in 0..steps {
-            traj.sample_into((k + 1) as f64 * self.dt, &mut p);
-            for &d in traj.dofs() {
-                q_cmd[d] = p.q[d];
-                qd_cmd[d] = p.qd[d];
-                qdd_cmd[d] = p.qdd[d];
-            }
-            self.command_with_acceleration(&q_cmd, &qd_cmd, &qdd_cmd)?;
-            self.step()?;
-            let q = self.joint_positions();
-            for &d in traj.dofs() {
-                report.max_error = report.max_error.max((q[d] - p.q[d]).abs());
-            }
-        }
-        report.duration = self.time - t0;
-        Ok(report)
-    }
-
-    /// Executes a sampled trajectory (`(t, q, qd, qdd)` with increasing times from 0, full
-    /// configurations: the format `astra plan` writes), interpolating linearly between
-    /// samples, then holds the last sample for `hold` seconds; as [`Sim::execute`], for every
-    /// joint except the gripper's.
-    pub fn execute_samples(
-        &mut self,
-        samples: &[Sample],
-        hold: f64,
-    ) -> Result<TrackingReport, SimError> {
-        self.execute_samples_observed(samples, hold, &mut |_| {})
-    }
-
-    /// [`Sim::execute_samples`], calling `observe` after every step (e.g. to render frames).
-    pub fn execute_samples_observed(
-        &mut self,
-        samples: &[Sample],
-        hold: f64,
-        observe: &mut dyn FnMut(&mut Sim),
-    ) -> Result<TrackingReport, SimError> {
-        let nq = self.model.nq();
-        for (k, (t, q, qd, qdd)) in samples.iter().enumerate() {
-            check_vector("trajectory sample q", q, nq)?;
-            check_vector("trajectory sample qd", qd, nq)?;
-            check_vector("trajectory sample qdd", qdd, nq)?;
-            if !t.is_finite() || (k > 0 && *t <= samples[k - 1].0) {
-                return Err(SimError::BadInput {
-                    what: "trajectory",
-                    reason: format!("sample {k}: times must be finite and increasing"),
-                });
-            }
-        }
-        let Some(last) = samples.last() else {
-            return Ok(TrackingReport::default());
-        };
-        let gripper = self.gripper.as_ref().map(|g| g.dof);
-        let duration = last.0;
-        let steps = ((duration + hold.max(0.0)) / self.dt).ceil() as usize;
-        let mut report = TrackingReport::default();
-        let t0 = self.time;
-        let mut q_ref = vec![0.0; nq];
-        let mut qd_ref = vec![0.0; nq];
-        let mut qdd_ref = vec![0.0; nq];
-        let mut seg = 0;
-        for k in 0..steps {
-            let t = ((k + 1) as f64 * self.dt).min(duration);
-            while seg + 1 < samples.len() && samples[seg + 1].0 < t {
-                seg += 1;
-            }
-            let (ta, qa, va, aa) = &samples[seg];
-            let (tb, qb, vb, ab) = samples.get(seg + 1).unwrap_or(&samples[seg]);
-            let u = if tb > ta {
-                ((t - ta) / (tb - ta)).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            for d in 0..nq {
-                q_ref[d] = qa[d] + u * (qb[d] - qa[d]);
-                qd_ref[d] = va[d] + u * (vb[d] - va[d]);
-                qdd_ref[d] = aa[d] + u * (ab[d] - aa[d]);
-            }
-            self.command_with_acceleration(&q_ref, &qd_ref, &qdd_ref)?;
-            self.step()?;
-            let q = self.joint_positions();
-            for d in (0..nq).filter(|d| Some(*d) != gripper) {
-                report.max_error = report.max_error.max((q[d] - q_ref[d]).abs());
-            }
-            observe(self);
-        }
-        report.duration = self.time - t0;
-        Ok(report)
     }
 
     /// Renders an RGB-D frame by casting one ray per pixel through the current colliders.

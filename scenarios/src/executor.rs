@@ -57,6 +57,8 @@ pub struct ExecutorOptions {
     /// How long past the plan's own duration a motion may go on before it ends
     /// [`MotionEnd::Blocked`] (s): the arm pressed against something it cannot move.
     pub patience_s: f64,
+    /// The control period (s): the simulator's step.
+    pub dt: f64,
 }
 
 impl Default for ExecutorOptions {
@@ -66,6 +68,7 @@ impl Default for ExecutorOptions {
             settle_s: 0.1,
             resync_rad: 0.01,
             patience_s: 1.0,
+            dt: 0.001,
         }
     }
 }
@@ -161,6 +164,7 @@ impl Executor {
             checker,
             ControllerOptions {
                 limit_scale: options.limit_scale,
+                dt: options.dt,
                 ..ControllerOptions::default()
             },
         )?;

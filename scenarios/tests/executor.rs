@@ -281,7 +281,10 @@ fn an_arm_held_back_by_an_unknown_obstacle_ends_blocked() {
         "{} s",
         r.duration
     );
-    assert!(exec.resyncs() > 0, "the arm followed its command through a wall");
+    assert!(
+        exec.resyncs() > 0,
+        "the arm followed its command through a wall"
+    );
     let v = speed(&sim.joint_velocities());
     assert!(v < 0.05, "not at rest: {v} rad/s");
 }

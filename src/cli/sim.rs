@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use astra_mpc::control::trajectory::JointState;
 use astra_mpc::physics::{Camera, Frame, Sim, SimOptions, save_gif};
+use astra_mpc::scenarios::executor::{Executor, ExecutorOptions, MotionEnd};
 use clap::Args;
 use nalgebra::UnitQuaternion;
 use serde_json::{Value, json};
@@ -126,7 +128,35 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         }
         None
     } else {
-        Some(sim.execute_samples_observed(&samples, duration - traj_duration, &mut observe)?)
+        // Through the executor (the Controller in the loop, checking every command against
+        // the scene): the samples are its targets, each passed at its velocity and
+        // acceleration, then the last is held for the rest of the duration.
+        let targets: Vec<JointState> = samples
+            .iter()
+            .skip(1)
+            .map(|(_, q, qd, qdd)| JointState {
+                q: q.clone(),
+                qd: qd.clone(),
+                qdd: qdd.clone(),
+            })
+            .collect();
+        let checker = astra_mpc::control::CollisionChecker::new(&model, &scene);
+        let mut exec = Executor::new(
+            &model,
+            checker,
+            ExecutorOptions {
+                dt: args.dt,
+                settle_s: duration - traj_duration,
+                ..ExecutorOptions::default()
+            },
+        )?;
+        exec.follow_targets(&targets, traj_duration)
+            .context("the trajectory file")?;
+        let r = exec.run(&mut sim, f64::INFINITY, &mut |s| {
+            observe(s);
+            false
+        })?;
+        Some(r)
     };
     let wall_s = wall.elapsed().as_secs_f64();
     if let Some(path) = &args.render {
@@ -160,13 +190,19 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             ]);
         }
     }
-    let max_err = report.map(|r| r.max_error);
+    let stopped = report.as_ref().and_then(|r| match &r.end {
+        MotionEnd::Stopped(reason) => Some(format!("{reason:?}")),
+        MotionEnd::Blocked => Some("blocked".to_string()),
+        _ => None,
+    });
+    let max_err = report.map(|r| r.max_tracking_error);
     if args.json {
         let out = json!({
             "sim_time_s": sim.time(),
             "steps": sim.steps(),
             "wall_time_s": wall_s,
             "max_tracking_error_rad": max_err.map_or(Value::Null, Value::from),
+            "stopped": stopped.map_or(Value::Null, Value::from),
             "final": {"q": q, "gripper_width": width, "objects": objects},
         });
         return Ok(emit(&format!("{}\n", serde_json::to_string_pretty(&out)?))?);
@@ -181,6 +217,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     );
     if let Some(e) = max_err {
         text.push_str(&format!("max joint tracking error {:.3} mrad\n", e * 1e3));
+    }
+    if let Some(why) = &stopped {
+        text.push_str(&format!("the controller stopped the arm: {why}\n"));
     }
     text.push_str(&format!(
         "final q = [{}]{}\n",
