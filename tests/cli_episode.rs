@@ -375,3 +375,90 @@ fn eval_reports_the_failure_taxonomy() {
     assert!(text.contains("failures by cause"), "{text}");
     assert!(text.contains("1st grasp mm"), "{text}");
 }
+
+/// Two threads burning CPU beside the test until dropped (a busy machine).
+struct Load(
+    std::sync::Arc<std::sync::atomic::AtomicBool>,
+    Vec<std::thread::JoinHandle<()>>,
+);
+
+impl Load {
+    fn start() -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..2)
+            .map(|k| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = k as u64 + 1;
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                        std::hint::black_box(x);
+                    }
+                })
+            })
+            .collect();
+        Self(stop, threads)
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.1.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The episode record without its wall-clock times.
+fn without_wall_times(mut v: Value) -> Value {
+    if let Some(o) = v.as_object_mut() {
+        o.remove("wall_time_s");
+    }
+    v
+}
+
+/// Same seed, same episode, however busy the machine: planning and IK budgets are counts
+/// (tree nodes, attempts), not wall time, so `astra run --json` of a seeded episode with
+/// regrasps and `astra generate` give identical records and byte-identical files with two
+/// CPU-burning threads beside them.
+#[test]
+fn the_same_seed_gives_the_same_episode_on_a_busy_machine() {
+    let run = || {
+        let out = astra(&[
+            "run",
+            &suite("eval.toml"),
+            "--policy",
+            "expert",
+            "--split",
+            "seen_2_4",
+            "--task",
+            "green_banana_into_blue_bin",
+            "--seed",
+            "14348234124173436420",
+            "--json",
+        ]);
+        without_wall_times(serde_json::from_str(&ok(&out)).unwrap())
+    };
+    let generate = |out: &std::path::Path| {
+        ok(&astra(&[
+            "generate",
+            "--suite",
+            &suite("train.toml"),
+            "--episodes",
+            "2",
+            "--seed",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+        ]));
+        std::fs::read(out.join("episodes/000001.json")).unwrap()
+    };
+    let (idle, idle_data) = (run(), generate(&tmp("busy-idle")));
+    let load = Load::start();
+    let (busy, busy_data) = (run(), generate(&tmp("busy-loaded")));
+    drop(load);
+    assert_eq!(idle, busy, "the record changed under load");
+    assert!(idle["decision_steps"].as_u64().unwrap() >= 4);
+    assert_eq!(idle_data, busy_data, "the dataset changed under load");
+}

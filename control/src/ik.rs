@@ -43,7 +43,9 @@ pub struct IkOptions {
     pub max_iterations: usize,
     /// Attempts: the seed, then random configurations.
     pub max_attempts: usize,
-    /// Wall-clock budget over all attempts (`None`: unlimited).
+    /// An optional wall-clock budget over all attempts ([`IkError::Deadline`]); `None` (the
+    /// default) bounds the work by [`Self::max_attempts`] alone, so that the same seed gives
+    /// the same solution however busy the machine is.
     pub time_limit: Option<Duration>,
     /// Seed of the random restarts.
     pub random_seed: u64,
@@ -59,7 +61,7 @@ impl Default for IkOptions {
             weights: [1.0; 6],
             max_iterations: 60,
             max_attempts: 50,
-            time_limit: Some(Duration::from_millis(50)),
+            time_limit: None,
             random_seed: 0x1c,
             damping: 1e-6,
         }
@@ -127,7 +129,7 @@ pub enum IkError {
         /// The first colliding solution.
         q: Vec<f64>,
     },
-    /// The attempt or time budget ran out while attempts were still making progress.
+    /// The attempt budget ran out while attempts were still making progress.
     #[error(
         "did not converge: best position error {position_error:.3e} m, rotation error {rotation_error:.3e} rad after {attempts} attempts"
     )]
@@ -138,6 +140,14 @@ pub enum IkError {
         rotation_error: f64,
         /// Attempts made.
         attempts: usize,
+    },
+    /// The opt-in wall-clock budget ([`IkOptions::time_limit`]) ran out first.
+    #[error("no solution before the {limit_ms:.1} ms time limit ({attempts} attempts)")]
+    Deadline {
+        /// Attempts made.
+        attempts: usize,
+        /// The limit (ms).
+        limit_ms: f64,
     },
     /// The collision checker rejected a configuration.
     #[error(transparent)]
@@ -313,9 +323,13 @@ impl PoseIk {
         let mut attempts = 0;
         while attempts < options.max_attempts.max(1) {
             if attempts > 0 {
-                if options.time_limit.is_some_and(|t| start.elapsed() > t) {
-                    any_exhausted = true;
-                    break;
+                if let Some(limit) = options.time_limit
+                    && start.elapsed() > limit
+                {
+                    return Err(IkError::Deadline {
+                        attempts,
+                        limit_ms: limit.as_secs_f64() * 1e3,
+                    });
                 }
                 for (k, &d) in self.dofs.iter().enumerate() {
                     q[d] = rng.random_range(self.lo[k]..=self.hi[k]);

@@ -38,8 +38,13 @@ pub struct PlanOptions {
     pub resolution: f64,
     /// Pose IK options for [`Planner::plan_to_pose`].
     pub ik: IkOptions,
-    /// Budget for the sampling-based search.
-    pub max_planning_time: Duration,
+    /// Budget for the sampling-based search: tree nodes, both trees together (checked before
+    /// each extension; a greedy connection may pass it by its own steps). A count, not a
+    /// time, so that the same seed plans the same path however busy the machine is.
+    pub max_nodes: usize,
+    /// An optional wall-clock deadline for the search on top of [`Self::max_nodes`]
+    /// ([`PlanError::Deadline`]); `None` (the default) keeps planning deterministic.
+    pub deadline: Option<Duration>,
     /// RRT-Connect extension step (rad, the largest joint change per step).
     pub rrt_step: f64,
     /// Shortcutting attempts on a sampled path.
@@ -58,7 +63,8 @@ impl Default for PlanOptions {
             limit_scale: 1.0,
             resolution: 0.005,
             ik: IkOptions::default(),
-            max_planning_time: Duration::from_secs(2),
+            max_nodes: 10_000,
+            deadline: None,
             rrt_step: 0.3,
             shortcut_attempts: 100,
             random_seed: 0xA57A,
@@ -140,13 +146,20 @@ pub enum PlanError {
         /// The other.
         b: String,
     },
-    /// The search found no collision-free path in its budget.
-    #[error("no collision-free path found in {time_ms:.0} ms ({nodes} nodes)")]
+    /// The search found no collision-free path within its node budget
+    /// ([`PlanOptions::max_nodes`]).
+    #[error("no collision-free path found within {nodes} tree nodes")]
     NoPath {
         /// Nodes explored.
         nodes: usize,
-        /// Time spent (ms).
-        time_ms: f64,
+    },
+    /// The opt-in wall-clock deadline ([`PlanOptions::deadline`]) came before a path.
+    #[error("no collision-free path found before the {deadline_ms:.0} ms deadline ({nodes} nodes)")]
+    Deadline {
+        /// Nodes explored.
+        nodes: usize,
+        /// The deadline (ms).
+        deadline_ms: f64,
     },
     /// The Cartesian line cannot be followed (a joint limit, a singularity or a collision).
     #[error("the straight tool line cannot be followed: {0}")]
@@ -615,10 +628,16 @@ impl Planner {
         let mut sample = start.to_vec();
         let mut a = 0;
         loop {
-            if t0.elapsed() > self.options.max_planning_time {
-                return Err(PlanError::NoPath {
-                    nodes: trees[0].0.len() + trees[1].0.len(),
-                    time_ms: t0.elapsed().as_secs_f64() * 1e3,
+            let nodes = trees[0].0.len() + trees[1].0.len();
+            if nodes >= self.options.max_nodes {
+                return Err(PlanError::NoPath { nodes });
+            }
+            if let Some(deadline) = self.options.deadline
+                && t0.elapsed() > deadline
+            {
+                return Err(PlanError::Deadline {
+                    nodes,
+                    deadline_ms: deadline.as_secs_f64() * 1e3,
                 });
             }
             for (i, &d) in dofs.iter().enumerate() {

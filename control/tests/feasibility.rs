@@ -10,7 +10,6 @@
 mod common;
 use common::*;
 
-use std::time::Duration;
 
 use astra_control::planner::{PlanError, PlanOptions, Planner};
 use astra_control::trajectory::JointState;
@@ -116,7 +115,7 @@ fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
         }
     }
     let options = PlanOptions {
-        max_planning_time: Duration::from_millis(500),
+        max_nodes: 3_000,
         random_seed: seed,
         ..PlanOptions::default()
     };

@@ -189,17 +189,25 @@ fn failures_are_typed() {
         planner.plan_to_pose(&start, &far),
         Err(PlanError::Ik(_))
     ));
-    // No time to search around the wall.
-    let (sc, _, _) = wall_scene();
+    // No nodes to search around the wall with, or no time (the opt-in deadline).
+    let (sc, a, b) = wall_scene();
+    let few = PlanOptions {
+        max_nodes: 3,
+        ..PlanOptions::default()
+    };
+    let mut planner = Planner::new(&panda, &sc, few).unwrap();
+    assert!(matches!(
+        planner.plan_to_config(&JointState::at_rest(&a), &b),
+        Err(PlanError::NoPath { nodes }) if (3..100).contains(&nodes)
+    ));
     let quick = PlanOptions {
-        max_planning_time: Duration::from_micros(1),
+        deadline: Some(Duration::from_micros(1)),
         ..PlanOptions::default()
     };
     let mut planner = Planner::new(&panda, &sc, quick).unwrap();
-    let (_, a, b) = wall_scene();
     assert!(matches!(
         planner.plan_to_config(&JointState::at_rest(&a), &b),
-        Err(PlanError::NoPath { .. })
+        Err(PlanError::Deadline { .. })
     ));
 }
 
