@@ -10,7 +10,6 @@
 mod common;
 use common::*;
 
-
 use astra_control::planner::{PlanError, PlanOptions, Planner};
 use astra_control::trajectory::JointState;
 use astra_control::{CollisionChecker, Scene};

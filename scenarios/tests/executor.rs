@@ -75,6 +75,12 @@ fn planned_motions_track_within_two_milliradians() {
     let mut exec = Executor::new(&panda, planner.checker().clone(), options()).unwrap();
     exec.follow(&over).unwrap();
     let r = exec.run(&mut sim, 30.0, &mut |_| false).unwrap();
+    eprintln!(
+        "measured: the move tracks within {:.3} mrad, {:.3} s for a {:.3} s plan",
+        r.max_tracking_error * 1e3,
+        r.duration,
+        over.trajectory.duration()
+    );
     assert_eq!(r.end, MotionEnd::Reached);
     assert!(
         r.max_tracking_error < 2e-3,
@@ -107,6 +113,14 @@ fn planned_motions_track_within_two_milliradians() {
             false
         })
         .unwrap();
+    eprintln!(
+        "measured: the descent ({} targets) tracks within {:.3} mrad, {:.3} s for a {:.3} s \
+         plan, never slower than {slowest:.3} rad/s between its ends",
+        line.targets.len(),
+        r.max_tracking_error * 1e3,
+        r.duration,
+        line.trajectory.duration()
+    );
     assert_eq!(r.end, MotionEnd::Reached);
     assert!(r.max_tracking_error < 2e-3, "{}", r.max_tracking_error);
     assert!(
@@ -167,6 +181,12 @@ fn a_goal_switched_mid_motion_is_reached_without_stopping() {
             false
         })
         .unwrap();
+    eprintln!(
+        "measured: after the switch at {:.2} rad/s the arm never went slower than \
+         {slowest:.3} rad/s, tracking within {:.3} mrad",
+        speed(&moving.qd),
+        r.max_tracking_error * 1e3
+    );
     assert_eq!(r.end, MotionEnd::Reached);
     assert!(
         slowest > 1e-2,
@@ -178,8 +198,9 @@ fn a_goal_switched_mid_motion_is_reached_without_stopping() {
 
 /// A box put into the path after the motion was planned (the executor's checker knows the
 /// scene as it is now; the plan does not): the controller brakes to a safe stop, reported
-/// with the colliding bodies, and the arm never touches the box (its distance to the box
-/// stays positive at every measured configuration).
+/// with the colliding bodies, and the arm never touches the box (its distance to the box, in
+/// the checker's model with the capsules inflated by 1 cm, stays positive at every measured
+/// configuration).
 #[test]
 fn an_obstacle_put_into_the_path_after_planning_stops_the_arm_before_contact() {
     let panda = astra_robots::panda();
@@ -225,6 +246,12 @@ fn an_obstacle_put_into_the_path_after_planning_stops_the_arm_before_contact() {
             false
         })
         .unwrap();
+    eprintln!(
+        "measured: {:?} after {:.3} s, the arm's closest approach to the crate {:.2} mm",
+        r.end,
+        r.duration,
+        closest * 1e3
+    );
     match &r.end {
         MotionEnd::Stopped(StopReason::Collision { a, b }) => {
             assert!(a == "crate" || b == "crate", "{a} against {b}");
@@ -275,6 +302,13 @@ fn an_arm_held_back_by_an_unknown_obstacle_ends_blocked() {
     let mut exec = Executor::new(&panda, planner.checker().clone(), options).unwrap();
     exec.follow(&plan).unwrap();
     let r = exec.run(&mut sim, 30.0, &mut |_| false).unwrap();
+    eprintln!(
+        "measured: {:?} after {:.3} s of a {:.3} s plan, {} re-plans from the measured state",
+        r.end,
+        r.duration,
+        plan.trajectory.duration(),
+        exec.resyncs()
+    );
     assert_eq!(r.end, MotionEnd::Blocked);
     assert!(
         r.duration < plan.trajectory.duration() + patience + 1.0,
