@@ -371,9 +371,55 @@ fn eval_reports_the_failure_taxonomy() {
     assert_eq!(s["first_grasp"]["episodes"], 2);
     assert!(s["first_grasp"]["mean_error_m"].as_f64().unwrap() > 0.02);
     assert_eq!(s["first_grasp"]["within_1cm"], 0);
+    assert_eq!(s["first_grasp"]["posed"], 2);
     let text = eval(&[]);
     assert!(text.contains("failures by cause"), "{text}");
     assert!(text.contains("1st grasp mm"), "{text}");
+    // Merged results written before the height and yaw columns show "-" there, not 0 %; those
+    // written before `posed` count every first grasp as measured.
+    let seen_0_row = |json: &Value| {
+        let file = tmp("taxonomy-old.json");
+        std::fs::write(&file, json.to_string()).unwrap();
+        let text = ok(&astra(&["eval", "--merge", file.to_str().unwrap()]));
+        let table = text.split("failures by cause").nth(1).unwrap().to_string();
+        let row = table
+            .lines()
+            .find(|l| l.starts_with("seen_0"))
+            .unwrap()
+            .to_string();
+        row.split_whitespace()
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    let now = seen_0_row(&v);
+    let strip = |v: &Value, keys: &[&str]| {
+        let mut v = v.clone();
+        for path in [["splits", "seen_0"], ["overall", ""]] {
+            let mut at = &mut v[path[0]];
+            if !path[1].is_empty() {
+                at = &mut at[path[1]];
+            }
+            let o = at["first_grasp"].as_object_mut().unwrap();
+            for k in keys {
+                o.remove(*k);
+            }
+        }
+        v
+    };
+    let before_posed = strip(&v, &["posed"]);
+    let before_columns = strip(
+        &v,
+        &[
+            "posed",
+            "height_within_1cm",
+            "yaw_within_10deg",
+            "yaw_error_sum_rad",
+        ],
+    );
+    assert_eq!(seen_0_row(&before_posed), now);
+    let old = seen_0_row(&before_columns);
+    assert_eq!(&old[old.len() - 2..], ["-", "-"], "{old:?}");
+    assert_ne!(&now[now.len() - 2..], ["-", "-"], "{now:?}");
 }
 
 /// Two threads burning CPU beside the test until dropped (a busy machine).

@@ -364,6 +364,10 @@ pub struct Tally {
     pub first_grasps_within_1cm: usize,
     /// Those within 2 cm.
     pub first_grasps_within_2cm: usize,
+    /// First grasps measured against the clean grasp ([`first_grasp_errors`]: the target's
+    /// shape known); the denominator of the next two (results written before these were
+    /// measured have none).
+    pub first_grasps_posed: usize,
     /// First grasps within 1 cm of the clean grasp's height ([`GraspError::height`]).
     pub first_grasps_height_within_1cm: usize,
     /// First grasps within 10° of the clean grasp's yaw ([`GraspError::yaw`]).
@@ -393,6 +397,7 @@ impl Tally {
             self.first_grasps_within_2cm += usize::from(e <= 0.02);
         }
         if let Some(e) = first_grasp_errors(r, catalogue) {
+            self.first_grasps_posed += 1;
             self.first_grasps_height_within_1cm += usize::from(e.height.abs() <= 0.01);
             self.first_grasps_yaw_within_10deg += usize::from(e.yaw <= 10f64.to_radians());
             self.first_grasp_yaw_error_sum += e.yaw;
@@ -420,6 +425,7 @@ impl Tally {
         self.first_grasp_error_sum += o.first_grasp_error_sum;
         self.first_grasps_within_1cm += o.first_grasps_within_1cm;
         self.first_grasps_within_2cm += o.first_grasps_within_2cm;
+        self.first_grasps_posed += o.first_grasps_posed;
         self.first_grasps_height_within_1cm += o.first_grasps_height_within_1cm;
         self.first_grasps_yaw_within_10deg += o.first_grasps_yaw_within_10deg;
         self.first_grasp_yaw_error_sum += o.first_grasp_yaw_error_sum;

@@ -460,11 +460,23 @@ fn tally_json(t: &Tally) -> Value {
             "mean_error_m": t.mean_first_grasp_error(),
             "within_1cm": t.first_grasps_within_1cm,
             "within_2cm": t.first_grasps_within_2cm,
+            "posed": t.first_grasps_posed,
             "height_within_1cm": t.first_grasps_height_within_1cm,
             "yaw_within_10deg": t.first_grasps_yaw_within_10deg,
             "yaw_error_sum_rad": t.first_grasp_yaw_error_sum,
         },
     })
+}
+
+/// The first grasps measured against the clean grasp in a result's `first_grasp`: `posed`;
+/// in results written before it, every first grasp where the height and yaw columns exist,
+/// none where they do not.
+fn posed_count(fg: &Value) -> u64 {
+    match fg["posed"].as_u64() {
+        Some(n) => n,
+        None if fg.get("height_within_1cm").is_some() => fg["episodes"].as_u64().unwrap_or(0),
+        None => 0,
+    }
 }
 
 fn tally_from(v: &Value) -> anyhow::Result<Tally> {
@@ -500,6 +512,7 @@ fn tally_from(v: &Value) -> anyhow::Result<Tally> {
         first_grasp_error_sum: v["first_grasp"]["error_sum_m"].as_f64().unwrap_or(0.0),
         first_grasps_within_1cm: v["first_grasp"]["within_1cm"].as_u64().unwrap_or(0) as usize,
         first_grasps_within_2cm: v["first_grasp"]["within_2cm"].as_u64().unwrap_or(0) as usize,
+        first_grasps_posed: posed_count(&v["first_grasp"]) as usize,
         first_grasps_height_within_1cm: v["first_grasp"]["height_within_1cm"].as_u64().unwrap_or(0)
             as usize,
         first_grasps_yaw_within_10deg: v["first_grasp"]["yaw_within_10deg"].as_u64().unwrap_or(0)
@@ -608,8 +621,21 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
         });
         r.push(pct("within_1cm"));
         r.push(pct("within_2cm"));
-        r.push(pct("height_within_1cm"));
-        r.push(pct("yaw_within_10deg"));
+        // Over the grasps measured against the clean grasp ("-" for results written before
+        // these columns existed).
+        let posed = posed_count(fg);
+        let pct_posed = |key: &str| {
+            if posed == 0 {
+                "-".to_string()
+            } else {
+                format!(
+                    "{:.0}",
+                    100.0 * fg[key].as_u64().unwrap_or(0) as f64 / posed as f64
+                )
+            }
+        };
+        r.push(pct_posed("height_within_1cm"));
+        r.push(pct_posed("yaw_within_10deg"));
         rows.push(r);
     }
     let mut header: Vec<&str> = vec!["split"];
