@@ -110,9 +110,6 @@ pub enum Outcome {
     Preempted,
     /// The episode's time limit came during the motion.
     TimedOut,
-    /// A check of the controller failed during the motion (a command that would collide or
-    /// break a limit): the arm braked to a safe stop where it is. The reason.
-    Stopped(String),
 }
 
 /// One decision.
@@ -450,20 +447,14 @@ fn planner_for(
 /// plan collide before it gives the keypose up as a planning failure.
 const ESCAPES: usize = 4;
 
-/// Moves the TCP straight up by `dz` out of a contact the planner rejects as a start in
-/// collision (the table under a grasped object, the object under the fingers): through the
-/// executor, with the bodies of that contact (`contact`) and every other scene body the robot
-/// touches now left out of its checks, the object in the hand (or `carried`) attached.
-/// `false` when no such motion exists.
-#[allow(clippy::too_many_arguments)]
+/// Moves the TCP straight up by `dz` without collision checks (away from a contact the
+/// planner would reject as a start in collision: the table under a grasped object, the
+/// object under the fingers).
 fn escape_up(
     model: &RobotModel,
     hand: &Hand,
-    setup: &EpisodeSetup,
     sim: &mut Sim,
     dz: f64,
-    contact: &[&str],
-    carried: Option<&str>,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<bool, EpisodeError> {
     let q = measured_q(model, sim);
@@ -480,58 +471,17 @@ fn escape_up(
     let Ok(sol) = ik.solve(&goal, &q, &astra_control::IkOptions::default(), None) else {
         return Ok(false);
     };
-    // The scene as it is now, without the bodies in contact.
-    let mut scene = setup.scene.clone();
-    for b in &mut scene.objects {
-        if let Some((x, _)) = sim.object_state(&b.name) {
-            b.pose = x;
-        }
-    }
-    let held = hand.in_hand(sim).or_else(|| carried.map(str::to_string));
-    let options = PlanOptions {
-        limit_scale: ESCAPE_SPEED,
-        ..PlanOptions::default()
-    };
-    // Everything the robot (or its load) touches now, besides the reported pair: a grasp
-    // planned with the objects it touches left out may have the hand against a neighbour.
-    let mut touching: Vec<String> = contact.iter().map(|n| n.to_string()).collect();
-    if let Ok(planner) = planner_for(model, &scene, &options, held.as_deref(), &q) {
-        let checker = planner.checker();
-        let mut data = checker.data();
-        let mut prox = Vec::new();
-        if checker.proximities(&mut data, &q, 0.0, &mut prox).is_ok() {
-            for p in prox.iter().filter(|p| p.distance <= 0.0) {
-                if matches!(p.b, astra_control::Body::Scene(_)) {
-                    touching.push(checker.body_name(p.b).to_string());
-                }
-            }
-        }
-    }
-    scene.obstacles.retain(|o| !touching.contains(&o.name));
-    scene
-        .objects
-        .retain(|o| !touching.contains(&o.name) || Some(&o.name) == held.as_ref());
-    let Ok(planner) = planner_for(model, &scene, &options, held.as_deref(), &q) else {
+    // IK moves only the TCP's chain: the fingers keep their seed values.
+    let target = sol.q.clone();
+    let Ok(mut generator) = astra_control::trajectory::TrajectoryGenerator::new(model, 0.3) else {
         return Ok(false);
     };
-    // IK moves only the TCP's chain: the fingers keep their seed values. From rest to rest:
-    // the straight joint-space line.
-    let Ok(line) = astra_control::trajectory::TrajectoryGenerator::new(model, ESCAPE_SPEED)
-        .and_then(|mut g| g.line(&q, &sol.q))
-    else {
+    let Ok(traj) = generator.line(&q, &target) else {
         return Ok(false);
     };
-    let motion = Motion {
-        targets: vec![JointState::at_rest(&sol.q)],
-        duration: line.duration(),
-        checker: planner.checker().clone(),
-        scale: ESCAPE_SPEED,
-    };
-    Ok(run_motion(model, sim, &motion, None, hand, f64::INFINITY, on_step)?.is_none())
+    run_trajectory(sim, &traj, None, hand, f64::INFINITY, on_step)?;
+    Ok(true)
 }
-
-/// The limit scale of [`escape_up`].
-const ESCAPE_SPEED: f64 = 0.3;
 
 /// Plans and executes one keypose, then runs the gripper.
 fn execute(
@@ -557,17 +507,7 @@ fn execute(
             sim.object_state(n)
                 .map(|(x, _)| (n.clone(), x.translation.vector.z))
         });
-        let contact = [a.as_str(), b.as_str()];
-        if !escape_up(
-            model,
-            hand,
-            setup,
-            sim,
-            0.03,
-            &contact,
-            carried.as_deref(),
-            on_step,
-        )? {
+        if !escape_up(model, hand, sim, 0.03, on_step)? {
             break;
         }
         if let Some((name, z)) = touched {
@@ -578,15 +518,14 @@ fn execute(
         }
         plan = plan_keypose(model, hand, setup, sim, action, carried.as_deref());
     }
-    let motion = match plan {
+    let plan = match plan {
         Ok(p) => p,
         Err(e) => return Ok(Outcome::PlanningFailed(e.to_string())),
     };
     let held = hand.in_hand(sim);
-    if let Some(o) = run_motion(
-        model,
+    if let Some(o) = run_trajectory(
         sim,
-        &motion,
+        &plan.trajectory,
         held.as_deref(),
         hand,
         time_limit_s,
@@ -608,18 +547,6 @@ fn execute(
     Ok(Outcome::Reached)
 }
 
-/// A planned motion (the states it passes through: [`astra_control::planner::Plan::targets`],
-/// and its planned duration) and what the executor checks it against.
-struct Motion {
-    targets: Vec<JointState>,
-    duration: f64,
-    /// The planner's checker: the scene as it was planned in (the object in the hand
-    /// attached, the bodies a grasp touches or a retreat lifts off left out).
-    checker: astra_control::CollisionChecker,
-    /// The limit scale it was planned with.
-    scale: f64,
-}
-
 /// A plan to the keypose in the scene as it is now, with the object in the hand (or
 /// `carried`, one that moves with the hand without the fingers holding it) attached.
 fn plan_keypose(
@@ -629,7 +556,7 @@ fn plan_keypose(
     sim: &Sim,
     action: &Keypose,
     carried: Option<&str>,
-) -> Result<Motion, astra_control::planner::PlanError> {
+) -> Result<astra_control::planner::Plan, astra_control::planner::PlanError> {
     use astra_control::planner::PlanError;
     let q = measured_q(model, sim);
     let held = hand.in_hand(sim).or_else(|| carried.map(str::to_string));
@@ -656,15 +583,8 @@ fn plan_keypose(
             .tcp()
             .ok_or_else(|| PlanError::Invalid("the model has no TCP".into()))?,
     );
-    let scale = options.limit_scale;
-    let motion = |plan: astra_control::planner::Plan, planner: &Planner| Motion {
-        duration: plan.trajectory.duration(),
-        targets: plan.targets,
-        checker: planner.checker().clone(),
-        scale,
-    };
     match plan_with(&mut planner, &start, tcp.as_ref(), &action.pose) {
-        Ok(p) => Ok(motion(p, &planner)),
+        Ok(p) => Ok(p),
         Err(PlanError::StartInCollision { a, b }) if is_retreat(tcp.as_ref(), &action.pose) => {
             // Lifting off what the hand or its load rests on (the table under a grasped
             // object): a straight retreat along the tool axis cannot drive further into it,
@@ -680,8 +600,7 @@ fn plan_keypose(
             scene.objects.retain(|o| !names.contains(&&o.name));
             let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
             let along = tool_line(tcp.as_ref(), &action.pose).unwrap_or(0.0);
-            let p = planner.cartesian(&start.q, along)?;
-            Ok(motion(p, &planner))
+            planner.cartesian(&start.q, along)
         }
         Err(first) => {
             // A goal that touches objects (a grasp): leave the objects the hand would touch
@@ -695,8 +614,7 @@ fn plan_keypose(
             }
             scene.objects.retain(|b| !touching.contains(&b.name));
             let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
-            let p = plan_with(&mut planner, &start, tcp.as_ref(), &action.pose)?;
-            Ok(motion(p, &planner))
+            plan_with(&mut planner, &start, tcp.as_ref(), &action.pose)
         }
     }
 }
@@ -735,81 +653,53 @@ fn plan_with(
     planner.plan_to_pose(start, goal)
 }
 
-/// Runs a planned motion through the executor ([`crate::executor`]: the Controller in the
-/// loop); with `held`, brakes the arm to rest and returns [`Outcome::Preempted`] when that
-/// object has left the hand for 30 ms. `None` when the goal was reached.
-fn run_motion(
-    model: &RobotModel,
+/// Executes a trajectory, commanding every step; with `held`, stops the arm and returns
+/// [`Outcome::Preempted`] when that object has left the hand for 30 ms.
+fn run_trajectory(
     sim: &mut Sim,
-    motion: &Motion,
+    traj: &astra_control::trajectory::JointTrajectory,
     held: Option<&str>,
     hand: &Hand,
     time_limit_s: f64,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Option<Outcome>, EpisodeError> {
-    use crate::executor::{ExecError, Executor, ExecutorOptions, MotionEnd};
-    let mut exec = Executor::new(
-        model,
-        motion.checker.clone(),
-        ExecutorOptions {
-            limit_scale: motion.scale,
-            ..ExecutorOptions::default()
-        },
-    )
-    .map_err(|e| EpisodeError::Planner(e.to_string()))?;
-    if let Err(e) = exec.follow_targets(&motion.targets, motion.duration) {
-        // A target the controller refuses (it checks what the planner checked: should not
-        // happen): nothing was commanded.
-        return Ok(Some(Outcome::Stopped(e.to_string())));
-    }
+    let q = sim.joint_positions();
+    let dt = sim.dt();
+    let n = (traj.duration() / dt).ceil() as usize + 100;
     let mut lost = 0;
-    let mut run = |exec: &mut Executor, sim: &mut Sim, watch_hand: bool| {
-        exec.run(sim, time_limit_s, &mut |sim| {
-            on_step(sim);
-            match held.filter(|_| watch_hand) {
-                Some(h) => {
-                    lost = if hand.holds(sim, h) { 0 } else { lost + 1 };
-                    lost >= 30
+    let mut p = astra_control::trajectory::TrajectoryPoint::new(q.len());
+    let mut cmd = q.clone();
+    let mut cmd_v = vec![0.0; q.len()];
+    let mut cmd_a = vec![0.0; q.len()];
+    for k in 0..n {
+        if sim.time() >= time_limit_s {
+            return Ok(Some(Outcome::TimedOut));
+        }
+        traj.sample_into((k + 1) as f64 * dt, &mut p);
+        for &d in traj.dofs() {
+            cmd[d] = p.q[d];
+            cmd_v[d] = p.qd[d];
+            cmd_a[d] = p.qdd[d];
+        }
+        sim.command_with_acceleration(&cmd, &cmd_v, &cmd_a)?;
+        sim.step()?;
+        on_step(sim);
+        if let Some(h) = held {
+            lost = if hand.holds(sim, h) { 0 } else { lost + 1 };
+            if lost >= 30 {
+                // Stop where the arm is.
+                let here = sim.joint_positions();
+                let zero = vec![0.0; here.len()];
+                for _ in 0..100 {
+                    sim.command(&here, &zero)?;
+                    sim.step()?;
+                    on_step(sim);
                 }
-                None => false,
+                return Ok(Some(Outcome::Preempted));
             }
-        })
-    };
-    let end = match run(&mut exec, sim, true) {
-        Ok(r) => r.end,
-        Err(ExecError::Sim(e)) => return Err(e.into()),
-        Err(e) => return Ok(Some(Outcome::Stopped(e.to_string()))),
-    };
-    Ok(match end {
-        // Pressed against what it was about to grasp or rest on: as far as it goes (the
-        // gripper command follows).
-        MotionEnd::Reached | MotionEnd::Blocked => None,
-        MotionEnd::TimedOut => Some(Outcome::TimedOut),
-        MotionEnd::Stopped(reason) => Some(Outcome::Stopped(stop_reason(&reason))),
-        MotionEnd::Interrupted => {
-            // The object left the hand: brake to rest where the arm is.
-            exec.stop();
-            match run(&mut exec, sim, false) {
-                Ok(_) => {}
-                Err(ExecError::Sim(e)) => return Err(e.into()),
-                Err(e) => return Ok(Some(Outcome::Stopped(e.to_string()))),
-            }
-            Some(Outcome::Preempted)
         }
-    })
-}
-
-/// A stop reason in words.
-fn stop_reason(r: &astra_control::controller::StopReason) -> String {
-    use astra_control::controller::StopReason;
-    match r {
-        StopReason::Collision { a, b } => {
-            format!("the command would collide (`{a}` against `{b}`)")
-        }
-        StopReason::Limit { joint, kind } => format!("joint {joint} {kind} limit"),
-        StopReason::Ruckig(m) => format!("no online trajectory: {m}"),
-        StopReason::Requested => "requested".into(),
     }
+    Ok(None)
 }
 
 /// Steps until the fingers stop (width steady to 0.1 mm over 50 ms, at least 100 ms), at most

@@ -340,9 +340,8 @@ impl Expert {
     /// - the target inside the container's walls with the hand open and within 15 cm over
     ///   the rim: *retreat* 10 cm up;
     /// - the hand open and turned within 10° of the clean grasp: at the grasp's height
-    ///   (±1.5 cm) and within 2 cm of it horizontally, *close* at the clean grasp; 1.5–15 cm
-    ///   above it and within 3 cm, *descend* to it (correcting a pre-grasp that is off, or a
-    ///   descent that stopped on the object's top);
+    ///   (±1.5 cm) and within 2 cm of it horizontally, *close* at the clean grasp; 5–15 cm
+    ///   above it and within 3 cm, *descend* to it (correcting a pre-grasp that is off);
     /// - otherwise: the *pre-grasp* 12 cm over the clean grasp, hand open (this is also the
     ///   regrasp after a miss or a drop).
     pub fn label(&self, obs: &Observation, _history: &[StepRecord]) -> Result<Keypose, String> {
@@ -415,7 +414,7 @@ impl Expert {
             if dz.abs() <= 0.015 && lateral <= 0.02 {
                 return Ok(at(grasp, Gripper::Close));
             }
-            if (0.015..=0.15).contains(&dz) && lateral <= 0.03 {
+            if (0.05..=0.15).contains(&dz) && lateral <= 0.03 {
                 return Ok(at(grasp, Gripper::Open));
             }
         }

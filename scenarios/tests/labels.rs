@@ -201,8 +201,8 @@ fn the_height_features_are_the_experts_heights() {
 /// DART: the expert acts with 8 mm grasp noise and 5° yaw noise, the labels stay clean:
 /// while the hand is empty every label is over the target's centre, the executed keyposes are
 /// not, and the records say the expert acted. And the labels move the hand on: with the open
-/// hand within 2 cm of the target's centre (over it, at its height, or stopped on its top),
-/// the label is a descent (at least 1 cm down) or a close, or turns the hand by more than 10° to the clean grasp's nearer yaw
+/// hand within 2 cm of the target's centre (over it, or at its height), the label is a
+/// descent or a close, or turns the hand by more than 10° to the clean grasp's nearer yaw
 /// (at most 45° for a square cube, which closes across either side); never the pre-grasp
 /// again where the hand already is (a cube's two closing axes, a banana's one, a ball's any).
 #[test]
@@ -269,7 +269,7 @@ fn labels_of_a_noisy_expert_stay_clean() {
                 let square = task.contains("cube");
                 let max_turn = if square { 46f64 } else { 91f64 }.to_radians();
                 assert!(
-                    label_z < tcp.z - 0.01
+                    label_z < tcp.z - 0.04
                         || label.gripper == Gripper::Close
                         || (10f64.to_radians() < turns && turns <= max_turn),
                     "{task} step {i}: the open hand {:.3} m over the target's centre is sent \

@@ -260,7 +260,6 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
                 Outcome::Preempted => json!("preempted"),
                 Outcome::TimedOut => json!("timed_out"),
                 Outcome::PlanningFailed(m) => json!({"planning_failed": m}),
-                Outcome::Stopped(m) => json!({"stopped": m}),
             },
         })).collect::<Vec<_>>(),
         "final_observation": observation_json(&r.final_observation),
@@ -400,7 +399,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                     Outcome::Preempted => "preempted (object left the hand)".into(),
                     Outcome::TimedOut => "timed out".into(),
                     Outcome::PlanningFailed(m) => format!("no plan: {m}"),
-                    Outcome::Stopped(m) => format!("safe stop: {m}"),
                 },
             ]
         })
