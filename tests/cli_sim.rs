@@ -137,4 +137,43 @@ fn bad_inputs_exit_nonzero() {
     ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a trajectory file"));
+    // A planned file whose later sample goes back in time, or is short of a joint, is refused
+    // before anything runs, naming the sample.
+    let file = std::env::temp_dir().join(format!("astra-sim-plan-{}.json", std::process::id()));
+    let out = astra(&[
+        "plan",
+        "--scene",
+        &scene("tabletop.toml"),
+        "--goal-q",
+        "0.6,-0.5,0,-2.2,0,1.8,0.785",
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    for (what, edit) in [("times must increase", "t"), ("values each", "q")] {
+        let mut v = good.clone();
+        if edit == "t" {
+            v["samples"][5]["t"] = v["samples"][4]["t"].clone();
+        } else {
+            v["samples"][7]["q"].as_array_mut().unwrap().pop();
+        }
+        let text = v.to_string();
+        std::fs::write(&bad, text).unwrap();
+        let out = astra(&[
+            "sim",
+            "--scene",
+            &scene("tabletop.toml"),
+            "--trajectory",
+            bad.to_str().unwrap(),
+        ]);
+        assert!(!out.status.success(), "{what}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(what), "{what}: {err}");
+    }
 }

@@ -14,8 +14,10 @@
 //! check fails the controller switches to a safe stop: that jerk-limited braking (ruckig's
 //! velocity interface, phase synchronised) from the measured state, until at rest; it then holds
 //! position until a new goal is set. Because every command it emitted was viable, the braking
-//! stays within the position limits. ([`stopping_distance`] bounds that braking distance in
-//! closed form.)
+//! stays within the position limits where it ends (a stop whose acceleration opposes its
+//! velocity may pass that end and come back: only the end is checked). ([`stopping_distance`]
+//! bounds the distance of one joint's own fastest stop in closed form; the phase-synchronised
+//! stop of the others is slower and may go further.)
 
 use astra_robots::RobotModel;
 use ruckig::{
@@ -69,6 +71,19 @@ pub enum StopReason {
     Ruckig(String),
     /// [`Controller::stop`] was called.
     Requested,
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StopReason::Collision { a, b } => {
+                write!(f, "the command would collide (`{a}` against `{b}`)")
+            }
+            StopReason::Limit { joint, kind } => write!(f, "joint {joint}'s {kind} limit"),
+            StopReason::Ruckig(m) => write!(f, "no online trajectory: {m}"),
+            StopReason::Requested => write!(f, "a stop was requested"),
+        }
+    }
 }
 
 /// What the controller is doing.

@@ -43,6 +43,9 @@ use astra_control::trajectory::JointState;
 use astra_physics::{Sim, SimError};
 use astra_robots::RobotModel;
 
+/// The longest a safe stop may brake before [`Executor::run`] returns anyway (s).
+const MAX_BRAKING_S: f64 = 2.0;
+
 /// Options of the [`Executor`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExecutorOptions {
@@ -113,6 +116,14 @@ pub enum ExecError {
     /// The simulator failed.
     #[error(transparent)]
     Sim(#[from] SimError),
+    /// The simulator's robot is not the executor's.
+    #[error("the simulator's robot has {sim} joints, the executor's {executor}")]
+    Model {
+        /// The simulator's configuration length.
+        sim: usize,
+        /// The executor's.
+        executor: usize,
+    },
     /// The simulator's period is not the controller's.
     #[error("the simulator steps {sim} s, the controller {controller} s")]
     Period {
@@ -206,8 +217,10 @@ impl Executor {
         targets: &[JointState],
         expected_s: f64,
     ) -> Result<(), ExecError> {
-        if let Some(first) = targets.first() {
-            self.controller.set_target(first)?;
+        match targets.first() {
+            Some(first) => self.controller.set_target(first)?,
+            // Nothing to follow: hold where the arm is (braking a moving one).
+            None => self.controller.stop(),
         }
         self.targets = targets.to_vec();
         self.next = 0;
@@ -286,6 +299,12 @@ impl Executor {
         }
         let q = sim.joint_positions();
         let qd = sim.joint_velocities();
+        if q.len() != self.state.q.len() {
+            return Err(ExecError::Model {
+                sim: q.len(),
+                executor: self.state.q.len(),
+            });
+        }
         self.sync_state(&q, &qd);
         self.controller.tick(&self.state, &mut self.cmd)?;
         self.ticks += 1;
@@ -311,8 +330,10 @@ impl Executor {
     }
 
     /// Ticks until the goal is reached and held for [`ExecutorOptions::settle_s`], a check
-    /// stops the arm (it brakes to rest first), the simulator's clock reaches
-    /// `time_limit_s`, or `watch` (called after every step) returns `true`.
+    /// stops the arm (it brakes to rest first, 2 s at most), the goal is not reached
+    /// [`ExecutorOptions::patience_s`] after the plan's duration ([`MotionEnd::Blocked`],
+    /// braking too), the simulator's clock reaches `time_limit_s`, or `watch` (called after
+    /// every step) returns `true`.
     pub fn run(
         &mut self,
         sim: &mut Sim,
@@ -329,6 +350,10 @@ impl Executor {
         let settle = (self.options.settle_s.max(0.0) / sim.dt()).round() as usize;
         let mut held = 0;
         let mut blocked = false;
+        // Ticks spent braking: a stop that never comes to rest (an arm pushed on and on) ends
+        // the motion after MAX_BRAKING_S anyway.
+        let mut braking = 0usize;
+        let max_braking = (MAX_BRAKING_S / sim.dt()).ceil() as usize;
         loop {
             if sim.time() >= time_limit_s {
                 report.end = MotionEnd::TimedOut;
@@ -341,12 +366,16 @@ impl Executor {
                 report.end = MotionEnd::Interrupted;
                 break;
             }
-            if let ControlStatus::Stopped(reason) = self.controller.status() {
-                report.end = match (reason, blocked) {
-                    (StopReason::Requested, true) => MotionEnd::Blocked,
-                    _ => MotionEnd::Stopped(reason.clone()),
-                };
-                break;
+            let status = self.controller.status().clone();
+            if let ControlStatus::Stopped(reason) | ControlStatus::Stopping(reason) = &status {
+                braking += 1;
+                if matches!(status, ControlStatus::Stopped(_)) || braking > max_braking {
+                    report.end = match (reason, blocked) {
+                        (StopReason::Requested, true) => MotionEnd::Blocked,
+                        _ => MotionEnd::Stopped(reason.clone()),
+                    };
+                    break;
+                }
             }
             if !blocked
                 && !self.at_goal()

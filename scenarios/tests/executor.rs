@@ -236,7 +236,7 @@ fn an_obstacle_put_into_the_path_after_planning_stops_the_arm_before_contact() {
     let mut closest = f64::INFINITY;
     let mut near = Vec::new();
     let r = exec
-        .run(&mut sim, 20.0, &mut |sim| {
+        .run(&mut sim, 30.0, &mut |sim| {
             checker
                 .proximities(&mut data, &sim.joint_positions(), 0.05, &mut near)
                 .unwrap();

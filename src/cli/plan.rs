@@ -269,12 +269,8 @@ pub fn run_check(args: CheckArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn check(
-    model: &RobotModel,
-    scene: &Scene,
-    file: &TrajectoryFile,
-    resolution: f64,
-) -> anyhow::Result<Vec<Problem>> {
+/// The file's samples fit `model` (joint names, lengths), are finite, and their times increase.
+pub(super) fn validate_samples(model: &RobotModel, file: &TrajectoryFile) -> anyhow::Result<()> {
     let names = model.dof_names();
     if file.joint_names.len() != names.len()
         || file.joint_names.iter().zip(&names).any(|(a, b)| a != b)
@@ -303,6 +299,18 @@ fn check(
             bail!("sample {k}: times must increase");
         }
     }
+    Ok(())
+}
+
+fn check(
+    model: &RobotModel,
+    scene: &Scene,
+    file: &TrajectoryFile,
+    resolution: f64,
+) -> anyhow::Result<Vec<Problem>> {
+    validate_samples(model, file)?;
+    let names = model.dof_names();
+    let nq = model.nq();
     let checker = CollisionChecker::new(model, scene);
     let mut data = checker.data();
     let mut problems = Vec::new();

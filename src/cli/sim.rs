@@ -12,7 +12,7 @@ use nalgebra::UnitQuaternion;
 use serde_json::{Value, json};
 
 use super::emit;
-use super::plan::{TrajectoryFile, load_scene};
+use super::plan::{TrajectoryFile, load_scene, validate_samples};
 use super::robot::{RobotArg, parse_q};
 use super::table::render;
 
@@ -48,6 +48,9 @@ pub struct SimArgs {
     json: bool,
 }
 
+/// The least file time between two of the executor's targets (s).
+const TARGET_SPACING_S: f64 = 0.01;
+
 pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let model = args.robot.load()?;
     let scene = load_scene(&args.scene)?;
@@ -60,17 +63,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
                 .with_context(|| format!("reading {}", path.display()))?;
             let file: TrajectoryFile = serde_json::from_str(&text)
                 .with_context(|| format!("{}: not a trajectory file", path.display()))?;
-            let names = model.dof_names();
-            if file.joint_names.len() != names.len()
-                || file.joint_names.iter().zip(&names).any(|(a, b)| a != b)
-            {
-                bail!(
-                    "{}: joint names {:?} do not match the robot's {:?}",
-                    path.display(),
-                    file.joint_names,
-                    names
-                );
-            }
+            validate_samples(&model, &file).with_context(|| path.display().to_string())?;
             let first = file
                 .samples
                 .first()
@@ -131,15 +124,21 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         // Through the executor (the Controller in the loop, checking every command against
         // the scene): the samples are its targets, each passed at its velocity and
         // acceleration, then the last is held for the rest of the duration.
-        let targets: Vec<JointState> = samples
-            .iter()
-            .skip(1)
-            .map(|(_, q, qd, qdd)| JointState {
-                q: q.clone(),
-                qd: qd.clone(),
-                qdd: qdd.clone(),
-            })
-            .collect();
+        // One target every TARGET_SPACING_S of the file's time at most (the controller
+        // reaches at most one target per tick, so a file sampled at the tick or finer would
+        // run slow), and the last sample.
+        let mut targets: Vec<JointState> = Vec::new();
+        let mut last_t = samples[0].0;
+        for (k, (t, q, qd, qdd)) in samples.iter().enumerate().skip(1) {
+            if t - last_t >= TARGET_SPACING_S || k + 1 == samples.len() {
+                targets.push(JointState {
+                    q: q.clone(),
+                    qd: qd.clone(),
+                    qdd: qdd.clone(),
+                });
+                last_t = *t;
+            }
+        }
         let checker = astra_mpc::control::CollisionChecker::new(&model, &scene);
         let mut exec = Executor::new(
             &model,
@@ -152,7 +151,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         )?;
         exec.follow_targets(&targets, traj_duration)
             .context("the trajectory file")?;
-        let r = exec.run(&mut sim, f64::INFINITY, &mut |s| {
+        // The motion within the duration (a blocked one ends by its patience past it).
+        let limit = duration + ExecutorOptions::default().patience_s;
+        let r = exec.run(&mut sim, limit, &mut |s| {
             observe(s);
             false
         })?;
@@ -191,9 +192,10 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         }
     }
     let stopped = report.as_ref().and_then(|r| match &r.end {
-        MotionEnd::Stopped(reason) => Some(format!("{reason:?}")),
-        MotionEnd::Blocked => Some("blocked".to_string()),
-        _ => None,
+        MotionEnd::Stopped(reason) => Some(reason.to_string()),
+        MotionEnd::Blocked => Some("blocked: the arm could not reach the trajectory's end".into()),
+        MotionEnd::TimedOut => Some("the trajectory did not end within --duration".into()),
+        MotionEnd::Reached | MotionEnd::Interrupted => None,
     });
     let max_err = report.map(|r| r.max_tracking_error);
     if args.json {
