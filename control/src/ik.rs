@@ -141,7 +141,8 @@ pub enum IkError {
         /// Attempts made.
         attempts: usize,
     },
-    /// The opt-in wall-clock budget ([`IkOptions::time_limit`]) ran out first.
+    /// The opt-in wall-clock budget ([`IkOptions::time_limit`]) ran out before a solution
+    /// (or a colliding one: then [`IkError::OnlyColliding`]).
     #[error("no solution before the {limit_ms:.1} ms time limit ({attempts} attempts)")]
     Deadline {
         /// Attempts made.
@@ -326,6 +327,10 @@ impl PoseIk {
                 if let Some(limit) = options.time_limit
                     && start.elapsed() > limit
                 {
+                    // Colliding solutions found by then say more than the deadline.
+                    if let Some((count, a, b, q)) = colliding {
+                        return Err(IkError::OnlyColliding { count, a, b, q });
+                    }
                     return Err(IkError::Deadline {
                         attempts,
                         limit_ms: limit.as_secs_f64() * 1e3,

@@ -111,6 +111,15 @@ fn failures_are_typed() {
         ik.solve(&below, &ready(), &quick, None),
         Err(IkError::Unreachable { .. } | IkError::DidNotConverge { .. })
     ));
+    // The opt-in wall-clock budget: spent after the first attempt, its own error.
+    let hurried = IkOptions {
+        time_limit: Some(std::time::Duration::ZERO),
+        ..IkOptions::default()
+    };
+    assert!(matches!(
+        ik.solve(&below, &ready(), &hurried, None),
+        Err(IkError::Deadline { attempts: 1, .. })
+    ));
 }
 
 #[test]
