@@ -21,9 +21,10 @@
 #     evaluation seeds).
 #  3. DAgger (DAGGER=N episodes, default 500; 0 skips it): round 0 acts (the expert's label
 #     executed in a share BETA of the decisions), the
-#     expert labels every observation it visits; and DAGGER_MISSES more (default 150) where
-#     round 0's first grasp is forced beside the object, so that the learner's own recoveries
-#     are labelled too; round 1 trains on all the datasets,
+#     expert labels every observation it visits; and DAGGER_MISSES more (default 0; tried with
+#     150 and two more height features, worse: BENCHMARKS.md "third round") where round 0's
+#     first grasp is forced beside the object, so that the learner's own recoveries are
+#     labelled too; round 1 trains on all the datasets,
 #     warm-started from round 0; the round with the higher success on held-out seeds of the
 #     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is kept.
 #  4. Round 2 (R2_EPOCHS=N, default 6; 0 skips it) continues the selected round for N more
@@ -42,7 +43,7 @@ MISSES=${MISSES:-300}
 NOISE=${NOISE:-0.01}
 EPOCHS=${EPOCHS:-8}
 DAGGER=${DAGGER:-500}
-DAGGER_MISSES=${DAGGER_MISSES:-150}
+DAGGER_MISSES=${DAGGER_MISSES:-0}
 R1_EPOCHS=${R1_EPOCHS:-3}
 R2_EPOCHS=${R2_EPOCHS:-6}
 BETA=${BETA:-0.2}

@@ -113,20 +113,17 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("action bins"), "{err}");
-    // A checkpoint of an older layout (11 object features, before `grasp_yaw`; 12, before
-    // `grasp_z` and `bottom_z`) still acts on the first 11 or 12 of each token; 13 fits no
-    // layout.
-    for older in astra_scenarios::dataset::OLDER_OBJECT_FEATURES {
-        let mut legacy = AstraPolicy::new(
-            model_with(older),
-            vocabulary(&suite.catalogue),
-            suite.catalogue.clone(),
-            ActionSpace::default(),
-        )
-        .unwrap();
-        legacy.reset("pick the red apple and place it into the blue bin", &obs);
-        assert!(legacy.act(&[], &obs).is_ok(), "{older} features");
-    }
+    // A checkpoint of the older layout (11 object features, before `grasp_yaw`) still acts on
+    // the first 11 of each token; 13 fits neither layout.
+    let mut legacy = AstraPolicy::new(
+        model_with(astra_scenarios::dataset::LEGACY_OBJECT_FEATURES),
+        vocabulary(&suite.catalogue),
+        suite.catalogue.clone(),
+        ActionSpace::default(),
+    )
+    .unwrap();
+    legacy.reset("pick the red apple and place it into the blue bin", &obs);
+    assert!(legacy.act(&[], &obs).is_ok());
     let err = AstraPolicy::new(
         model_with(13),
         vocabulary(&suite.catalogue),
