@@ -5,27 +5,33 @@ use common::*;
 
 use serde_json::Value;
 
-#[test]
-fn a_planned_trajectory_is_executed_and_held() {
-    let dir = std::env::temp_dir().join(format!("astra-cli-sim-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("plan.json");
-    let out = astra(&[
+/// Plans ready → a fixed configuration over the tabletop into `file` (`astra plan --out`),
+/// with `extra` options.
+fn plan_into(file: &std::path::Path, extra: &[&str]) {
+    let scene = scene("tabletop.toml");
+    let mut args = vec![
         "plan",
         "--scene",
-        &scene("tabletop.toml"),
+        &scene,
         "--goal-q",
         "0.6,-0.5,0,-2.2,0,1.8,0.785",
-        "--speed",
-        "0.5",
-        "--out",
-        file.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", file.to_str().unwrap()]);
+    let out = astra(&args);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+#[test]
+fn a_planned_trajectory_is_executed_and_held() {
+    let dir = std::env::temp_dir().join(format!("astra-cli-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("plan.json");
+    plan_into(&file, &["--speed", "0.5"]);
     let out = astra(&[
         "sim",
         "--scene",
@@ -140,20 +146,7 @@ fn bad_inputs_exit_nonzero() {
     // A planned file whose later sample goes back in time, or is short of a joint, is refused
     // before anything runs, naming the sample.
     let file = std::env::temp_dir().join(format!("astra-sim-plan-{}.json", std::process::id()));
-    let out = astra(&[
-        "plan",
-        "--scene",
-        &scene("tabletop.toml"),
-        "--goal-q",
-        "0.6,-0.5,0,-2.2,0,1.8,0.785",
-        "--out",
-        file.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    plan_into(&file, &[]);
     let good: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
     for (what, edit) in [("times must increase", "t"), ("values each", "q")] {

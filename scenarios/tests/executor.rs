@@ -196,6 +196,37 @@ fn a_goal_switched_mid_motion_is_reached_without_stopping() {
     assert!(max_abs_diff(&sim.joint_positions(), &b, &dofs) < 1e-3);
 }
 
+/// A plan from `ready` turning the base by 1.2 rad in the empty scene, and that scene with a
+/// `side`-metre box `name` where the hand passes half-way.
+fn turn_with_box_halfway(name: &str, side: f64) -> (Planner, astra_control::planner::Plan, Scene) {
+    let panda = astra_robots::panda();
+    let ready = panda.configuration("ready").unwrap().to_vec();
+    let mut planner = planner(&Scene::default());
+    let mut goal = ready.clone();
+    goal[0] += 1.2;
+    let plan = planner
+        .plan_to_config(&JointState::at_rest(&ready), &goal)
+        .unwrap();
+    let p = plan.trajectory.at(plan.trajectory.duration() * 0.5);
+    let mut kin = astra_robots::KinematicsData::new(&panda);
+    let hand = panda.link_id("panda_hand").unwrap();
+    let c = astra_robots::frame_pose(&panda, &mut kin, &p.q, hand)
+        .unwrap()
+        .translation
+        .vector;
+    let scene = Scene::from_toml_str(
+        &format!(
+            "[[obstacle]]\nname = \"{name}\"\nshape = \"box\"\nsize = [{side}, {side}, {side}]\n\
+             position = [{}, {}, {}]\n",
+            c.x, c.y, c.z
+        ),
+        "box.toml",
+        None,
+    )
+    .unwrap();
+    (planner, plan, scene)
+}
+
 /// A box put into the path after the motion was planned (the executor's checker knows the
 /// scene as it is now; the plan does not): the controller brakes to a safe stop, reported
 /// with the colliding bodies, and the arm never touches the box (its distance to the box, in
@@ -204,30 +235,9 @@ fn a_goal_switched_mid_motion_is_reached_without_stopping() {
 #[test]
 fn an_obstacle_put_into_the_path_after_planning_stops_the_arm_before_contact() {
     let panda = astra_robots::panda();
-    let scene = Scene::default();
     let ready = panda.configuration("ready").unwrap().to_vec();
-    let mut planner = planner(&scene);
-    let mut goal = ready.clone();
-    goal[0] += 1.2;
-    let plan = planner
-        .plan_to_config(&JointState::at_rest(&ready), &goal)
-        .unwrap();
     // An 8 cm crate where the hand passes half-way.
-    let p = plan.trajectory.at(plan.trajectory.duration() * 0.5);
-    let mut kin = astra_robots::KinematicsData::new(&panda);
-    let hand = panda.link_id("panda_hand").unwrap();
-    let x = astra_robots::frame_pose(&panda, &mut kin, &p.q, hand).unwrap();
-    let c = x.translation.vector;
-    let blocked = Scene::from_toml_str(
-        &format!(
-            "[[obstacle]]\nname = \"crate\"\nshape = \"box\"\nsize = [0.08, 0.08, 0.08]\n\
-             position = [{}, {}, {}]\n",
-            c.x, c.y, c.z
-        ),
-        "crate.toml",
-        None,
-    )
-    .unwrap();
+    let (_, plan, blocked) = turn_with_box_halfway("crate", 0.08);
     let mut sim = sim_at(&blocked, &ready);
     let checker = CollisionChecker::new(&panda, &blocked);
     let mut exec = Executor::new(&panda, checker.clone(), options()).unwrap();
@@ -271,31 +281,8 @@ fn an_obstacle_put_into_the_path_after_planning_stops_the_arm_before_contact() {
 #[test]
 fn an_arm_held_back_by_an_unknown_obstacle_ends_blocked() {
     let panda = astra_robots::panda();
-    let scene = Scene::default();
     let ready = panda.configuration("ready").unwrap().to_vec();
-    let mut planner = planner(&scene);
-    let mut goal = ready.clone();
-    goal[0] += 1.2;
-    let plan = planner
-        .plan_to_config(&JointState::at_rest(&ready), &goal)
-        .unwrap();
-    let p = plan.trajectory.at(plan.trajectory.duration() * 0.5);
-    let mut kin = astra_robots::KinematicsData::new(&panda);
-    let hand = panda.link_id("panda_hand").unwrap();
-    let c = astra_robots::frame_pose(&panda, &mut kin, &p.q, hand)
-        .unwrap()
-        .translation
-        .vector;
-    let wall = Scene::from_toml_str(
-        &format!(
-            "[[obstacle]]\nname = \"wall\"\nshape = \"box\"\nsize = [0.3, 0.3, 0.3]\n\
-             position = [{}, {}, {}]\n",
-            c.x, c.y, c.z
-        ),
-        "wall.toml",
-        None,
-    )
-    .unwrap();
+    let (planner, plan, wall) = turn_with_box_halfway("wall", 0.3);
     let mut sim = sim_at(&wall, &ready);
     let options = options();
     let patience = options.patience_s;

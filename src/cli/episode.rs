@@ -466,6 +466,15 @@ fn tally_json(t: &Tally) -> Value {
     })
 }
 
+/// `count` of `of` in whole percent, "-" of none.
+fn percent(count: u64, of: u64) -> String {
+    if of == 0 {
+        "-".to_string()
+    } else {
+        format!("{:.0}", 100.0 * count as f64 / of as f64)
+    }
+}
+
 /// The first grasps measured against the clean grasp in a result's `first_grasp`: `posed`;
 /// in results written before it, every first grasp where the height and yaw columns exist,
 /// none where they do not.
@@ -598,16 +607,7 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
         let t = split(n);
         let fg = &t["first_grasp"];
         let k = fg["episodes"].as_u64().unwrap_or(0);
-        let pct = |key: &str| {
-            if k == 0 {
-                "-".to_string()
-            } else {
-                format!(
-                    "{:.0}",
-                    100.0 * fg[key].as_u64().unwrap_or(0) as f64 / k as f64
-                )
-            }
-        };
+        let pct = |key: &str| percent(fg[key].as_u64().unwrap_or(0), k);
         let mut r = vec![n.as_str().unwrap_or("?").to_string()];
         r.extend(
             used.iter()
@@ -622,16 +622,7 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
         // Over the grasps measured against the clean grasp ("-" for results written before
         // these columns existed).
         let posed = posed_count(fg);
-        let pct_posed = |key: &str| {
-            if posed == 0 {
-                "-".to_string()
-            } else {
-                format!(
-                    "{:.0}",
-                    100.0 * fg[key].as_u64().unwrap_or(0) as f64 / posed as f64
-                )
-            }
-        };
+        let pct_posed = |key: &str| percent(fg[key].as_u64().unwrap_or(0), posed);
         r.push(pct_posed("height_within_1cm"));
         r.push(pct_posed("yaw_within_10deg"));
         rows.push(r);
