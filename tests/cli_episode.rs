@@ -508,3 +508,102 @@ fn the_same_seed_gives_the_same_episode_on_a_busy_machine() {
     assert!(idle["decision_steps"].as_u64().unwrap() >= 4);
     assert_eq!(idle_data, busy_data, "the dataset changed under load");
 }
+
+/// A `generate` killed with SIGKILL part-way, then started again with `--resume`, ends with
+/// the same files as an uninterrupted run: episodes already written are kept (not redone: their
+/// modification times do not change), no partial file is left to be read as a whole one, and
+/// the rest is generated.
+#[test]
+fn a_killed_generate_resumes_to_the_same_dataset() {
+    let s = suite("train.toml");
+    let args = |out: &std::path::Path| -> Vec<String> {
+        let out = out.to_str().unwrap();
+        [
+            "generate",
+            "--suite",
+            &s,
+            "--episodes",
+            "6",
+            "--seed",
+            "11",
+            "--out",
+            out,
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let whole = tmp("killed-whole");
+    ok(&astra(
+        &args(&whole).iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+
+    let part = tmp("killed-part");
+    let mut a = args(&part);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(&a)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once the first episode is on disk (or after 60 s).
+    let episodes = part.join("episodes");
+    let start = std::time::Instant::now();
+    while start.elapsed().as_secs() < 60 {
+        let done = std::fs::read_dir(&episodes)
+            .map(|d| {
+                d.filter_map(Result::ok)
+                    .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+                    .count()
+            })
+            .unwrap_or(0);
+        if done >= 1 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    let _ = child.wait();
+    let kept: Vec<(std::path::PathBuf, std::time::SystemTime)> = std::fs::read_dir(&episodes)
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .map(|e| (e.path(), e.metadata().unwrap().modified().unwrap()))
+        .collect();
+    assert!(
+        !kept.is_empty() && kept.len() < 6,
+        "{} episodes before the kill",
+        kept.len()
+    );
+    // Whatever is there whole parses (a file is written to a temporary name and renamed).
+    for (p, _) in &kept {
+        let v: Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+        assert!(v["steps"].is_array(), "{}", p.display());
+    }
+    a.push("--resume".into());
+    ok(&astra(&a.iter().map(String::as_str).collect::<Vec<_>>()));
+    for (p, t) in &kept {
+        assert_eq!(
+            std::fs::metadata(p).unwrap().modified().unwrap(),
+            *t,
+            "{} was redone",
+            p.display()
+        );
+    }
+    for k in 0..6 {
+        let f = format!("episodes/{k:06}.json");
+        assert_eq!(
+            std::fs::read(whole.join(&f)).unwrap(),
+            std::fs::read(part.join(&f)).unwrap(),
+            "{f}"
+        );
+    }
+    for f in ["dataset.json", "summary-0-of-1.json"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(part.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}
