@@ -549,26 +549,27 @@ fn a_killed_generate_resumes_to_the_same_dataset() {
         .unwrap();
     // Kill it once the first episode is on disk (or after 60 s).
     let episodes = part.join("episodes");
-    let start = std::time::Instant::now();
-    while start.elapsed().as_secs() < 60 {
-        let done = std::fs::read_dir(&episodes)
+    // The episode files written so far (temporary names are not `.json`).
+    let written = || -> Vec<std::fs::DirEntry> {
+        std::fs::read_dir(&episodes)
             .map(|d| {
                 d.filter_map(Result::ok)
                     .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
-                    .count()
+                    .collect()
             })
-            .unwrap_or(0);
-        if done >= 1 {
+            .unwrap_or_default()
+    };
+    let start = std::time::Instant::now();
+    while start.elapsed().as_secs() < 60 {
+        if !written().is_empty() {
             break;
         }
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     child.kill().unwrap();
     let _ = child.wait();
-    let kept: Vec<(std::path::PathBuf, std::time::SystemTime)> = std::fs::read_dir(&episodes)
-        .unwrap()
-        .filter_map(Result::ok)
-        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+    let kept: Vec<(std::path::PathBuf, std::time::SystemTime)> = written()
+        .into_iter()
         .map(|e| (e.path(), e.metadata().unwrap().modified().unwrap()))
         .collect();
     assert!(

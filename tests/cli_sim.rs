@@ -26,20 +26,27 @@ fn plan_into(file: &std::path::Path, extra: &[&str]) {
     );
 }
 
+/// `astra sim` over the tabletop executing trajectory file `file`, with `extra` options.
+fn sim_file(file: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let scene = scene("tabletop.toml");
+    let mut args = vec![
+        "sim",
+        "--scene",
+        &scene,
+        "--trajectory",
+        file.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    astra(&args)
+}
+
 #[test]
 fn a_planned_trajectory_is_executed_and_held() {
     let dir = std::env::temp_dir().join(format!("astra-cli-sim-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("plan.json");
     plan_into(&file, &["--speed", "0.5"]);
-    let out = astra(&[
-        "sim",
-        "--scene",
-        &scene("tabletop.toml"),
-        "--trajectory",
-        file.to_str().unwrap(),
-        "--json",
-    ]);
+    let out = sim_file(&file, &["--json"]);
     assert!(
         out.status.success(),
         "{}",
@@ -134,13 +141,7 @@ fn bad_inputs_exit_nonzero() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/scene.toml"));
     let bad = std::env::temp_dir().join(format!("astra-bad-traj-{}.json", std::process::id()));
     std::fs::write(&bad, "{\"joint_names\": []}").unwrap();
-    let out = astra(&[
-        "sim",
-        "--scene",
-        &scene("tabletop.toml"),
-        "--trajectory",
-        bad.to_str().unwrap(),
-    ]);
+    let out = sim_file(&bad, &[]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a trajectory file"));
     // A planned file whose later sample goes back in time, or is short of a joint, is refused
@@ -158,13 +159,7 @@ fn bad_inputs_exit_nonzero() {
         }
         let text = v.to_string();
         std::fs::write(&bad, text).unwrap();
-        let out = astra(&[
-            "sim",
-            "--scene",
-            &scene("tabletop.toml"),
-            "--trajectory",
-            bad.to_str().unwrap(),
-        ]);
+        let out = sim_file(&bad, &[]);
         assert!(!out.status.success(), "{what}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(what), "{what}: {err}");

@@ -168,6 +168,29 @@ pub fn stopping_distance(v: f64, a: f64, a_max: f64, j: f64) -> f64 {
     v_peak * (t1 + a_max / j) + v_peak * v_peak / (2.0 * a_max)
 }
 
+/// A ruckig input for the joints of `limits`, with their limits set.
+fn limited_input(
+    limits: &KinematicLimits,
+    synchronization: Synchronization,
+    control_interface: ControlInterface,
+) -> InputParameter {
+    let mut input = InputParameter::new(limits.dofs.len());
+    input.max_velocity = limits.velocity.clone();
+    input.max_acceleration = limits.acceleration.clone();
+    input.max_jerk = limits.jerk.clone();
+    input.synchronization = synchronization;
+    input.control_interface = control_interface;
+    input
+}
+
+/// The stop reason for a collision between checker bodies `a` and `b`.
+fn collision(c: &CollisionChecker, a: crate::Body, b: crate::Body) -> StopReason {
+    StopReason::Collision {
+        a: c.body_name(a).to_string(),
+        b: c.body_name(b).to_string(),
+    }
+}
+
 /// The 1 kHz tracking controller.
 pub struct Controller {
     model: RobotModel,
@@ -263,29 +286,16 @@ impl Controller {
         let dofs = KinematicLimits::limited_dofs(model);
         let limits = KinematicLimits::new(model, &dofs, options.limit_scale)?;
         let n = dofs.len();
-        let mut input = InputParameter::new(n);
-        input.max_velocity = limits.velocity.clone();
-        input.max_acceleration = limits.acceleration.clone();
-        input.max_jerk = limits.jerk.clone();
         // Set per target (`set_target`): phase synchronisation (straight lines) from rest to
         // rest, time synchronisation otherwise, as the planner's trajectories.
-        input.synchronization = Synchronization::Time;
-        input.control_interface = ControlInterface::Position;
-        let mut brake_input = InputParameter::new(n);
-        brake_input.max_velocity = limits.velocity.clone();
-        brake_input.max_acceleration = limits.acceleration.clone();
-        brake_input.max_jerk = limits.jerk.clone();
+        let input = limited_input(&limits, Synchronization::Time, ControlInterface::Position);
         // Braking along the direction of motion (phase synchronised: the path's tangent, not
         // each joint on its own, which swerves off the planned path), time synchronised
-        // where the acceleration is not along the velocity.
-        brake_input.synchronization = Synchronization::Phase;
-        brake_input.control_interface = ControlInterface::Velocity;
-        let mut stop_input = InputParameter::new(n);
-        stop_input.max_velocity = limits.velocity.clone();
-        stop_input.max_acceleration = limits.acceleration.clone();
-        stop_input.max_jerk = limits.jerk.clone();
-        stop_input.synchronization = Synchronization::Phase;
-        stop_input.control_interface = ControlInterface::Velocity;
+        // where the acceleration is not along the velocity. The look-ahead computes the same
+        // stop offline.
+        let brake_input =
+            limited_input(&limits, Synchronization::Phase, ControlInterface::Velocity);
+        let stop_input = limited_input(&limits, Synchronization::Phase, ControlInterface::Velocity);
         let checker = checker.map(|c| {
             let d = c.data();
             (c, d)
@@ -590,18 +600,12 @@ impl Controller {
         }
         if let Some((c, data)) = &mut self.checker {
             if let Some((a, b)) = c.first_collision(data, &cmd.q)? {
-                return Ok(Some(StopReason::Collision {
-                    a: c.body_name(a).to_string(),
-                    b: c.body_name(b).to_string(),
-                }));
+                return Ok(Some(collision(c, a, b)));
             }
             // Look ahead: where that stop ends must be free too, so that the controller
             // starts braking while a stop is still free.
             if moving && let Some((a, b)) = c.first_collision(data, &self.stop_q)? {
-                return Ok(Some(StopReason::Collision {
-                    a: c.body_name(a).to_string(),
-                    b: c.body_name(b).to_string(),
-                }));
+                return Ok(Some(collision(c, a, b)));
             }
         }
         Ok(None)

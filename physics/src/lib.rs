@@ -1188,30 +1188,41 @@ impl Sim {
 
     /// Joint positions (full configuration; mimic joints not included).
     pub fn joint_positions(&self) -> Vec<f64> {
-        self.dofs
-            .iter()
-            .map(|dj| {
-                self.world
-                    .multibody_joints
-                    .get(dj.handle)
-                    .and_then(|(mb, link)| mb.link(link))
-                    .map_or(0.0, |l| l.joint.coords()[dj.coord] as f64)
-            })
-            .collect()
+        let mut q = Vec::with_capacity(self.dofs.len());
+        self.joint_positions_into(&mut q);
+        q
+    }
+
+    /// [`Sim::joint_positions`] into `out` (cleared first; its capacity is reused: no
+    /// allocation at the control rate).
+    pub fn joint_positions_into(&self, out: &mut Vec<f64>) {
+        out.clear();
+        out.extend(self.dofs.iter().map(|dj| {
+            self.world
+                .multibody_joints
+                .get(dj.handle)
+                .and_then(|(mb, link)| mb.link(link))
+                .map_or(0.0, |l| l.joint.coords()[dj.coord] as f64)
+        }));
     }
 
     /// Joint velocities.
     pub fn joint_velocities(&self) -> Vec<f64> {
-        self.dofs
-            .iter()
-            .map(|dj| {
-                self.world
-                    .multibody_joints
-                    .get(dj.handle)
-                    .and_then(|(mb, link)| mb.link(link).map(|l| mb.joint_velocity(l)[0] as f64))
-                    .unwrap_or(0.0)
-            })
-            .collect()
+        let mut qd = Vec::with_capacity(self.dofs.len());
+        self.joint_velocities_into(&mut qd);
+        qd
+    }
+
+    /// [`Sim::joint_velocities`] into `out` (cleared first; its capacity is reused).
+    pub fn joint_velocities_into(&self, out: &mut Vec<f64>) {
+        out.clear();
+        out.extend(self.dofs.iter().map(|dj| {
+            self.world
+                .multibody_joints
+                .get(dj.handle)
+                .and_then(|(mb, link)| mb.link(link).map(|l| mb.joint_velocity(l)[0] as f64))
+                .unwrap_or(0.0)
+        }));
     }
 
     /// The pose of a link in the world (from the simulated bodies).

@@ -443,9 +443,21 @@ fn planner_for(
     Ok(planner)
 }
 
-/// How many times [`execute`] lifts the hand 3 cm out of a contact that makes the start of a
-/// plan collide before it gives the keypose up as a planning failure.
+/// How many times [`execute`] lifts the hand [`ESCAPE_STEP_M`] out of a contact that makes
+/// the start of a plan collide before it gives the keypose up as a planning failure.
 const ESCAPES: usize = 4;
+
+/// How far each escape lifts the hand (m).
+const ESCAPE_STEP_M: f64 = 0.03;
+
+/// An object touching the hand that rose this much (m) during an escape moved with the hand:
+/// it is carried.
+const CARRIED_RISE_M: f64 = 0.02;
+
+/// The height of an object's centre in the simulator.
+fn object_z(sim: &Sim, name: &str) -> Option<f64> {
+    sim.object_state(name).map(|(x, _)| x.translation.vector.z)
+}
 
 /// Moves the TCP straight up by `dz` without collision checks (away from a contact the
 /// planner would reject as a start in collision: the table under a grasped object, the
@@ -495,24 +507,23 @@ fn execute(
 ) -> Result<Outcome, EpisodeError> {
     let mut carried: Option<String> = None;
     let mut plan = plan_keypose(model, hand, setup, sim, action, None);
-    // In contact with what the hand holds or was about to grasp: lift off 3 cm at a time (up
-    // to ESCAPES times: fingers closed deep in a large object, a tipped load under the
-    // hand), then plan. An object the hand touches that rose with it (2 cm of the 3) is
-    // carried, held by the fingers or not: it is planned as attached.
+    // In contact with what the hand holds or was about to grasp: lift off ESCAPE_STEP_M at a
+    // time (up to ESCAPES times: fingers closed deep in a large object, a tipped load under
+    // the hand), then plan. An object the hand touches that rose with it is carried, held by
+    // the fingers or not: it is planned as attached.
     for _ in 0..ESCAPES {
         let Err(astra_control::planner::PlanError::StartInCollision { a, b }) = &plan else {
             break;
         };
-        let touched: Option<(String, f64)> = [a, b].into_iter().find_map(|n| {
-            sim.object_state(n)
-                .map(|(x, _)| (n.clone(), x.translation.vector.z))
-        });
-        if !escape_up(model, hand, sim, 0.03, on_step)? {
+        let touched: Option<(String, f64)> = [a, b]
+            .into_iter()
+            .find_map(|n| object_z(sim, n).map(|z| (n.clone(), z)));
+        if !escape_up(model, hand, sim, ESCAPE_STEP_M, on_step)? {
             break;
         }
         if let Some((name, z)) = touched {
-            let now = sim.object_state(&name).map(|(x, _)| x.translation.vector.z);
-            if now.is_some_and(|now| now - z >= 0.02) && hand.in_hand(sim).is_none() {
+            let rose = object_z(sim, &name).is_some_and(|now| now - z >= CARRIED_RISE_M);
+            if rose && hand.in_hand(sim).is_none() {
                 carried = Some(name);
             }
         }

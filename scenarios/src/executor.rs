@@ -150,6 +150,9 @@ pub struct Executor {
     synced: bool,
     resyncs: u64,
     cmd: Command,
+    /// Measurement buffers (no allocation per tick).
+    measured_q: Vec<f64>,
+    measured_qd: Vec<f64>,
 }
 
 impl std::fmt::Debug for Executor {
@@ -191,6 +194,8 @@ impl Executor {
             synced: false,
             resyncs: 0,
             cmd: Command::new(nq),
+            measured_q: Vec::with_capacity(nq),
+            measured_qd: Vec::with_capacity(nq),
         })
     }
 
@@ -297,8 +302,10 @@ impl Executor {
                 controller: self.controller.dt(),
             });
         }
-        let q = sim.joint_positions();
-        let qd = sim.joint_velocities();
+        let mut q = std::mem::take(&mut self.measured_q);
+        let mut qd = std::mem::take(&mut self.measured_qd);
+        sim.joint_positions_into(&mut q);
+        sim.joint_velocities_into(&mut qd);
         if q.len() != self.state.q.len() {
             return Err(ExecError::Model {
                 sim: q.len(),
@@ -319,14 +326,17 @@ impl Executor {
         self.state.qdd.clone_from(&self.cmd.qdd);
         self.synced = true;
         sim.step()?;
-        let q = sim.joint_positions();
-        Ok(self
+        sim.joint_positions_into(&mut q);
+        let error = self
             .controller
             .limits()
             .dofs
             .iter()
             .map(|&d| (q[d] - self.cmd.q[d]).abs())
-            .fold(0.0, f64::max))
+            .fold(0.0, f64::max);
+        self.measured_q = q;
+        self.measured_qd = qd;
+        Ok(error)
     }
 
     /// Ticks until the goal is reached and held for [`ExecutorOptions::settle_s`], a check

@@ -101,18 +101,8 @@ fn planned_motions_track_within_two_milliradians() {
     assert!(line.targets.len() > 20, "{} targets", line.targets.len());
     let mut exec = Executor::new(&panda, planner.checker().clone(), options()).unwrap();
     exec.follow(&line).unwrap();
-    let mut slowest = f64::INFINITY;
-    let mut ticks = 0usize;
     let inner = (0.9 * line.trajectory.duration() / 0.001) as usize;
-    let r = exec
-        .run(&mut sim, 30.0, &mut |sim| {
-            ticks += 1;
-            if ticks > 50 && ticks < inner {
-                slowest = slowest.min(speed(&sim.joint_velocities()));
-            }
-            false
-        })
-        .unwrap();
+    let (r, slowest) = run_noting_slowest(&mut exec, &mut sim, 51..inner);
     eprintln!(
         "measured: the descent ({} targets) tracks within {:.3} mrad, {:.3} s for a {:.3} s \
          plan, never slower than {slowest:.3} rad/s between its ends",
@@ -133,6 +123,27 @@ fn planned_motions_track_within_two_milliradians() {
 
 fn speed(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Runs the motion (30 s limit) and the slowest joint speed measured during `ticks` (counted
+/// from 1).
+fn run_noting_slowest(
+    exec: &mut Executor,
+    sim: &mut Sim,
+    ticks: std::ops::Range<usize>,
+) -> (astra_scenarios::executor::MotionReport, f64) {
+    let mut slowest = f64::INFINITY;
+    let mut tick = 0usize;
+    let r = exec
+        .run(sim, 30.0, &mut |sim| {
+            tick += 1;
+            if ticks.contains(&tick) {
+                slowest = slowest.min(speed(&sim.joint_velocities()));
+            }
+            false
+        })
+        .unwrap();
+    (r, slowest)
 }
 
 /// Mid-motion, a new plan from the moving state (the runner re-deciding): the arm goes on to
@@ -169,18 +180,8 @@ fn a_goal_switched_mid_motion_is_reached_without_stopping() {
     assert!(speed(&moving.qd) > 0.1, "not moving at the switch");
     let second = planner.plan_to_config(&moving, &b).unwrap();
     exec.follow(&second).unwrap();
-    let mut slowest = f64::INFINITY;
-    let mut ticks = 0usize;
     let until = (0.8 * second.trajectory.duration() / 0.001) as usize;
-    let r = exec
-        .run(&mut sim, 30.0, &mut |sim| {
-            ticks += 1;
-            if ticks < until {
-                slowest = slowest.min(speed(&sim.joint_velocities()));
-            }
-            false
-        })
-        .unwrap();
+    let (r, slowest) = run_noting_slowest(&mut exec, &mut sim, 1..until);
     eprintln!(
         "measured: after the switch at {:.2} rad/s the arm never went slower than \
          {slowest:.3} rad/s, tracking within {:.3} mrad",
