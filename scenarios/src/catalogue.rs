@@ -416,7 +416,26 @@ impl ObjectType {
         position: [f64; 3],
         yaw: f64,
     ) -> Result<SceneBody, String> {
-        let s = size.scale();
+        self.body_scaled(name, color, size.scale(), position, yaw)
+    }
+
+    /// [`Self::body`] with every length of the catalogue shape multiplied by `scale` (a size's
+    /// [`Size::scale`], times a split's scale jitter, [`crate::suite::Split::scale`]).
+    pub fn body_scaled(
+        &self,
+        name: &str,
+        color: &str,
+        scale: f64,
+        position: [f64; 3],
+        yaw: f64,
+    ) -> Result<SceneBody, String> {
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(format!(
+                "{}: scale {scale} is not a positive number",
+                self.name
+            ));
+        }
+        let s = scale;
         let mut extra = toml::Table::new();
         extra.insert("name".into(), name.into());
         extra.insert("color".into(), color.into());
@@ -439,10 +458,17 @@ impl ObjectType {
     /// [`GraspKind`] says: the shorter horizontal extent of its bounding box (`None` for
     /// distractor-only objects).
     pub fn grasp_width(&self, size: Size) -> Option<f64> {
+        self.grasp_width_scaled(size.scale())
+    }
+
+    /// [`Self::grasp_width`] at a length scale (see [`Self::body_scaled`]).
+    pub fn grasp_width_scaled(&self, scale: f64) -> Option<f64> {
         if self.grasp == GraspKind::None {
             return None;
         }
-        let body = self.body("probe", "gray", size, [0.0; 3], 0.0).ok()?;
+        let body = self
+            .body_scaled("probe", "gray", scale, [0.0; 3], 0.0)
+            .ok()?;
         let aabb = body
             .shape
             .compute_aabb(&astra_robots::geometry::to_parry_pose(&body.pose));

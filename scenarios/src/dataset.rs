@@ -17,9 +17,10 @@
 //!   (target, distractors and container, in scene order; the number varies between episodes)
 //!   with the features [`OBJECT_FEATURES`]: the vocabulary ids of its kind, colour and size
 //!   words (`regular` has id 0, the padding id), whether it is a container, its position (m)
-//!   and orientation quaternion (x, y, z, w), and the yaw of its clean top-down grasp for the
-//!   hand as it is (`grasp_yaw`, rad; the header's `object_features` lists the names: older
-//!   datasets have the first 11). `proprio` is [`PROPRIO_FEATURES`]: the 8 joint
+//!   and orientation quaternion (x, y, z, w), the yaw and height of its clean top-down grasp
+//!   for the hand as it is and its bottom's height (`grasp_yaw`, rad, `grasp_z`, `bottom_z`,
+//!   m; a container's rim and floor heights; [`crate::expert::grasp_features`]); the header's
+//!   `object_features` lists the names: older datasets have the first 11 or 12. `proprio` is [`PROPRIO_FEATURES`]: the 8 joint
 //!   positions, the gripper width, whether the gripper reports a grasp, and the TCP position
 //!   and quaternion. Actions are the keypose's bins in [`crate::ACTION_NAMES`] order.
 //! - `summary-I-of-N.json` per shard: `{"shard": [I, N], "episodes", "successes",
@@ -39,9 +40,10 @@ use crate::language::Tokenizer;
 
 /// Names of the object-token features.
 ///
-/// Checkpoints trained on the first 11 (before `grasp_yaw`) still run: the runner gives a
-/// model the first `object_features` of them ([`LEGACY_OBJECT_FEATURES`]).
-pub const OBJECT_FEATURES: [&str; 12] = [
+/// Checkpoints trained on an older layout, the first 11 (before `grasp_yaw`) or 12 (before
+/// `grasp_z` and `bottom_z`), still run: the runner gives a model the first
+/// `object_features` of them ([`OLDER_OBJECT_FEATURES`]).
+pub const OBJECT_FEATURES: [&str; 14] = [
     "kind_id",
     "color_id",
     "size_id",
@@ -54,10 +56,17 @@ pub const OBJECT_FEATURES: [&str; 12] = [
     "qz",
     "qw",
     "grasp_yaw",
+    "grasp_z",
+    "bottom_z",
 ];
 
 /// The object features of datasets and checkpoints made before `grasp_yaw`: the first 11.
 pub const LEGACY_OBJECT_FEATURES: usize = 11;
+
+/// The older layouts a checkpoint may have been trained on (the first N of
+/// [`OBJECT_FEATURES`]): before `grasp_yaw` ([`LEGACY_OBJECT_FEATURES`]), and before
+/// `grasp_z` and `bottom_z`.
+pub const OLDER_OBJECT_FEATURES: [usize; 2] = [LEGACY_OBJECT_FEATURES, 12];
 
 /// Names of the proprioception features.
 pub const PROPRIO_FEATURES: [&str; 17] = [
@@ -86,7 +95,7 @@ fn quat(x: &nalgebra::IsometryMatrix3<f64>) -> [f64; 4] {
 }
 
 /// The object tokens of an observation ([`OBJECT_FEATURES`]; `catalogue` gives the shapes
-/// behind `grasp_yaw`, [`crate::expert::grasp_yaw`]).
+/// behind `grasp_yaw`, `grasp_z` and `bottom_z`, [`crate::expert::grasp_features`]).
 pub fn object_tokens(obs: &Observation, vocab: &Tokenizer, catalogue: &Catalogue) -> Vec<Vec<f64>> {
     obs.objects
         .iter()
@@ -99,6 +108,8 @@ pub fn object_tokens(obs: &Observation, vocab: &Tokenizer, catalogue: &Catalogue
             let kind = crate::language::words(&o.kind.replace('_', " "));
             let t = o.pose.translation.vector;
             let q = quat(&o.pose);
+            let [grasp_yaw, grasp_z, bottom_z] =
+                crate::expert::grasp_features(catalogue, o, &obs.tcp);
             vec![
                 id(kind.first().map_or("", String::as_str)),
                 id(&o.color),
@@ -111,7 +122,9 @@ pub fn object_tokens(obs: &Observation, vocab: &Tokenizer, catalogue: &Catalogue
                 q[1],
                 q[2],
                 q[3],
-                crate::expert::grasp_yaw(catalogue, o, &obs.tcp),
+                grasp_yaw,
+                grasp_z,
+                bottom_z,
             ]
         })
         .collect()

@@ -50,8 +50,11 @@ pub struct ObjectObservation {
     pub kind: String,
     /// Colour name.
     pub color: String,
-    /// Size (containers: regular).
+    /// Size word (containers: regular).
     pub size: Size,
+    /// Its lengths relative to the catalogue's shape: the size's [`Size::scale`] times the
+    /// split's scale jitter ([`crate::suite::Split::scale`]; 1 without one).
+    pub scale: f64,
     /// Whether it is the container kind of thing.
     pub is_container: bool,
     /// `X_WO`.
@@ -261,6 +264,7 @@ pub fn run_episode(
                 kind: l.kind.clone(),
                 color: l.color.clone(),
                 size: l.size,
+                scale: l.scale,
                 is_container: l.is_container,
                 pose,
                 velocity,

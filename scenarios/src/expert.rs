@@ -94,7 +94,7 @@ impl GraspGeometry {
         let kind = catalogue
             .object(&o.kind)
             .ok_or_else(|| format!("{} is not in the catalogue", o.kind))?;
-        let body = kind.body("probe", &o.color, o.size, [0.0; 3], 0.0)?;
+        let body = kind.body_scaled("probe", &o.color, o.scale, [0.0; 3], 0.0)?;
         let local = body.shape.compute_local_aabb();
         let half = Vector3::new(
             (local.maxs.x - local.mins.x) as f64 / 2.0,
@@ -203,12 +203,54 @@ pub fn clean_grasp(
 /// ([`crate::dataset::OBJECT_FEATURES`]): it makes the grasp's rotation a copy for the policy,
 /// as the binned positions make its position one.
 pub fn grasp_yaw(catalogue: &Catalogue, o: &ObjectObservation, hand: &IsometryMatrix3<f64>) -> f64 {
-    match clean_grasp(catalogue, o, hand) {
-        Some(g) => g.rotation.euler_angles().2,
-        None => {
-            let x = o.pose.rotation.matrix().column(0);
-            x.y.atan2(x.x)
+    grasp_features(catalogue, o, hand)[0]
+}
+
+/// The object-token features of `o` that the expert's grasp and release are computed from,
+/// for the hand at `hand`: `[grasp_yaw, grasp_z, bottom_z]` (rad, m, m).
+///
+/// - A graspable object: the yaw ([`grasp_yaw`]) and height of its [`clean_grasp`], and the
+///   lowest point of its bounding box as it lies. The expert closes at `grasp_z` and, carrying
+///   it, lowers the hand until the object's bottom is 2 cm over the container's rim: to a TCP
+///   height of the container's `grasp_z` + (TCP − object's `bottom_z`) + 2 cm.
+/// - A container: the yaw of its x axis, the height of its rim (`grasp_z`) and of its floor's
+///   top (`bottom_z`).
+/// - A kind the catalogue does not know: the yaw of its x axis and its centre's height twice.
+///
+/// Perception-level facts (a bounding box and a pose), so that an object of a size or shape
+/// the policy never saw still says where to close and how low to carry it.
+pub fn grasp_features(
+    catalogue: &Catalogue,
+    o: &ObjectObservation,
+    hand: &IsometryMatrix3<f64>,
+) -> [f64; 3] {
+    let x = o.pose.rotation.matrix().column(0);
+    let own_yaw = x.y.atan2(x.x);
+    let z = o.pose.translation.vector.z;
+    if o.is_container {
+        return match catalogue.container(&o.kind).map(|k| k.interior()) {
+            Some(i) => {
+                let at = |h: f64| {
+                    o.pose
+                        .transform_point(&nalgebra::Point3::new(0.0, 0.0, h))
+                        .z
+                };
+                [own_yaw, at(i.rim()), at(i.floor())]
+            }
+            None => [own_yaw, z, z],
+        };
+    }
+    match GraspGeometry::of(catalogue, o, hand) {
+        Ok(g) => {
+            let current_y = hand.rotation.matrix().column(1).into_owned();
+            let (pose, _) = g.pose(g.dir, &current_y);
+            [
+                pose.rotation.euler_angles().2,
+                pose.translation.vector.z,
+                g.bottom,
+            ]
         }
+        Err(_) => [own_yaw, z, z],
     }
 }
 

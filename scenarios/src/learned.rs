@@ -22,7 +22,7 @@ pub struct AstraPolicy {
     /// The weights packed for inference, shared by every [`Self::fresh`] copy.
     engine: Arc<Engine>,
     vocab: Tokenizer,
-    /// The shapes behind the `grasp_yaw` feature.
+    /// The shapes behind the `grasp_yaw`, `grasp_z` and `bottom_z` features.
     catalogue: Catalogue,
     space: ActionSpace,
     session: Result<Session, String>,
@@ -30,9 +30,10 @@ pub struct AstraPolicy {
 
 impl AstraPolicy {
     /// Wraps a loaded model; `vocab` must be the one its training data was tokenised with,
-    /// `catalogue` the suite's (object shapes, for the `grasp_yaw` feature). A model trained
-    /// before `grasp_yaw` ([`crate::dataset::LEGACY_OBJECT_FEATURES`] object features) gets
-    /// the first 11 features of each object token.
+    /// `catalogue` the suite's (object shapes, for the `grasp_yaw`, `grasp_z` and `bottom_z`
+    /// features). A model trained on an older layout
+    /// ([`crate::dataset::OLDER_OBJECT_FEATURES`]: 11 or 12 object features) gets the first
+    /// 11 or 12 features of each object token.
     pub fn new(
         model: Astra,
         vocab: Tokenizer,
@@ -48,13 +49,13 @@ impl AstraPolicy {
         }
         let c = model.config();
         let objects = crate::dataset::OBJECT_FEATURES.len();
-        let legacy = crate::dataset::LEGACY_OBJECT_FEATURES;
+        let older = crate::dataset::OLDER_OBJECT_FEATURES;
         for (what, have, want, accepted) in [
             (
                 "object features",
                 c.object_features,
-                format!("{objects} (or the older {legacy})"),
-                c.object_features == objects || c.object_features == legacy,
+                format!("{objects} (or an older {older:?})"),
+                c.object_features == objects || older.contains(&c.object_features),
             ),
             (
                 "proprioception features",

@@ -4,8 +4,10 @@
 //! Placement: the container stands in [`Placement::container`], the target and distractors in
 //! [`Placement::objects`] (regions of the table top, base frame), each at a uniformly random
 //! yaw, resting on the table (their lowest point at `z = 0`), their footprints (bounding
-//! rectangles in the table plane, turned with them) at least [`Placement::clearance`] apart. Distractors are catalogue objects at the
-//! regular size that are neither the target's kind-and-colour nor the container. The robot
+//! rectangles in the table plane, turned with them) at least [`Placement::clearance`] apart.
+//! Distractors are catalogue objects at the regular size that are neither the target's
+//! kind-and-colour nor the container. A split with a scale jitter ([`Split::scale`]) scales
+//! the target and each distractor by its own factor. The robot
 //! starts at `ready` with every arm joint offset uniformly by up to
 //! [`Placement::start_noise_rad`] (within its limits) and the hand open.
 
@@ -58,8 +60,11 @@ pub struct BodyLabel {
     pub kind: String,
     /// Colour name.
     pub color: String,
-    /// Size (containers: regular).
+    /// Size word (containers: regular).
     pub size: Size,
+    /// Its lengths relative to the catalogue's shape (the size's scale times the split's
+    /// jitter, [`Split::scale`]).
+    pub scale: f64,
     /// Whether it is the container.
     pub is_container: bool,
 }
@@ -83,8 +88,8 @@ pub struct EpisodeSetup {
     pub container: String,
     /// The robot's start configuration.
     pub start: Vec<f64>,
-    /// What each object and the container are: the objects in scene order, then the
-    /// container.
+    /// What each object and the container are: the objects in scene order (the target, then
+    /// the distractors), then the container.
     pub labels: Vec<BodyLabel>,
 }
 
@@ -273,26 +278,44 @@ fn draw_once(
     if let Some(w) = task.target.size.word() {
         target_name = format!("{w}_{target_name}");
     }
+    // The split's scale jitter (drawn only when it has one, so that splits without keep
+    // their episodes). A target is drawn no wider than the hand opens.
+    let jitter = |rng: &mut ChaCha8Rng, max: f64| match split.scale {
+        Some([lo, hi]) => {
+            let hi = hi.min(max);
+            rng.random_range(lo.min(hi)..=hi)
+        }
+        None => 1.0,
+    };
+    let fits = target_type
+        .grasp_width_scaled(task.target.size.scale())
+        .map_or(f64::INFINITY, |w| crate::catalogue::MAX_GRASP_WIDTH / w);
+    let target_scale = task.target.size.scale() * jitter(&mut rng, fits);
     let target = place(
         &mut rng,
         &target_name,
         placement.objects,
         placement.clearance,
-        &|p, yaw| target_type.body(&target_name, &task.target.color, task.target.size, p, yaw),
+        &|p, yaw| target_type.body_scaled(&target_name, &task.target.color, target_scale, p, yaw),
     )?;
     scene.objects.push(target);
-    let label = |name: &str, kind: &str, color: &str, size: Size, is_container: bool| BodyLabel {
-        name: name.to_string(),
-        kind: kind.to_string(),
-        color: color.to_string(),
-        size,
-        is_container,
-    };
+    let label =
+        |name: &str, kind: &str, color: &str, size: Size, scale: f64, is_container: bool| {
+            BodyLabel {
+                name: name.to_string(),
+                kind: kind.to_string(),
+                color: color.to_string(),
+                size,
+                scale,
+                is_container,
+            }
+        };
     let mut labels = vec![label(
         &target_name,
         &task.target.object,
         &task.target.color,
         task.target.size,
+        target_scale,
         false,
     )];
     let [lo, hi] = split.distractors;
@@ -307,14 +330,16 @@ fn draw_once(
             }
         };
         let name = format!("distractor{k}_{color}_{}", o.name);
+        let scale = jitter(&mut rng, f64::INFINITY);
         let body = place(
             &mut rng,
             &name,
             placement.objects,
             placement.clearance,
-            &|p, yaw| o.body(&name, &color, Size::Regular, p, yaw),
+            &|p, yaw| o.body_scaled(&name, &color, scale, p, yaw),
         )?;
         scene.objects.push(body);
+        labels.push(label(&name, &o.name, &color, Size::Regular, scale, false));
     }
     // The start: `ready` with noise, hand open.
     let panda = astra_robots::panda();
@@ -333,6 +358,7 @@ fn draw_once(
         &task.container.object,
         &task.container.color,
         Size::Regular,
+        1.0,
         true,
     ));
     Ok(EpisodeSetup {

@@ -13,6 +13,7 @@
 //! name = "seen_2_4"
 //! group = "seen"
 //! distractors = [2, 4]         # inclusive range, drawn per episode
+//! scale = [0.85, 1.15]         # optional: per-object length jitter of target and distractors
 //!
 //! [[task]]
 //! name = "red_apple_into_blue_bin"
@@ -127,7 +128,17 @@ pub struct Split {
     pub group: String,
     /// Inclusive range of distractors per episode.
     pub distractors: [usize; 2],
+    /// Optional scale jitter `[lo, hi]`: every length of the target and of each distractor
+    /// is multiplied by a factor drawn uniformly from it per episode and object (on top of
+    /// the size word's [`Size::scale`]; the prompt's words stay the same), so that the same
+    /// word comes at different heights and widths. A target is drawn no wider than the hand
+    /// opens ([`MAX_GRASP_WIDTH`]). Without it, objects have their catalogue size.
+    #[serde(default)]
+    pub scale: Option<[f64; 2]>,
 }
+
+/// The widest scale jitter a split may ask for.
+pub const SCALE_RANGE: [f64; 2] = [0.5, 1.5];
 
 /// A task suite.
 #[derive(Debug, Clone)]
@@ -288,6 +299,15 @@ impl Suite {
                     entry,
                     format!("`distractors` = [{lo}, {hi}]: need lo <= hi <= {MAX_DISTRACTORS}"),
                 ));
+            }
+            if let Some([lo, hi]) = split.scale {
+                let [min, max] = SCALE_RANGE;
+                if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
+                    return Err(invalid(
+                        entry,
+                        format!("`scale` = [{lo}, {hi}]: need {min} <= lo <= hi <= {max}"),
+                    ));
+                }
             }
             if !tasks.iter().any(|t| t.group == split.group) {
                 return Err(invalid(

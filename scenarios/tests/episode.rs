@@ -37,6 +37,18 @@ fn the_expert_places_seen_tasks() {
         );
         assert!(r.grasp_attempts >= 1 && r.decision_steps >= 7);
         assert!(r.failure.is_none());
+        // The policy sees every object on the table: the target, each distractor (2-4 here)
+        // and the container, each as it stands.
+        let first = &r.steps[0].observation;
+        let seen: Vec<&str> = first.objects.iter().map(|o| o.name.as_str()).collect();
+        assert_eq!(seen.len(), s.scene.objects.len() + 1, "{task}: {seen:?}");
+        assert!(seen.len() >= 2 + 2, "{task}: {seen:?}");
+        for b in &s.scene.objects {
+            let o = first
+                .object(&b.name)
+                .expect("every scene object is observed");
+            assert!((o.pose.translation.vector - b.pose.translation.vector).norm() < 0.01);
+        }
     }
 }
 

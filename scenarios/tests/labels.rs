@@ -127,6 +127,77 @@ fn the_grasp_yaw_feature_is_the_experts_grasp_yaw() {
     assert!(compared >= 16, "only {compared} yaws compared");
 }
 
+/// The `grasp_z` and `bottom_z` object features are the heights the expert's grasp and
+/// release are computed from: in the clean expert's episodes (a ball, a banana, a cube, a
+/// spatula) the target token's `grasp_z` is the height of the expert's close; a container's
+/// are its rim and floor heights (the catalogue's interior, placed); and wherever the
+/// stateless labeller lowers the carried target over the container, its height is the
+/// container's `grasp_z` + (TCP − the target's `bottom_z`) + 2 cm: a sum of features.
+#[test]
+fn the_height_features_are_the_experts_heights() {
+    use astra_scenarios::dataset::{OBJECT_FEATURES, object_tokens};
+    let suite = suite();
+    let vocab = astra_scenarios::language::vocabulary(&suite.catalogue);
+    let at = |name: &str| {
+        OBJECT_FEATURES
+            .iter()
+            .position(|f| *f == name)
+            .expect("the feature")
+    };
+    let (grasp_z, bottom_z) = (at("grasp_z"), at("bottom_z"));
+    let (mut closes, mut lowers, mut containers) = (0, 0, 0);
+    for (s, r) in clean_episodes(&suite) {
+        let task = &r.task;
+        let mut labeller = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+        labeller.reset(&s.prompt, &r.steps[0].observation);
+        let interior = suite
+            .catalogue
+            .container(&s.task.container.object)
+            .unwrap()
+            .interior();
+        let mut closed = false;
+        for (i, step) in r.steps.iter().enumerate() {
+            let obs = &step.observation;
+            let tokens = object_tokens(obs, &vocab, &suite.catalogue);
+            let find = |name: &str| {
+                let k = obs.objects.iter().position(|o| o.name == name).unwrap();
+                &tokens[k]
+            };
+            let (target, container) = (find(&r.target), find(&s.container));
+            let c = obs.object(&s.container).unwrap().pose.translation.vector;
+            assert!((container[grasp_z] - (c.z + interior.rim())).abs() < 1e-9);
+            assert!((container[bottom_z] - (c.z + interior.floor())).abs() < 1e-9);
+            containers += 1;
+            if !closed && step.action.gripper == Gripper::Close {
+                closed = true;
+                let z = step.action.pose.translation.vector.z;
+                assert!(
+                    (target[grasp_z] - z).abs() < 1e-3,
+                    "{task} step {i}: grasp_z {} vs the close at {z}",
+                    target[grasp_z]
+                );
+                closes += 1;
+            }
+            let label = labeller.label(obs, &r.steps[..i]).unwrap();
+            let l = label.pose.translation.vector;
+            let over = (l.xy() - c.xy()).norm() < 1e-9;
+            if closed && label.gripper == Gripper::Close && over && l.z < 0.2 {
+                let tcp = obs.tcp.translation.vector.z;
+                let want = container[grasp_z] + (tcp - target[bottom_z]) + 0.02;
+                assert!(
+                    (l.z - want).abs() < 1e-9,
+                    "{task} step {i}: lowered to {} vs {want}",
+                    l.z
+                );
+                lowers += 1;
+            }
+        }
+    }
+    assert_eq!(closes, 4, "one close per episode");
+    assert!(lowers >= 4, "only {lowers} lowerings");
+    assert!(containers >= 20);
+}
+
 /// DART: the expert acts with 8 mm grasp noise and 5° yaw noise, the labels stay clean:
 /// while the hand is empty every label is over the target's centre, the executed keyposes are
 /// not, and the records say the expert acted. And the labels move the hand on: with the open

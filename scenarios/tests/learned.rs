@@ -94,6 +94,7 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
             kind: "apple".into(),
             color: "red".into(),
             size: astra_scenarios::catalogue::Size::Regular,
+            scale: 1.0,
             is_container: false,
             pose: nalgebra::IsometryMatrix3::translation(0.5, 0.0, 0.036),
             velocity: nalgebra::Vector3::zeros(),
@@ -113,17 +114,20 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
     .err()
     .unwrap();
     assert!(err.to_string().contains("action bins"), "{err}");
-    // A checkpoint of the older layout (11 object features, before `grasp_yaw`) still acts on
-    // the first 11 of each token; 13 fits neither layout.
-    let mut legacy = AstraPolicy::new(
-        model_with(astra_scenarios::dataset::LEGACY_OBJECT_FEATURES),
-        vocabulary(&suite.catalogue),
-        suite.catalogue.clone(),
-        ActionSpace::default(),
-    )
-    .unwrap();
-    legacy.reset("pick the red apple and place it into the blue bin", &obs);
-    assert!(legacy.act(&[], &obs).is_ok());
+    // A checkpoint of an older layout (11 object features, before `grasp_yaw`; 12, before
+    // `grasp_z` and `bottom_z`) still acts on the first 11 or 12 of each token; 13 fits no
+    // layout.
+    for older in astra_scenarios::dataset::OLDER_OBJECT_FEATURES {
+        let mut legacy = AstraPolicy::new(
+            model_with(older),
+            vocabulary(&suite.catalogue),
+            suite.catalogue.clone(),
+            ActionSpace::default(),
+        )
+        .unwrap();
+        legacy.reset("pick the red apple and place it into the blue bin", &obs);
+        assert!(legacy.act(&[], &obs).is_ok(), "{older} features");
+    }
     let err = AstraPolicy::new(
         model_with(13),
         vocabulary(&suite.catalogue),

@@ -84,3 +84,95 @@ fn placements_are_apart_on_the_table_and_follow_the_rules() {
     }
     assert!(counts.contains(&0) && counts.contains(&8), "{counts:?}");
 }
+
+/// The horizontal and vertical extents of a body as it stands.
+fn extents(b: &astra_control::scene::SceneBody) -> [f64; 3] {
+    let aabb = b.shape.compute_local_aabb();
+    let e = aabb.maxs - aabb.mins;
+    [e.x as f64, e.y as f64, e.z as f64]
+}
+
+#[test]
+fn every_object_of_the_scene_is_labelled_target_distractors_then_container() {
+    let suite = Suite::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/suites/eval.toml")).unwrap();
+    let split = suite.split("seen_6_8").unwrap();
+    let task = suite.task("red_apple_into_blue_bin").unwrap();
+    for seed in 0..5 {
+        let s = draw(&suite, split, task, seed, &Placement::default()).unwrap();
+        let names: Vec<&str> = s.labels.iter().map(|l| l.name.as_str()).collect();
+        let mut want: Vec<&str> = s.scene.objects.iter().map(|b| b.name.as_str()).collect();
+        want.push(&s.container);
+        assert_eq!(names, want, "seed {seed}");
+        assert!(names.len() >= 6 + 2, "seed {seed}: {names:?}");
+        for l in &s.labels[1..s.labels.len() - 1] {
+            // A distractor's label says what its name says.
+            assert!(
+                l.name.ends_with(&format!("_{}_{}", l.color, l.kind)),
+                "{l:?}"
+            );
+            assert!(!l.is_container && l.scale == 1.0, "{l:?}");
+        }
+        assert!(s.labels.last().is_some_and(|l| l.is_container));
+    }
+}
+
+#[test]
+fn a_split_with_a_scale_jitter_scales_each_object_within_it_and_keeps_targets_graspable() {
+    let mut suite = Suite::builtin_train();
+    let range = [0.85, 1.15];
+    // The training suite's own jitter.
+    assert_eq!(suite.splits[0].scale, Some(range));
+    suite.splits[0].scale = Some(range);
+    let mut plain = Suite::builtin_train();
+    plain.splits[0].scale = None;
+    let placement = Placement::default();
+    let mut scales = Vec::new();
+    for (k, task) in suite.split_tasks(&suite.splits[0]).enumerate() {
+        let seed = 40 + k as u64;
+        let s = draw(&suite, &suite.splits[0], task, seed, &placement).unwrap();
+        let again = draw(&suite, &suite.splits[0], task, seed, &placement).unwrap();
+        assert_eq!(again.labels, s.labels, "deterministic");
+        for (l, b) in s.labels.iter().zip(&s.scene.objects) {
+            assert!(range[0] <= l.scale && l.scale <= range[1], "{l:?}");
+            // The body is the catalogue's shape scaled by the label's factor.
+            let kind = suite.catalogue.object(&l.kind).unwrap();
+            let regular = kind.body("probe", &l.color, l.size, [0.0; 3], 0.0).unwrap();
+            let (e, r) = (extents(b), extents(&regular));
+            // Heights exactly; widths within 2 % (a bowl-shaped part keeps its wall).
+            assert!(
+                (e[2] / r[2] - l.scale).abs() < 1e-3,
+                "{l:?}: {e:?} vs {r:?}"
+            );
+            for i in 0..2 {
+                assert!(
+                    (e[i] / r[i] / l.scale - 1.0).abs() < 0.02,
+                    "{l:?}: {e:?} vs {r:?}"
+                );
+            }
+            scales.push(l.scale);
+        }
+        let target = &s.labels[0];
+        let width = suite
+            .catalogue
+            .object(&target.kind)
+            .unwrap()
+            .grasp_width_scaled(target.scale)
+            .unwrap();
+        assert!(
+            width <= astra_scenarios::catalogue::MAX_GRASP_WIDTH + 1e-9,
+            "{target:?}"
+        );
+        // Without the jitter the same seed draws the catalogue sizes.
+        let p = draw(&plain, &plain.splits[0], task, seed, &placement).unwrap();
+        assert!(p.labels.iter().all(|l| l.scale == 1.0));
+    }
+    // The factors spread over the range, not one value.
+    let (lo, hi) = scales
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &s| (a.min(s), b.max(s)));
+    assert!(
+        lo < 0.9 && hi > 1.1,
+        "{lo}..{hi} over {} objects",
+        scales.len()
+    );
+}

@@ -144,6 +144,9 @@ fn suite_errors_name_the_entry_and_field() {
     let task = "[[task]]\nname = \"t\"\ngroup = \"seen\"\ntarget = { object = \"apple\", color = \"red\" }\ncontainer = { object = \"bin\", color = \"blue\" }\n";
     let ok = format!("{head}{task}");
     assert!(Suite::from_toml_str(&ok, "s.toml", None).is_ok());
+    let jittered = ok.replace("[2, 4]\n", "[2, 4]\nscale = [0.85, 1.15]\n");
+    let s = Suite::from_toml_str(&jittered, "s.toml", None).unwrap();
+    assert_eq!(s.splits[0].scale, Some([0.85, 1.15]));
     for (text, needle) in [
         (
             ok.replace("\"apple\"", "\"pear\""),
@@ -168,6 +171,14 @@ fn suite_errors_name_the_entry_and_field() {
         (
             ok.replace("[2, 4]", "[4, 2]"),
             "split[0] \"a\": `distractors` = [4, 2]",
+        ),
+        (
+            ok.replace("[2, 4]\n", "[2, 4]\nscale = [1.2, 0.9]\n"),
+            "split[0] \"a\": `scale` = [1.2, 0.9]: need 0.5 <= lo <= hi <= 1.5",
+        ),
+        (
+            ok.replace("[2, 4]\n", "[2, 4]\nscale = [0.1, 0.9]\n"),
+            "`scale` = [0.1, 0.9]",
         ),
         (
             ok.replace(

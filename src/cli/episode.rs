@@ -223,6 +223,7 @@ fn observation_json(o: &Observation) -> Value {
             v["kind"] = json!(b.kind);
             v["color"] = json!(b.color);
             v["size"] = json!(format!("{:?}", b.size).to_lowercase());
+            v["scale"] = json!(b.scale);
             v["container"] = json!(b.is_container);
             v
         }).collect::<Vec<_>>(),
