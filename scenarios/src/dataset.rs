@@ -174,6 +174,7 @@ pub fn episode_json(
                     Outcome::Preempted => "preempted",
                     Outcome::TimedOut => "timed_out",
                     Outcome::PlanningFailed(_) => "planning_failed",
+                    Outcome::Stopped(_) => "stopped",
                 },
             });
             if let Some(l) = &s.label {

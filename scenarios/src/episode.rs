@@ -8,11 +8,12 @@
 //! to grasp, are left out of the goal's checks; a goal straight along the TCP's axis with the
 //! same orientation, an approach, lift or lowering, is a straight tool-axis line; a lift that
 //! starts touching the table under the grasped object leaves that contact out of the line's
-//! checks), executes it through the simulator's joint controller, then runs the gripper: `Close` is a force-limited grasp (20 N), `Open` opens to
-//! the full width. A motion is **preempted** when the object the hand held at its start falls
+//! checks), executes it (see [`Runner`]: sampled open loop into the simulator's joint drives,
+//! or through the 1 kHz [`crate::executor`] with the Controller in the loop), then runs the
+//! gripper: `Close` is a force-limited grasp (20 N), `Open` opens to the full width. A motion is **preempted** when the object the hand held at its start falls
 //! out of the hand (30 ms not held): the arm stops where it is and the policy decides again,
 //! which is what keeps regrasp loops tight. An episode ends on success, after
-//! `max_decision_steps` decisions, or at the suite's time limit.
+//! [`EpisodeParams::max_decision_steps`] decisions, or at its time limit.
 //!
 //! **Success**: the target rests (speed < 2 cm/s) inside the container (within its walls or
 //! rim radius, above its floor, at most 5 cm over its rim), touching neither finger.
@@ -113,6 +114,62 @@ pub enum Outcome {
     Preempted,
     /// The episode's time limit came during the motion.
     TimedOut,
+    /// A check of the controller failed during the motion ([`Runner::Controller`]: a command
+    /// that would collide with the static scene or break a limit): the arm braked to a safe
+    /// stop where it is. The reason.
+    Stopped(String),
+}
+
+/// How an episode's planned motions reach the simulator's joint drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Runner {
+    /// The planned trajectory sampled every step into the drives, nothing checked while the
+    /// arm moves (the runner of every measurement in BENCHMARKS.md so far).
+    #[default]
+    OpenLoop,
+    /// Through the executor ([`crate::executor`]): every tick the Controller re-plans the rest
+    /// of the motion from the measured state and checks the command (limits, viability, and
+    /// collisions, with look-ahead, against the static scene as planned: table, container,
+    /// the robot itself and the object in the hand). Movable objects (distractors, the
+    /// target) are left out of those checks: the planner keeps clear of them, and touching
+    /// one is manipulation, not a fault, so a push from a neighbour does not stop the arm. A
+    /// failed check is a safe stop ([`Outcome::Stopped`]); a motion held back past its plan
+    /// by what it presses on (a grasp on an object's top) ends there, and the gripper command
+    /// follows.
+    Controller,
+}
+
+impl Runner {
+    /// `open-loop` or `controller`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Runner::OpenLoop => "open-loop",
+            Runner::Controller => "controller",
+        }
+    }
+}
+
+/// What bounds an episode and how it runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeParams {
+    /// Policy decisions at most.
+    pub max_decision_steps: usize,
+    /// Simulated seconds at most.
+    pub time_limit_s: f64,
+    /// How motions are executed.
+    pub runner: Runner,
+}
+
+impl EpisodeParams {
+    /// A suite's limits ([`crate::Suite::max_decision_steps`], [`crate::Suite::time_limit_s`])
+    /// with `runner`.
+    pub fn of(suite: &crate::Suite, runner: Runner) -> Self {
+        Self {
+            max_decision_steps: suite.max_decision_steps,
+            time_limit_s: suite.time_limit_s,
+            runner,
+        }
+    }
 }
 
 /// One decision.
@@ -227,17 +284,21 @@ pub enum EpisodeError {
     Planner(String),
 }
 
-/// Runs the episode `setup` with `policy`. `max_decision_steps` and `time_limit_s` bound it;
-/// `on_step` is called after every simulation step (e.g. to render frames).
+/// Runs the episode `setup` with `policy` under `params`; `on_step` is called after every
+/// simulation step (e.g. to render frames).
 pub fn run_episode(
     model: &RobotModel,
     setup: &EpisodeSetup,
     interior: Interior,
     policy: &mut dyn Policy,
-    max_decision_steps: usize,
-    time_limit_s: f64,
+    params: &EpisodeParams,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<EpisodeRecord, EpisodeError> {
+    let EpisodeParams {
+        max_decision_steps,
+        time_limit_s,
+        runner,
+    } = *params;
     let wall = Instant::now();
     let mut sim = Sim::new(model, &setup.scene, &setup.start, &SimOptions::default())?;
     let tcp = model
@@ -329,7 +390,7 @@ pub fn run_episode(
             setup,
             &mut sim,
             &action,
-            time_limit_s,
+            (time_limit_s, runner),
             on_step,
         )?;
         if matches!(outcome, Outcome::PlanningFailed(_)) {
@@ -463,14 +524,18 @@ fn object_z(sim: &Sim, name: &str) -> Option<f64> {
     sim.object_state(name).map(|(x, _)| x.translation.vector.z)
 }
 
-/// Moves the TCP straight up by `dz` without collision checks (away from a contact the
-/// planner would reject as a start in collision: the table under a grasped object, the
-/// object under the fingers).
+/// Moves the TCP straight up by [`ESCAPE_STEP_M`] out of a contact the planner rejects as a
+/// start in collision (the table under a grasped object, the object under the fingers): open
+/// loop without collision checks, or through the executor checking the static scene less the
+/// bodies the robot touches now, the object in the hand (or `carried`) attached. `false` when
+/// no such motion exists.
 fn escape_up(
     model: &RobotModel,
     hand: &Hand,
+    setup: &EpisodeSetup,
     sim: &mut Sim,
-    dz: f64,
+    runner: Runner,
+    carried: Option<&str>,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<bool, EpisodeError> {
     let q = measured_q(model, sim);
@@ -480,7 +545,7 @@ fn escape_up(
     let Some(mut goal) = sim.link_pose(tcp) else {
         return Ok(false);
     };
-    goal.translation.vector.z += dz;
+    goal.translation.vector.z += ESCAPE_STEP_M;
     let Ok(mut ik) = astra_control::PoseIk::new(model, &model.link(tcp).name) else {
         return Ok(false);
     };
@@ -489,14 +554,83 @@ fn escape_up(
     };
     // IK moves only the TCP's chain: the fingers keep their seed values.
     let target = sol.q.clone();
-    let Ok(mut generator) = astra_control::trajectory::TrajectoryGenerator::new(model, 0.3) else {
+    let Ok(mut generator) =
+        astra_control::trajectory::TrajectoryGenerator::new(model, ESCAPE_SPEED)
+    else {
         return Ok(false);
     };
     let Ok(traj) = generator.line(&q, &target) else {
         return Ok(false);
     };
-    run_trajectory(sim, &traj, None, hand, f64::INFINITY, on_step)?;
-    Ok(true)
+    match runner {
+        Runner::OpenLoop => {
+            run_trajectory(sim, &traj, None, hand, f64::INFINITY, on_step)?;
+            Ok(true)
+        }
+        Runner::Controller => {
+            let held = hand.in_hand(sim).or_else(|| carried.map(str::to_string));
+            let checker = safety_checker(model, &setup.scene, held.as_deref(), sim)?;
+            let targets = [JointState::at_rest(&target)];
+            let motion = Motion {
+                targets: &targets,
+                duration: traj.duration(),
+                checker,
+                scale: ESCAPE_SPEED,
+            };
+            let ended = run_motion(model, sim, &motion, None, hand, f64::INFINITY, on_step)?;
+            Ok(ended.is_none())
+        }
+    }
+}
+
+/// The limit scale of [`escape_up`].
+const ESCAPE_SPEED: f64 = 0.3;
+
+/// What the executor checks a motion planned in `scene` against ([`Runner::Controller`]): the
+/// robot itself and the scene's static bodies, less those the robot (or its load) touches
+/// now (what a lift starts from), with `held` attached where it is now. Movable objects are
+/// left out: the planner keeps clear of them, and touching one is manipulation.
+fn safety_checker(
+    model: &RobotModel,
+    scene: &astra_control::Scene,
+    held: Option<&str>,
+    sim: &Sim,
+) -> Result<astra_control::CollisionChecker, EpisodeError> {
+    let q = measured_q(model, sim);
+    let planner_error = |e: astra_control::CollisionError| EpisodeError::Planner(e.to_string());
+    let mut fixed = scene.clone();
+    fixed.objects.retain(|o| Some(o.name.as_str()) == held);
+    if let Some(h) = held
+        && let Some((pose, _)) = sim.object_state(h)
+        && let Some(b) = fixed.objects.iter_mut().find(|o| o.name == h)
+    {
+        b.pose = pose;
+    }
+    let build = |scene: &astra_control::Scene| {
+        let mut c = astra_control::CollisionChecker::new(model, scene);
+        if let Some(h) = held.filter(|h| scene.body(h).is_some()) {
+            c.attach(h, "panda_hand", &q).map_err(planner_error)?;
+        }
+        Ok::<_, EpisodeError>(c)
+    };
+    let checker = build(&fixed)?;
+    let mut data = checker.data();
+    let mut prox = Vec::new();
+    checker
+        .proximities(&mut data, &q, 0.0, &mut prox)
+        .map_err(planner_error)?;
+    let touching: Vec<String> = prox
+        .iter()
+        .filter(|p| p.distance <= 0.0)
+        .flat_map(|p| [p.a, p.b])
+        .filter(|b| matches!(b, astra_control::Body::Scene(_)))
+        .map(|b| checker.body_name(b).to_string())
+        .collect();
+    if touching.is_empty() {
+        return Ok(checker);
+    }
+    fixed.obstacles.retain(|o| !touching.contains(&o.name));
+    build(&fixed)
 }
 
 /// Plans and executes one keypose, then runs the gripper.
@@ -506,7 +640,7 @@ fn execute(
     setup: &EpisodeSetup,
     sim: &mut Sim,
     action: &Keypose,
-    time_limit_s: f64,
+    (time_limit_s, runner): (f64, Runner),
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Outcome, EpisodeError> {
     let mut carried: Option<String> = None;
@@ -522,7 +656,7 @@ fn execute(
         let touched: Option<(String, f64)> = [a, b]
             .into_iter()
             .find_map(|n| object_z(sim, n).map(|z| (n.clone(), z)));
-        if !escape_up(model, hand, sim, ESCAPE_STEP_M, on_step)? {
+        if !escape_up(model, hand, setup, sim, runner, carried.as_deref(), on_step)? {
             break;
         }
         if let Some((name, z)) = touched {
@@ -533,19 +667,40 @@ fn execute(
         }
         plan = plan_keypose(model, hand, setup, sim, action, carried.as_deref());
     }
-    let plan = match plan {
+    let planned = match plan {
         Ok(p) => p,
         Err(e) => return Ok(Outcome::PlanningFailed(e.to_string())),
     };
     let held = hand.in_hand(sim);
-    if let Some(o) = run_trajectory(
-        sim,
-        &plan.trajectory,
-        held.as_deref(),
-        hand,
-        time_limit_s,
-        on_step,
-    )? {
+    let ended = match runner {
+        Runner::OpenLoop => run_trajectory(
+            sim,
+            &planned.plan.trajectory,
+            held.as_deref(),
+            hand,
+            time_limit_s,
+            on_step,
+        )?,
+        Runner::Controller => {
+            let checker = safety_checker(model, &planned.scene, planned.held.as_deref(), sim)?;
+            let motion = Motion {
+                targets: &planned.plan.targets,
+                duration: planned.plan.trajectory.duration(),
+                checker,
+                scale: planned.scale,
+            };
+            run_motion(
+                model,
+                sim,
+                &motion,
+                held.as_deref(),
+                hand,
+                time_limit_s,
+                on_step,
+            )?
+        }
+    };
+    if let Some(o) = ended {
         return Ok(o);
     }
     // The gripper.
@@ -562,6 +717,17 @@ fn execute(
     Ok(Outcome::Reached)
 }
 
+/// A plan and what it was planned in.
+struct Planned {
+    plan: astra_control::planner::Plan,
+    /// The scene it was planned in (bodies a grasp touches or a retreat lifts off left out).
+    scene: astra_control::Scene,
+    /// The object attached to the hand for it.
+    held: Option<String>,
+    /// Its limit scale.
+    scale: f64,
+}
+
 /// A plan to the keypose in the scene as it is now, with the object in the hand (or
 /// `carried`, one that moves with the hand without the fingers holding it) attached.
 fn plan_keypose(
@@ -571,7 +737,7 @@ fn plan_keypose(
     sim: &Sim,
     action: &Keypose,
     carried: Option<&str>,
-) -> Result<astra_control::planner::Plan, astra_control::planner::PlanError> {
+) -> Result<Planned, astra_control::planner::PlanError> {
     use astra_control::planner::PlanError;
     let q = measured_q(model, sim);
     let held = hand.in_hand(sim).or_else(|| carried.map(str::to_string));
@@ -598,8 +764,15 @@ fn plan_keypose(
             .tcp()
             .ok_or_else(|| PlanError::Invalid("the model has no TCP".into()))?,
     );
+    let scale = options.limit_scale;
+    let planned = |plan, scene: astra_control::Scene, held: Option<String>| Planned {
+        plan,
+        scene,
+        held,
+        scale,
+    };
     match plan_with(&mut planner, &start, tcp.as_ref(), &action.pose) {
-        Ok(p) => Ok(p),
+        Ok(p) => Ok(planned(p, scene, held)),
         Err(PlanError::StartInCollision { a, b }) if is_retreat(tcp.as_ref(), &action.pose) => {
             // Lifting off what the hand or its load rests on (the table under a grasped
             // object): a straight retreat along the tool axis cannot drive further into it,
@@ -615,7 +788,8 @@ fn plan_keypose(
             scene.objects.retain(|o| !names.contains(&&o.name));
             let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
             let along = tool_line(tcp.as_ref(), &action.pose).unwrap_or(0.0);
-            planner.cartesian(&start.q, along)
+            let p = planner.cartesian(&start.q, along)?;
+            Ok(planned(p, scene, held))
         }
         Err(first) => {
             // A goal that touches objects (a grasp): leave the objects the hand would touch
@@ -629,7 +803,8 @@ fn plan_keypose(
             }
             scene.objects.retain(|b| !touching.contains(&b.name));
             let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
-            plan_with(&mut planner, &start, tcp.as_ref(), &action.pose)
+            let p = plan_with(&mut planner, &start, tcp.as_ref(), &action.pose)?;
+            Ok(planned(p, scene, held))
         }
     }
 }
@@ -666,6 +841,79 @@ fn plan_with(
         return Ok(p);
     }
     planner.plan_to_pose(start, goal)
+}
+
+/// A planned motion for the executor: the states it passes through
+/// ([`astra_control::planner::Plan::targets`]), its planned duration, what it is checked
+/// against ([`safety_checker`]) and the limit scale it was planned with.
+struct Motion<'a> {
+    targets: &'a [JointState],
+    duration: f64,
+    checker: astra_control::CollisionChecker,
+    scale: f64,
+}
+
+/// Runs a planned motion through the executor ([`crate::executor`]: the Controller in the
+/// loop); with `held`, brakes the arm to rest and returns [`Outcome::Preempted`] when that
+/// object has left the hand for 30 ms. `None` when the goal was reached, or as near as the
+/// arm got when it was held back past its plan by what it presses on.
+fn run_motion(
+    model: &RobotModel,
+    sim: &mut Sim,
+    motion: &Motion,
+    held: Option<&str>,
+    hand: &Hand,
+    time_limit_s: f64,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<Option<Outcome>, EpisodeError> {
+    use crate::executor::{ExecError, Executor, ExecutorOptions, MotionEnd};
+    let mut exec = Executor::new(
+        model,
+        motion.checker.clone(),
+        ExecutorOptions {
+            limit_scale: motion.scale,
+            ..ExecutorOptions::default()
+        },
+    )
+    .map_err(|e| EpisodeError::Planner(e.to_string()))?;
+    if let Err(e) = exec.follow_targets(motion.targets, motion.duration) {
+        // A target the controller refuses (it checks what the planner checked): nothing was
+        // commanded.
+        return Ok(Some(Outcome::Stopped(e.to_string())));
+    }
+    let mut lost = 0;
+    let mut run = |exec: &mut Executor, sim: &mut Sim, watch_hand: bool| {
+        exec.run(sim, time_limit_s, &mut |sim| {
+            on_step(sim);
+            match held.filter(|_| watch_hand) {
+                Some(h) => {
+                    lost = if hand.holds(sim, h) { 0 } else { lost + 1 };
+                    lost >= 30
+                }
+                None => false,
+            }
+        })
+    };
+    let end = match run(&mut exec, sim, true) {
+        Ok(r) => r.end,
+        Err(ExecError::Sim(e)) => return Err(e.into()),
+        Err(e) => return Ok(Some(Outcome::Stopped(e.to_string()))),
+    };
+    Ok(match end {
+        MotionEnd::Reached | MotionEnd::Blocked => None,
+        MotionEnd::TimedOut => Some(Outcome::TimedOut),
+        MotionEnd::Stopped(reason) => Some(Outcome::Stopped(reason.to_string())),
+        MotionEnd::Interrupted => {
+            // The object left the hand: brake to rest where the arm is.
+            exec.stop();
+            match run(&mut exec, sim, false) {
+                Ok(_) => {}
+                Err(ExecError::Sim(e)) => return Err(e.into()),
+                Err(e) => return Ok(Some(Outcome::Stopped(e.to_string()))),
+            }
+            Some(Outcome::Preempted)
+        }
+    })
 }
 
 /// Executes a trajectory, commanding every step; with `held`, stops the arm and returns

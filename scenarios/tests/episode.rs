@@ -2,7 +2,7 @@
 //! injected missed grasp, episodes are deterministic, and the success criterion means what it
 //! says. (Success rates over whole suites: `astra eval`, numbers in BENCHMARKS.md.)
 
-use astra_scenarios::episode::{EpisodeRecord, Observation, Policy, StepRecord};
+use astra_scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy, Runner, StepRecord};
 use astra_scenarios::expert::{Expert, ExpertOptions};
 use astra_scenarios::sample::EpisodeSetup;
 use astra_scenarios::{Keypose, Suite};
@@ -50,6 +50,45 @@ fn the_expert_places_seen_tasks() {
             assert!((o.pose.translation.vector - b.pose.translation.vector).norm() < 0.01);
         }
     }
+}
+
+/// The same three tasks with the Controller in the loop (every command checked, re-planned
+/// from the measured state each tick): placed, no safe stop, and deterministic.
+#[test]
+fn the_expert_places_seen_tasks_with_the_controller_in_the_loop() {
+    let suite = suite();
+    for (task, seed) in [
+        ("white_ball_into_blue_bin", 3),
+        ("yellow_banana_into_gray_box", 4),
+        ("red_cube_into_blue_bin", 5),
+    ] {
+        let s = setup(&suite, "seen_2_4", task, seed);
+        let run = || {
+            common::run_with(
+                &suite,
+                &s,
+                &mut expert(&suite, ExpertOptions::default()),
+                suite.max_decision_steps,
+                Runner::Controller,
+            )
+        };
+        let r = run();
+        assert!(r.success, "{task}: {:?}, {:?}", r.failure, outcomes(&r));
+        assert!(
+            r.steps
+                .iter()
+                .all(|st| !matches!(st.outcome, Outcome::Stopped(_))),
+            "{task}: {:?}",
+            outcomes(&r)
+        );
+        let again = run();
+        assert_eq!(again.sim_time_s, r.sim_time_s, "{task}");
+        assert_eq!(outcomes(&again), outcomes(&r), "{task}");
+    }
+}
+
+fn outcomes(r: &EpisodeRecord) -> Vec<Outcome> {
+    r.steps.iter().map(|s| s.outcome.clone()).collect()
 }
 
 /// The first grasp is moved beside the object: it closes on nothing, the expert notices

@@ -54,8 +54,11 @@ fn an_astra_policy_drives_an_episode_to_its_end() {
         &setup,
         interior,
         &mut policy,
-        3,
-        20.0,
+        &astra_scenarios::episode::EpisodeParams {
+            max_decision_steps: 3,
+            time_limit_s: 20.0,
+            runner: astra_scenarios::episode::Runner::OpenLoop,
+        },
         &mut |_| {},
     )
     .unwrap();

@@ -40,6 +40,26 @@ impl PolicyKind {
     }
 }
 
+/// How motions are executed (`astra_scenarios::episode::Runner`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RunnerKind {
+    /// The planned trajectory sampled into the joint drives, nothing checked while moving.
+    OpenLoop,
+    /// The 1 kHz Controller in the loop: re-planned from the measured state every tick, every
+    /// command checked (limits, static scene, self), safe stops.
+    Controller,
+}
+
+impl RunnerKind {
+    pub(crate) fn runner(self) -> astra_mpc::scenarios::episode::Runner {
+        use astra_mpc::scenarios::episode::Runner;
+        match self {
+            RunnerKind::OpenLoop => Runner::OpenLoop,
+            RunnerKind::Controller => Runner::Controller,
+        }
+    }
+}
+
 /// The policy to act, loaded once and shared by every episode.
 pub(crate) enum Acting {
     Expert,
@@ -103,6 +123,10 @@ pub struct RunArgs {
     /// Injected failures: the policy's first K grasps close beside the object.
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
+    /// How motions are executed: sampled open loop into the joint drives, or through the
+    /// Controller (checked, re-planned from the measured state every tick).
+    #[arg(long, value_enum, default_value_t = RunnerKind::OpenLoop)]
+    runner: RunnerKind,
     /// Write an animated GIF of the episode (320×240, 10 frames per simulated second).
     #[arg(long)]
     render: Option<PathBuf>,
@@ -142,6 +166,10 @@ pub struct EvalArgs {
     /// recovery: the success rate is then the share of injected failures recovered).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
+    /// How motions are executed: sampled open loop into the joint drives, or through the
+    /// Controller (checked, re-planned from the measured state every tick).
+    #[arg(long, value_enum, default_value_t = RunnerKind::OpenLoop)]
+    runner: RunnerKind,
     /// Write every failed episode to FILE, one JSON object per line (split, index, task, seed,
     /// why, decisions, grasp attempts): `astra run SUITE --split S --task T --seed SEED`
     /// replays one.
@@ -261,6 +289,7 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
                 Outcome::Preempted => json!("preempted"),
                 Outcome::TimedOut => json!("timed_out"),
                 Outcome::PlanningFailed(m) => json!({"planning_failed": m}),
+                Outcome::Stopped(m) => json!({"stopped": m}),
             },
         })).collect::<Vec<_>>(),
         "final_observation": observation_json(&r.final_observation),
@@ -336,6 +365,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         split,
         task,
         args.seed,
+        args.runner.runner(),
         policy.as_mut(),
         &mut on_step,
     )?;
@@ -400,6 +430,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                     Outcome::Preempted => "preempted (object left the hand)".into(),
                     Outcome::TimedOut => "timed out".into(),
                     Outcome::PlanningFailed(m) => format!("no plan: {m}"),
+                    Outcome::Stopped(m) => format!("safe stop: {m}"),
                 },
             ]
         })
@@ -689,6 +720,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             name,
             &indices,
             args.seed,
+            args.runner.runner(),
             &|s| make_policy(&acting, &suite, s, args.grasp_noise, args.miss_first),
             &|| progress.tick(name),
         )?;
@@ -733,6 +765,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             (PolicyKind::Astra, None) => json!(format!("built-in {}", astra_mpc::policy::builtin::NAME)),
         },
         "miss_first": args.miss_first,
+        "runner": args.runner.runner().name(),
         "split_filter": args.splits,
         "suite": path.display().to_string(),
         "seed": args.seed,

@@ -68,6 +68,10 @@ pub struct GenerateArgs {
     /// --label expert the labels say what to do instead (go back up, regrasp).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
+    /// How motions are executed: sampled open loop into the joint drives, or through the
+    /// Controller (checked, re-planned from the measured state every tick).
+    #[arg(long, value_enum, default_value_t = super::episode::RunnerKind::OpenLoop)]
+    runner: super::episode::RunnerKind,
     /// Keep the episode files already in OUT (written whole, by the same command) and run
     /// only the missing ones: an interrupted run continues where it stopped.
     #[arg(long)]
@@ -144,6 +148,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
             ("actor", json!(args.policy.name())),
             ("beta", json!(args.beta)),
             ("miss_first", json!(args.miss_first)),
+            ("runner", json!(args.runner.runner().name())),
             ("object_features", json!(OBJECT_FEATURES)),
         ] {
             if old.get(key).is_some_and(|v| *v != want) {
@@ -165,6 +170,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         "labels": args.label.map(|_| "expert"),
         "beta": args.beta,
         "miss_first": args.miss_first,
+        "runner": args.runner.runner().name(),
         "suite": suite.name,
         "split": split.name,
         "seed": args.seed,
@@ -245,6 +251,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                 split,
                 task,
                 seed,
+                args.runner.runner(),
                 policy.as_mut(),
                 &mut |_| {},
             )
