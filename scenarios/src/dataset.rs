@@ -175,6 +175,7 @@ pub fn episode_json(
                     Outcome::TimedOut => "timed_out",
                     Outcome::PlanningFailed(_) => "planning_failed",
                     Outcome::Stopped(_) => "stopped",
+                    Outcome::Interrupted(_) => "interrupted",
                 },
             });
             if let Some(l) = &s.label {

@@ -118,6 +118,10 @@ pub enum Outcome {
     /// that would collide with the static scene or break a limit): the arm braked to a safe
     /// stop where it is. The reason.
     Stopped(String),
+    /// The object the motion went for moved by more than [`EpisodeParams::redecide_m`]
+    /// during it ([`Runner::Controller`]): the arm braked to rest and the policy decides again
+    /// from there. What moved and how far.
+    Interrupted(String),
 }
 
 /// How an episode's planned motions reach the simulator's joint drives.
@@ -158,7 +162,17 @@ pub struct EpisodeParams {
     pub time_limit_s: f64,
     /// How motions are executed.
     pub runner: Runner,
+    /// With [`Runner::Controller`]: how far (m) the object a motion goes for (the one nearest
+    /// its goal horizontally, within 10 cm, while the hand holds nothing) may move during it
+    /// before the motion is interrupted and the policy asked again ([`Outcome::Interrupted`]).
+    pub redecide_m: f64,
 }
+
+/// [`EpisodeParams::redecide_m`] by default (m).
+pub const REDECIDE_M: f64 = 0.01;
+
+/// How near its goal (horizontally, m) the object a motion goes for must be.
+const WATCH_RADIUS_M: f64 = 0.1;
 
 impl EpisodeParams {
     /// A suite's limits ([`crate::Suite::max_decision_steps`], [`crate::Suite::time_limit_s`])
@@ -168,6 +182,7 @@ impl EpisodeParams {
             max_decision_steps: suite.max_decision_steps,
             time_limit_s: suite.time_limit_s,
             runner,
+            redecide_m: REDECIDE_M,
         }
     }
 }
@@ -297,7 +312,7 @@ pub fn run_episode(
     let EpisodeParams {
         max_decision_steps,
         time_limit_s,
-        runner,
+        ..
     } = *params;
     let wall = Instant::now();
     let mut sim = Sim::new(model, &setup.scene, &setup.start, &SimOptions::default())?;
@@ -384,15 +399,7 @@ pub fn run_episode(
             }
         };
         let label = policy.take_label();
-        let outcome = execute(
-            model,
-            &hand,
-            setup,
-            &mut sim,
-            &action,
-            (time_limit_s, runner),
-            on_step,
-        )?;
+        let outcome = execute(model, &hand, setup, &mut sim, &action, params, on_step)?;
         if matches!(outcome, Outcome::PlanningFailed(_)) {
             planning_failures += 1;
         }
@@ -576,6 +583,7 @@ fn escape_up(
                 duration: traj.duration(),
                 checker,
                 scale: ESCAPE_SPEED,
+                watched: None,
             };
             let ended = run_motion(model, sim, &motion, None, hand, f64::INFINITY, on_step)?;
             Ok(ended.is_none())
@@ -640,9 +648,10 @@ fn execute(
     setup: &EpisodeSetup,
     sim: &mut Sim,
     action: &Keypose,
-    (time_limit_s, runner): (f64, Runner),
+    params: &EpisodeParams,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Outcome, EpisodeError> {
+    let (time_limit_s, runner) = (params.time_limit_s, params.runner);
     let mut carried: Option<String> = None;
     let mut plan = plan_keypose(model, hand, setup, sim, action, None);
     // In contact with what the hand holds or was about to grasp: lift off ESCAPE_STEP_M at a
@@ -683,11 +692,22 @@ fn execute(
         )?,
         Runner::Controller => {
             let checker = safety_checker(model, &planned.scene, planned.held.as_deref(), sim)?;
+            // The object the motion goes for, while the hand holds nothing.
+            let watched = if held.is_none() {
+                watched_object(setup, sim, &action.pose).map(|(name, at)| Watched {
+                    name,
+                    at,
+                    by: params.redecide_m,
+                })
+            } else {
+                None
+            };
             let motion = Motion {
                 targets: &planned.plan.targets,
                 duration: planned.plan.trajectory.duration(),
                 checker,
                 scale: planned.scale,
+                watched,
             };
             run_motion(
                 model,
@@ -851,6 +871,38 @@ struct Motion<'a> {
     duration: f64,
     checker: astra_control::CollisionChecker,
     scale: f64,
+    /// The object it goes for, watched for a move ([`EpisodeParams::redecide_m`]).
+    watched: Option<Watched>,
+}
+
+/// An object a motion goes for: its name, where it was when the motion started, and how far
+/// it may move before the motion is interrupted (m).
+struct Watched {
+    name: String,
+    at: Vector3<f64>,
+    by: f64,
+}
+
+/// The non-container object nearest the goal horizontally (within [`WATCH_RADIUS_M`]) and
+/// where it is now.
+fn watched_object(
+    setup: &EpisodeSetup,
+    sim: &Sim,
+    goal: &IsometryMatrix3<f64>,
+) -> Option<(String, Vector3<f64>)> {
+    let g = goal.translation.vector.xy();
+    setup
+        .labels
+        .iter()
+        .filter(|l| !l.is_container)
+        .filter_map(|l| {
+            let (x, _) = sim.object_state(&l.name)?;
+            let at = x.translation.vector;
+            let d = (at.xy() - g).norm();
+            (d <= WATCH_RADIUS_M).then(|| (d, l.name.clone(), at))
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, name, at)| (name, at))
 }
 
 /// Runs a planned motion through the executor ([`crate::executor`]: the Controller in the
@@ -882,10 +934,23 @@ fn run_motion(
         return Ok(Some(Outcome::Stopped(e.to_string())));
     }
     let mut lost = 0;
-    let mut run = |exec: &mut Executor, sim: &mut Sim, watch_hand: bool| {
+    let mut moved: Option<f64> = None;
+    let mut run = |exec: &mut Executor, sim: &mut Sim, watch: bool| {
         exec.run(sim, time_limit_s, &mut |sim| {
             on_step(sim);
-            match held.filter(|_| watch_hand) {
+            if !watch {
+                return false;
+            }
+            if let Some(w) = &motion.watched
+                && let Some((x, _)) = sim.object_state(&w.name)
+            {
+                let d = (x.translation.vector - w.at).norm();
+                if d > w.by {
+                    moved = Some(d);
+                    return true;
+                }
+            }
+            match held {
                 Some(h) => {
                     lost = if hand.holds(sim, h) { 0 } else { lost + 1 };
                     lost >= 30
@@ -904,14 +969,20 @@ fn run_motion(
         MotionEnd::TimedOut => Some(Outcome::TimedOut),
         MotionEnd::Stopped(reason) => Some(Outcome::Stopped(reason.to_string())),
         MotionEnd::Interrupted => {
-            // The object left the hand: brake to rest where the arm is.
+            // The object left the hand, or the one it went for moved: brake to rest where
+            // the arm is.
             exec.stop();
             match run(&mut exec, sim, false) {
                 Ok(_) => {}
                 Err(ExecError::Sim(e)) => return Err(e.into()),
                 Err(e) => return Ok(Some(Outcome::Stopped(e.to_string()))),
             }
-            Some(Outcome::Preempted)
+            Some(match (moved, &motion.watched) {
+                (Some(d), Some(w)) => {
+                    Outcome::Interrupted(format!("`{}` moved {:.1} cm", w.name, d * 100.0))
+                }
+                _ => Outcome::Preempted,
+            })
         }
     })
 }

@@ -581,7 +581,7 @@ impl Policy for Expert {
         self.grasps_planned = 0;
     }
 
-    fn act(&mut self, _history: &[StepRecord], obs: &Observation) -> Result<Keypose, String> {
+    fn act(&mut self, history: &[StepRecord], obs: &Observation) -> Result<Keypose, String> {
         let target = self
             .target
             .clone()
@@ -591,7 +591,13 @@ impl Policy for Expert {
             .clone()
             .ok_or("the prompt names no observed container")?;
         let held = obs.held.as_deref() == Some(target.as_str());
+        // The last motion was cut short because what it went for moved: grasp it again
+        // where it is now.
+        let moved = history
+            .last()
+            .is_some_and(|s| matches!(s.outcome, crate::episode::Outcome::Interrupted(_)));
         let next = match self.stage {
+            _ if moved && !held => Stage::PreGrasp,
             None | Some(Stage::Retreat) => Stage::PreGrasp,
             Some(Stage::PreGrasp) => Stage::Grasp,
             Some(Stage::Grasp) => Stage::Close,

@@ -244,3 +244,71 @@ fn a_hand_closed_deep_in_a_large_object_still_lifts_it() {
     };
     assert!(z(4) > z(0) + 0.1, "the lemon stayed at {} m", z(4));
 }
+
+/// The target is knocked away once while the arm reaches for it. With the Controller in the
+/// loop the runner notices the move (more than 1 cm) during the motion, brakes, records the
+/// step as interrupted, and the expert grasps the target where it now is: placed.
+#[test]
+fn a_target_pushed_during_the_approach_interrupts_the_motion_and_is_regrasped() {
+    use astra_scenarios::episode::{EpisodeParams, run_episode};
+    let suite = suite();
+    let s = setup(&suite, "seen_0", "red_cube_into_blue_bin", 21);
+    let interior = suite.catalogue.container("bin").unwrap().interior();
+    let start = s.scene.body(&s.target).unwrap().pose.translation.vector;
+    let mut pushed_at = None;
+    // 0.4 s into the first motion (the approach over the cube), a shove of 1 m/s away from
+    // the robot's base.
+    let mut on_step = |sim: &mut astra_physics::Sim| {
+        if pushed_at.is_none() && sim.time() >= 0.4 {
+            let (x, _) = sim.object_state(&s.target).unwrap();
+            let away = x.translation.vector.xy().normalize();
+            let m = s.scene.body(&s.target).unwrap().mass.unwrap();
+            let v = 1.0;
+            sim.push_object(
+                &s.target,
+                nalgebra::Vector3::new(away.x, away.y, 0.0) * (m * v),
+            )
+            .unwrap();
+            pushed_at = Some(sim.time());
+        }
+    };
+    let params = EpisodeParams::of(&suite, Runner::Controller);
+    let mut policy = expert(&suite, ExpertOptions::default());
+    let r = run_episode(
+        &astra_robots::panda(),
+        &s,
+        interior,
+        &mut policy,
+        &params,
+        &mut on_step,
+    )
+    .unwrap();
+    assert!(pushed_at.is_some());
+    let first = r
+        .steps
+        .iter()
+        .position(|st| matches!(st.outcome, Outcome::Interrupted(_)))
+        .unwrap_or_else(|| panic!("no interrupted step: {:?}", outcomes(&r)));
+    assert_eq!(
+        first,
+        0,
+        "the first motion is cut short: {:?}",
+        outcomes(&r)
+    );
+    // The next decision goes to where the cube is now, not where it was.
+    let now = r.steps[1]
+        .observation
+        .object(&s.target)
+        .unwrap()
+        .pose
+        .translation
+        .vector;
+    assert!((now - start).xy().norm() > 0.02, "moved {:?}", now - start);
+    let next = r.steps[1].action.pose.translation.vector;
+    assert!(
+        (next.xy() - now.xy()).norm() < 0.02,
+        "the next keypose {next:?} is not over the cube at {now:?}"
+    );
+    assert!(r.success, "{:?}: {:?}", r.failure, outcomes(&r));
+    assert_eq!(r.grasp_attempts, 1, "{:?}", outcomes(&r));
+}

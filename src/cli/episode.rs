@@ -290,6 +290,7 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
                 Outcome::TimedOut => json!("timed_out"),
                 Outcome::PlanningFailed(m) => json!({"planning_failed": m}),
                 Outcome::Stopped(m) => json!({"stopped": m}),
+                Outcome::Interrupted(m) => json!({"interrupted": m}),
             },
         })).collect::<Vec<_>>(),
         "final_observation": observation_json(&r.final_observation),
@@ -431,6 +432,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                     Outcome::TimedOut => "timed out".into(),
                     Outcome::PlanningFailed(m) => format!("no plan: {m}"),
                     Outcome::Stopped(m) => format!("safe stop: {m}"),
+                    Outcome::Interrupted(m) => format!("re-decided: {m}"),
                 },
             ]
         })

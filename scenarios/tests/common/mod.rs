@@ -54,6 +54,7 @@ pub fn run_with(
             max_decision_steps: steps,
             time_limit_s: suite.time_limit_s,
             runner,
+            redecide_m: astra_scenarios::episode::REDECIDE_M,
         },
         &mut |_| {},
     )
