@@ -1255,6 +1255,40 @@ impl Sim {
         Ok(())
     }
 
+    /// Puts object `name` at `pose`, at rest: a disturbance that moves it without pushing it
+    /// (an episode's displaced target). Whatever it lands against is resolved by the next
+    /// steps; place it free.
+    pub fn place_object(
+        &mut self,
+        name: &str,
+        pose: &IsometryMatrix3<f64>,
+    ) -> Result<(), SimError> {
+        let t = pose.translation.vector;
+        if !(t.iter().all(|v| v.is_finite())
+            && pose.rotation.matrix().iter().all(|v| v.is_finite()))
+        {
+            return Err(SimError::BadInput {
+                what: "pose",
+                reason: "not finite".into(),
+            });
+        }
+        let h = self
+            .objects
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, h)| *h)
+            .ok_or_else(|| SimError::BadInput {
+                what: "object",
+                reason: format!("no object `{name}`"),
+            })?;
+        if let Some(rb) = self.world.bodies.get_mut(h) {
+            rb.set_position(iso(pose), true);
+            rb.set_linvel(vec3(&Vector3::zeros()), true);
+            rb.set_angvel(vec3(&Vector3::zeros()), true);
+        }
+        Ok(())
+    }
+
     /// The torque (N·m or N) each joint's motor applies at the current state: the motor law
     /// `k (q* − q) + d (q̇* − q̇)` on the feed-forward-shifted target, clamped to the effort
     /// limit (what a joint torque sensor would read, less friction).

@@ -286,6 +286,154 @@ pub struct EpisodeRecord {
     pub steps: Vec<StepRecord>,
     /// The observation at the end.
     pub final_observation: Observation,
+    /// The split's disturbance, as applied.
+    pub disturbance: Option<DisturbanceRecord>,
+}
+
+/// A disturbance as it happened in an episode ([`crate::suite::Disturbance`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisturbanceRecord {
+    /// `target`.
+    pub kind: &'static str,
+    /// When it happened (s); `None` if the episode ended before it was due.
+    pub at_s: Option<f64>,
+    /// How far the object was moved (m; 0 where no free spot was found).
+    pub moved_m: f64,
+    /// From the disturbance to the next time the hand held the target (s), if it did.
+    pub recovered_s: Option<f64>,
+}
+
+/// Applies an episode's drawn disturbance (see [`crate::sample::DrawnDisturbance`]).
+struct Disturber<'a> {
+    model: &'a RobotModel,
+    setup: &'a EpisodeSetup,
+    pending: Option<crate::sample::DrawnDisturbance>,
+    record: Option<DisturbanceRecord>,
+    /// A simulator error from a step hook (returned after the motion).
+    error: Option<SimError>,
+}
+
+impl<'a> Disturber<'a> {
+    fn new(model: &'a RobotModel, setup: &'a EpisodeSetup) -> Self {
+        Self {
+            model,
+            setup,
+            pending: setup.disturbance.clone(),
+            record: setup.disturbance.as_ref().map(|_| DisturbanceRecord {
+                kind: "target",
+                at_s: None,
+                moved_m: 0.0,
+                recovered_s: None,
+            }),
+            error: None,
+        }
+    }
+
+    /// Fires when it is due, or now with `now` (the hand is about to close for the first
+    /// time).
+    fn step(&mut self, sim: &mut Sim, now: bool) -> Result<(), SimError> {
+        let Some(crate::sample::DrawnDisturbance::Target {
+            at_s,
+            distance,
+            direction,
+        }) = self.pending
+        else {
+            return Ok(());
+        };
+        if !now && sim.time() < at_s {
+            return Ok(());
+        }
+        self.pending = None;
+        let moved = self.move_target(sim, distance, direction)?;
+        if let Some(r) = &mut self.record {
+            r.at_s = Some(sim.time());
+            r.moved_m = moved;
+        }
+        Ok(())
+    }
+
+    /// Moves the target `distance` along `direction`, turning 45° at a time to a free spot
+    /// (1 cm from every other body and from the robot, on the table's placement region).
+    /// The distance moved (0 when no spot is free).
+    fn move_target(&self, sim: &mut Sim, distance: f64, direction: f64) -> Result<f64, SimError> {
+        let name = &self.setup.target;
+        let (Some((x, _)), Some(body)) = (sim.object_state(name), self.setup.scene.body(name))
+        else {
+            return Ok(0.0);
+        };
+        let placement = crate::sample::Placement::default();
+        let q = sim.joint_positions();
+        let others: Vec<(IsometryMatrix3<f64>, &astra_control::scene::SceneBody)> = self
+            .setup
+            .scene
+            .bodies()
+            .filter(|b| b.name != *name && b.name != "table" && b.name != "floor")
+            .map(|b| (sim.object_state(&b.name).map_or(b.pose, |(p, _)| p), b))
+            .collect();
+        const CLEARANCE: f64 = 0.01;
+        for k in 0..8 {
+            // 0, +45°, -45°, +90°, ...
+            let turn = ((k + 1) / 2) as f64 * if k % 2 == 1 { 1.0 } else { -1.0 };
+            let a = direction + turn * std::f64::consts::FRAC_PI_4;
+            let mut pose = x;
+            pose.translation.vector += Vector3::new(a.cos(), a.sin(), 0.0) * distance;
+            let c = pose.translation.vector;
+            let [x0, y0, x1, y1] = placement.objects;
+            let r = c.x.hypot(c.y);
+            if !(x0..=x1).contains(&c.x)
+                || !(y0..=y1).contains(&c.y)
+                || r < placement.reach[0]
+                || r > placement.reach[1]
+            {
+                continue;
+            }
+            let at = astra_robots::geometry::to_parry_pose(&pose);
+            let clear_of_bodies = others.iter().all(|(p, b)| {
+                parry3d::query::distance(
+                    &at,
+                    body.shape.as_ref(),
+                    &astra_robots::geometry::to_parry_pose(p),
+                    b.shape.as_ref(),
+                )
+                .is_ok_and(|d| f64::from(d.distance) > CLEARANCE)
+            });
+            if !clear_of_bodies {
+                continue;
+            }
+            let mut alone = body.clone();
+            alone.pose = pose;
+            let scene = astra_control::Scene {
+                obstacles: vec![alone],
+                objects: Vec::new(),
+                robot_start: None,
+            };
+            let checker = astra_control::CollisionChecker::new(self.model, &scene);
+            let mut data = checker.data();
+            let mut prox = Vec::new();
+            let clear_of_robot = checker
+                .proximities(&mut data, &q, CLEARANCE, &mut prox)
+                .is_ok_and(|_| {
+                    prox.iter()
+                        .all(|p| !matches!(p.b, astra_control::Body::Scene(_)))
+                });
+            if clear_of_robot {
+                sim.place_object(name, &pose)?;
+                return Ok(distance);
+            }
+        }
+        Ok(0.0)
+    }
+
+    /// Notes the first time after the disturbance that the hand holds the target.
+    fn observe(&mut self, obs: &Observation) {
+        if let Some(r) = &mut self.record
+            && let Some(at) = r.at_s
+            && r.recovered_s.is_none()
+            && obs.held.as_deref() == Some(self.setup.target.as_str())
+        {
+            r.recovered_s = Some(obs.time - at);
+        }
+    }
 }
 
 /// Why an episode could not run at all.
@@ -376,10 +524,21 @@ pub fn run_episode(
     };
     let mut obs = observe(&sim);
     policy.reset(&setup.prompt, &obs);
+    let disturber = std::cell::RefCell::new(Disturber::new(model, setup));
+    // Every step: the disturbance when it is due, then the caller's hook.
+    let mut on_step = |sim: &mut Sim| {
+        let mut d = disturber.borrow_mut();
+        if let Err(e) = d.step(sim, false) {
+            d.error.get_or_insert(e);
+        }
+        drop(d);
+        on_step(sim);
+    };
     let mut steps: Vec<StepRecord> = Vec::new();
     let (mut grasp_attempts, mut planning_failures) = (0, 0);
     // Whether the last gripper command carried out was a close.
     let mut closed = false;
+    let mut ever_closed = false;
     let mut failure = None;
     let mut succeeded = success(&sim);
     while !succeeded {
@@ -399,7 +558,14 @@ pub fn run_episode(
             }
         };
         let label = policy.take_label();
-        let outcome = execute(model, &hand, setup, &mut sim, &action, params, on_step)?;
+        if action.gripper == Gripper::Close && !ever_closed {
+            // A disturbance of the approach comes before the hand first closes.
+            disturber.borrow_mut().step(&mut sim, true)?;
+        }
+        let outcome = execute(model, &hand, setup, &mut sim, &action, params, &mut on_step)?;
+        if let Some(e) = disturber.borrow_mut().error.take() {
+            return Err(e.into());
+        }
         if matches!(outcome, Outcome::PlanningFailed(_)) {
             planning_failures += 1;
         }
@@ -408,6 +574,7 @@ pub fn run_episode(
                 grasp_attempts += 1;
             }
             closed = action.gripper == Gripper::Close;
+            ever_closed |= closed;
         }
         steps.push(StepRecord {
             observation: obs,
@@ -417,6 +584,7 @@ pub fn run_episode(
             label: label.map(|l| l.keypose),
         });
         obs = observe(&sim);
+        disturber.borrow_mut().observe(&obs);
         // Let things settle a moment before judging success after a release.
         succeeded = success(&sim);
     }
@@ -437,6 +605,7 @@ pub fn run_episode(
         failure: if succeeded { None } else { failure },
         steps,
         final_observation: obs,
+        disturbance: disturber.into_inner().record,
     })
 }
 

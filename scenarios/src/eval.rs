@@ -386,6 +386,13 @@ pub struct Tally {
     pub first_grasps_yaw_within_10deg: usize,
     /// Their yaw errors, summed (rad).
     pub first_grasp_yaw_error_sum: f64,
+    /// Episodes whose disturbance happened ([`crate::episode::DisturbanceRecord`]: the
+    /// object moved).
+    pub disturbed: usize,
+    /// Those in which the hand held the target again afterwards.
+    pub recovered: usize,
+    /// Their times from the disturbance to holding the target, summed (s).
+    pub recovery_time_sum: f64,
 }
 
 impl Tally {
@@ -414,6 +421,18 @@ impl Tally {
             self.first_grasps_yaw_within_10deg += usize::from(e.yaw <= 10f64.to_radians());
             self.first_grasp_yaw_error_sum += e.yaw;
         }
+        if let Some(d) = r.disturbance.as_ref().filter(|d| d.moved_m > 0.0) {
+            self.disturbed += 1;
+            if let Some(t) = d.recovered_s {
+                self.recovered += 1;
+                self.recovery_time_sum += t;
+            }
+        }
+    }
+
+    /// Mean time from a disturbance to holding the target again (s; `None` without any).
+    pub fn mean_recovery_s(&self) -> Option<f64> {
+        (self.recovered > 0).then(|| self.recovery_time_sum / self.recovered as f64)
     }
 
     /// Mean distance of the first grasps to the target's centre (m; `None` without any).
@@ -441,6 +460,9 @@ impl Tally {
         self.first_grasps_height_within_1cm += o.first_grasps_height_within_1cm;
         self.first_grasps_yaw_within_10deg += o.first_grasps_yaw_within_10deg;
         self.first_grasp_yaw_error_sum += o.first_grasp_yaw_error_sum;
+        self.disturbed += o.disturbed;
+        self.recovered += o.recovered;
+        self.recovery_time_sum += o.recovery_time_sum;
     }
 
     /// Success rate (0 for no episodes).

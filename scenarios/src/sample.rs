@@ -91,6 +91,24 @@ pub struct EpisodeSetup {
     /// What each object and the container are: the objects in scene order (the target, then
     /// the distractors), then the container.
     pub labels: Vec<BodyLabel>,
+    /// The split's disturbance as drawn for this episode.
+    pub disturbance: Option<DrawnDisturbance>,
+}
+
+/// A split's [`crate::suite::Disturbance`] as drawn for one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DrawnDisturbance {
+    /// Move the target `distance` (m) along the horizontal direction at `direction` (rad,
+    /// from the base's x axis) at `at_s` (s), or before the hand first closes if that is
+    /// sooner.
+    Target {
+        /// When (s).
+        at_s: f64,
+        /// How far (m).
+        distance: f64,
+        /// Which way (rad).
+        direction: f64,
+    },
 }
 
 /// Why an episode could not be drawn.
@@ -353,6 +371,17 @@ fn draw_once(
         *q = (*q + noise).clamp(qlo[d], qhi[d]);
     }
     let template = rng.random_range(0..language::TEMPLATES.len());
+    // Drawn last, and only for splits with one, so that other splits keep their episodes.
+    let disturbance = split.disturbance.as_ref().map(|d| match d {
+        crate::suite::Disturbance::Target { distance: [lo, hi] } => {
+            let [t0, t1] = crate::suite::TARGET_DISTURBANCE_WINDOW_S;
+            DrawnDisturbance::Target {
+                at_s: rng.random_range(t0..=t1),
+                distance: rng.random_range(*lo..=*hi),
+                direction: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            }
+        }
+    });
     labels.push(label(
         &container_name,
         &task.container.object,
@@ -371,5 +400,6 @@ fn draw_once(
         labels,
         container: container_name,
         start,
+        disturbance,
     })
 }

@@ -14,6 +14,7 @@
 //! group = "seen"
 //! distractors = [2, 4]         # inclusive range, drawn per episode
 //! scale = [0.85, 1.15]         # optional: per-object length jitter of target and distractors
+//! disturbance = { kind = "target", distance = [0.03, 0.08] }  # optional, see `Disturbance`
 //!
 //! [[task]]
 //! name = "red_apple_into_blue_bin"
@@ -135,7 +136,33 @@ pub struct Split {
     /// opens ([`MAX_GRASP_WIDTH`]). Without it, objects have their catalogue size.
     #[serde(default)]
     pub scale: Option<[f64; 2]>,
+    /// Optional disturbance of every episode ([`Disturbance`]).
+    #[serde(default)]
+    pub disturbance: Option<Disturbance>,
 }
+
+/// A disturbance an evaluation split applies once per episode, drawn from the episode's seed
+/// ([`crate::sample::DrawnDisturbance`]) and recorded in the episode record.
+///
+/// ```toml
+/// disturbance = { kind = "target", distance = [0.03, 0.08] }
+/// ```
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Disturbance {
+    /// The target is moved `distance` (m, drawn from the range) in a random horizontal
+    /// direction, at rest, at a random moment of the first approach: between
+    /// [`TARGET_DISTURBANCE_WINDOW_S`] into the episode, and before the hand first closes
+    /// (a close that comes earlier is preceded by the move). Where that spot is not free
+    /// (another body, the robot), the direction turns 45° at a time.
+    Target {
+        /// `[lo, hi]` (m).
+        distance: [f64; 2],
+    },
+}
+
+/// When a target disturbance may happen (s into the episode).
+pub const TARGET_DISTURBANCE_WINDOW_S: [f64; 2] = [0.2, 3.0];
 
 /// The widest scale jitter a split may ask for.
 pub const SCALE_RANGE: [f64; 2] = [0.5, 1.5];
@@ -308,6 +335,14 @@ impl Suite {
                         format!("`scale` = [{lo}, {hi}]: need {min} <= lo <= hi <= {max}"),
                     ));
                 }
+            }
+            if let Some(Disturbance::Target { distance: [lo, hi] }) = split.disturbance
+                && !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 0.3)
+            {
+                return Err(invalid(
+                    entry,
+                    format!("`disturbance.distance` = [{lo}, {hi}]: need 0 <= lo <= hi <= 0.3 (m)"),
+                ));
             }
             if !tasks.iter().any(|t| t.group == split.group) {
                 return Err(invalid(

@@ -312,3 +312,79 @@ fn a_target_pushed_during_the_approach_interrupts_the_motion_and_is_regrasped() 
     assert!(r.success, "{:?}: {:?}", r.failure, outcomes(&r));
     assert_eq!(r.grasp_attempts, 1, "{:?}", outcomes(&r));
 }
+
+/// The disturbed_target split (suites/disturbed.toml): every episode's target is moved once, 3-8 cm, before the
+/// hand first closes, the same way for the same seed; the expert with the Controller in the
+/// loop still places it, and the record says when, how far, and how long until the hand held
+/// the target again.
+#[test]
+fn a_disturbed_target_is_moved_once_before_the_first_close_and_recovered() {
+    let suite = Suite::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/suites/disturbed.toml"
+    ))
+    .unwrap();
+    let split = suite.split("disturbed_target").unwrap();
+    assert!(split.disturbance.is_some());
+    for (task, seed) in [
+        ("red_cube_into_blue_bin", 31),
+        ("white_ball_into_blue_bin", 32),
+    ] {
+        let s = setup(&suite, "disturbed_target", task, seed);
+        let Some(astra_scenarios::sample::DrawnDisturbance::Target { distance, .. }) =
+            s.disturbance
+        else {
+            panic!("no disturbance drawn");
+        };
+        assert!((0.03..=0.08).contains(&distance), "{distance}");
+        let run = || {
+            common::run_with(
+                &suite,
+                &s,
+                &mut expert(&suite, ExpertOptions::default()),
+                suite.max_decision_steps,
+                Runner::Controller,
+            )
+        };
+        let r = run();
+        let d = r.disturbance.clone().expect("a disturbance record");
+        let at = d.at_s.expect("it happened");
+        assert_eq!(d.moved_m, distance, "{task}: moved the drawn distance");
+        // Before the first close: every close decision came after it.
+        let first_close = r
+            .steps
+            .iter()
+            .find(|st| st.action.gripper == astra_scenarios::Gripper::Close)
+            .map(|st| st.observation.time)
+            .unwrap();
+        assert!(
+            at <= first_close + 1e-9,
+            "{task}: at {at} s, first close at {first_close} s"
+        );
+        // The target is where it was moved: the step after the move sees it `distance` away.
+        let before = s.scene.body(&s.target).unwrap().pose.translation.vector;
+        let after = r
+            .steps
+            .iter()
+            .find(|st| st.observation.time > at)
+            .map(|st| {
+                st.observation
+                    .object(&s.target)
+                    .unwrap()
+                    .pose
+                    .translation
+                    .vector
+            })
+            .unwrap();
+        assert!(
+            ((after - before).xy().norm() - distance).abs() < 0.01,
+            "{task}: moved {:.3} m, drawn {distance:.3}",
+            (after - before).xy().norm()
+        );
+        assert!(r.success, "{task}: {:?} {:?}", r.failure, outcomes(&r));
+        let t = d.recovered_s.expect("held again");
+        assert!(t > 0.0 && t < r.sim_time_s, "{task}: {t}");
+        let again = run();
+        assert_eq!(again.disturbance, r.disturbance, "{task}: deterministic");
+    }
+}

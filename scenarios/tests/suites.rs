@@ -55,6 +55,10 @@ fn the_suites_follow_the_papers_protocol() {
             "unseen_all"
         ]
     );
+    // The paper's splits neither disturb nor scale.
+    for s in &eval.splits {
+        assert!(s.disturbance.is_none() && s.scale.is_none(), "{}", s.name);
+    }
     for s in &eval.splits {
         let expect = match s.name.as_str() {
             "seen_0" => [0, 0],
@@ -179,6 +183,20 @@ fn suite_errors_name_the_entry_and_field() {
         (
             ok.replace("[2, 4]\n", "[2, 4]\nscale = [0.1, 0.9]\n"),
             "`scale` = [0.1, 0.9]",
+        ),
+        (
+            ok.replace(
+                "[2, 4]\n",
+                "[2, 4]\ndisturbance = { kind = \"target\", distance = [0.08, 0.03] }\n",
+            ),
+            "`disturbance.distance` = [0.08, 0.03]: need 0 <= lo <= hi <= 0.3 (m)",
+        ),
+        (
+            ok.replace(
+                "[2, 4]\n",
+                "[2, 4]\ndisturbance = { kind = \"earthquake\" }\n",
+            ),
+            "unknown variant `earthquake`",
         ),
         (
             ok.replace(

@@ -277,6 +277,12 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
         "failure": r.failure,
         "cause": classify(r).map(FailureCause::name),
         "first_grasp_error_m": first_grasp_error(r),
+        "disturbance": r.disturbance.as_ref().map(|d| json!({
+            "kind": d.kind,
+            "at_s": d.at_s,
+            "moved_m": d.moved_m,
+            "recovered_s": d.recovered_s,
+        })),
         "steps": r.steps.iter().map(|s| json!({
             "observation": observation_json(&s.observation),
             "action": {
@@ -497,6 +503,12 @@ fn tally_json(t: &Tally) -> Value {
             "yaw_within_10deg": t.first_grasps_yaw_within_10deg,
             "yaw_error_sum_rad": t.first_grasp_yaw_error_sum,
         },
+        "disturbance": {
+            "episodes": t.disturbed,
+            "recovered": t.recovered,
+            "recovery_time_sum_s": t.recovery_time_sum,
+            "mean_recovery_s": t.mean_recovery_s(),
+        },
     })
 }
 
@@ -559,6 +571,11 @@ fn tally_from(v: &Value) -> anyhow::Result<Tally> {
         first_grasps_yaw_within_10deg: v["first_grasp"]["yaw_within_10deg"].as_u64().unwrap_or(0)
             as usize,
         first_grasp_yaw_error_sum: v["first_grasp"]["yaw_error_sum_rad"]
+            .as_f64()
+            .unwrap_or(0.0),
+        disturbed: v["disturbance"]["episodes"].as_u64().unwrap_or(0) as usize,
+        recovered: v["disturbance"]["recovered"].as_u64().unwrap_or(0) as usize,
+        recovery_time_sum: v["disturbance"]["recovery_time_sum_s"]
             .as_f64()
             .unwrap_or(0.0),
     })
@@ -675,6 +692,42 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
          and yaw against the clean grasp's\n",
     );
     text.push_str(&render(&header, &rows));
+    // Disturbed splits: how many were disturbed, recovered (held the target again), and how
+    // fast.
+    let disturbed: Vec<&Value> = names
+        .iter()
+        .filter(|n| {
+            n.as_str() != Some("overall")
+                && split(n)["disturbance"]["episodes"].as_u64().unwrap_or(0) > 0
+        })
+        .collect();
+    if !disturbed.is_empty() {
+        let rows: Vec<Vec<String>> = disturbed
+            .iter()
+            .map(|n| {
+                let d = &split(n)["disturbance"];
+                let k = d["episodes"].as_u64().unwrap_or(0);
+                vec![
+                    n.as_str().unwrap_or("?").to_string(),
+                    k.to_string(),
+                    percent(d["recovered"].as_u64().unwrap_or(0), k),
+                    match d["mean_recovery_s"].as_f64() {
+                        Some(t) => format!("{t:.1}"),
+                        None => "-".into(),
+                    },
+                ]
+            })
+            .collect();
+        text.push_str(
+            "
+disturbances: episodes disturbed, share that held the target again, mean time              from the disturbance to holding it
+",
+        );
+        text.push_str(&render(
+            &["split", "disturbed", "re-held %", "recovery s"],
+            &rows,
+        ));
+    }
     Ok(emit(&text)?)
 }
 
