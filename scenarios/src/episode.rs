@@ -171,6 +171,9 @@ pub struct EpisodeParams {
 /// [`EpisodeParams::redecide_m`] by default (m).
 pub const REDECIDE_M: f64 = 0.01;
 
+/// How high over where it rested a held target counts as lifted (m; a grasp disturbance).
+const LIFTED_M: f64 = 0.03;
+
 /// How near its goal (horizontally, m) the object a motion goes for must be.
 const WATCH_RADIUS_M: f64 = 0.1;
 
@@ -293,11 +296,12 @@ pub struct EpisodeRecord {
 /// A disturbance as it happened in an episode ([`crate::suite::Disturbance`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DisturbanceRecord {
-    /// `target`.
+    /// `target` or `grasp`.
     pub kind: &'static str,
-    /// When it happened (s); `None` if the episode ended before it was due.
+    /// When it happened (s); `None` if it did not: the episode ended before it was due (a
+    /// grasp disturbance needs a carry), or no free spot was found for a moved target.
     pub at_s: Option<f64>,
-    /// How far the object was moved (m; 0 where no free spot was found).
+    /// How far the target was moved (m; a `target` disturbance; 0 for others).
     pub moved_m: f64,
     /// From the disturbance to the next time the hand held the target (s), if it did.
     pub recovered_s: Option<f64>,
@@ -306,7 +310,10 @@ pub struct DisturbanceRecord {
 /// Applies an episode's drawn disturbance (see [`crate::sample::DrawnDisturbance`]).
 struct Disturber<'a> {
     model: &'a RobotModel,
+    hand: &'a Hand,
     setup: &'a EpisodeSetup,
+    /// Since when the target has been held lifted (a grasp disturbance).
+    lifted_since: Option<f64>,
     pending: Option<crate::sample::DrawnDisturbance>,
     record: Option<DisturbanceRecord>,
     /// A simulator error from a step hook (returned after the motion).
@@ -314,13 +321,19 @@ struct Disturber<'a> {
 }
 
 impl<'a> Disturber<'a> {
-    fn new(model: &'a RobotModel, setup: &'a EpisodeSetup) -> Self {
+    fn new(model: &'a RobotModel, hand: &'a Hand, setup: &'a EpisodeSetup) -> Self {
+        use crate::sample::DrawnDisturbance;
         Self {
             model,
+            hand,
             setup,
+            lifted_since: None,
             pending: setup.disturbance.clone(),
-            record: setup.disturbance.as_ref().map(|_| DisturbanceRecord {
-                kind: "target",
+            record: setup.disturbance.as_ref().map(|d| DisturbanceRecord {
+                kind: match d {
+                    DrawnDisturbance::Target { .. } => "target",
+                    DrawnDisturbance::Grasp { .. } => "grasp",
+                },
                 at_s: None,
                 moved_m: 0.0,
                 recovered_s: None,
@@ -332,24 +345,64 @@ impl<'a> Disturber<'a> {
     /// Fires when it is due, or now with `now` (the hand is about to close for the first
     /// time).
     fn step(&mut self, sim: &mut Sim, now: bool) -> Result<(), SimError> {
-        let Some(crate::sample::DrawnDisturbance::Target {
-            at_s,
-            distance,
-            direction,
-        }) = self.pending
-        else {
-            return Ok(());
-        };
-        if !now && sim.time() < at_s {
-            return Ok(());
+        use crate::sample::DrawnDisturbance;
+        match self.pending {
+            None => Ok(()),
+            Some(DrawnDisturbance::Target {
+                at_s,
+                distance,
+                direction,
+            }) => {
+                if !now && sim.time() < at_s {
+                    return Ok(());
+                }
+                self.pending = None;
+                let moved = self.move_target(sim, distance, direction)?;
+                if let Some(r) = &mut self.record
+                    && moved > 0.0
+                {
+                    r.at_s = Some(sim.time());
+                    r.moved_m = moved;
+                }
+                Ok(())
+            }
+            Some(DrawnDisturbance::Grasp {
+                after_s,
+                speed,
+                direction,
+            }) => {
+                let name = &self.setup.target;
+                let rest_z = self
+                    .setup
+                    .scene
+                    .body(name)
+                    .map_or(0.0, |b| b.pose.translation.vector.z);
+                let lifted = self.hand.holds(sim, name)
+                    && object_z(sim, name).is_some_and(|z| z >= rest_z + LIFTED_M);
+                if !lifted {
+                    self.lifted_since = None;
+                    return Ok(());
+                }
+                let since = *self.lifted_since.get_or_insert(sim.time());
+                if sim.time() - since < after_s {
+                    return Ok(());
+                }
+                self.pending = None;
+                let mass = self
+                    .setup
+                    .scene
+                    .body(name)
+                    .and_then(|b| b.mass)
+                    .unwrap_or(0.0);
+                sim.gripper_move(0.08, FINGER_SPEED)?;
+                let push = Vector3::new(direction.cos(), direction.sin(), 0.0) * (mass * speed);
+                sim.push_object(name, push)?;
+                if let Some(r) = &mut self.record {
+                    r.at_s = Some(sim.time());
+                }
+                Ok(())
+            }
         }
-        self.pending = None;
-        let moved = self.move_target(sim, distance, direction)?;
-        if let Some(r) = &mut self.record {
-            r.at_s = Some(sim.time());
-            r.moved_m = moved;
-        }
-        Ok(())
     }
 
     /// Moves the target `distance` along `direction`, turning 45° at a time to a free spot
@@ -524,7 +577,7 @@ pub fn run_episode(
     };
     let mut obs = observe(&sim);
     policy.reset(&setup.prompt, &obs);
-    let disturber = std::cell::RefCell::new(Disturber::new(model, setup));
+    let disturber = std::cell::RefCell::new(Disturber::new(model, &hand, setup));
     // Every step: the disturbance when it is due, then the caller's hook.
     let mut on_step = |sim: &mut Sim| {
         let mut d = disturber.borrow_mut();

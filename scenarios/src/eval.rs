@@ -386,8 +386,7 @@ pub struct Tally {
     pub first_grasps_yaw_within_10deg: usize,
     /// Their yaw errors, summed (rad).
     pub first_grasp_yaw_error_sum: f64,
-    /// Episodes whose disturbance happened ([`crate::episode::DisturbanceRecord`]: the
-    /// object moved).
+    /// Episodes whose disturbance happened ([`crate::episode::DisturbanceRecord::at_s`]).
     pub disturbed: usize,
     /// Those in which the hand held the target again afterwards.
     pub recovered: usize,
@@ -421,7 +420,7 @@ impl Tally {
             self.first_grasps_yaw_within_10deg += usize::from(e.yaw <= 10f64.to_radians());
             self.first_grasp_yaw_error_sum += e.yaw;
         }
-        if let Some(d) = r.disturbance.as_ref().filter(|d| d.moved_m > 0.0) {
+        if let Some(d) = r.disturbance.as_ref().filter(|d| d.at_s.is_some()) {
             self.disturbed += 1;
             if let Some(t) = d.recovered_s {
                 self.recovered += 1;

@@ -109,6 +109,16 @@ pub enum DrawnDisturbance {
         /// Which way (rad).
         direction: f64,
     },
+    /// Knock the held target out of the hand (fingers open, a push of `speed` m/s along
+    /// `direction`) once it has been held `after_s` lifted.
+    Grasp {
+        /// How long it is held lifted first (s).
+        after_s: f64,
+        /// The push (m/s).
+        speed: f64,
+        /// Which way (rad).
+        direction: f64,
+    },
 }
 
 /// Why an episode could not be drawn.
@@ -378,6 +388,14 @@ fn draw_once(
             DrawnDisturbance::Target {
                 at_s: rng.random_range(t0..=t1),
                 distance: rng.random_range(*lo..=*hi),
+                direction: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            }
+        }
+        crate::suite::Disturbance::Grasp { speed: [lo, hi] } => {
+            let [t0, t1] = crate::suite::GRASP_DISTURBANCE_DELAY_S;
+            DrawnDisturbance::Grasp {
+                after_s: rng.random_range(t0..=t1),
+                speed: rng.random_range(*lo..=*hi),
                 direction: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
             }
         }

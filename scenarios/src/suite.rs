@@ -159,7 +159,18 @@ pub enum Disturbance {
         /// `[lo, hi]` (m).
         distance: [f64; 2],
     },
+    /// The held target is knocked out of the hand once during the carry: after it has been
+    /// held [`GRASP_DISTURBANCE_DELAY_S`] (drawn) at least 3 cm above where it was grasped,
+    /// the fingers open and it gets a horizontal push of `speed` (m/s, drawn from the range)
+    /// in a random direction, so it falls back on the table.
+    Grasp {
+        /// `[lo, hi]` (m/s).
+        speed: [f64; 2],
+    },
 }
+
+/// How long the lifted target is held before a grasp disturbance (s, drawn from the range).
+pub const GRASP_DISTURBANCE_DELAY_S: [f64; 2] = [0.1, 1.0];
 
 /// When a target disturbance may happen (s into the episode).
 pub const TARGET_DISTURBANCE_WINDOW_S: [f64; 2] = [0.2, 3.0];
@@ -336,12 +347,19 @@ impl Suite {
                     ));
                 }
             }
-            if let Some(Disturbance::Target { distance: [lo, hi] }) = split.disturbance
-                && !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 0.3)
+            let range = match &split.disturbance {
+                Some(Disturbance::Target { distance }) => Some(("distance", *distance, 0.3, "m")),
+                Some(Disturbance::Grasp { speed }) => Some(("speed", *speed, 2.0, "m/s")),
+                None => None,
+            };
+            if let Some((field, [lo, hi], max, unit)) = range
+                && !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= max)
             {
                 return Err(invalid(
                     entry,
-                    format!("`disturbance.distance` = [{lo}, {hi}]: need 0 <= lo <= hi <= 0.3 (m)"),
+                    format!(
+                        "`disturbance.{field}` = [{lo}, {hi}]: need 0 <= lo <= hi <= {max} ({unit})"
+                    ),
                 ));
             }
             if !tasks.iter().any(|t| t.group == split.group) {

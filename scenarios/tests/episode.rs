@@ -388,3 +388,87 @@ fn a_disturbed_target_is_moved_once_before_the_first_close_and_recovered() {
         assert_eq!(again.disturbance, r.disturbance, "{task}: deterministic");
     }
 }
+
+/// The disturbed_grasp split: the carried target is knocked out of the hand once; the motion
+/// carrying it is preempted, the expert grasps it again from the table and places it; the
+/// record says when and how long until the hand held it again.
+#[test]
+fn a_target_knocked_out_of_the_hand_during_the_carry_is_regrasped() {
+    let suite = Suite::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/suites/disturbed.toml"
+    ))
+    .unwrap();
+    for (task, seed, runner) in [
+        ("red_cube_into_blue_bin", 41, Runner::Controller),
+        ("green_apple_into_gray_box", 43, Runner::OpenLoop),
+    ] {
+        let s = setup(&suite, "disturbed_grasp", task, seed);
+        let r = common::run_with(
+            &suite,
+            &s,
+            &mut expert(&suite, ExpertOptions::default()),
+            suite.max_decision_steps,
+            runner,
+        );
+        let d = r.disturbance.clone().expect("a disturbance record");
+        assert_eq!(d.kind, "grasp");
+        let at = d.at_s.expect("it happened");
+        // The step under way when it happened was preempted, and a second grasp followed.
+        let during = r
+            .steps
+            .iter()
+            .zip(r.steps.iter().skip(1).map(|s| s.observation.time))
+            .find(|(st, end)| st.observation.time <= at && at < *end)
+            .map(|(st, _)| st.outcome.clone());
+        assert_eq!(
+            during,
+            Some(Outcome::Preempted),
+            "{task}: {:?}",
+            outcomes(&r)
+        );
+        assert!(r.grasp_attempts >= 2, "{task}: {:?}", outcomes(&r));
+        assert!(r.success, "{task}: {:?} {:?}", r.failure, outcomes(&r));
+        let t = d.recovered_s.expect("held again");
+        assert!(t > 0.0, "{task}: {t}");
+    }
+}
+
+/// Bad input: a grasp disturbance that throws the ball off the table (2 m/s). The episode
+/// goes on and ends with a named failure within its limits; it does not panic or hang.
+#[test]
+fn a_target_thrown_off_the_table_ends_the_episode_with_a_named_failure() {
+    let mut suite = Suite::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/suites/disturbed.toml"
+    ))
+    .unwrap();
+    let split = suite
+        .splits
+        .iter_mut()
+        .find(|s| s.name == "disturbed_grasp")
+        .unwrap();
+    split.disturbance = Some(astra_scenarios::suite::Disturbance::Grasp { speed: [2.0, 2.0] });
+    let s = setup(&suite, "disturbed_grasp", "white_ball_into_blue_bin", 44);
+    let r = common::run_with(
+        &suite,
+        &s,
+        &mut expert(&suite, ExpertOptions::default()),
+        suite.max_decision_steps,
+        Runner::Controller,
+    );
+    assert!(r.disturbance.as_ref().is_some_and(|d| d.at_s.is_some()));
+    assert!(!r.success);
+    let fell = r
+        .final_observation
+        .object(&s.target)
+        .map(|o| o.pose.translation.vector.z);
+    assert!(fell.is_none_or(|z| z < -0.1), "the ball is at {fell:?}");
+    assert!(r.failure.is_some(), "a named failure");
+    assert!(
+        r.sim_time_s <= suite.time_limit_s + 5.0,
+        "{} s",
+        r.sim_time_s
+    );
+    assert!(r.decision_steps <= suite.max_decision_steps);
+}

@@ -194,6 +194,13 @@ fn suite_errors_name_the_entry_and_field() {
         (
             ok.replace(
                 "[2, 4]\n",
+                "[2, 4]\ndisturbance = { kind = \"grasp\", speed = [0.1, 9.0] }\n",
+            ),
+            "`disturbance.speed` = [0.1, 9]: need 0 <= lo <= hi <= 2 (m/s)",
+        ),
+        (
+            ok.replace(
+                "[2, 4]\n",
                 "[2, 4]\ndisturbance = { kind = \"earthquake\" }\n",
             ),
             "unknown variant `earthquake`",
