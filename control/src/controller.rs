@@ -214,6 +214,9 @@ pub struct Controller {
     stop_q: Vec<f64>,
     /// Whether the last command moved (a velocity or acceleration not zero).
     moving: bool,
+    /// Whether the collision check covers where the command's safe stop ends
+    /// ([`Controller::set_look_ahead`]).
+    look_ahead: bool,
 }
 
 impl std::fmt::Debug for Controller {
@@ -318,6 +321,7 @@ impl Controller {
             status: ControlStatus::Idle,
             stop_q: vec![0.0; model.nq()],
             moving: false,
+            look_ahead: true,
         })
     }
 
@@ -329,6 +333,14 @@ impl Controller {
     /// The control period (s).
     pub fn dt(&self) -> f64 {
         self.dt
+    }
+
+    /// Whether the collision check of each command also covers where its safe stop ends (on
+    /// by default). Off, only the commanded configuration itself is checked: for a tick
+    /// re-planned from a measured state that contact pushed off its command, whose stop
+    /// (from the pushed velocity) predicts where the push, not the plan, would take the arm.
+    pub fn set_look_ahead(&mut self, on: bool) {
+        self.look_ahead = on;
     }
 
     /// The current status.
@@ -604,7 +616,10 @@ impl Controller {
             }
             // Look ahead: where that stop ends must be free too, so that the controller
             // starts braking while a stop is still free.
-            if moving && let Some((a, b)) = c.first_collision(data, &self.stop_q)? {
+            if moving
+                && self.look_ahead
+                && let Some((a, b)) = c.first_collision(data, &self.stop_q)?
+            {
                 return Ok(Some(collision(c, a, b)));
             }
         }

@@ -178,6 +178,40 @@ fn stops_before_a_wall_and_holds() {
     assert_eq!(cmd.status, ControlStatus::Reached);
 }
 
+/// The look-ahead (on by default) starts braking while the stop is still free: before the
+/// wall, earlier than a controller that checks only each command itself
+/// (`set_look_ahead(false)`, what the executor does for a tick re-planned from a pushed state).
+#[test]
+fn the_look_ahead_brakes_earlier_than_checking_the_command_alone() {
+    let panda = astra_robots::panda();
+    let (scene, a, b) = wall_scene();
+    let first_stop = |look_ahead: bool| {
+        let mut ctl = Controller::new(&panda, &scene, ControllerOptions::default()).unwrap();
+        ctl.set_look_ahead(look_ahead);
+        ctl.set_goal(&b).unwrap();
+        let mut state = JointState::at_rest(&a);
+        let mut cmd = Command::new(panda.nq());
+        for k in 0..4000 {
+            ctl.tick(&state, &mut cmd).unwrap();
+            if matches!(
+                cmd.status,
+                ControlStatus::Stopping(StopReason::Collision { .. })
+            ) {
+                return k;
+            }
+            state.q.clone_from(&cmd.q);
+            state.qd.clone_from(&cmd.qd);
+            state.qdd.clone_from(&cmd.qdd);
+        }
+        panic!("no stop (look-ahead {look_ahead})");
+    };
+    let (with, without) = (first_stop(true), first_stop(false));
+    assert!(
+        with + 20 < without,
+        "braking at tick {with} with the look-ahead, {without} without"
+    );
+}
+
 #[test]
 fn bad_inputs() {
     let panda = astra_robots::panda();

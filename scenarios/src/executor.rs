@@ -247,8 +247,8 @@ impl Executor {
     /// follows it (within [`ExecutorOptions::resync_rad`] and ten times that in rad/s), so
     /// that the motion is the planned one and the drives' small lag does not re-time it;
     /// otherwise (the first tick, a push, a contact) the measured state, its velocities
-    /// clamped into the limits, at zero acceleration.
-    fn sync_state(&mut self, q: &[f64], qd: &[f64]) {
+    /// clamped into the limits, at zero acceleration. Whether it followed the command.
+    fn sync_state(&mut self, q: &[f64], qd: &[f64]) -> bool {
         let limits = self.controller.limits();
         let tol = self.options.resync_rad;
         let follows = self.synced
@@ -264,7 +264,7 @@ impl Executor {
                     self.state.qd[d] = qd[d];
                 }
             }
-            return;
+            return true;
         }
         self.resyncs += u64::from(self.synced);
         self.state.q.copy_from_slice(q);
@@ -276,6 +276,7 @@ impl Executor {
         // The simulator measures no acceleration; an old command's (a push changed it) could
         // make overshooting a velocity limit inevitable.
         self.state.qdd.fill(0.0);
+        false
     }
 
     /// How many times the controller re-planned from the measured state because the arm had
@@ -312,7 +313,10 @@ impl Executor {
                 executor: self.state.q.len(),
             });
         }
-        self.sync_state(&q, &qd);
+        let follows = self.sync_state(&q, &qd);
+        // Re-planned from a pushed state: its stop says where the push would take the arm, so
+        // only the command itself is checked for collisions this tick.
+        self.controller.set_look_ahead(follows);
         self.controller.tick(&self.state, &mut self.cmd)?;
         self.ticks += 1;
         // A via waypoint reached: on to the next at once (from this tick's state).
