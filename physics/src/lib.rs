@@ -237,6 +237,9 @@ pub struct Sim {
     object_colliders: Vec<Vec<ColliderHandle>>,
     /// Objects that fell out of the world, in the order they did.
     lost: Vec<String>,
+    /// External forces on robot links still being applied ([`Sim::push_link`]): the body,
+    /// the force (N) and the steps left.
+    link_pushes: Vec<(RigidBodyHandle, Vector3<f64>, usize)>,
     gripper: Option<Gripper>,
     finger_contacts: FingerContacts,
     /// Colour of every collider, for cameras.
@@ -569,6 +572,7 @@ impl Sim {
             link_colliders,
             object_colliders: Vec::new(),
             lost: Vec::new(),
+            link_pushes: Vec::new(),
             gripper: None,
             finger_contacts: FingerContacts {
                 stiffness: options.finger_contact_stiffness as f32,
@@ -1068,7 +1072,21 @@ impl Sim {
             self.apply_targets()?;
         }
         self.apply_gripper();
+        for (h, f, _) in &self.link_pushes {
+            if let Some(rb) = self.world.bodies.get_mut(*h) {
+                rb.add_force(vec3(f), true);
+            }
+        }
         self.world.step_with_events(&self.finger_contacts, &());
+        // Pushes last the steps they were given; the bodies' accumulated forces are cleared
+        // after each step (nothing else applies forces to the links).
+        for (h, _, left) in &mut self.link_pushes {
+            if let Some(rb) = self.world.bodies.get_mut(*h) {
+                rb.reset_forces(false);
+            }
+            *left = left.saturating_sub(1);
+        }
+        self.link_pushes.retain(|(_, _, left)| *left > 0);
         self.time += self.dt;
         self.steps += 1;
         // Objects that fell out of the world (off the table, past any floor) leave the
@@ -1252,6 +1270,33 @@ impl Sim {
         if let Some(rb) = self.world.bodies.get_mut(h) {
             rb.apply_impulse(vec3(&impulse), true);
         }
+        Ok(())
+    }
+
+    /// Pushes robot link `link` with the external force `force` (N, world frame, at its body's
+    /// centre of mass) for `duration_s` (rounded to whole steps, at least one): a disturbance
+    /// of the arm (a bump) that its joint drives must ride out.
+    pub fn push_link(
+        &mut self,
+        link: LinkId,
+        force: Vector3<f64>,
+        duration_s: f64,
+    ) -> Result<(), SimError> {
+        if !(force.iter().all(|v| v.is_finite()) && duration_s.is_finite() && duration_s >= 0.0) {
+            return Err(SimError::BadInput {
+                what: "push",
+                reason: format!("force {force:?} for {duration_s} s is not finite"),
+            });
+        }
+        let (h, _) = *self
+            .link_bodies
+            .get(link.0)
+            .ok_or_else(|| SimError::BadInput {
+                what: "link",
+                reason: format!("no link {}", link.0),
+            })?;
+        let steps = ((duration_s / self.dt).round() as usize).max(1);
+        self.link_pushes.push((h, force, steps));
         Ok(())
     }
 

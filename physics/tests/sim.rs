@@ -311,3 +311,45 @@ fn holding_torques_match_gravity() {
         assert!(tau[d].abs() <= panda.dof_limits(d).effort);
     }
 }
+
+/// `push_link`: a 40 N sideways push on the hand for 50 ms deflects the holding arm by
+/// millimetres in the push's direction, the drives bring it back within a millimetre after a
+/// second; bad pushes are refused.
+#[test]
+fn a_pushed_hand_deflects_and_returns() {
+    let panda = astra_robots::panda();
+    let hand = panda.link_id("panda_hand").unwrap();
+    let mut sim = Sim::new(&panda, &Scene::default(), &ready(), &SimOptions::default()).unwrap();
+    let q = ready();
+    let zero = vec![0.0; q.len()];
+    let start = sim.link_pose(hand).unwrap().translation.vector;
+    sim.push_link(hand, nalgebra::Vector3::new(0.0, 40.0, 0.0), 0.05)
+        .unwrap();
+    let mut farthest = nalgebra::Vector3::zeros();
+    for _ in 0..1000 {
+        sim.command(&q, &zero).unwrap();
+        sim.step().unwrap();
+        let d = sim.link_pose(hand).unwrap().translation.vector - start;
+        if d.norm() > farthest.norm() {
+            farthest = d;
+        }
+    }
+    assert!(farthest.norm() > 0.002, "deflected {farthest:?}");
+    assert!(
+        farthest.y > 0.8 * farthest.norm(),
+        "along the push: {farthest:?}"
+    );
+    let back = (sim.link_pose(hand).unwrap().translation.vector - start).norm();
+    assert!(back < 0.001, "{back} m off after 1 s");
+    for (f, t) in [(f64::NAN, 0.05), (1.0, -1.0), (1.0, f64::INFINITY)] {
+        let e = sim.push_link(hand, nalgebra::Vector3::new(f, 0.0, 0.0), t);
+        assert!(
+            matches!(e, Err(SimError::BadInput { .. })),
+            "{f} N for {t} s: {e:?}"
+        );
+    }
+    assert!(
+        sim.push_link(astra_robots::LinkId(999), nalgebra::Vector3::x(), 0.1)
+            .is_err()
+    );
+}

@@ -171,6 +171,9 @@ pub struct EpisodeParams {
 /// [`EpisodeParams::redecide_m`] by default (m).
 pub const REDECIDE_M: f64 = 0.01;
 
+/// A joint faster than this (rad/s) means the arm moves (an arm disturbance waits for it).
+const ARM_MOVING_RAD_S: f64 = 0.1;
+
 /// How high over where it rested a held target counts as lifted (m; a grasp disturbance).
 const LIFTED_M: f64 = 0.03;
 
@@ -296,7 +299,7 @@ pub struct EpisodeRecord {
 /// A disturbance as it happened in an episode ([`crate::suite::Disturbance`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DisturbanceRecord {
-    /// `target` or `grasp`.
+    /// `target`, `grasp` or `arm`.
     pub kind: &'static str,
     /// When it happened (s); `None` if it did not: the episode ended before it was due (a
     /// grasp disturbance needs a carry), or no free spot was found for a moved target.
@@ -333,6 +336,7 @@ impl<'a> Disturber<'a> {
                 kind: match d {
                     DrawnDisturbance::Target { .. } => "target",
                     DrawnDisturbance::Grasp { .. } => "grasp",
+                    DrawnDisturbance::Arm { .. } => "arm",
                 },
                 at_s: None,
                 moved_m: 0.0,
@@ -363,6 +367,33 @@ impl<'a> Disturber<'a> {
                 {
                     r.at_s = Some(sim.time());
                     r.moved_m = moved;
+                }
+                Ok(())
+            }
+            Some(DrawnDisturbance::Arm {
+                at_s,
+                force,
+                direction,
+            }) => {
+                let moving = sim
+                    .joint_velocities()
+                    .iter()
+                    .any(|v| v.abs() > ARM_MOVING_RAD_S);
+                if sim.time() < at_s || !moving {
+                    return Ok(());
+                }
+                self.pending = None;
+                let hand = self
+                    .model
+                    .link_id("panda_hand")
+                    .map_err(|e| SimError::BadInput {
+                        what: "link",
+                        reason: e.to_string(),
+                    })?;
+                let push = Vector3::new(direction.cos(), direction.sin(), 0.0) * force;
+                sim.push_link(hand, push, crate::suite::ARM_PUSH_S)?;
+                if let Some(r) = &mut self.record {
+                    r.at_s = Some(sim.time());
                 }
                 Ok(())
             }

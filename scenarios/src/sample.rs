@@ -119,6 +119,16 @@ pub enum DrawnDisturbance {
         /// Which way (rad).
         direction: f64,
     },
+    /// Push the hand with `force` (N) along `direction` for
+    /// [`crate::suite::ARM_PUSH_S`], at the first moment after `at_s` that the arm moves.
+    Arm {
+        /// Not before (s).
+        at_s: f64,
+        /// How hard (N).
+        force: f64,
+        /// Which way (rad).
+        direction: f64,
+    },
 }
 
 /// Why an episode could not be drawn.
@@ -388,6 +398,14 @@ fn draw_once(
             DrawnDisturbance::Target {
                 at_s: rng.random_range(t0..=t1),
                 distance: rng.random_range(*lo..=*hi),
+                direction: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            }
+        }
+        crate::suite::Disturbance::Arm { force: [lo, hi] } => {
+            let [t0, t1] = crate::suite::ARM_DISTURBANCE_WINDOW_S;
+            DrawnDisturbance::Arm {
+                at_s: rng.random_range(t0..=t1),
+                force: rng.random_range(*lo..=*hi),
                 direction: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
             }
         }

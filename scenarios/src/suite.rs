@@ -167,7 +167,20 @@ pub enum Disturbance {
         /// `[lo, hi]` (m/s).
         speed: [f64; 2],
     },
+    /// The arm is bumped once during a motion: the hand pushed with a horizontal force of
+    /// `force` (N, drawn from the range) in a random direction for [`ARM_PUSH_S`], at the
+    /// first moment after a time drawn from [`ARM_DISTURBANCE_WINDOW_S`] that the arm moves.
+    Arm {
+        /// `[lo, hi]` (N).
+        force: [f64; 2],
+    },
 }
+
+/// How long an arm disturbance pushes (s).
+pub const ARM_PUSH_S: f64 = 0.05;
+
+/// When an arm disturbance may start (s into the episode; it waits for the arm to move).
+pub const ARM_DISTURBANCE_WINDOW_S: [f64; 2] = [0.5, 8.0];
 
 /// How long the lifted target is held before a grasp disturbance (s, drawn from the range).
 pub const GRASP_DISTURBANCE_DELAY_S: [f64; 2] = [0.1, 1.0];
@@ -350,6 +363,7 @@ impl Suite {
             let range = match &split.disturbance {
                 Some(Disturbance::Target { distance }) => Some(("distance", *distance, 0.3, "m")),
                 Some(Disturbance::Grasp { speed }) => Some(("speed", *speed, 2.0, "m/s")),
+                Some(Disturbance::Arm { force }) => Some(("force", *force, 500.0, "N")),
                 None => None,
             };
             if let Some((field, [lo, hi], max, unit)) = range

@@ -472,3 +472,38 @@ fn a_target_thrown_off_the_table_ends_the_episode_with_a_named_failure() {
     );
     assert!(r.decision_steps <= suite.max_decision_steps);
 }
+
+/// The disturbed_arm split: the hand is bumped once while the arm moves (40-80 N for 50 ms);
+/// the expert still places the target, with either runner, and the record says when.
+#[test]
+fn a_bumped_arm_rides_it_out_and_places_the_target() {
+    let suite = Suite::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/suites/disturbed.toml"
+    ))
+    .unwrap();
+    for (task, seed, runner) in [
+        ("red_cube_into_blue_bin", 51, Runner::Controller),
+        ("white_ball_into_blue_bin", 52, Runner::OpenLoop),
+    ] {
+        let s = setup(&suite, "disturbed_arm", task, seed);
+        let Some(astra_scenarios::sample::DrawnDisturbance::Arm { at_s, force, .. }) =
+            s.disturbance
+        else {
+            panic!("no arm disturbance drawn");
+        };
+        assert!((40.0..=80.0).contains(&force));
+        let r = common::run_with(
+            &suite,
+            &s,
+            &mut expert(&suite, ExpertOptions::default()),
+            suite.max_decision_steps,
+            runner,
+        );
+        let d = r.disturbance.clone().expect("a disturbance record");
+        assert_eq!(d.kind, "arm");
+        let at = d.at_s.expect("it happened");
+        assert!(at >= at_s, "{task}: at {at} s, due {at_s} s");
+        assert!(r.success, "{task}: {:?} {:?}", r.failure, outcomes(&r));
+    }
+}

@@ -201,6 +201,13 @@ fn suite_errors_name_the_entry_and_field() {
         (
             ok.replace(
                 "[2, 4]\n",
+                "[2, 4]\ndisturbance = { kind = \"arm\", force = [-1.0, 50.0] }\n",
+            ),
+            "`disturbance.force` = [-1, 50]: need 0 <= lo <= hi <= 500 (N)",
+        ),
+        (
+            ok.replace(
+                "[2, 4]\n",
                 "[2, 4]\ndisturbance = { kind = \"earthquake\" }\n",
             ),
             "unknown variant `earthquake`",
