@@ -162,7 +162,8 @@ pub enum Disturbance {
     /// The held target is knocked out of the hand once during the carry: after it has been
     /// held [`GRASP_DISTURBANCE_DELAY_S`] (drawn) at least 3 cm above where it was grasped,
     /// the fingers open and it gets a horizontal push of `speed` (m/s, drawn from the range)
-    /// in a random direction, so it falls back on the table.
+    /// in a random direction, so it falls back on the table (the simulator has no rolling
+    /// resistance: a pushed ball rolls on until something stops it).
     Grasp {
         /// `[lo, hi]` (m/s).
         speed: [f64; 2],
