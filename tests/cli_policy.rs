@@ -491,6 +491,29 @@ fn the_builtin_checkpoint_is_the_default_policy() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // The card names the checkpoint after its folder, or as --name says.
+    let named = dir.join("named");
+    let out = astra(&[
+        "policy",
+        "export",
+        "--checkpoint",
+        &shipped,
+        "--out",
+        named.to_str().unwrap(),
+        "--recipe",
+        "a test",
+        "--name",
+        "astra-small",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(named.join("card.json")).unwrap()).unwrap();
+    assert_eq!(card["name"], "astra-small");
+    assert_eq!(card["recipe"], "a test");
     let w = run(&["--checkpoint", copy.to_str().unwrap()]);
     let bins = |v: &serde_json::Value| -> Vec<serde_json::Value> {
         v["steps"]

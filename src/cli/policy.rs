@@ -53,6 +53,10 @@ pub struct ExportArgs {
     /// main table; others, e.g. recovery with --miss-first, are listed after it).
     #[arg(long, requires = "recipe")]
     eval: Vec<PathBuf>,
+    /// The checkpoint's name on the card (default: OUT's folder name), e.g. `astra-small`
+    /// for a checkpoint exported elsewhere before it ships.
+    #[arg(long, requires = "recipe")]
+    name: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -179,11 +183,14 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
             if v["miss_first"].as_u64().unwrap_or(0) > 0 {
                 command.push_str(&format!(" --miss-first {}", v["miss_first"]));
             }
+            if let Some(r) = v["runner"].as_str().filter(|r| *r != "open-loop") {
+                command.push_str(&format!(" --runner {r}"));
+            }
             evals
                 .push(json!({"command": command, "checkpoint": v["checkpoint"], "splits": splits}));
         }
         let mut card = json!({
-            "name": a.out.file_name().map(|n| n.to_string_lossy().into_owned()),
+            "name": a.name.clone().or_else(|| a.out.file_name().map(|n| n.to_string_lossy().into_owned())),
             "recipe": recipe,
             "parameters": model.parameters(),
             "weights": if a.f16 { "f16" } else { "f32" },
