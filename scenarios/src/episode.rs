@@ -1136,14 +1136,25 @@ struct Watched {
     by: f64,
 }
 
-/// The non-container object nearest the goal horizontally (within [`WATCH_RADIUS_M`]) and
-/// where it is now.
+/// The object nearest the goal horizontally (within [`WATCH_RADIUS_M`]) and where it is now;
+/// not the container, nor anything over its footprint (a target just released into it, which
+/// settles while the hand retreats).
 fn watched_object(
     setup: &EpisodeSetup,
     sim: &Sim,
     goal: &IsometryMatrix3<f64>,
 ) -> Option<(String, Vector3<f64>)> {
     let g = goal.translation.vector.xy();
+    let footprint = setup.scene.body(&setup.container).map(|b| {
+        b.shape
+            .compute_aabb(&astra_robots::geometry::to_parry_pose(&b.pose))
+    });
+    let over_container = |p: &Vector3<f64>| {
+        footprint.is_some_and(|a| {
+            (a.mins.x as f64..=a.maxs.x as f64).contains(&p.x)
+                && (a.mins.y as f64..=a.maxs.y as f64).contains(&p.y)
+        })
+    };
     setup
         .labels
         .iter()
@@ -1151,6 +1162,9 @@ fn watched_object(
         .filter_map(|l| {
             let (x, _) = sim.object_state(&l.name)?;
             let at = x.translation.vector;
+            if over_container(&at) {
+                return None;
+            }
             let d = (at.xy() - g).norm();
             (d <= WATCH_RADIUS_M).then(|| (d, l.name.clone(), at))
         })

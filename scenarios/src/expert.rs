@@ -102,10 +102,18 @@ impl GraspGeometry {
             (local.maxs.z - local.mins.z) as f64 / 2.0,
         );
         let r = o.pose.rotation.matrix();
-        // World-frame extent of the object (its bounding box turned with it).
-        let top_offset: f64 = (0..3).map(|i| r[(2, i)].abs() * half[i]).sum();
+        // World-frame height extent of the shape as it is turned (exact for a ball, which a
+        // turned bounding box would make up to 73 % taller: a ball that rolled was grasped
+        // too high and slipped out).
+        let turned = IsometryMatrix3::from_parts(Translation3::identity(), o.pose.rotation);
+        let extent = body
+            .shape
+            .compute_aabb(&astra_robots::geometry::to_parry_pose(&turned));
         let centre = o.pose.translation.vector;
-        let (top, bottom) = (centre.z + top_offset, centre.z - top_offset);
+        let (top, bottom) = (
+            centre.z + extent.maxs.z as f64,
+            centre.z + extent.mins.z as f64,
+        );
         // Closing direction: across the shorter of the two most horizontal body axes, or the
         // hand's current closing axis.
         let current_y = hand.rotation.matrix().column(1).into_owned();
@@ -591,13 +599,14 @@ impl Policy for Expert {
             .clone()
             .ok_or("the prompt names no observed container")?;
         let held = obs.held.as_deref() == Some(target.as_str());
-        // The last motion was cut short because what it went for moved: grasp it again
+        // The last approach was cut short because what it went for moved: grasp it again
         // where it is now.
         let moved = history
             .last()
             .is_some_and(|s| matches!(s.outcome, crate::episode::Outcome::Interrupted(_)));
+        let approaching = matches!(self.stage, Some(Stage::PreGrasp | Stage::Grasp));
         let next = match self.stage {
-            _ if moved && !held => Stage::PreGrasp,
+            _ if moved && approaching && !held => Stage::PreGrasp,
             None | Some(Stage::Retreat) => Stage::PreGrasp,
             Some(Stage::PreGrasp) => Stage::Grasp,
             Some(Stage::Grasp) => Stage::Close,

@@ -380,3 +380,72 @@ fn a_forced_miss_closes_beside_the_target_and_the_policy_recovers() {
     assert!(r.grasp_attempts >= 2, "{} grasps", r.grasp_attempts);
     assert!(r.success, "{:?}", r.failure);
 }
+
+/// The clean grasp's height comes from the shape as it is turned: a ball that rolled (any
+/// rotation) is grasped at the height of a ball at rest, not over the corner of a turned
+/// bounding box; a tea box lying on its side is grasped by its height lying.
+#[test]
+fn a_turned_ball_is_grasped_at_the_same_height_and_a_lying_box_by_its_lying_height() {
+    use astra_scenarios::catalogue::Size;
+    use astra_scenarios::episode::ObjectObservation;
+    use nalgebra::{IsometryMatrix3, Rotation3, Translation3, Vector3};
+    let suite = suite();
+    let hand = IsometryMatrix3::from_parts(
+        Translation3::new(0.5, 0.0, 0.3),
+        Rotation3::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
+    );
+    let object = |kind: &str, rotation: Rotation3<f64>, z: f64| ObjectObservation {
+        name: kind.into(),
+        kind: kind.into(),
+        color: "red".into(),
+        size: Size::Regular,
+        scale: 1.0,
+        is_container: false,
+        pose: IsometryMatrix3::from_parts(Translation3::new(0.5, 0.0, z), rotation),
+        velocity: Vector3::zeros(),
+    };
+    let grasp_z = |o: &ObjectObservation| {
+        astra_scenarios::expert::clean_grasp(&suite.catalogue, o, &hand)
+            .unwrap()
+            .translation
+            .vector
+            .z
+    };
+    let r = suite.catalogue.object("ball").unwrap();
+    let radius = {
+        let b = r
+            .body("probe", "red", Size::Regular, [0.0; 3], 0.0)
+            .unwrap();
+        let a = b.shape.compute_local_aabb();
+        (a.maxs.z - a.mins.z) as f64 / 2.0
+    };
+    let upright = grasp_z(&object("ball", Rotation3::identity(), radius));
+    for (rx, ry) in [(0.7, 0.0), (0.5, 0.9), (2.0, -1.1)] {
+        let turned = grasp_z(&object(
+            "ball",
+            Rotation3::from_euler_angles(rx, ry, 0.3),
+            radius,
+        ));
+        assert!(
+            (turned - upright).abs() < 1e-6,
+            "{rx} {ry}: {turned} vs {upright}"
+        );
+    }
+    // A tea box on its side: its lying height decides (the pads within 2.5 cm of the top).
+    let tea = suite.catalogue.object("tea_box").unwrap();
+    let b = tea
+        .body("probe", "green", Size::Regular, [0.0; 3], 0.0)
+        .unwrap();
+    let a = b.shape.compute_local_aabb();
+    let (hx, hz) = (
+        (a.maxs.x - a.mins.x) as f64 / 2.0,
+        (a.maxs.z - a.mins.z) as f64 / 2.0,
+    );
+    let side = Rotation3::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.0);
+    let lying = grasp_z(&object("tea_box", side, hx));
+    let want = hx.max(2.0 * hx - 0.025).max(0.01);
+    assert!(
+        (lying - want).abs() < 1e-6,
+        "lying: {lying} vs {want} (standing half height {hz})"
+    );
+}
