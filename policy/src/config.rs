@@ -391,6 +391,24 @@ pub struct TrainConfig {
     /// are not padded to the longest of the data (0 or 1: plain shuffled batches).
     #[serde(default)]
     pub length_buckets: usize,
+    /// Object id features whose words are permuted during training, the same permutation in
+    /// the prompt and in every object token ([`crate::augment`]; `[1]`, the colour word of
+    /// `astra generate`'s datasets; empty: none). The kind word (0) is tied to the shape the
+    /// numeric features describe; permuting it teaches words that contradict them.
+    #[serde(default)]
+    pub permute_words: Vec<usize>,
+    /// The chance that a trajectory's words of each feature in [`Self::permute_words`] are
+    /// permuted, drawn afresh for every batch (the rest train as they are).
+    #[serde(default = "default_permute_probability")]
+    pub permute_probability: f64,
+    /// Puts the object tokens of every training trajectory in a fresh random order for every
+    /// batch ([`crate::augment`]), where the loader shuffles them once.
+    #[serde(default)]
+    pub reshuffle_objects: bool,
+}
+
+fn default_permute_probability() -> f64 {
+    0.5
 }
 
 fn default_epochs() -> usize {
@@ -497,6 +515,12 @@ impl TrainConfig {
         {
             return bad("label_sigma", format!("{s} is not a non-negative number"));
         }
+        if !(0.0..=1.0).contains(&self.permute_probability) {
+            return bad(
+                "permute_probability",
+                format!("{} is not in [0, 1]", self.permute_probability),
+            );
+        }
         Ok(())
     }
 }
@@ -544,6 +568,18 @@ impl Config {
     /// Both parts validated.
     pub fn validate(&self) -> Result<(), PolicyError> {
         self.model.validate()?;
-        self.train.validate()
+        self.train.validate()?;
+        if let Some(f) = self
+            .train
+            .permute_words
+            .iter()
+            .find(|&&f| f >= self.model.object_id_features)
+        {
+            return Err(PolicyError::Config(format!(
+                "train.permute_words: {f} is not an object id feature (the model has {})",
+                self.model.object_id_features
+            )));
+        }
+        Ok(())
     }
 }

@@ -39,6 +39,7 @@
 //! # Ok::<(), astra_policy::PolicyError>(())
 //! ```
 
+pub mod augment;
 pub mod batch;
 pub mod builtin;
 pub mod checkpoint;

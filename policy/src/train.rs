@@ -31,6 +31,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
 use crate::PolicyError;
+use crate::augment::Augment;
 use crate::batch::{Batch, Trajectory};
 use crate::checkpoint;
 use crate::config::Config;
@@ -342,6 +343,7 @@ pub fn train_from(
         interrupted: false,
     };
     let val: Vec<&Trajectory> = val_idx.iter().map(|&i| &data[i]).collect();
+    let augment = Augment::new(m, c, train_idx.iter().map(|&i| &data[i]));
     let mut best = f64::NEG_INFINITY;
     for epoch in first_epoch..c.epochs {
         let mut rng = epoch_rng(c.seed, epoch);
@@ -352,7 +354,16 @@ pub fn train_from(
         let started = Instant::now();
         let (mut sum_loss, mut tokens, mut acc) = (0.0, 0usize, Accuracy::default());
         for chunk in &batches {
-            let trs: Vec<&Trajectory> = chunk.iter().map(|&i| &data[i]).collect();
+            let augmented: Vec<Trajectory>;
+            let trs: Vec<&Trajectory> = if augment.is_active() {
+                augmented = chunk
+                    .iter()
+                    .map(|&i| augment.apply(&data[i], &mut rng))
+                    .collect();
+                augmented.iter().collect()
+            } else {
+                chunk.iter().map(|&i| &data[i]).collect()
+            };
             let batch = Batch::build(&trs, m);
             let out_d = model.forward(&batch, true);
             let (bc, a) =

@@ -324,3 +324,179 @@ fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
         "{err}"
     );
 }
+
+/// A trajectory of `steps` steps over `objects` (kind, colour) with the prompt `prompt`;
+/// numeric feature 0 (overall feature 3) tags each object with its index + 1.
+fn scene(prompt: &[u32], objects: &[(u32, u32)], steps: usize) -> Trajectory {
+    let c = tiny().model;
+    let step = |t: usize| astra_policy::Step {
+        objects: objects
+            .iter()
+            .enumerate()
+            .map(|(i, &(kind, colour))| {
+                let mut f = vec![0f32; c.object_features];
+                f[0] = kind as f32;
+                f[1] = colour as f32;
+                f[3] = (i + 1) as f32;
+                f[4] = 0.3 + 0.01 * t as f32;
+                f
+            })
+            .collect(),
+        proprio: vec![0.0; c.proprio_features],
+        action: vec![0; c.action_dims()],
+        label: None,
+    };
+    Trajectory {
+        prompt: prompt.to_vec(),
+        steps: (0..steps).map(step).collect(),
+    }
+}
+
+fn augmented_config(permute: Vec<usize>, p: f64, reshuffle: bool) -> Config {
+    let mut c = tiny();
+    c.train.permute_words = permute;
+    c.train.permute_probability = p;
+    c.train.reshuffle_objects = reshuffle;
+    c.validate().expect("valid augmentation");
+    c
+}
+
+#[test]
+fn word_permutation_keeps_which_object_the_prompt_names() {
+    use astra_policy::augment::Augment;
+    use rand::SeedableRng;
+    // Kinds 20, 21; colours 30..=34 in the training data; 40 is an unseen colour (only in the
+    // held-out trajectory); 9 a filler word. The prompt "20 30 9" names object 1 (kind 20,
+    // colour 30) among a same-kind distractor (colour 31) and a same-colour one (kind 21).
+    let c = augmented_config(vec![1], 1.0, false);
+    let anchor = scene(&[20, 30, 9], &[(20, 30), (20, 31), (21, 30), (21, 32)], 3);
+    let others = [
+        scene(&[21, 33, 9], &[(21, 33), (20, 34)], 2),
+        scene(&[20, 34, 9], &[(20, 34), (20, 32)], 2),
+    ];
+    let held_out = scene(&[20, 40, 9], &[(20, 40), (21, 30)], 2);
+    let aug = Augment::new(&c.model, &c.train, others.iter().chain([&anchor]));
+    assert_eq!(aug.words(1), &[30, 31, 32, 33, 34]);
+    assert!(
+        aug.words(0).is_empty(),
+        "kinds are not permuted unless asked"
+    );
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut changed = 0;
+    for _ in 0..40 {
+        let t = aug.apply(&anchor, &mut rng);
+        assert_eq!(t.prompt[0], 20, "the kind word stays");
+        assert_eq!(t.prompt[2], 9, "a word that is no colour stays");
+        assert!(aug.words(1).contains(&t.prompt[1]), "only training colours");
+        changed += usize::from(t.prompt[1] != 30);
+        for s in &t.steps {
+            let named: Vec<f32> = s
+                .objects
+                .iter()
+                .filter(|o| o[0] as u32 == t.prompt[0] && o[1] as u32 == t.prompt[1])
+                .map(|o| o[3])
+                .collect();
+            assert_eq!(named, vec![1.0], "the prompt still names object 1, only it");
+            // One permutation for all: objects 1 and 3 share a colour, 1 and 2, 1 and 4 do not.
+            assert_eq!(s.objects[0][1], s.objects[2][1]);
+            assert_ne!(s.objects[0][1], s.objects[1][1]);
+            assert_ne!(s.objects[0][1], s.objects[3][1]);
+        }
+        for (s, orig) in t.steps.iter().zip(&anchor.steps) {
+            for (o, p) in s.objects.iter().zip(&orig.objects) {
+                let rest = |x: &Vec<f32>| [&x[..1], &x[2..]].concat();
+                assert_eq!(rest(o), rest(p), "only the colour feature changes");
+            }
+        }
+        assert_eq!(t.steps.len(), anchor.steps.len());
+        assert!(
+            t.steps
+                .iter()
+                .zip(&anchor.steps)
+                .all(|(a, b)| a.action == b.action)
+        );
+    }
+    assert!(
+        changed >= 25,
+        "colours were permuted in {changed} of 40 draws"
+    );
+    // An unseen colour is never introduced, nor moved.
+    for _ in 0..20 {
+        let t = aug.apply(&held_out, &mut rng);
+        assert_eq!(t.prompt[1], 40);
+        assert_eq!(t.steps[0].objects[0][1], 40.0);
+    }
+    // Probability 0: nothing changes.
+    let none = augmented_config(vec![1], 0.0, false);
+    let aug0 = Augment::new(&none.model, &none.train, others.iter().chain([&anchor]));
+    assert!(!aug0.is_active());
+    assert_eq!(aug0.apply(&anchor, &mut rng), anchor);
+}
+
+#[test]
+fn a_word_that_is_also_another_feature_is_not_permuted() {
+    use astra_policy::augment::Augment;
+    // 25 is a colour and a kind ("orange"): permuting it as a colour would rename a kind.
+    let c = augmented_config(vec![1], 1.0, false);
+    let data = [
+        scene(&[20, 25], &[(20, 25), (25, 31)], 1),
+        scene(&[21, 31], &[(21, 31), (20, 32)], 1),
+    ];
+    let aug = Augment::new(&c.model, &c.train, data.iter());
+    assert_eq!(aug.words(1), &[31, 32]);
+}
+
+#[test]
+fn reshuffled_objects_keep_their_identity_across_steps() {
+    use astra_policy::augment::Augment;
+    use rand::SeedableRng;
+    let c = augmented_config(Vec::new(), 0.5, true);
+    let t = scene(
+        &[20, 30],
+        &[(20, 30), (20, 31), (21, 30), (21, 32), (21, 33)],
+        4,
+    );
+    let aug = Augment::new(&c.model, &c.train, [&t]);
+    assert!(aug.is_active());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut orders = std::collections::BTreeSet::new();
+    for _ in 0..30 {
+        let a = aug.apply(&t, &mut rng);
+        assert_eq!(a.prompt, t.prompt);
+        let order: Vec<u32> = a.steps[0].objects.iter().map(|o| o[3] as u32).collect();
+        let mut sorted = order.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, vec![1, 2, 3, 4, 5], "the same objects");
+        for (s, orig) in a.steps.iter().zip(&t.steps) {
+            for (o, &k) in s.objects.iter().zip(&order) {
+                assert_eq!(o, &orig.objects[k as usize - 1], "object {k} moved whole");
+            }
+        }
+        orders.insert(order);
+    }
+    assert!(
+        orders.len() >= 10,
+        "{} distinct orders in 30 draws",
+        orders.len()
+    );
+}
+
+#[test]
+fn bad_augmentation_settings_are_named() {
+    let mut c = tiny();
+    c.train.permute_words = vec![3];
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("permute_words") && e.contains('3'), "{e}");
+    let mut c = tiny();
+    c.train.permute_probability = 1.5;
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("permute_probability"), "{e}");
+    let text = format!(
+        "{}\npermute_words = [1]\nreshuffle_objects = true\n",
+        configs::TINY
+    );
+    let c = Config::from_toml(&text, "t.toml").expect("parses");
+    assert_eq!(c.train.permute_words, vec![1]);
+    assert!(c.train.reshuffle_objects);
+    assert_eq!(c.train.permute_probability, 0.5);
+}

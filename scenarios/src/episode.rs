@@ -119,8 +119,10 @@ pub enum Outcome {
     /// stop where it is. The reason.
     Stopped(String),
     /// The object the motion went for moved by more than [`EpisodeParams::redecide_m`]
-    /// during it ([`Runner::Controller`]): the arm braked to rest and the policy decides again
-    /// from there. What moved and how far.
+    /// during it ([`Runner::Controller`]): the policy decides again at once, with the arm
+    /// still moving, and the next motion starts from that moving state (the controller
+    /// re-plans from the measured state every tick); where no motion is planned from there,
+    /// the arm brakes to rest and plans again. What moved and how far.
     Interrupted(String),
 }
 
@@ -844,6 +846,37 @@ fn escape_up(
     }
 }
 
+/// Whether any joint moves faster than 0.01 rad/s.
+fn is_moving(sim: &Sim) -> bool {
+    sim.joint_velocities().iter().any(|v| v.abs() > 0.01)
+}
+
+/// Brakes the arm to rest through the controller, where it is.
+fn brake(
+    model: &RobotModel,
+    hand: &Hand,
+    setup: &EpisodeSetup,
+    sim: &mut Sim,
+    time_limit_s: f64,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<Option<Outcome>, EpisodeError> {
+    use crate::executor::{ExecError, Executor, ExecutorOptions, MotionEnd};
+    let held = hand.in_hand(sim);
+    let checker = safety_checker(model, &setup.scene, held.as_deref(), sim)?;
+    let mut exec = Executor::new(model, checker, ExecutorOptions::default())
+        .map_err(|e| EpisodeError::Planner(e.to_string()))?;
+    exec.stop();
+    match exec.run(sim, time_limit_s, &mut |sim| {
+        on_step(sim);
+        false
+    }) {
+        Ok(r) if r.end == MotionEnd::TimedOut => Ok(Some(Outcome::TimedOut)),
+        Ok(_) => Ok(None),
+        Err(ExecError::Sim(e)) => Err(e.into()),
+        Err(e) => Ok(Some(Outcome::Stopped(e.to_string()))),
+    }
+}
+
 /// The limit scale of [`escape_up`].
 const ESCAPE_SPEED: f64 = 0.3;
 
@@ -907,6 +940,14 @@ fn execute(
     let (time_limit_s, runner) = (params.time_limit_s, params.runner);
     let mut carried: Option<String> = None;
     let mut plan = plan_keypose(model, hand, setup, sim, action, None);
+    if plan.is_err() && is_moving(sim) {
+        // A decision that interrupted a motion, and no motion from where the arm is: brake to
+        // rest, then plan from there.
+        if let Some(o) = brake(model, hand, setup, sim, time_limit_s, on_step)? {
+            return Ok(o);
+        }
+        plan = plan_keypose(model, hand, setup, sim, action, None);
+    }
     // In contact with what the hand holds or was about to grasp: lift off ESCAPE_STEP_M at a
     // time (up to ESCAPES times: fingers closed deep in a large object, a tipped load under
     // the hand), then plan. An object the hand touches that rose with it is carried, held by
@@ -1201,7 +1242,7 @@ fn run_motion(
         return Ok(Some(Outcome::Stopped(e.to_string())));
     }
     let mut lost = 0;
-    let mut moved: Option<f64> = None;
+    let moved: std::cell::Cell<Option<f64>> = std::cell::Cell::new(None);
     let mut run = |exec: &mut Executor, sim: &mut Sim, watch: bool| {
         exec.run(sim, time_limit_s, &mut |sim| {
             on_step(sim);
@@ -1213,7 +1254,7 @@ fn run_motion(
             {
                 let d = (x.translation.vector - w.at).norm();
                 if d > w.by {
-                    moved = Some(d);
+                    moved.set(Some(d));
                     return true;
                 }
             }
@@ -1236,20 +1277,23 @@ fn run_motion(
         MotionEnd::TimedOut => Some(Outcome::TimedOut),
         MotionEnd::Stopped(reason) => Some(Outcome::Stopped(reason.to_string())),
         MotionEnd::Interrupted => {
-            // The object left the hand, or the one it went for moved: brake to rest where
-            // the arm is.
+            if let (Some(d), Some(w)) = (moved.get(), &motion.watched) {
+                // The object it went for moved: the policy decides again at once, the arm
+                // still moving; the next motion starts from this state ([`execute`]).
+                return Ok(Some(Outcome::Interrupted(format!(
+                    "`{}` moved {:.1} cm",
+                    w.name,
+                    d * 100.0
+                ))));
+            }
+            // The object left the hand: brake to rest where the arm is.
             exec.stop();
             match run(&mut exec, sim, false) {
                 Ok(_) => {}
                 Err(ExecError::Sim(e)) => return Err(e.into()),
                 Err(e) => return Ok(Some(Outcome::Stopped(e.to_string()))),
             }
-            Some(match (moved, &motion.watched) {
-                (Some(d), Some(w)) => {
-                    Outcome::Interrupted(format!("`{}` moved {:.1} cm", w.name, d * 100.0))
-                }
-                _ => Outcome::Preempted,
-            })
+            Some(Outcome::Preempted)
         }
     })
 }

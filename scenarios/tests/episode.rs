@@ -245,20 +245,23 @@ fn a_hand_closed_deep_in_a_large_object_still_lifts_it() {
     assert!(z(4) > z(0) + 0.1, "the lemon stayed at {} m", z(4));
 }
 
-/// The target is knocked away once while the arm reaches for it. With the Controller in the
-/// loop the runner notices the move (more than 1 cm) during the motion, brakes, records the
-/// step as interrupted, and the expert grasps the target where it now is: placed.
-#[test]
-fn a_target_pushed_during_the_approach_interrupts_the_motion_and_is_regrasped() {
+/// Seed 21's red cube shoved away from the robot's base at 1 m/s, 0.4 s into the first
+/// motion (the approach over the cube), with the Controller in the loop and `policy`
+/// deciding: the record, the cube's start, and (time, arm speed: the norm of the seven arm
+/// joints' velocities) at every step.
+fn pushed_approach(
+    policy: &mut dyn Policy,
+) -> (EpisodeRecord, nalgebra::Vector3<f64>, Vec<(f64, f64)>) {
     use astra_scenarios::episode::{EpisodeParams, run_episode};
     let suite = suite();
     let s = setup(&suite, "seen_0", "red_cube_into_blue_bin", 21);
     let interior = suite.catalogue.container("bin").unwrap().interior();
     let start = s.scene.body(&s.target).unwrap().pose.translation.vector;
     let mut pushed_at = None;
-    // 0.4 s into the first motion (the approach over the cube), a shove of 1 m/s away from
-    // the robot's base.
+    let mut speeds: Vec<(f64, f64)> = Vec::new();
     let mut on_step = |sim: &mut astra_physics::Sim| {
+        let v = sim.joint_velocities();
+        speeds.push((sim.time(), v[..7].iter().map(|x| x * x).sum::<f64>().sqrt()));
         if pushed_at.is_none() && sim.time() >= 0.4 {
             let (x, _) = sim.object_state(&s.target).unwrap();
             let away = x.translation.vector.xy().normalize();
@@ -273,17 +276,38 @@ fn a_target_pushed_during_the_approach_interrupts_the_motion_and_is_regrasped() 
         }
     };
     let params = EpisodeParams::of(&suite, Runner::Controller);
-    let mut policy = expert(&suite, ExpertOptions::default());
     let r = run_episode(
         &astra_robots::panda(),
         &s,
         interior,
-        &mut policy,
+        policy,
         &params,
         &mut on_step,
     )
     .unwrap();
     assert!(pushed_at.is_some());
+    (r, start, speeds)
+}
+
+/// The lowest arm speed over the steps in `[a, b]` s.
+fn min_speed(speeds: &[(f64, f64)], a: f64, b: f64) -> f64 {
+    speeds
+        .iter()
+        .filter(|(s, _)| (a..=b).contains(s))
+        .map(|&(_, v)| v)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The target is knocked away once while the arm reaches for it. With the Controller in the
+/// loop the runner notices the move (more than 1 cm) during the motion, records the step as
+/// interrupted, and the expert decides again at once: the next motion starts from the moving
+/// arm (it never comes to rest between), and the target is grasped where it now is: placed.
+#[test]
+fn a_target_pushed_during_the_approach_interrupts_the_motion_and_is_regrasped() {
+    let suite = suite();
+    let s = setup(&suite, "seen_0", "red_cube_into_blue_bin", 21);
+    let mut policy = expert(&suite, ExpertOptions::default());
+    let (r, start, speeds) = pushed_approach(&mut policy);
     let first = r
         .steps
         .iter()
@@ -295,8 +319,24 @@ fn a_target_pushed_during_the_approach_interrupts_the_motion_and_is_regrasped() 
         "the first motion is cut short: {:?}",
         outcomes(&r)
     );
-    // The next decision goes to where the cube is now, not where it was.
-    let now = r.steps[1]
+    // The arm was moving when the policy decided again, and did not stop before the next
+    // motion took over (no brake to rest between the two).
+    let t = r.steps[1].observation.time;
+    let speed_at = |a: f64, b: f64| min_speed(&speeds, a, b);
+    assert!(speed_at(t - 0.002, t) > 0.05, "at rest when deciding again");
+    assert!(
+        speed_at(t, t + 0.1) > 0.02,
+        "the arm stopped within 0.1 s of the new decision: {} rad/s",
+        speed_at(t, t + 0.1)
+    );
+    // While the cube still slides, every motion toward it is cut short again; the first
+    // that is not goes to where the cube is then, not where it was.
+    let resumed = r
+        .steps
+        .iter()
+        .position(|st| !matches!(st.outcome, Outcome::Interrupted(_)))
+        .unwrap_or_else(|| panic!("only interrupted steps: {:?}", outcomes(&r)));
+    let now = r.steps[resumed]
         .observation
         .object(&s.target)
         .unwrap()
@@ -304,13 +344,64 @@ fn a_target_pushed_during_the_approach_interrupts_the_motion_and_is_regrasped() 
         .translation
         .vector;
     assert!((now - start).xy().norm() > 0.02, "moved {:?}", now - start);
-    let next = r.steps[1].action.pose.translation.vector;
+    let next = r.steps[resumed].action.pose.translation.vector;
     assert!(
         (next.xy() - now.xy()).norm() < 0.02,
         "the next keypose {next:?} is not over the cube at {now:?}"
     );
     assert!(r.success, "{:?}: {:?}", r.failure, outcomes(&r));
     assert_eq!(r.grasp_attempts, 1, "{:?}", outcomes(&r));
+}
+
+/// After an interrupted approach a keypose with no motion from the moving arm (out of reach):
+/// the arm brakes to rest through the controller before the step is recorded as a planning
+/// failure, and the expert, asked again from rest, still places the cube.
+#[test]
+fn no_motion_from_a_moving_arm_brakes_it_to_rest() {
+    struct OutOfReachOnce(Expert, bool);
+    impl Policy for OutOfReachOnce {
+        fn reset(&mut self, prompt: &str, obs: &Observation) {
+            self.0.reset(prompt, obs);
+        }
+        fn act(&mut self, history: &[StepRecord], obs: &Observation) -> Result<Keypose, String> {
+            let interrupted = history
+                .last()
+                .is_some_and(|s| matches!(s.outcome, Outcome::Interrupted(_)));
+            if interrupted && !self.1 {
+                self.1 = true;
+                let mut k = self.0.act(history, obs)?;
+                k.pose.translation.vector.x = 2.0;
+                return Ok(k);
+            }
+            self.0.act(history, obs)
+        }
+    }
+    let suite = suite();
+    let mut policy = OutOfReachOnce(expert(&suite, ExpertOptions::default()), false);
+    let (r, _, speeds) = pushed_approach(&mut policy);
+    let failed = r
+        .steps
+        .iter()
+        .position(|st| matches!(st.outcome, Outcome::PlanningFailed(_)))
+        .unwrap_or_else(|| panic!("no planning failure: {:?}", outcomes(&r)));
+    assert!(matches!(
+        r.steps[failed - 1].outcome,
+        Outcome::Interrupted(_)
+    ));
+    let (t0, t1) = (
+        r.steps[failed].observation.time,
+        r.steps[failed + 1].observation.time,
+    );
+    assert!(
+        min_speed(&speeds, t0 - 0.002, t0) > 0.05,
+        "at rest when the keypose came"
+    );
+    assert!(t1 > t0 + 0.01, "no time passed braking: {t0} s to {t1} s");
+    assert!(
+        min_speed(&speeds, t1 - 0.002, t1) < 0.01,
+        "still moving after the failure"
+    );
+    assert!(r.success, "{:?}: {:?}", r.failure, outcomes(&r));
 }
 
 /// The disturbed_target split (suites/disturbed.toml): every episode's target is moved once, 3-8 cm, before the
