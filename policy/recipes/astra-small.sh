@@ -16,9 +16,8 @@
 #     how to get back; plus episodes whose first grasp is forced beside the object
 #     (`--miss-first 1`), labelled the same way: the recovery from a miss.
 #  2. Astra-small with binned positions, tied heads and smoothed targets
-#     (policy/configs/astra-small-binned.toml, or CONFIG=FILE) trained on both, with the colour
-#     words permuted alike in prompt and objects and the objects reshuffled, afresh for
-#     every batch (astra_policy::augment): round 0. Its best/ is the
+#     (policy/configs/astra-small-binned.toml, or CONFIG=FILE: e.g. its variant with
+#     augmentation, astra-small-binned-augment.toml) trained on both: round 0. Its best/ is the
 #     epoch with the best validation accuracy (10 % of the trajectories held out; never the
 #     evaluation seeds).
 #  3. DAgger (DAGGER=N episodes, default 500; 0 skips it): round 0 acts (the expert's label
