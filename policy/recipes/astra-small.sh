@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # The recipe of the shipped checkpoint policy/checkpoints/astra-small/: data, training,
-# selection and export, from a fresh clone on a 2-core machine (about 1 h 40 min here: 23 min
-# of DART data, 23 min of round 0, 15 min of DAgger data and round 1, 23 min of round 2, the
-# selection runs). Every stage is resumable and
+# selection and export, from a fresh clone on a 2-core machine (about 1 h 15 min here at
+# e53f223, with the distractors in view: 20 min of DART data and 3 of forced misses, 26 min of
+# round 0, 4 of DAgger data, 13 of round 1, 5 of selection runs). Every stage is resumable and
 # deterministic by its seed: rerun the script after an interruption and it continues where it
 # stopped (finished stages are skipped, an interrupted one resumes).
 #
 #   bash policy/recipes/astra-small.sh              # everything, into work/astra-small/
-#   WORK=/tmp/r DAGGER=0 R2_EPOCHS=0 bash policy/recipes/astra-small.sh   # round 0 only
+#   WORK=/tmp/r DAGGER=0 bash policy/recipes/astra-small.sh   # round 0 only
 #
 # Stages:
 #  1. DART demonstrations: the scripted expert acts with 1 cm of grasp noise and every
@@ -28,7 +28,8 @@
 #     labelled too; round 1 trains on all the datasets,
 #     warm-started from round 0; the round with the higher success on held-out seeds of the
 #     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is kept.
-#  4. Round 2 (R2_EPOCHS=N, default 6; 0 skips it) continues the selected round for N more
+#  4. Round 2 (R2_EPOCHS=N, default 0: skipped, as for the shipped checkpoint; the second
+#     round's recipe used 6) continues the selected round for N more
 #     epochs on all the data (DART, misses, DAgger), warm-started with a fresh learning-rate
 #     schedule; kept when it does better on the same selection seeds.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
@@ -46,7 +47,7 @@ EPOCHS=${EPOCHS:-8}
 DAGGER=${DAGGER:-500}
 DAGGER_MISSES=${DAGGER_MISSES:-0}
 R1_EPOCHS=${R1_EPOCHS:-3}
-R2_EPOCHS=${R2_EPOCHS:-6}
+R2_EPOCHS=${R2_EPOCHS:-0}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
