@@ -14,6 +14,17 @@
 //! - **Object reshuffle.** The object tokens of a trajectory are put in a fresh random order,
 //!   the same at every step (objects have no order; the index embedding must not carry which
 //!   one is the target).
+//! - **Fresh words** ([`crate::TrainConfig::fresh_words`]). A word the prompt names at one of
+//!   these features (the target's or the container's kind or colour) is, with
+//!   [`crate::TrainConfig::fresh_probability`], replaced everywhere in the trajectory (prompt
+//!   and every object token that carries it) by a word id past the vocabulary whose embedding
+//!   is a fresh random vector, drawn for that batch like an untrained row of the word table
+//!   ([`crate::Batch::fresh`]). Which object the prompt names is unchanged, but the word means
+//!   nothing the policy could have learned: it can only find the object whose word is the
+//!   prompt's. With [`crate::TrainConfig::fresh_unnamed`], every word of those features that no
+//!   training prompt names (colours and kinds seen only on distractors) is always fresh, so
+//!   its row never trains: an evaluation prompt that names it then names a word as new as
+//!   the fresh ones, not one the policy learned never to pick.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -22,6 +33,7 @@ use rand::seq::SliceRandom;
 
 use crate::batch::Trajectory;
 use crate::config::{ModelConfig, TrainConfig};
+use crate::init::{INIT_STD, rand_distr_lite::normal};
 
 /// The augmentation of a training run: the permutable words per feature, from the training data.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -30,6 +42,11 @@ pub struct Augment {
     words: Vec<(usize, Vec<u32>)>,
     probability: f64,
     reshuffle: bool,
+    /// The id features of the fresh words.
+    fresh: Vec<usize>,
+    fresh_probability: f64,
+    /// Words at the fresh features that no training prompt names: always fresh.
+    unnamed: BTreeSet<u32>,
 }
 
 impl Augment {
@@ -42,7 +59,9 @@ impl Augment {
     ) -> Self {
         let k = model.object_id_features;
         let mut seen: Vec<BTreeSet<u32>> = vec![BTreeSet::new(); k];
+        let mut named: BTreeSet<u32> = BTreeSet::new();
         for t in data {
+            named.extend(t.prompt.iter().copied());
             for s in &t.steps {
                 for o in &s.objects {
                     for (f, set) in seen.iter_mut().enumerate() {
@@ -69,16 +88,124 @@ impl Augment {
             })
             .filter(|(_, w)| w.len() >= 2)
             .collect();
+        let fresh: Vec<usize> = train
+            .fresh_words
+            .iter()
+            .copied()
+            .filter(|&f| f < k)
+            .collect();
+        let unnamed = if train.fresh_unnamed {
+            fresh
+                .iter()
+                .flat_map(|&f| seen[f].iter().copied())
+                .filter(|w| !named.contains(w))
+                .collect()
+        } else {
+            BTreeSet::new()
+        };
         Augment {
             words,
             probability: train.permute_probability,
             reshuffle: train.reshuffle_objects,
+            fresh,
+            fresh_probability: train.fresh_probability,
+            unnamed,
         }
     }
 
     /// Whether [`Self::apply`] can change anything.
     pub fn is_active(&self) -> bool {
         self.reshuffle || (self.probability > 0.0 && !self.words.is_empty())
+    }
+
+    /// Whether [`Self::apply_batch`] draws fresh words.
+    pub fn draws_fresh(&self) -> bool {
+        !self.unnamed.is_empty() || (self.fresh_probability > 0.0 && !self.fresh.is_empty())
+    }
+
+    /// The words no training prompt names, always fresh (empty without `fresh_unnamed`).
+    pub fn unnamed(&self) -> &BTreeSet<u32> {
+        &self.unnamed
+    }
+
+    /// The augmented copies of a batch's trajectories ([`Self::apply`], then the fresh words)
+    /// and the embeddings of their fresh words ([`crate::Batch::fresh`], `width` per row): the
+    /// `j`-th fresh word of the batch has the id `vocab_size + j`, each word of a trajectory
+    /// its own, the same in its prompt and at every step.
+    pub fn apply_batch(
+        &self,
+        trajectories: &[&Trajectory],
+        model: &ModelConfig,
+        rng: &mut impl Rng,
+    ) -> (Vec<Trajectory>, Vec<f32>) {
+        let (k, w) = (model.object_id_features, model.width);
+        let mut fresh: Vec<f32> = Vec::new();
+        let mut rows = 0usize;
+        let out = trajectories
+            .iter()
+            .map(|t| {
+                let mut t = if self.is_active() {
+                    self.apply(t, rng)
+                } else {
+                    (*t).clone()
+                };
+                if !self.draws_fresh() {
+                    return t;
+                }
+                // The words at the fresh features of this trajectory's objects.
+                let mut present: BTreeSet<u32> = BTreeSet::new();
+                for s in &t.steps {
+                    for o in &s.objects {
+                        for &f in &self.fresh {
+                            if let Some(&v) = o.get(f)
+                                && v > 0.0
+                            {
+                                present.insert(v as u32);
+                            }
+                        }
+                    }
+                }
+                let mut map: BTreeMap<u32, u32> = BTreeMap::new();
+                let mut prompt_words: Vec<u32> = Vec::new();
+                for &id in &t.prompt {
+                    if present.contains(&id) && !prompt_words.contains(&id) {
+                        prompt_words.push(id);
+                    }
+                }
+                let p = self.fresh_probability.clamp(0.0, 1.0);
+                for id in prompt_words {
+                    if rng.random_bool(p) {
+                        map.insert(id, 0);
+                    }
+                }
+                for &id in present.intersection(&self.unnamed) {
+                    map.insert(id, 0);
+                }
+                for to in map.values_mut() {
+                    *to = (model.vocab_size + rows) as u32;
+                    rows += 1;
+                    fresh.extend((0..w).map(|_| (INIT_STD * normal(rng)) as f32));
+                }
+                for id in &mut t.prompt {
+                    if let Some(&m) = map.get(id) {
+                        *id = m;
+                    }
+                }
+                for s in &mut t.steps {
+                    for o in &mut s.objects {
+                        for v in o.iter_mut().take(k) {
+                            if *v > 0.0
+                                && let Some(&m) = map.get(&(*v as u32))
+                            {
+                                *v = m as f32;
+                            }
+                        }
+                    }
+                }
+                t
+            })
+            .collect();
+        (out, fresh)
     }
 
     /// The permutable words of id feature `f` (empty when it is not permuted).

@@ -180,6 +180,10 @@ pub struct Batch {
     pub targets: Vec<i64>,
     /// `[B, T]`.
     pub step_valid: Vec<bool>,
+    /// `[R, W]` embeddings of the word ids `vocab_size..vocab_size + R` (row-major; empty:
+    /// none): the fresh random words of a training batch ([`crate::augment`]), constants that
+    /// stand in for untrained rows of the word table.
+    pub fresh: Vec<f32>,
 }
 
 impl Batch {
@@ -230,6 +234,7 @@ impl Batch {
             actions: vec![0; b * t * n],
             targets: vec![0; b * t * n],
             step_valid: vec![false; b * t],
+            fresh: Vec::new(),
         };
         for (bi, tr) in trajectories.iter().enumerate() {
             for (i, &id) in tr.prompt.iter().enumerate() {
@@ -302,6 +307,7 @@ impl Batch {
             actions: vec![0; b * t * n],
             targets: vec![0; b * t * n],
             step_valid: vec![true; b * t],
+            fresh: Vec::new(),
         }
     }
 

@@ -405,6 +405,28 @@ pub struct TrainConfig {
     /// batch ([`crate::augment`]), where the loader shuffles them once.
     #[serde(default)]
     pub reshuffle_objects: bool,
+    /// Object id features (`[0, 1]`: the kind and the colour word of `astra generate`'s
+    /// datasets) whose words stand in for words the policy has never seen
+    /// ([`crate::augment`]): each word the prompt names at one of them is, with
+    /// [`Self::fresh_probability`], replaced in the prompt and in every object token by a
+    /// fresh random vector drawn like an untrained embedding row, so that the policy learns to
+    /// find the object whose word *is* the prompt's, whatever the word. Empty: none.
+    #[serde(default)]
+    pub fresh_words: Vec<usize>,
+    /// The chance, per prompt word and batch, of [`Self::fresh_words`]' replacement.
+    #[serde(default = "default_fresh_probability")]
+    pub fresh_probability: f64,
+    /// Words at [`Self::fresh_words`]' features that no training prompt names (the colours and
+    /// kinds that occur only on distractors) are a fresh random vector in every training
+    /// trajectory, so their embedding rows never train and stay as drawn at initialisation:
+    /// when an evaluation prompt names one, it is as new to the policy as the words it learned
+    /// to match by [`Self::fresh_probability`], not a word it learned never to pick.
+    #[serde(default)]
+    pub fresh_unnamed: bool,
+}
+
+fn default_fresh_probability() -> f64 {
+    0.2
 }
 
 fn default_permute_probability() -> f64 {
@@ -515,11 +537,13 @@ impl TrainConfig {
         {
             return bad("label_sigma", format!("{s} is not a non-negative number"));
         }
-        if !(0.0..=1.0).contains(&self.permute_probability) {
-            return bad(
-                "permute_probability",
-                format!("{} is not in [0, 1]", self.permute_probability),
-            );
+        for (f, v) in [
+            ("permute_probability", self.permute_probability),
+            ("fresh_probability", self.fresh_probability),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(f, format!("{v} is not in [0, 1]"));
+            }
         }
         Ok(())
     }
@@ -569,16 +593,16 @@ impl Config {
     pub fn validate(&self) -> Result<(), PolicyError> {
         self.model.validate()?;
         self.train.validate()?;
-        if let Some(f) = self
-            .train
-            .permute_words
-            .iter()
-            .find(|&&f| f >= self.model.object_id_features)
-        {
-            return Err(PolicyError::Config(format!(
-                "train.permute_words: {f} is not an object id feature (the model has {})",
-                self.model.object_id_features
-            )));
+        for (name, list) in [
+            ("permute_words", &self.train.permute_words),
+            ("fresh_words", &self.train.fresh_words),
+        ] {
+            if let Some(f) = list.iter().find(|&&f| f >= self.model.object_id_features) {
+                return Err(PolicyError::Config(format!(
+                    "train.{name}: {f} is not an object id feature (the model has {})",
+                    self.model.object_id_features
+                )));
+            }
         }
         Ok(())
     }

@@ -27,6 +27,10 @@ pub(crate) mod rand_distr_lite {
     }
 }
 
+/// The standard deviation of every initial weight drawn from a normal (and of the fresh
+/// words of [`crate::augment`], which stand in for untrained word rows).
+pub(crate) const INIT_STD: f64 = 0.02;
+
 struct Reinit {
     rng: ChaCha8Rng,
     path: Vec<String>,
@@ -58,7 +62,7 @@ impl ModuleMapper for Reinit {
                 (p, "gamma") if p.starts_with("norm") => vec![1.0; n],
                 (p, "beta") if p.starts_with("norm") => vec![0.0; n],
                 (_, "bias") => vec![0.0; n],
-                _ => (0..n).map(|_| (0.02 * normal(rng)) as f32).collect(),
+                _ => (0..n).map(|_| (INIT_STD * normal(rng)) as f32).collect(),
             };
             let device: Device = t.device();
             let fresh = Tensor::<D>::from_data(TensorData::new(values, shape), &device);

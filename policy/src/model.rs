@@ -244,6 +244,20 @@ impl Astra {
         self.num_params()
     }
 
+    /// The embedding (row of the word table) of word `id`, `None` past the vocabulary.
+    pub fn word_embedding(&self, id: usize) -> Option<Vec<f32>> {
+        (id < self.config.vocab_size).then(|| {
+            self.word
+                .weight
+                .val()
+                .narrow(0, id, 1)
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_default()
+        })
+    }
+
     /// First bin of every action dimension in the shared action table.
     pub(crate) fn action_offsets(&self) -> Vec<i64> {
         let mut o = Vec::with_capacity(self.config.action_bins.len());
@@ -280,11 +294,29 @@ impl Astra {
 
     /// Embeds the prompt, `[B, L, W]`.
     pub(crate) fn embed_prompt(&self, batch: &Batch) -> Tensor<3> {
-        let dev = self.device();
         let (b, l) = (batch.batch, batch.prompt_len);
-        let ids = Tensor::<2, Int>::from_data(TensorData::new(batch.prompt.clone(), [b, l]), &dev);
         let pos: Vec<i64> = (0..l as i64).collect();
-        self.word.forward(ids) + self.extras(b, l, kind::PROMPT, None, &pos)
+        self.words(batch.prompt.clone(), b, l, batch) + self.extras(b, l, kind::PROMPT, None, &pos)
+    }
+
+    /// Word embeddings `[b, n, W]` of `ids` (`[b, n]`): rows of the word table, and for ids
+    /// from `vocab_size` on the batch's fresh words ([`Batch::fresh`]), constants that no
+    /// gradient reaches.
+    fn words(&self, ids: Vec<i64>, b: usize, n: usize, batch: &Batch) -> Tensor<3> {
+        let dev = self.device();
+        let w = self.config.width;
+        let ids = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, n]), &dev);
+        if batch.fresh.is_empty() {
+            return self.word.forward(ids);
+        }
+        let rows = batch.fresh.len() / w;
+        let fresh = Tensor::<2>::from_data(
+            TensorData::new(batch.fresh[..rows * w].to_vec(), [rows, w]),
+            &dev,
+        );
+        Tensor::cat(vec![self.word.weight.val(), fresh], 0)
+            .select(0, ids.reshape([b * n]))
+            .reshape([b, n, w])
     }
 
     /// Embeds the state segments of steps `first..first + batch.steps`: `[B, T, M, W]`
@@ -325,10 +357,7 @@ impl Astra {
         let k = c.object_id_features;
         for f in 0..k {
             let ids: Vec<i64> = (0..b * n).map(|i| batch.object_ids[i * k + f]).collect();
-            e = e + self.word.forward(Tensor::<2, Int>::from_data(
-                TensorData::new(ids, [b, n]),
-                &dev,
-            ));
+            e = e + self.words(ids, b, n, batch);
         }
         if let Some(lin) = &self.object {
             let x = Tensor::<3>::from_data(
@@ -718,5 +747,81 @@ mod tests {
                 }
             }
         }
+    }
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32")
+    }
+
+    /// A fresh word (an id past the vocabulary, [`Batch::fresh`]) embeds as its given vector:
+    /// with the vector of word `w`'s table row in place of `w` everywhere, the forward pass is
+    /// the same; and no gradient reaches the row of a word the batch only holds as fresh,
+    /// while the rows of the words it still holds get one.
+    #[test]
+    fn a_fresh_word_embeds_as_its_vector_and_no_gradient_reaches_its_row() {
+        use burn::optim::GradientsParams;
+        let c = Config::from_toml(configs::TINY, "tiny")
+            .expect("tiny")
+            .model;
+        let mut trs = synthetic(&c, 2, 3, 5);
+        // Word 5 in the prompt and as the colour of the first object of every step.
+        for t in &mut trs {
+            t.prompt[1] = 5;
+            for s in &mut t.steps {
+                s.objects[0][1] = 5.0;
+            }
+        }
+        let kept = trs[0].prompt[0] as usize;
+        assert_ne!(kept, 5);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).expect("batch");
+        let dev = device().autodiff();
+        let model = Astra::seeded(&c, 4, &dev).expect("model");
+        let row5 = values(model.word.weight.val().narrow(0, 5, 1));
+        let mut fresh = batch.clone();
+        let id = c.vocab_size as i64;
+        for v in fresh.prompt.iter_mut().chain(fresh.object_ids.iter_mut()) {
+            if *v == 5 {
+                *v = id;
+            }
+        }
+        assert_ne!(fresh.prompt, batch.prompt);
+        assert_ne!(fresh.object_ids, batch.object_ids);
+        fresh.fresh = row5;
+        let a = values(model.forward(&batch, true).logits[0].clone());
+        let out = model.forward(&fresh, true);
+        let b = values(out.logits[0].clone());
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        }
+        // A vector other than the row changes the output (the fresh table is read).
+        let mut other = fresh.clone();
+        other.fresh = vec![0.5; c.width];
+        let o = values(model.forward(&other, true).logits[0].clone());
+        assert!(a.iter().zip(&o).any(|(x, y)| (x - y).abs() > 1e-4));
+        let loss = out
+            .logits
+            .into_iter()
+            .map(|l| l.sum())
+            .reduce(|x, y| x + y)
+            .expect("heads");
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let g = values(
+            grads
+                .get::<2>(model.word.weight.id)
+                .expect("the word table has a gradient"),
+        );
+        let w = c.width;
+        assert!(
+            g[5 * w..6 * w].iter().all(|&x| x == 0.0),
+            "the fresh word's row trained"
+        );
+        assert!(
+            g[kept * w..(kept + 1) * w].iter().any(|&x| x != 0.0),
+            "a word still in the batch has no gradient"
+        );
     }
 }

@@ -355,16 +355,16 @@ pub fn train_from(
         let (mut sum_loss, mut tokens, mut acc) = (0.0, 0usize, Accuracy::default());
         for chunk in &batches {
             let augmented: Vec<Trajectory>;
-            let trs: Vec<&Trajectory> = if augment.is_active() {
-                augmented = chunk
-                    .iter()
-                    .map(|&i| augment.apply(&data[i], &mut rng))
-                    .collect();
+            let mut fresh = Vec::new();
+            let trs: Vec<&Trajectory> = if augment.is_active() || augment.draws_fresh() {
+                let originals: Vec<&Trajectory> = chunk.iter().map(|&i| &data[i]).collect();
+                (augmented, fresh) = augment.apply_batch(&originals, m, &mut rng);
                 augmented.iter().collect()
             } else {
                 chunk.iter().map(|&i| &data[i]).collect()
             };
-            let batch = Batch::build(&trs, m);
+            let mut batch = Batch::build(&trs, m);
+            batch.fresh.clone_from(&fresh);
             let out_d = model.forward(&batch, true);
             let (bc, a) =
                 behaviour_cloning_smoothed(&out_d, &batch, &c.label_sigma, &c.circular_dims);
@@ -377,7 +377,8 @@ pub fn train_from(
             {
                 let b = trs.len();
                 let pn: Vec<&Trajectory> = pos.iter().chain(neg.iter().flatten()).collect();
-                let pn_batch = Batch::build(&pn, m);
+                let mut pn_batch = Batch::build(&pn, m);
+                pn_batch.fresh = fresh;
                 let pn_out = model.forward(&pn_batch, false);
                 tokens += pn_batch.tokens(m);
                 let f = model.trajectory_embedding(&pn_out, &pn_batch);

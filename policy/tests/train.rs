@@ -500,3 +500,178 @@ fn bad_augmentation_settings_are_named() {
     assert!(c.train.reshuffle_objects);
     assert_eq!(c.train.permute_probability, 0.5);
 }
+
+fn fresh_config(p: f64, unnamed: bool) -> Config {
+    let mut c = tiny();
+    c.train.fresh_words = vec![0, 1];
+    c.train.fresh_probability = p;
+    c.train.fresh_unnamed = unnamed;
+    c.validate().expect("valid augmentation");
+    c
+}
+
+#[test]
+fn fresh_words_stand_for_a_named_word_everywhere_and_unnamed_words_are_always_fresh() {
+    use astra_policy::augment::Augment;
+    use rand::SeedableRng;
+    // Kinds 20, 21 and colours 30, 33 are named by training prompts; kind 22 and colours
+    // 31, 32, 34, 35 occur only on distractors. The anchor "20 30 9" names object 1.
+    let anchor = scene(&[20, 30, 9], &[(20, 30), (20, 31), (21, 30), (22, 35)], 3);
+    let other = scene(&[21, 33, 9], &[(21, 33), (20, 34), (21, 32)], 2);
+    let data = [anchor.clone(), other.clone()];
+    let c = fresh_config(1.0, true);
+    let (vocab, w) = (c.model.vocab_size as u32, c.model.width);
+    let aug = Augment::new(&c.model, &c.train, data.iter());
+    assert!(aug.draws_fresh());
+    assert_eq!(
+        aug.unnamed().iter().copied().collect::<Vec<_>>(),
+        vec![22, 31, 32, 34, 35]
+    );
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let (out, fresh) = aug.apply_batch(&[&anchor, &other], &c.model, &mut rng);
+    let (a, o) = (&out[0], &out[1]);
+    // Every named word at a fresh feature is fresh (probability 1); the filler is not.
+    assert!(a.prompt[0] >= vocab && a.prompt[1] >= vocab && a.prompt[0] != a.prompt[1]);
+    assert_eq!(a.prompt[2], 9);
+    let mut ids = std::collections::BTreeSet::new();
+    for (t, orig) in out.iter().zip([&anchor, &other]) {
+        for (s, so) in t.steps.iter().zip(&orig.steps) {
+            for (obj, was) in s.objects.iter().zip(&so.objects) {
+                for f in 0..2 {
+                    let (v, w0) = (obj[f] as u32, was[f] as u32);
+                    let fresh_expected = orig.prompt.contains(&w0) || aug.unnamed().contains(&w0);
+                    assert_eq!(
+                        v >= vocab,
+                        fresh_expected,
+                        "word {w0} at feature {f} became {v}"
+                    );
+                    if v >= vocab {
+                        ids.insert(v);
+                    }
+                }
+            }
+        }
+        ids.extend(t.prompt.iter().copied().filter(|&v| v >= vocab));
+    }
+    // A word the trajectory's prompt does not name and that some prompt names stays a row.
+    assert_eq!(a.steps[0].objects[2][0], 21.0);
+    assert_eq!(o.steps[0].objects[1][0], 20.0);
+    // The fresh ids are vocab..vocab + rows, one vector each of the initialisation's scale.
+    let rows = fresh.len() / w;
+    assert_eq!(fresh.len(), rows * w);
+    assert_eq!(ids, (vocab..vocab + rows as u32).collect());
+    // anchor: 20, 30, 31, 22, 35; other: 21, 33, 34, 32.
+    assert_eq!(rows, 9);
+    let var = fresh.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / fresh.len() as f64;
+    assert!((0.015..0.025).contains(&var.sqrt()), "std {}", var.sqrt());
+    for s in &a.steps {
+        // The prompt still names object 1 and only it; object 3 shares its colour.
+        let named: Vec<f32> = s
+            .objects
+            .iter()
+            .filter(|x| x[0] as u32 == a.prompt[0] && x[1] as u32 == a.prompt[1])
+            .map(|x| x[3])
+            .collect();
+        assert_eq!(named, vec![1.0]);
+        assert_eq!(s.objects[2][1], s.objects[0][1]);
+        assert_eq!(s.objects[1][0], s.objects[0][0]);
+        // The same fresh word at every step.
+        assert_eq!(
+            s.objects,
+            a.steps[0]
+                .objects
+                .iter()
+                .zip(&s.objects)
+                .map(|(f, x)| {
+                    let mut y = x.clone();
+                    y[..2].copy_from_slice(&f[..2]);
+                    y
+                })
+                .collect::<Vec<_>>()
+        );
+    }
+    // Two trajectories never share a fresh word, even for the same word.
+    let words = |t: &Trajectory| -> std::collections::BTreeSet<u32> {
+        t.steps[0]
+            .objects
+            .iter()
+            .flat_map(|x| [x[0] as u32, x[1] as u32])
+            .collect()
+    };
+    assert!(words(a).is_disjoint(&words(o)));
+    // Only the id words change.
+    for (t, orig) in out.iter().zip([&anchor, &other]) {
+        for (s, so) in t.steps.iter().zip(&orig.steps) {
+            assert_eq!(s.action, so.action);
+            for (x, y) in s.objects.iter().zip(&so.objects) {
+                assert_eq!(x[2..], y[2..]);
+            }
+        }
+    }
+
+    // Probability 0: the prompt and its words stay; only the unnamed words are fresh.
+    let c0 = fresh_config(0.0, true);
+    let aug0 = Augment::new(&c0.model, &c0.train, data.iter());
+    let (out0, fresh0) = aug0.apply_batch(&[&anchor], &c0.model, &mut rng);
+    assert_eq!(out0[0].prompt, anchor.prompt);
+    let objs = &out0[0].steps[0].objects;
+    assert_eq!(objs[0][..2], [20.0, 30.0]);
+    assert_eq!(objs[2][..2], [21.0, 30.0]);
+    assert!(objs[1][1] >= vocab as f32 && objs[3][0] >= vocab as f32 && objs[3][1] >= vocab as f32);
+    assert_eq!(fresh0.len(), 3 * w);
+    // Neither: nothing is drawn and nothing changes.
+    let none = fresh_config(0.0, false);
+    let aug_none = Augment::new(&none.model, &none.train, data.iter());
+    assert!(!aug_none.draws_fresh() && aug_none.unnamed().is_empty());
+    let (same, no_rows) = aug_none.apply_batch(&[&anchor], &none.model, &mut rng);
+    assert_eq!(same[0], anchor);
+    assert!(no_rows.is_empty());
+    // A feature outside the id features is a named error.
+    let mut bad = tiny();
+    bad.train.fresh_words = vec![5];
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("fresh_words") && e.contains('5'), "{e}");
+    bad.train.fresh_words = vec![1];
+    bad.train.fresh_probability = -0.1;
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("fresh_probability"), "{e}");
+}
+
+/// Training with fresh words runs, and the row of a word that only distractors carry does not
+/// move from its initial draw (no gradient, no decay beyond AdamW's).
+#[test]
+fn training_with_fresh_words_leaves_unnamed_rows_as_drawn() {
+    let mut c = fresh_config(0.5, true);
+    c.train.epochs = 2;
+    c.train.weight_decay = 0.0;
+    c.train.cdl_alpha = 0.1;
+    c.train.cdl_negatives = 1;
+    c.train.validation_fraction = 0.0;
+    let mut data = synthetic(&c.model, 12, 3, 21);
+    // Colour 60 only on a distractor of every trajectory, never in a prompt.
+    for t in &mut data {
+        for w in &mut t.prompt {
+            if *w == 60 {
+                *w = 61;
+            }
+        }
+        for s in &mut t.steps {
+            if let Some(o) = s.objects.last_mut() {
+                o[1] = 60.0;
+            }
+        }
+    }
+    let out = tmp("fresh-train");
+    let report = train(&c, &data, &out, false, |_| ControlFlow::Continue(())).expect("trains");
+    assert!(!report.interrupted);
+    let init = Astra::seeded(&c.model, c.train.seed, &device()).expect("model");
+    let (trained, _) = checkpoint::load(&out.join("last"), &device()).expect("loads");
+    let row = |m: &Astra, r: usize| m.word_embedding(r).expect("in the vocabulary");
+    assert_eq!(row(&trained, 60), row(&init, 60), "the unnamed row trained");
+    assert_ne!(
+        row(&trained, 1),
+        row(&init, 1),
+        "a named word did not train"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
