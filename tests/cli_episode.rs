@@ -93,6 +93,8 @@ fn eval_shards_merge_into_the_whole_run() {
         serde_json::from_str(&ok(&astra(&refs))).unwrap()
     };
     let whole = run(&[]);
+    // Motions run through the Controller unless `--runner open-loop` says otherwise.
+    assert_eq!(whole["runner"], "controller");
     let s = &whole["splits"]["seen_0"];
     assert_eq!(s["episodes"], 2);
     let (lo, hi) = (

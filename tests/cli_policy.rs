@@ -539,3 +539,65 @@ fn the_builtin_checkpoint_is_the_default_policy() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("lacks 1 word") && err.contains(&last), "{err}");
 }
+
+/// The card's evaluation commands reproduce how each result was measured: a result run open
+/// loop (or one from before results named their runner) gets `--runner open-loop`, one run
+/// through the controller, the default runner, gets no `--runner`.
+#[test]
+fn the_card_names_the_runner_a_result_was_measured_with() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let shipped = format!("{root}/policy/checkpoints/astra-small");
+    let dir = tmp("card-runner");
+    std::fs::create_dir_all(&dir).unwrap();
+    let open_loop = format!("{root}/scenarios/results/astra-small-eval.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&open_loop).unwrap()).unwrap();
+    assert_eq!(v["runner"], "open-loop");
+    v["runner"] = "controller".into();
+    let controller = dir.join("controller.json");
+    std::fs::write(&controller, v.to_string()).unwrap();
+    v.as_object_mut().unwrap().remove("runner");
+    let unnamed = dir.join("unnamed.json");
+    std::fs::write(&unnamed, v.to_string()).unwrap();
+    let out_dir = dir.join("out");
+    let out = astra(&[
+        "policy",
+        "export",
+        "--checkpoint",
+        &shipped,
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--recipe",
+        "a test",
+        "--eval",
+        &open_loop,
+        "--eval",
+        controller.to_str().unwrap(),
+        "--eval",
+        unnamed.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("card.json")).unwrap()).unwrap();
+    let mut commands = vec![card["eval"]["command"].as_str().unwrap().to_string()];
+    for e in card["more_evals"].as_array().into_iter().flatten() {
+        commands.push(e["command"].as_str().unwrap().to_string());
+    }
+    assert_eq!(commands.len(), 3, "{card}");
+    assert!(
+        commands[0].ends_with(" --runner open-loop"),
+        "{}",
+        commands[0]
+    );
+    assert!(!commands[1].contains("--runner"), "{}", commands[1]);
+    assert!(
+        commands[2].ends_with(" --runner open-loop"),
+        "{}",
+        commands[2]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -33,6 +33,9 @@
 #     epochs on all the data (DART, misses, DAgger), warm-started with a fresh learning-rate
 #     schedule; kept when it does better on the same selection seeds.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
+# RUNNER=open-loop|controller (default open-loop): how the episodes of data generation and
+# selection execute their motions. The shipped checkpoint's data and selection ran open loop,
+# before the Controller became the CLI's default runner; RUNNER=controller makes new data.
 # ASTRA=PATH runs a binary built beforehand instead of building one (a long run that must not
 # pick up a rebuild of the working tree half-way).
 # Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
@@ -51,6 +54,7 @@ R2_EPOCHS=${R2_EPOCHS:-0}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
+RUNNER=${RUNNER:-open-loop}
 SUITE=scenarios/suites/train.toml
 OUT=${OUT:-policy/checkpoints/astra-small}
 mkdir -p "$WORK"
@@ -79,7 +83,8 @@ train() { # OUT EPOCHS INIT|- DATA...
 select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
   local f="$WORK/select-$1.json"
   if [ ! -f "$f" ]; then
-    "$ASTRA" eval "$SUITE" --checkpoint "$WORK/$1/best" --episodes "$SELECT" --seed 1000 --json > "$f.tmp"
+    "$ASTRA" eval "$SUITE" --checkpoint "$WORK/$1/best" --episodes "$SELECT" --seed 1000 \
+      --runner "$RUNNER" --json > "$f.tmp"
     mv "$f.tmp" "$f"
   fi
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['success_rate'])" "$f"
@@ -87,9 +92,9 @@ select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
 
 stage "1. DART demonstrations ($DEMOS episodes, $NOISE m grasp noise) and $MISSES with a forced first miss"
 "$ASTRA" generate --suite "$SUITE" --episodes "$DEMOS" --out "$WORK/dart0" --seed 0 \
-  --label expert --grasp-noise "$NOISE" --resume
+  --label expert --grasp-noise "$NOISE" --runner "$RUNNER" --resume
 "$ASTRA" generate --suite "$SUITE" --episodes "$MISSES" --out "$WORK/miss0" --seed 2 \
-  --label expert --grasp-noise "$NOISE" --miss-first 1 --resume
+  --label expert --grasp-noise "$NOISE" --miss-first 1 --runner "$RUNNER" --resume
 
 stage "2. round 0: $CONFIG, $EPOCHS epochs"
 train "$WORK/r0" "$EPOCHS" - "$WORK/dart0" "$WORK/miss0"
@@ -98,12 +103,13 @@ best=r0
 if [ "$DAGGER" -gt 0 ]; then
   stage "3. DAgger round 1: $DAGGER episodes of round 0, beta $BETA"
   "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER" --out "$WORK/dagger1" --seed 1 \
-    --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" --grasp-noise 0 --resume
+    --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" --grasp-noise 0 \
+    --runner "$RUNNER" --resume
   dagger=("$WORK/dagger1")
   if [ "$DAGGER_MISSES" -gt 0 ]; then
     "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER_MISSES" --out "$WORK/dagger1-miss" \
       --seed 3 --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" \
-      --grasp-noise 0 --miss-first 1 --resume
+      --grasp-noise 0 --miss-first 1 --runner "$RUNNER" --resume
     dagger+=("$WORK/dagger1-miss")
   fi
   train "$WORK/r1" "$R1_EPOCHS" "$WORK/r0/best" "$WORK/dart0" "$WORK/miss0" "${dagger[@]}"

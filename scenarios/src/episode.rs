@@ -130,8 +130,9 @@ pub enum Outcome {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Runner {
     /// The planned trajectory sampled every step into the drives, nothing checked while the
-    /// arm moves (the runner of every measurement in BENCHMARKS.md so far).
-    #[default]
+    /// arm moves: the runner of the measurements in BENCHMARKS.md made before the Controller
+    /// became the default (kept to reproduce them, and the data the shipped checkpoint was
+    /// trained on).
     OpenLoop,
     /// Through the executor ([`crate::executor`]): every tick the Controller re-plans the rest
     /// of the motion from the measured state and checks the command (limits, viability, and
@@ -141,7 +142,8 @@ pub enum Runner {
     /// one is manipulation, not a fault, so a push from a neighbour does not stop the arm. A
     /// failed check is a safe stop ([`Outcome::Stopped`]); a motion held back past its plan
     /// by what it presses on (a grasp on an object's top) ends there, and the gripper command
-    /// follows.
+    /// follows. The default.
+    #[default]
     Controller,
 }
 

@@ -123,9 +123,10 @@ pub struct RunArgs {
     /// Injected failures: the policy's first K grasps close beside the object.
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
-    /// How motions are executed: sampled open loop into the joint drives, or through the
-    /// Controller (checked, re-planned from the measured state every tick).
-    #[arg(long, value_enum, default_value_t = RunnerKind::OpenLoop)]
+    /// How motions are executed: through the Controller (checked, re-planned from the
+    /// measured state every tick; the default), or sampled open loop into the joint drives
+    /// (the runner of older measurements and of the shipped checkpoint's training data).
+    #[arg(long, value_enum, default_value_t = RunnerKind::Controller)]
     runner: RunnerKind,
     /// Write an animated GIF of the episode (320×240, 10 frames per simulated second).
     #[arg(long)]
@@ -166,9 +167,10 @@ pub struct EvalArgs {
     /// recovery: the success rate is then the share of injected failures recovered).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
-    /// How motions are executed: sampled open loop into the joint drives, or through the
-    /// Controller (checked, re-planned from the measured state every tick).
-    #[arg(long, value_enum, default_value_t = RunnerKind::OpenLoop)]
+    /// How motions are executed: through the Controller (checked, re-planned from the
+    /// measured state every tick; the default), or sampled open loop into the joint drives
+    /// (the runner of older measurements and of the shipped checkpoint's training data).
+    #[arg(long, value_enum, default_value_t = RunnerKind::Controller)]
     runner: RunnerKind,
     /// Write every failed episode to FILE, one JSON object per line (split, index, task, seed,
     /// why, decisions, grasp attempts): `astra run SUITE --split S --task T --seed SEED`

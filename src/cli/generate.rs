@@ -68,9 +68,10 @@ pub struct GenerateArgs {
     /// --label expert the labels say what to do instead (go back up, regrasp).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
-    /// How motions are executed: sampled open loop into the joint drives, or through the
-    /// Controller (checked, re-planned from the measured state every tick).
-    #[arg(long, value_enum, default_value_t = super::episode::RunnerKind::OpenLoop)]
+    /// How motions are executed: through the Controller (checked, re-planned from the
+    /// measured state every tick; the default), or sampled open loop into the joint drives
+    /// (the runner of older measurements and of the shipped checkpoint's training data).
+    #[arg(long, value_enum, default_value_t = super::episode::RunnerKind::Controller)]
     runner: super::episode::RunnerKind,
     /// Keep the episode files already in OUT (written whole, by the same command) and run
     /// only the missing ones: an interrupted run continues where it stopped.

@@ -10,6 +10,7 @@ use astra_mpc::policy::mask::{Layout, Mask, TokenKind};
 use astra_mpc::policy::plot::write_mask_png;
 use astra_mpc::policy::train::train_from;
 use astra_mpc::policy::{Attention, Config, Decoding};
+use astra_mpc::scenarios::episode::Runner;
 use clap::{Args, Subcommand};
 use serde_json::json;
 
@@ -183,8 +184,11 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
             if v["miss_first"].as_u64().unwrap_or(0) > 0 {
                 command.push_str(&format!(" --miss-first {}", v["miss_first"]));
             }
-            if let Some(r) = v["runner"].as_str().filter(|r| *r != "open-loop") {
-                command.push_str(&format!(" --runner {r}"));
+            // The default runner is the controller; results that name none predate it and
+            // ran open loop.
+            let runner = v["runner"].as_str().unwrap_or("open-loop");
+            if runner != Runner::default().name() {
+                command.push_str(&format!(" --runner {runner}"));
             }
             evals
                 .push(json!({"command": command, "checkpoint": v["checkpoint"], "splits": splits}));
