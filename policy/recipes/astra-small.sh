@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The recipe of the shipped checkpoint policy/checkpoints/astra-small/: data, training,
-# selection and export, from a fresh clone on a 2-core machine (about 1 h 15 min here at
-# e53f223, with the distractors in view: 20 min of DART data and 3 of forced misses, 26 min of
-# round 0, 4 of DAgger data, 13 of round 1, 5 of selection runs). Every stage is resumable and
+# selection and export, from a fresh clone on a 2-core machine (about 2 h here: at e53f223,
+# with the distractors in view, 20 min of DART data and 3 of forced misses, 26 min of round 0,
+# 4 of DAgger data, 13 of round 1, 5 of selection runs; at 7452c63 40 min of round 2 and 2 of
+# its selection run). Every stage is resumable and
 # deterministic by its seed: rerun the script after an interruption and it continues where it
 # stopped (finished stages are skipped, an interrupted one resumes).
 #
@@ -28,10 +29,12 @@
 #     labelled too; round 1 trains on all the datasets,
 #     warm-started from round 0; the round with the higher success on held-out seeds of the
 #     training suite (seed 1000, SELECT episodes; never the evaluation seeds) is kept.
-#  4. Round 2 (R2_EPOCHS=N, default 0: skipped, as for the shipped checkpoint; the second
+#  4. Round 2 (R2_EPOCHS=N, default 8 as for the shipped checkpoint; 0 skips it; the second
 #     round's recipe used 6) continues the selected round for N more
 #     epochs on all the data (DART, misses, DAgger), warm-started with a fresh learning-rate
-#     schedule; kept when it does better on the same selection seeds.
+#     schedule; kept when it does better on the same selection seeds (the shipped one: round 1
+#     17/40, round 2 25/40). The model is underfit after rounds 0-1 (about 1000 optimiser
+#     steps): more steps are what helped.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # RUNNER=open-loop|controller (default open-loop): how the episodes of data generation and
 # selection execute their motions. The shipped checkpoint's data and selection ran open loop,
@@ -50,7 +53,7 @@ EPOCHS=${EPOCHS:-8}
 DAGGER=${DAGGER:-500}
 DAGGER_MISSES=${DAGGER_MISSES:-0}
 R1_EPOCHS=${R1_EPOCHS:-3}
-R2_EPOCHS=${R2_EPOCHS:-0}
+R2_EPOCHS=${R2_EPOCHS:-8}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
