@@ -117,6 +117,7 @@ fn eval_shards_merge_into_the_whole_run() {
         "--json",
     ])))
     .unwrap();
+    assert_eq!(merged["runner"], "controller", "the merge names the runner");
     for key in [
         "episodes",
         "successes",
@@ -129,6 +130,22 @@ fn eval_shards_merge_into_the_whole_run() {
             "{key}"
         );
     }
+    // Shards run through another runner are refused.
+    let open = run(&["--shard", "1/2", "--runner", "open-loop"]);
+    let fo = tmp("shard1-open.json");
+    std::fs::write(&fo, open.to_string()).unwrap();
+    let out = astra(&[
+        "eval",
+        "--merge",
+        fa.to_str().unwrap(),
+        fo.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("runner"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // The same shard twice is refused.
     let out = astra(&[
         "eval",

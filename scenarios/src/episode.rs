@@ -650,7 +650,25 @@ pub fn run_episode(
             // A disturbance of the approach comes before the hand first closes.
             disturber.borrow_mut().step(&mut sim, true)?;
         }
-        let outcome = execute(model, &hand, setup, &mut sim, &action, params, &mut on_step)?;
+        // A decision that keeps the goal of the motion just interrupted (its TCP position
+        // within `redecide_m` of it): the policy saw the object move and kept its goal, so
+        // that object does not cut this motion short
+        // again (a ball rolling on at a centimetre a second would otherwise spend every
+        // decision on the same approach).
+        let watch = !steps.last().is_some_and(|s| {
+            matches!(s.outcome, Outcome::Interrupted(_))
+                && same_place(&s.action, &action, params.redecide_m)
+        });
+        let outcome = execute(
+            model,
+            &hand,
+            setup,
+            &mut sim,
+            &action,
+            params,
+            watch,
+            &mut on_step,
+        )?;
         if let Some(e) = disturber.borrow_mut().error.take() {
             return Err(e.into());
         }
@@ -929,7 +947,16 @@ fn safety_checker(
     build(&fixed)
 }
 
-/// Plans and executes one keypose, then runs the gripper.
+/// Whether two keyposes put the TCP within `within` (m) of each other, whatever their
+/// orientations and gripper commands: the same goal for an object that moved by more than
+/// that (a policy's yaw for a ball, or its bins one step apart, may differ).
+fn same_place(a: &Keypose, b: &Keypose, within: f64) -> bool {
+    (a.pose.translation.vector - b.pose.translation.vector).norm() < within
+}
+
+/// Plans and executes one keypose, then runs the gripper; with `watch` (and
+/// [`Runner::Controller`]) a move of the object it goes for cuts the motion short.
+#[allow(clippy::too_many_arguments)]
 fn execute(
     model: &RobotModel,
     hand: &Hand,
@@ -937,6 +964,7 @@ fn execute(
     sim: &mut Sim,
     action: &Keypose,
     params: &EpisodeParams,
+    watch: bool,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Outcome, EpisodeError> {
     let (time_limit_s, runner) = (params.time_limit_s, params.runner);
@@ -989,7 +1017,7 @@ fn execute(
         Runner::Controller => {
             let checker = safety_checker(model, &planned.scene, planned.held.as_deref(), sim)?;
             // The object the motion goes for, while the hand holds nothing.
-            let watched = if held.is_none() {
+            let watched = if held.is_none() && watch {
                 watched_object(setup, sim, &action.pose).map(|(name, at)| Watched {
                     name,
                     at,

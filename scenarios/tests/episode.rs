@@ -598,3 +598,61 @@ fn a_bumped_arm_rides_it_out_and_places_the_target() {
         assert!(r.success, "{task}: {:?} {:?}", r.failure, outcomes(&r));
     }
 }
+
+/// A decision that repeats the keypose of the motion just cut short (the policy saw the object
+/// move and kept its goal) is not cut short again by the same object, while a new goal is
+/// watched as before: the cube pushed during the approach still slides when the repeated
+/// approach runs, and that motion ends `Reached`.
+#[test]
+fn a_repeated_keypose_after_an_interruption_is_not_cut_short_again() {
+    struct RepeatOnce(Expert, Option<usize>);
+    impl Policy for RepeatOnce {
+        fn reset(&mut self, prompt: &str, obs: &Observation) {
+            self.0.reset(prompt, obs);
+        }
+        fn act(&mut self, history: &[StepRecord], obs: &Observation) -> Result<Keypose, String> {
+            if self.1.is_none()
+                && let Some(last) = history.last()
+                && matches!(last.outcome, Outcome::Interrupted(_))
+            {
+                self.1 = Some(history.len());
+                return Ok(last.action.clone());
+            }
+            self.0.act(history, obs)
+        }
+    }
+    let suite = suite();
+    let mut policy = RepeatOnce(expert(&suite, ExpertOptions::default()), None);
+    let (r, _, _) = pushed_approach(&mut policy);
+    let repeated = policy
+        .1
+        .unwrap_or_else(|| panic!("no interrupted step: {:?}", outcomes(&r)));
+    assert!(
+        same_xy(&r.steps[repeated - 1].action, &r.steps[repeated].action),
+        "not the same keypose"
+    );
+    assert!(
+        !matches!(r.steps[repeated].outcome, Outcome::Interrupted(_)),
+        "the repeated keypose was cut short again: {:?}",
+        outcomes(&r)
+    );
+    // The object did move during it by more than the threshold: only the repeat spared it.
+    let at = |i: usize| {
+        r.steps[i]
+            .observation
+            .object("red_cube")
+            .unwrap()
+            .pose
+            .translation
+            .vector
+    };
+    let moved = (at(repeated + 1) - at(repeated)).xy().norm();
+    assert!(
+        moved > 0.01,
+        "the cube moved only {moved} m during the repeat"
+    );
+}
+
+fn same_xy(a: &Keypose, b: &Keypose) -> bool {
+    (a.pose.translation.vector - b.pose.translation.vector).norm() < 1e-9
+}

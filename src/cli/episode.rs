@@ -837,7 +837,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 
 fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
     let mut splits: Vec<(String, Tally)> = Vec::new();
-    let mut header: Option<(Value, Value, Value)> = None;
+    let mut header: Option<[Value; 5]> = None;
     let mut shards: Vec<(u64, u64)> = Vec::new();
     let mut order: Vec<String> = Vec::new();
     for f in files {
@@ -845,7 +845,18 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
             std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
         let v: Value = serde_json::from_str(text.trim())
             .with_context(|| format!("{}: not the JSON `astra eval --json` writes", f.display()))?;
-        let h = (v["policy"].clone(), v["suite"].clone(), v["seed"].clone());
+        // Results from before eval files named their runner ran open loop.
+        let runner = match &v["runner"] {
+            Value::Null => Value::from("open-loop"),
+            r => r.clone(),
+        };
+        let h = [
+            v["policy"].clone(),
+            v["suite"].clone(),
+            v["seed"].clone(),
+            runner,
+            v["miss_first"].clone(),
+        ];
         if order.is_empty() {
             order = v["split_order"]
                 .as_array()
@@ -859,7 +870,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
         match &header {
             None => header = Some(h),
             Some(first) if *first != h => bail!(
-                "{}: policy, suite or seed differ from {} ({:?} vs {:?})",
+                "{}: policy, suite, seed, runner or miss_first differ from {} ({:?} vs {:?})",
                 f.display(),
                 files[0].display(),
                 h,
@@ -885,7 +896,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
             }
         }
     }
-    let (policy, suite, seed) = header.context("no files to merge")?;
+    let [policy, suite, seed, runner, miss_first] = header.context("no files to merge")?;
     splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
     let mut overall = Tally::default();
     let mut per_split = serde_json::Map::new();
@@ -897,6 +908,8 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
         "policy": policy,
         "suite": suite,
         "seed": seed,
+        "runner": runner,
+        "miss_first": miss_first,
         "merged_shards": shards.len(),
         "split_order": splits.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(),
         "splits": per_split,

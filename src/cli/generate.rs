@@ -152,11 +152,16 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
             ("runner", json!(args.runner.runner().name())),
             ("object_features", json!(OBJECT_FEATURES)),
         ] {
-            if old.get(key).is_some_and(|v| *v != want) {
+            // Datasets from before dataset.json named its runner were generated open loop.
+            let was = match (key, old.get(key)) {
+                ("runner", None) => Some(json!("open-loop")),
+                (_, v) => v.cloned(),
+            };
+            if was.as_ref().is_some_and(|v| *v != want) {
                 bail!(
                     "--resume: {} was written with {key} = {}, this command gives {want}",
                     args.out.display(),
-                    old[key]
+                    was.clone().unwrap_or_default()
                 );
             }
         }
