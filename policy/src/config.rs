@@ -420,7 +420,9 @@ pub struct TrainConfig {
     /// kinds that occur only on distractors) are a fresh random vector in every training
     /// trajectory, so their embedding rows never train and stay as drawn at initialisation:
     /// when an evaluation prompt names one, it is as new to the policy as the words it learned
-    /// to match by [`Self::fresh_probability`], not a word it learned never to pick.
+    /// to match by [`Self::fresh_probability`], not a word it learned never to pick. (Rows a
+    /// warm start's checkpoint already trained stay as it left them; weight decay still
+    /// shrinks every row a little.)
     #[serde(default)]
     pub fresh_unnamed: bool,
 }
