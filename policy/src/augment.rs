@@ -186,22 +186,7 @@ impl Augment {
                     rows += 1;
                     fresh.extend((0..w).map(|_| (INIT_STD * normal(rng)) as f32));
                 }
-                for id in &mut t.prompt {
-                    if let Some(&m) = map.get(id) {
-                        *id = m;
-                    }
-                }
-                for s in &mut t.steps {
-                    for o in &mut s.objects {
-                        for v in o.iter_mut().take(k) {
-                            if *v > 0.0
-                                && let Some(&m) = map.get(&(*v as u32))
-                            {
-                                *v = m as f32;
-                            }
-                        }
-                    }
-                }
+                rename(&mut t, &map, 0..k);
                 t
             })
             .collect();
@@ -226,21 +211,7 @@ impl Augment {
             let mut to = words.clone();
             to.shuffle(rng);
             let map: BTreeMap<u32, u32> = words.iter().copied().zip(to).collect();
-            for id in &mut t.prompt {
-                if let Some(&m) = map.get(id) {
-                    *id = m;
-                }
-            }
-            for s in &mut t.steps {
-                for o in &mut s.objects {
-                    if let Some(v) = o.get_mut(*f)
-                        && *v > 0.0
-                        && let Some(&m) = map.get(&(*v as u32))
-                    {
-                        *v = m as f32;
-                    }
-                }
-            }
+            rename(&mut t, &map, *f..*f + 1);
         }
         if self.reshuffle {
             let n = t.steps.first().map_or(0, |s| s.objects.len());
@@ -253,5 +224,26 @@ impl Augment {
             }
         }
         t
+    }
+}
+
+/// Renames the words of `map` in `t`'s prompt and at the object id features `features` of
+/// every step.
+fn rename(t: &mut Trajectory, map: &BTreeMap<u32, u32>, features: std::ops::Range<usize>) {
+    for id in &mut t.prompt {
+        if let Some(&m) = map.get(id) {
+            *id = m;
+        }
+    }
+    for s in &mut t.steps {
+        for o in &mut s.objects {
+            for v in o.iter_mut().take(features.end).skip(features.start) {
+                if *v > 0.0
+                    && let Some(&m) = map.get(&(*v as u32))
+                {
+                    *v = m as f32;
+                }
+            }
+        }
     }
 }
