@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::catalogue::Size;
 use crate::language;
-use crate::suite::{Split, Suite, Task};
+use crate::suite::{DistractorWords, Split, Suite, Task};
 
 /// Where things may be placed.
 #[derive(Debug, Clone, PartialEq)]
@@ -358,13 +358,26 @@ fn draw_once(
     )];
     let [lo, hi] = split.distractors;
     let n = rng.random_range(lo..=hi);
+    let candidates = match split.distractor_words {
+        DistractorWords::Catalogue => Vec::new(),
+        DistractorWords::Tasks => suite.distractor_candidates(split, task),
+    };
     for k in 0..n {
-        // Any object but the target's kind in the target's colour.
-        let (o, color) = loop {
-            let o = &cat.objects[rng.random_range(0..cat.objects.len())];
-            let color = &o.colors[rng.random_range(0..o.colors.len())];
-            if !(o.name == task.target.object && *color == task.target.color) {
-                break (o, color.clone());
+        let (o, color) = match split.distractor_words {
+            // Any object but the target's kind in the target's colour (drawn as before the
+            // other choice existed, so that those splits keep their episodes).
+            DistractorWords::Catalogue => loop {
+                let o = &cat.objects[rng.random_range(0..cat.objects.len())];
+                let color = &o.colors[rng.random_range(0..o.colors.len())];
+                if !(o.name == task.target.object && *color == task.target.color) {
+                    break (o, color.clone());
+                }
+            },
+            DistractorWords::Tasks => {
+                let (i, color) = candidates
+                    .get(rng.random_range(0..candidates.len().max(1)))
+                    .ok_or_else(|| build("no object may be a distractor".into()))?;
+                (&cat.objects[*i], color.clone())
             }
         };
         let name = format!("distractor{k}_{color}_{}", o.name);

@@ -14,6 +14,7 @@
 //! group = "seen"
 //! distractors = [2, 4]         # inclusive range, drawn per episode
 //! scale = [0.85, 1.15]         # optional: per-object length jitter of target and distractors
+//! distractor_words = "tasks"   # optional: distractors only in words the split's tasks name
 //! disturbance = { kind = "target", distance = [0.03, 0.08] }  # optional, see `Disturbance`
 //!
 //! [[task]]
@@ -139,6 +140,28 @@ pub struct Split {
     /// Optional disturbance of every episode ([`Disturbance`]).
     #[serde(default)]
     pub disturbance: Option<Disturbance>,
+    /// Which words a distractor may carry ([`DistractorWords`]; default: any catalogue
+    /// object in any of its colours).
+    #[serde(default)]
+    pub distractor_words: DistractorWords,
+}
+
+/// Which objects a split's distractors are drawn from.
+///
+/// A training split whose distractors come from the whole catalogue shows the policy the
+/// colour and kind words of the evaluation's unseen tasks (`purple`, `can`) on distractors
+/// only, so those words are not unseen: the policy learns that they are never the target.
+/// `tasks` keeps them out of the training data.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DistractorWords {
+    /// Any catalogue object in any of its colours (but the target's kind in its colour).
+    #[default]
+    Catalogue,
+    /// Only kinds that a target of the split's tasks is, or that no task can name
+    /// (distractor-only objects, `grasp = "none"`), in colours that a target or container of
+    /// the split's tasks has.
+    Tasks,
 }
 
 /// A disturbance an evaluation split applies once per episode, drawn from the episode's seed
@@ -383,6 +406,22 @@ impl Suite {
                     format!("`group`: no task is in group \"{}\"", split.group),
                 ));
             }
+            if split.distractor_words == DistractorWords::Tasks && hi > 0 {
+                if let Some(t) = tasks
+                    .iter()
+                    .filter(|t| t.group == split.group)
+                    .find(|t| distractor_candidates(&catalogue, &tasks, &split, t).is_empty())
+                {
+                    return Err(invalid(
+                        entry,
+                        format!(
+                            "`distractor_words` = \"tasks\": no object but task \"{}\"'s target \
+                             has a kind and a colour the group's tasks name",
+                            t.name
+                        ),
+                    ));
+                }
+            }
             if !split_names.insert(split.name.clone()) {
                 return Err(invalid(
                     entry,
@@ -410,6 +449,30 @@ impl Suite {
     /// A split by name.
     pub fn split(&self, name: &str) -> Option<&Split> {
         self.splits.iter().find(|s| s.name == name)
+    }
+
+    /// The objects (index into the catalogue's objects, colour) a distractor of `task` in
+    /// `split` may be, in catalogue order, under the split's [`DistractorWords`]: never the
+    /// target's kind in the target's colour.
+    ///
+    /// ```
+    /// use astra_scenarios::Suite;
+    /// let suite = Suite::builtin_train();
+    /// let split = suite.split("train").unwrap();
+    /// let task = suite.task("red_apple_into_blue_bin").unwrap();
+    /// let objects = &suite.catalogue.objects;
+    /// let words: Vec<String> = suite
+    ///     .distractor_candidates(split, task)
+    ///     .iter()
+    ///     .map(|(o, c)| format!("{c} {}", objects[*o].name))
+    ///     .collect();
+    /// assert!(words.contains(&"green apple".to_string()));
+    /// assert!(!words.contains(&"red apple".to_string()));
+    /// // `purple` and `can` are words only the evaluation's unseen tasks name.
+    /// assert!(words.iter().all(|w| !w.contains("purple") && !w.contains("can")));
+    /// ```
+    pub fn distractor_candidates(&self, split: &Split, task: &Task) -> Vec<(usize, String)> {
+        distractor_candidates(&self.catalogue, &self.tasks, split, task)
     }
 
     /// The tasks a split evaluates.
@@ -485,4 +548,37 @@ fn check_task(catalogue: &Catalogue, task: &Task) -> Result<Difficulty, String> 
         ));
     }
     Ok(o.difficulty_at(task.target.size))
+}
+
+fn distractor_candidates(
+    catalogue: &Catalogue,
+    tasks: &[Task],
+    split: &Split,
+    task: &Task,
+) -> Vec<(usize, String)> {
+    let tasks: Vec<&Task> = tasks.iter().filter(|t| t.group == split.group).collect();
+    let kind_named = |kind: &str| tasks.iter().any(|t| t.target.object == kind);
+    let color_named = |color: &str| {
+        tasks
+            .iter()
+            .any(|t| t.target.color == color || t.container.color == color)
+    };
+    let mut out = Vec::new();
+    for (i, o) in catalogue.objects.iter().enumerate() {
+        if split.distractor_words == DistractorWords::Tasks
+            && !(kind_named(&o.name) || o.grasp == GraspKind::None)
+        {
+            continue;
+        }
+        for c in &o.colors {
+            if o.name == task.target.object && *c == task.target.color {
+                continue;
+            }
+            if split.distractor_words == DistractorWords::Tasks && !color_named(c) {
+                continue;
+            }
+            out.push((i, c.clone()));
+        }
+    }
+    out
 }

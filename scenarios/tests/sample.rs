@@ -176,3 +176,64 @@ fn a_split_with_a_scale_jitter_scales_each_object_within_it_and_keeps_targets_gr
         scales.len()
     );
 }
+
+/// The training split's distractors carry only words its prompts name (and distractor-only
+/// kinds), so every word the evaluation's unseen tasks add is absent from the training data;
+/// the evaluation's splits still draw from the whole catalogue.
+#[test]
+fn training_distractors_carry_no_unseen_word() {
+    use astra_scenarios::catalogue::GraspKind;
+    use std::collections::HashSet;
+    let dir = env!("CARGO_MANIFEST_DIR");
+    let train = Suite::from_file(format!("{dir}/suites/train.toml")).unwrap();
+    let eval = Suite::from_file(format!("{dir}/suites/eval.toml")).unwrap();
+    let kinds: HashSet<&str> = train
+        .tasks
+        .iter()
+        .map(|t| t.target.object.as_str())
+        .collect();
+    let colors: HashSet<&str> = train
+        .tasks
+        .iter()
+        .flat_map(|t| [t.target.color.as_str(), t.container.color.as_str()])
+        .collect();
+    let unseen = |kind: &str, color: &str| {
+        let only_distractor = train
+            .catalogue
+            .object(kind)
+            .is_some_and(|o| o.grasp == GraspKind::None);
+        !(kinds.contains(kind) || only_distractor) || !colors.contains(color)
+    };
+    let placement = Placement::default();
+    let split = train.split("train").unwrap();
+    let mut distractors = 0;
+    let mut seen_words = HashSet::new();
+    for (k, task) in train.split_tasks(split).enumerate() {
+        for seed in 0..12 {
+            let s = draw(&train, split, task, 100 * k as u64 + seed, &placement).unwrap();
+            for l in s.labels.iter().skip(1).filter(|l| !l.is_container) {
+                assert!(
+                    !unseen(&l.kind, &l.color),
+                    "{} {} in {} (seed {seed})",
+                    l.color,
+                    l.kind,
+                    task.name
+                );
+                assert!(!(l.kind == task.target.object && l.color == task.target.color));
+                seen_words.insert((l.kind.clone(), l.color.clone()));
+                distractors += 1;
+            }
+        }
+    }
+    assert!(
+        distractors > 400 && seen_words.len() > 15,
+        "{distractors} {seen_words:?}"
+    );
+    // The evaluation's seen splits keep distractors from the whole catalogue.
+    let split = eval.split("seen_6_8").unwrap();
+    let any_unseen = eval.split_tasks(split).enumerate().any(|(k, task)| {
+        let s = draw(&eval, split, task, 1000 + k as u64, &placement).unwrap();
+        s.labels.iter().skip(1).any(|l| unseen(&l.kind, &l.color))
+    });
+    assert!(any_unseen);
+}

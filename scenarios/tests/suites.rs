@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use astra_scenarios::catalogue::{Difficulty, Size};
 use astra_scenarios::language::{TEMPLATES, Tokenizer, UNK, vocabulary};
+use astra_scenarios::suite::DistractorWords;
 use astra_scenarios::{Catalogue, Suite};
 
 fn dir() -> PathBuf {
@@ -151,6 +152,16 @@ fn suite_errors_name_the_entry_and_field() {
     let jittered = ok.replace("[2, 4]\n", "[2, 4]\nscale = [0.85, 1.15]\n");
     let s = Suite::from_toml_str(&jittered, "s.toml", None).unwrap();
     assert_eq!(s.splits[0].scale, Some([0.85, 1.15]));
+    let named = ok.replace("[2, 4]\n", "[2, 4]\ndistractor_words = \"tasks\"\n");
+    let s = Suite::from_toml_str(&named, "s.toml", None).unwrap();
+    assert_eq!(s.splits[0].distractor_words, DistractorWords::Tasks);
+    // red apple into blue bin: the words red, blue, apple (and the distractor-only mug).
+    let words: Vec<String> = s
+        .distractor_candidates(&s.splits[0], &s.tasks[0])
+        .iter()
+        .map(|(o, c)| format!("{c} {}", s.catalogue.objects[*o].name))
+        .collect();
+    assert_eq!(words, ["red mug", "blue mug"]);
     for (text, needle) in [
         (
             ok.replace("\"apple\"", "\"pear\""),
@@ -171,6 +182,19 @@ fn suite_errors_name_the_entry_and_field() {
         (
             ok.replace("\"apple\", color = \"red\"", "\"mug\", color = \"red\""),
             "a mug is a distractor only",
+        ),
+        (
+            ok.replace("[2, 4]\n", "[2, 4]\ndistractor_words = \"tasks\"\n")
+                .replace(
+                    "\"apple\", color = \"red\"",
+                    "\"banana\", color = \"yellow\"",
+                )
+                .replace("\"bin\", color = \"blue\"", "\"box\", color = \"gray\""),
+            "split[0] \"a\": `distractor_words` = \"tasks\": no object but task \"t\"'s target",
+        ),
+        (
+            ok.replace("[2, 4]\n", "[2, 4]\ndistractor_words = \"named\"\n"),
+            "unknown variant `named`",
         ),
         (
             ok.replace("[2, 4]", "[4, 2]"),
