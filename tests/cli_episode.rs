@@ -157,6 +157,36 @@ fn eval_shards_merge_into_the_whole_run() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("given twice"));
 }
 
+/// With a split and no task, `run` draws the task among the split's tasks (it used to draw
+/// among the suite's and fail when the draw fell outside the split).
+#[test]
+fn run_with_a_split_draws_among_its_tasks() {
+    let out = astra(&[
+        "run",
+        &suite("eval.toml"),
+        "--split",
+        "unseen_shape",
+        "--seed",
+        "0",
+        "--policy",
+        "expert",
+        "--json",
+    ]);
+    let v: Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert_eq!(v["split"], "unseen_shape");
+    let shapes = [
+        "green_can_into_blue_bin",
+        "yellow_lemon_into_gray_box",
+        "gray_spatula_onto_white_plate",
+        "blue_bottle_into_blue_bin",
+    ];
+    assert!(
+        shapes.contains(&v["task"].as_str().unwrap()),
+        "{}",
+        v["task"]
+    );
+}
+
 #[test]
 fn bad_inputs_exit_nonzero_with_a_reason() {
     for (args, needle) in [
@@ -168,6 +198,21 @@ fn bad_inputs_exit_nonzero_with_a_reason() {
         (
             vec!["eval", &suite("eval.toml"), "--split", "nope"],
             "no split \"nope\"",
+        ),
+        (
+            vec!["run", &suite("eval.toml"), "--split", "nope"],
+            "no split \"nope\" (splits: seen_0, seen_2_4,",
+        ),
+        (
+            vec![
+                "run",
+                &suite("eval.toml"),
+                "--split",
+                "seen_0",
+                "--task",
+                "green_can_into_blue_bin",
+            ],
+            "split \"seen_0\" does not run task \"green_can_into_blue_bin\" (group unseen_shape)",
         ),
         (
             vec!["eval", &suite("eval.toml"), "--shard", "3/2"],

@@ -215,6 +215,55 @@ pub const TARGET_DISTURBANCE_WINDOW_S: [f64; 2] = [0.2, 3.0];
 /// The widest scale jitter a split may ask for.
 pub const SCALE_RANGE: [f64; 2] = [0.5, 1.5];
 
+/// Why [`Suite::resolve`] found no episode to run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ResolveError {
+    /// No split of that name.
+    #[error("{suite}: no split \"{split}\" (splits: {})", splits.join(", "))]
+    NoSplit {
+        /// The suite's file.
+        suite: String,
+        /// The name asked for.
+        split: String,
+        /// The suite's splits.
+        splits: Vec<String>,
+    },
+    /// No task of that name.
+    #[error("{suite}: no task \"{task}\" (tasks: {})", tasks.join(", "))]
+    NoTask {
+        /// The suite's file.
+        suite: String,
+        /// The name asked for.
+        task: String,
+        /// The suite's tasks.
+        tasks: Vec<String>,
+    },
+    /// The suite has no tasks to draw from.
+    #[error("{suite}: the suite has no tasks")]
+    NoTasks {
+        /// The suite's file.
+        suite: String,
+    },
+    /// The split runs another group.
+    #[error("split \"{split}\" does not run task \"{task}\" (group {group})")]
+    WrongGroup {
+        /// The split.
+        split: String,
+        /// The task.
+        task: String,
+        /// The task's group.
+        group: String,
+    },
+    /// No split runs the task's group.
+    #[error("{suite}: no split runs task \"{task}\"")]
+    Unrun {
+        /// The suite's file.
+        suite: String,
+        /// The task.
+        task: String,
+    },
+}
+
 /// A task suite.
 #[derive(Debug, Clone)]
 pub struct Suite {
@@ -449,6 +498,77 @@ impl Suite {
     /// A split by name.
     pub fn split(&self, name: &str) -> Option<&Split> {
         self.splits.iter().find(|s| s.name == name)
+    }
+
+    /// The split and task an episode of `astra run` runs: the task by name or, without one,
+    /// drawn from `seed` among the split's tasks (the suite's, without a split); the split by
+    /// name or, without one, the first that runs the task.
+    ///
+    /// ```
+    /// use astra_scenarios::Suite;
+    /// let suite = Suite::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/suites/eval.toml"))?;
+    /// for seed in 0..20 {
+    ///     let (split, task) = suite.resolve(None, Some("unseen_color"), seed)?;
+    ///     assert_eq!((split.name.as_str(), task.group.as_str()), ("unseen_color", "unseen_color"));
+    /// }
+    /// let (split, _) = suite.resolve(Some("green_can_into_blue_bin"), None, 0)?;
+    /// assert_eq!(split.name, "unseen_shape");
+    /// assert!(suite.resolve(Some("green_can_into_blue_bin"), Some("seen_0"), 0).is_err());
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn resolve(
+        &self,
+        task: Option<&str>,
+        split: Option<&str>,
+        seed: u64,
+    ) -> Result<(&Split, &Task), ResolveError> {
+        let named_split = match split {
+            Some(s) => Some(self.split(s).ok_or_else(|| ResolveError::NoSplit {
+                suite: self.source.clone(),
+                split: s.to_string(),
+                splits: self.splits.iter().map(|s| s.name.clone()).collect(),
+            })?),
+            None => None,
+        };
+        let task = match task {
+            Some(name) => self.task(name).ok_or_else(|| ResolveError::NoTask {
+                suite: self.source.clone(),
+                task: name.to_string(),
+                tasks: self.tasks.iter().map(|t| t.name.clone()).collect(),
+            })?,
+            None => {
+                let pool: Vec<&Task> = match named_split {
+                    Some(s) => self.split_tasks(s).collect(),
+                    None => self.tasks.iter().collect(),
+                };
+                if pool.is_empty() {
+                    return Err(ResolveError::NoTasks {
+                        suite: self.source.clone(),
+                    });
+                }
+                let k = crate::eval::episode_seed(seed, "task", 0) % pool.len() as u64;
+                pool[k as usize]
+            }
+        };
+        let split = match named_split {
+            Some(s) if s.group != task.group => {
+                return Err(ResolveError::WrongGroup {
+                    split: s.name.clone(),
+                    task: task.name.clone(),
+                    group: task.group.clone(),
+                });
+            }
+            Some(s) => s,
+            None => self
+                .splits
+                .iter()
+                .find(|s| s.group == task.group)
+                .ok_or_else(|| ResolveError::Unrun {
+                    suite: self.source.clone(),
+                    task: task.name.clone(),
+                })?,
+        };
+        Ok((split, task))
     }
 
     /// The objects (index into the catalogue's objects, colour) a distractor of `task` in

@@ -111,7 +111,8 @@ pub struct RunArgs {
     /// Seed of the episode (placement, start, prompt, policy noise).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// The task to run (default: one drawn from the seed).
+    /// The task to run (default: one drawn from the seed, among the split's tasks where
+    /// --split is given).
     #[arg(long)]
     task: Option<String>,
     /// The split whose distractor count applies (default: the first split with the task).
@@ -307,50 +308,7 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let suite = load_suite(&args.file)?;
-    let task = match &args.task {
-        Some(name) => suite.task(name).with_context(|| {
-            format!(
-                "{}: no task \"{name}\" (tasks: {})",
-                args.file.display(),
-                suite
-                    .tasks
-                    .iter()
-                    .map(|t| t.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
-        })?,
-        None => {
-            if suite.tasks.is_empty() {
-                bail!("{}: the suite has no tasks", args.file.display());
-            }
-            &suite.tasks[(episode_seed(args.seed, "task", 0) % suite.tasks.len() as u64) as usize]
-        }
-    };
-    let split = match &args.split {
-        Some(s) => suite
-            .split(s)
-            .with_context(|| format!("{}: no split \"{s}\"", args.file.display()))?,
-        None => suite
-            .splits
-            .iter()
-            .find(|s| s.group == task.group)
-            .with_context(|| {
-                format!(
-                    "{}: no split runs task \"{}\"",
-                    args.file.display(),
-                    task.name
-                )
-            })?,
-    };
-    if split.group != task.group {
-        bail!(
-            "split \"{}\" does not run task \"{}\" (group {})",
-            split.name,
-            task.name,
-            task.group
-        );
-    }
+    let (split, task) = suite.resolve(args.task.as_deref(), args.split.as_deref(), args.seed)?;
     let model = astra_mpc::robots::panda();
     let acting = Acting::load(args.policy, args.checkpoint.as_ref(), &suite)?;
     let mut policy = make_policy(
