@@ -93,7 +93,7 @@ fn eval_shards_merge_into_the_whole_run() {
         serde_json::from_str(&ok(&astra(&refs))).unwrap()
     };
     let whole = run(&[]);
-    // Motions run through the Controller unless `--runner open-loop` says otherwise.
+    // Every motion runs through the Controller, and the result says so.
     assert_eq!(whole["runner"], "controller");
     let s = &whole["splits"]["seen_0"];
     assert_eq!(s["episodes"], 2);
@@ -130,22 +130,28 @@ fn eval_shards_merge_into_the_whole_run() {
             "{key}"
         );
     }
-    // Shards run through another runner are refused.
-    let open = run(&["--shard", "1/2", "--runner", "open-loop"]);
-    let fo = tmp("shard1-open.json");
-    std::fs::write(&fo, open.to_string()).unwrap();
-    let out = astra(&[
-        "eval",
-        "--merge",
-        fa.to_str().unwrap(),
-        fo.to_str().unwrap(),
-    ]);
-    assert!(!out.status.success());
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("runner"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // Results measured with the open-loop runner (which this version no longer has), or from
+    // before results named their runner, are refused.
+    for runner in [Some("open-loop"), None] {
+        let mut open = b.clone();
+        match runner {
+            Some(r) => open["runner"] = r.into(),
+            None => {
+                open.as_object_mut().unwrap().remove("runner");
+            }
+        }
+        let fo = tmp("shard1-open.json");
+        std::fs::write(&fo, open.to_string()).unwrap();
+        let out = astra(&[
+            "eval",
+            "--merge",
+            fa.to_str().unwrap(),
+            fo.to_str().unwrap(),
+        ]);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("measured with the open-loop runner"), "{err}");
+    }
     // The same shard twice is refused.
     let out = astra(&[
         "eval",
@@ -355,6 +361,22 @@ fn labelled_generation_resumes_and_refuses_another_commands_folder() {
     let older = generate("5", &["--resume"]);
     assert!(!older.status.success());
     assert!(String::from_utf8_lossy(&older.stderr).contains("object_features"));
+    // So is one generated open loop (named, or from before dataset.json named its runner).
+    assert_eq!(header["runner"], "controller");
+    for runner in [Some("open-loop"), None] {
+        let mut open = header.clone();
+        match runner {
+            Some(r) => open["runner"] = r.into(),
+            None => {
+                open.as_object_mut().unwrap().remove("runner");
+            }
+        }
+        std::fs::write(out.join("dataset.json"), open.to_string()).unwrap();
+        let refused = generate("5", &["--resume"]);
+        assert!(!refused.status.success());
+        let err = String::from_utf8_lossy(&refused.stderr);
+        assert!(err.contains("runner = \"open-loop\""), "{err}");
+    }
     // DAgger needs labels; beta must be a probability.
     for (a, needle) in [
         (

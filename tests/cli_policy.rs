@@ -540,9 +540,9 @@ fn the_builtin_checkpoint_is_the_default_policy() {
     assert!(err.contains("lacks 1 word") && err.contains(&last), "{err}");
 }
 
-/// The card's evaluation commands reproduce how each result was measured: a result run open
-/// loop (or one from before results named their runner) gets `--runner open-loop`, one run
-/// through the controller, the default runner, gets no `--runner`.
+/// The card's evaluation commands say how each result was measured: a result run open loop
+/// (or one from before results named their runner) names that runner and the commit that has
+/// it, one run through the controller, the only runner now, names none.
 #[test]
 fn the_card_names_the_runner_a_result_was_measured_with() {
     let root = env!("CARGO_MANIFEST_DIR");
@@ -588,16 +588,10 @@ fn the_card_names_the_runner_a_result_was_measured_with() {
         commands.push(e["command"].as_str().unwrap().to_string());
     }
     assert_eq!(commands.len(), 3, "{card}");
-    assert!(
-        commands[0].ends_with(" --runner open-loop"),
-        "{}",
-        commands[0]
-    );
+    let old = " --runner open-loop (at commit 034f5f4, which has that runner)";
+    assert!(commands[0].ends_with(old), "{}", commands[0]);
     assert!(!commands[1].contains("--runner"), "{}", commands[1]);
-    assert!(
-        commands[2].ends_with(" --runner open-loop"),
-        "{}",
-        commands[2]
-    );
+    assert!(commands[2].ends_with(old), "{}", commands[2]);
+    assert_eq!(card["eval"]["runner"], "open-loop");
     let _ = std::fs::remove_dir_all(&dir);
 }

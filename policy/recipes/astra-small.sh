@@ -36,9 +36,10 @@
 #     17/40, round 2 25/40). The model is underfit after rounds 0-1 (about 1000 optimiser
 #     steps): more steps are what helped.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
-# RUNNER=open-loop|controller (default open-loop): how the episodes of data generation and
-# selection execute their motions. The shipped checkpoint's data and selection ran open loop,
-# before the Controller became the CLI's default runner; RUNNER=controller makes new data.
+# Every episode of data generation and selection runs its motions through the Controller (the
+# only runner since the commit after 034f5f4; the checkpoint shipped before it, the fifth
+# round, was trained on data generated open loop: `git checkout 034f5f4` and RUNNER=open-loop
+# reproduce it).
 # ASTRA=PATH runs a binary built beforehand instead of building one (a long run that must not
 # pick up a rebuild of the working tree half-way).
 # Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
@@ -57,7 +58,6 @@ R2_EPOCHS=${R2_EPOCHS:-8}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
-RUNNER=${RUNNER:-open-loop}
 SUITE=scenarios/suites/train.toml
 OUT=${OUT:-policy/checkpoints/astra-small}
 mkdir -p "$WORK"
@@ -87,7 +87,7 @@ select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
   local f="$WORK/select-$1.json"
   if [ ! -f "$f" ]; then
     "$ASTRA" eval "$SUITE" --checkpoint "$WORK/$1/best" --episodes "$SELECT" --seed 1000 \
-      --runner "$RUNNER" --json > "$f.tmp"
+      --json > "$f.tmp"
     mv "$f.tmp" "$f"
   fi
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['success_rate'])" "$f"
@@ -95,9 +95,9 @@ select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
 
 stage "1. DART demonstrations ($DEMOS episodes, $NOISE m grasp noise) and $MISSES with a forced first miss"
 "$ASTRA" generate --suite "$SUITE" --episodes "$DEMOS" --out "$WORK/dart0" --seed 0 \
-  --label expert --grasp-noise "$NOISE" --runner "$RUNNER" --resume
+  --label expert --grasp-noise "$NOISE" --resume
 "$ASTRA" generate --suite "$SUITE" --episodes "$MISSES" --out "$WORK/miss0" --seed 2 \
-  --label expert --grasp-noise "$NOISE" --miss-first 1 --runner "$RUNNER" --resume
+  --label expert --grasp-noise "$NOISE" --miss-first 1 --resume
 
 stage "2. round 0: $CONFIG, $EPOCHS epochs"
 train "$WORK/r0" "$EPOCHS" - "$WORK/dart0" "$WORK/miss0"
@@ -107,12 +107,12 @@ if [ "$DAGGER" -gt 0 ]; then
   stage "3. DAgger round 1: $DAGGER episodes of round 0, beta $BETA"
   "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER" --out "$WORK/dagger1" --seed 1 \
     --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" --grasp-noise 0 \
-    --runner "$RUNNER" --resume
+    --resume
   dagger=("$WORK/dagger1")
   if [ "$DAGGER_MISSES" -gt 0 ]; then
     "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER_MISSES" --out "$WORK/dagger1-miss" \
       --seed 3 --policy astra --checkpoint "$WORK/r0/best" --label expert --beta "$BETA" \
-      --grasp-noise 0 --miss-first 1 --runner "$RUNNER" --resume
+      --grasp-noise 0 --miss-first 1 --resume
     dagger+=("$WORK/dagger1-miss")
   fi
   train "$WORK/r1" "$R1_EPOCHS" "$WORK/r0/best" "$WORK/dart0" "$WORK/miss0" "${dagger[@]}"

@@ -8,8 +8,9 @@
 //! to grasp, are left out of the goal's checks; a goal straight along the TCP's axis with the
 //! same orientation, an approach, lift or lowering, is a straight tool-axis line; a lift that
 //! starts touching the table under the grasped object leaves that contact out of the line's
-//! checks), executes it (see [`Runner`]: sampled open loop into the simulator's joint drives,
-//! or through the 1 kHz [`crate::executor`] with the Controller in the loop), then runs the
+//! checks), executes it through the 1 kHz [`crate::executor`] with the Controller in the
+//! loop (the only way a motion reaches the simulator's joint drives: every tick re-plans the
+//! rest of the motion from the measured state and checks the command), then runs the
 //! gripper: `Close` is a force-limited grasp (20 N), `Open` opens to the full width. A motion is **preempted** when the object the hand held at its start falls
 //! out of the hand (30 ms not held): the arm stops where it is and the policy decides again,
 //! which is what keeps regrasp loops tight. An episode ends on success, after
@@ -114,48 +115,32 @@ pub enum Outcome {
     Preempted,
     /// The episode's time limit came during the motion.
     TimedOut,
-    /// A check of the controller failed during the motion ([`Runner::Controller`]: a command
+    /// A check of the controller failed during the motion (a command
     /// that would collide with the static scene or break a limit): the arm braked to a safe
     /// stop where it is. The reason.
     Stopped(String),
     /// The object the motion went for moved by more than [`EpisodeParams::redecide_m`]
-    /// during it ([`Runner::Controller`]): the policy decides again at once, with the arm
+    /// during it: the policy decides again at once, with the arm
     /// still moving, and the next motion starts from that moving state (the controller
     /// re-plans from the measured state every tick); where no motion is planned from there,
     /// the arm brakes to rest and plans again. What moved and how far.
     Interrupted(String),
 }
 
-/// How an episode's planned motions reach the simulator's joint drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Runner {
-    /// The planned trajectory sampled every step into the drives, nothing checked while the
-    /// arm moves: the runner of the measurements in BENCHMARKS.md made before the Controller
-    /// became the default (kept to reproduce them, and the data the shipped checkpoint was
-    /// trained on).
-    OpenLoop,
-    /// Through the executor ([`crate::executor`]): every tick the Controller re-plans the rest
-    /// of the motion from the measured state and checks the command (limits, viability, and
-    /// collisions, with look-ahead, against the static scene as planned: table, container,
-    /// the robot itself and the object in the hand). Movable objects (distractors, the
-    /// target) are left out of those checks: the planner keeps clear of them, and touching
-    /// one is manipulation, not a fault, so a push from a neighbour does not stop the arm. A
-    /// failed check is a safe stop ([`Outcome::Stopped`]); a motion held back past its plan
-    /// by what it presses on (a grasp on an object's top) ends there, and the gripper command
-    /// follows. The default.
-    #[default]
-    Controller,
-}
-
-impl Runner {
-    /// `open-loop` or `controller`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Runner::OpenLoop => "open-loop",
-            Runner::Controller => "controller",
-        }
-    }
-}
+/// How an episode's motions run, as episode records, eval results and datasets name it: every
+/// motion goes through the executor ([`crate::executor`]): every tick the Controller re-plans
+/// the rest of the motion from the measured state and checks the command (limits, viability,
+/// and collisions, with look-ahead, against the static scene as planned: table, container,
+/// the robot itself and the object in the hand). Movable objects (distractors, the target)
+/// are left out of those checks: the planner keeps clear of them, and touching one is
+/// manipulation, not a fault, so a push from a neighbour does not stop the arm. A failed
+/// check is a safe stop ([`Outcome::Stopped`]); a motion held back past its plan by what it
+/// presses on (a grasp on an object's top) ends there, and the gripper command follows.
+///
+/// Results and datasets that name no runner, or `open-loop`, were made by the runner that
+/// sampled each planned trajectory into the drives unchecked, removed after commit 034f5f4
+/// (check that commit out to reproduce them).
+pub const RUNNER: &str = "controller";
 
 /// What bounds an episode and how it runs.
 #[derive(Debug, Clone, PartialEq)]
@@ -164,9 +149,7 @@ pub struct EpisodeParams {
     pub max_decision_steps: usize,
     /// Simulated seconds at most.
     pub time_limit_s: f64,
-    /// How motions are executed.
-    pub runner: Runner,
-    /// With [`Runner::Controller`]: how far (m) the object a motion goes for (the one nearest
+    /// How far (m) the object a motion goes for (the one nearest
     /// its goal horizontally, within 10 cm, while the hand holds nothing) may move during it
     /// before the motion is interrupted and the policy asked again ([`Outcome::Interrupted`]).
     pub redecide_m: f64,
@@ -185,13 +168,11 @@ const LIFTED_M: f64 = 0.03;
 const WATCH_RADIUS_M: f64 = 0.1;
 
 impl EpisodeParams {
-    /// A suite's limits ([`crate::Suite::max_decision_steps`], [`crate::Suite::time_limit_s`])
-    /// with `runner`.
-    pub fn of(suite: &crate::Suite, runner: Runner) -> Self {
+    /// A suite's limits ([`crate::Suite::max_decision_steps`], [`crate::Suite::time_limit_s`]).
+    pub fn of(suite: &crate::Suite) -> Self {
         Self {
             max_decision_steps: suite.max_decision_steps,
             time_limit_s: suite.time_limit_s,
-            runner,
             redecide_m: REDECIDE_M,
         }
     }
@@ -807,16 +788,14 @@ fn object_z(sim: &Sim, name: &str) -> Option<f64> {
 }
 
 /// Moves the TCP straight up by [`ESCAPE_STEP_M`] out of a contact the planner rejects as a
-/// start in collision (the table under a grasped object, the object under the fingers): open
-/// loop without collision checks, or through the executor checking the static scene less the
-/// bodies the robot touches now, the object in the hand (or `carried`) attached. `false` when
+/// start in collision (the table under a grasped object, the object under the fingers), through
+/// the executor checking the static scene less the bodies the robot touches now, the object in the hand (or `carried`) attached. `false` when
 /// no such motion exists.
 fn escape_up(
     model: &RobotModel,
     hand: &Hand,
     setup: &EpisodeSetup,
     sim: &mut Sim,
-    runner: Runner,
     carried: Option<&str>,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<bool, EpisodeError> {
@@ -844,26 +823,18 @@ fn escape_up(
     let Ok(traj) = generator.line(&q, &target) else {
         return Ok(false);
     };
-    match runner {
-        Runner::OpenLoop => {
-            run_trajectory(sim, &traj, None, hand, f64::INFINITY, on_step)?;
-            Ok(true)
-        }
-        Runner::Controller => {
-            let held = hand.in_hand(sim).or_else(|| carried.map(str::to_string));
-            let checker = safety_checker(model, &setup.scene, held.as_deref(), sim)?;
-            let targets = [JointState::at_rest(&target)];
-            let motion = Motion {
-                targets: &targets,
-                duration: traj.duration(),
-                checker,
-                scale: ESCAPE_SPEED,
-                watched: None,
-            };
-            let ended = run_motion(model, sim, &motion, None, hand, f64::INFINITY, on_step)?;
-            Ok(ended.is_none())
-        }
-    }
+    let held = hand.in_hand(sim).or_else(|| carried.map(str::to_string));
+    let checker = safety_checker(model, &setup.scene, held.as_deref(), sim)?;
+    let targets = [JointState::at_rest(&target)];
+    let motion = Motion {
+        targets: &targets,
+        duration: traj.duration(),
+        checker,
+        scale: ESCAPE_SPEED,
+        watched: None,
+    };
+    let ended = run_motion(model, sim, &motion, None, hand, f64::INFINITY, on_step)?;
+    Ok(ended.is_none())
 }
 
 /// Whether any joint moves faster than 0.01 rad/s.
@@ -900,7 +871,7 @@ fn brake(
 /// The limit scale of [`escape_up`].
 const ESCAPE_SPEED: f64 = 0.3;
 
-/// What the executor checks a motion planned in `scene` against ([`Runner::Controller`]): the
+/// What the executor checks a motion planned in `scene` against: the
 /// robot itself and the scene's static bodies, less those the robot (or its load) touches
 /// now (what a lift starts from), with `held` attached where it is now. Movable objects are
 /// left out: the planner keeps clear of them, and touching one is manipulation.
@@ -954,8 +925,7 @@ fn same_place(a: &Keypose, b: &Keypose, within: f64) -> bool {
     (a.pose.translation.vector - b.pose.translation.vector).norm() < within
 }
 
-/// Plans and executes one keypose, then runs the gripper; with `watch` (and
-/// [`Runner::Controller`]) a move of the object it goes for cuts the motion short.
+/// Plans and executes one keypose, then runs the gripper; with `watch` a move of the object it goes for cuts the motion short.
 #[allow(clippy::too_many_arguments)]
 fn execute(
     model: &RobotModel,
@@ -967,7 +937,7 @@ fn execute(
     watch: bool,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Outcome, EpisodeError> {
-    let (time_limit_s, runner) = (params.time_limit_s, params.runner);
+    let time_limit_s = params.time_limit_s;
     let mut carried: Option<String> = None;
     let mut plan = plan_keypose(model, hand, setup, sim, action, None);
     if plan.is_err() && is_moving(sim) {
@@ -989,7 +959,7 @@ fn execute(
         let touched: Option<(String, f64)> = [a, b]
             .into_iter()
             .find_map(|n| object_z(sim, n).map(|z| (n.clone(), z)));
-        if !escape_up(model, hand, setup, sim, runner, carried.as_deref(), on_step)? {
+        if !escape_up(model, hand, setup, sim, carried.as_deref(), on_step)? {
             break;
         }
         if let Some((name, z)) = touched {
@@ -1005,44 +975,39 @@ fn execute(
         Err(e) => return Ok(Outcome::PlanningFailed(e.to_string())),
     };
     let held = hand.in_hand(sim);
-    let ended = match runner {
-        Runner::OpenLoop => run_trajectory(
-            sim,
-            &planned.plan.trajectory,
-            held.as_deref(),
-            hand,
-            time_limit_s,
-            on_step,
-        )?,
-        Runner::Controller => {
-            let checker = safety_checker(model, &planned.scene, planned.held.as_deref(), sim)?;
-            // The object the motion goes for, while the hand holds nothing.
-            let watched = if held.is_none() && watch {
-                watched_object(setup, sim, &action.pose).map(|(name, at)| Watched {
+    let ended = {
+        let checker = safety_checker(model, &planned.scene, planned.held.as_deref(), sim)?;
+        // The object the motion goes for, while the hand holds nothing.
+        // An object a finger touches as the motion starts moves with the hand (jammed
+        // between the fingers without a hold, or pressed by one after a miss): its moving
+        // is the motion's doing, not a change of the world to decide on.
+        let watched = if held.is_none() && carried.is_none() && watch {
+            watched_object(setup, sim, &action.pose)
+                .filter(|(name, _)| !hand.touches(sim, name))
+                .map(|(name, at)| Watched {
                     name,
                     at,
                     by: params.redecide_m,
                 })
-            } else {
-                None
-            };
-            let motion = Motion {
-                targets: &planned.plan.targets,
-                duration: planned.plan.trajectory.duration(),
-                checker,
-                scale: planned.scale,
-                watched,
-            };
-            run_motion(
-                model,
-                sim,
-                &motion,
-                held.as_deref(),
-                hand,
-                time_limit_s,
-                on_step,
-            )?
-        }
+        } else {
+            None
+        };
+        let motion = Motion {
+            targets: &planned.plan.targets,
+            duration: planned.plan.trajectory.duration(),
+            checker,
+            scale: planned.scale,
+            watched,
+        };
+        run_motion(
+            model,
+            sim,
+            &motion,
+            held.as_deref(),
+            hand,
+            time_limit_s,
+            on_step,
+        )?
     };
     if let Some(o) = ended {
         return Ok(o);
@@ -1326,55 +1291,6 @@ fn run_motion(
             Some(Outcome::Preempted)
         }
     })
-}
-
-/// Executes a trajectory, commanding every step; with `held`, stops the arm and returns
-/// [`Outcome::Preempted`] when that object has left the hand for 30 ms.
-fn run_trajectory(
-    sim: &mut Sim,
-    traj: &astra_control::trajectory::JointTrajectory,
-    held: Option<&str>,
-    hand: &Hand,
-    time_limit_s: f64,
-    on_step: &mut dyn FnMut(&mut Sim),
-) -> Result<Option<Outcome>, EpisodeError> {
-    let q = sim.joint_positions();
-    let dt = sim.dt();
-    let n = (traj.duration() / dt).ceil() as usize + 100;
-    let mut lost = 0;
-    let mut p = astra_control::trajectory::TrajectoryPoint::new(q.len());
-    let mut cmd = q.clone();
-    let mut cmd_v = vec![0.0; q.len()];
-    let mut cmd_a = vec![0.0; q.len()];
-    for k in 0..n {
-        if sim.time() >= time_limit_s {
-            return Ok(Some(Outcome::TimedOut));
-        }
-        traj.sample_into((k + 1) as f64 * dt, &mut p);
-        for &d in traj.dofs() {
-            cmd[d] = p.q[d];
-            cmd_v[d] = p.qd[d];
-            cmd_a[d] = p.qdd[d];
-        }
-        sim.command_with_acceleration(&cmd, &cmd_v, &cmd_a)?;
-        sim.step()?;
-        on_step(sim);
-        if let Some(h) = held {
-            lost = if hand.holds(sim, h) { 0 } else { lost + 1 };
-            if lost >= 30 {
-                // Stop where the arm is.
-                let here = sim.joint_positions();
-                let zero = vec![0.0; here.len()];
-                for _ in 0..100 {
-                    sim.command(&here, &zero)?;
-                    sim.step()?;
-                    on_step(sim);
-                }
-                return Ok(Some(Outcome::Preempted));
-            }
-        }
-    }
-    Ok(None)
 }
 
 /// Steps until the fingers stop (width steady to 0.1 mm over 50 ms, at least 100 ms), at most

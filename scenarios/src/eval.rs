@@ -7,7 +7,7 @@
 
 use rayon::prelude::*;
 
-use crate::episode::{EpisodeError, EpisodeParams, EpisodeRecord, Policy, Runner, run_episode};
+use crate::episode::{EpisodeError, EpisodeParams, EpisodeRecord, Policy, run_episode};
 use crate::sample::{Placement, SampleError, draw};
 use crate::suite::{Split, Suite};
 
@@ -69,7 +69,7 @@ pub fn wilson(k: usize, n: usize) -> (f64, f64) {
 }
 
 /// Draws the episode of `task` in `split` from `seed` and runs it with `policy` under the
-/// suite's limits, its motions executed by `runner`: what `astra run`, `astra eval` and
+/// suite's limits: what `astra run`, `astra eval` and
 /// `astra generate` each do per episode.
 #[allow(clippy::too_many_arguments)]
 pub fn run_task(
@@ -78,7 +78,6 @@ pub fn run_task(
     split: &Split,
     task: &crate::suite::Task,
     seed: u64,
-    runner: Runner,
     policy: &mut dyn Policy,
     on_step: &mut dyn FnMut(&mut astra_physics::Sim),
 ) -> Result<EpisodeRecord, EvalError> {
@@ -96,7 +95,7 @@ pub fn run_task(
         &setup,
         interior,
         policy,
-        &EpisodeParams::of(suite, runner),
+        &EpisodeParams::of(suite),
         on_step,
     )
     .map_err(|source| EvalError::Episode {
@@ -107,14 +106,13 @@ pub fn run_task(
 }
 
 /// Runs the episodes `indices` of `split` (`0..n` for all of n; a shard `I/N` takes the
-/// indices `≡ I mod N`), their motions executed by `runner`, with policies from `make_policy` (one per episode, given the episode's
+/// indices `≡ I mod N`), with policies from `make_policy` (one per episode, given the episode's
 /// seed), calling `progress` after each. Records come back in the order of `indices`.
 pub fn evaluate_split(
     suite: &Suite,
     split: &str,
     indices: &[usize],
     seed: u64,
-    runner: Runner,
     make_policy: &(dyn Fn(u64) -> Box<dyn Policy> + Sync),
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<EpisodeRecord>, EvalError> {
@@ -129,16 +127,7 @@ pub fn evaluate_split(
             let task = tasks[i % tasks.len()];
             let s = episode_seed(seed, &split.name, i);
             let mut policy = make_policy(s);
-            let record = run_task(
-                &model,
-                suite,
-                split,
-                task,
-                s,
-                runner,
-                policy.as_mut(),
-                &mut |_| {},
-            )?;
+            let record = run_task(&model, suite, split, task, s, policy.as_mut(), &mut |_| {})?;
             progress();
             Ok(record)
         })

@@ -455,21 +455,21 @@ impl Suite {
                     format!("`group`: no task is in group \"{}\"", split.group),
                 ));
             }
-            if split.distractor_words == DistractorWords::Tasks && hi > 0 {
-                if let Some(t) = tasks
+            if split.distractor_words == DistractorWords::Tasks
+                && hi > 0
+                && let Some(t) = tasks
                     .iter()
                     .filter(|t| t.group == split.group)
                     .find(|t| distractor_candidates(&catalogue, &tasks, &split, t).is_empty())
-                {
-                    return Err(invalid(
-                        entry,
-                        format!(
-                            "`distractor_words` = \"tasks\": no object but task \"{}\"'s target \
-                             has a kind and a colour the group's tasks name",
-                            t.name
-                        ),
-                    ));
-                }
+            {
+                return Err(invalid(
+                    entry,
+                    format!(
+                        "`distractor_words` = \"tasks\": no object but task \"{}\"'s target \
+                         has a kind and a colour the group's tasks name",
+                        t.name
+                    ),
+                ));
             }
             if !split_names.insert(split.name.clone()) {
                 return Err(invalid(

@@ -2,7 +2,7 @@
 //! injected missed grasp, episodes are deterministic, and the success criterion means what it
 //! says. (Success rates over whole suites: `astra eval`, numbers in BENCHMARKS.md.)
 
-use astra_scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy, Runner, StepRecord};
+use astra_scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy, StepRecord};
 use astra_scenarios::expert::{Expert, ExpertOptions};
 use astra_scenarios::sample::EpisodeSetup;
 use astra_scenarios::{Keypose, Suite};
@@ -19,7 +19,9 @@ fn expert(suite: &Suite, options: ExpertOptions) -> Expert {
     Expert::new(suite.catalogue.clone(), options)
 }
 
-/// A short evaluation: three seen tasks of the three difficulty levels, with distractors.
+/// A short evaluation: three seen tasks of the three difficulty levels, with distractors,
+/// through the Controller (every command checked, re-planned from the measured state each
+/// tick): placed, no safe stop, deterministic, every object observed.
 #[test]
 fn the_expert_places_seen_tasks() {
     let suite = suite();
@@ -37,6 +39,16 @@ fn the_expert_places_seen_tasks() {
         );
         assert!(r.grasp_attempts >= 1 && r.decision_steps >= 7);
         assert!(r.failure.is_none());
+        assert!(
+            r.steps
+                .iter()
+                .all(|st| !matches!(st.outcome, Outcome::Stopped(_))),
+            "{task}: {:?}",
+            outcomes(&r)
+        );
+        let again = run(&suite, &s, &mut expert(&suite, ExpertOptions::default()));
+        assert_eq!(again.sim_time_s, r.sim_time_s, "{task}");
+        assert_eq!(outcomes(&again), outcomes(&r), "{task}");
         // The policy sees every object on the table: the target, each distractor (2-4 here)
         // and the container, each as it stands.
         let first = &r.steps[0].observation;
@@ -49,41 +61,6 @@ fn the_expert_places_seen_tasks() {
                 .expect("every scene object is observed");
             assert!((o.pose.translation.vector - b.pose.translation.vector).norm() < 0.01);
         }
-    }
-}
-
-/// The same three tasks with the Controller in the loop (every command checked, re-planned
-/// from the measured state each tick): placed, no safe stop, and deterministic.
-#[test]
-fn the_expert_places_seen_tasks_with_the_controller_in_the_loop() {
-    let suite = suite();
-    for (task, seed) in [
-        ("white_ball_into_blue_bin", 3),
-        ("yellow_banana_into_gray_box", 4),
-        ("red_cube_into_blue_bin", 5),
-    ] {
-        let s = setup(&suite, "seen_2_4", task, seed);
-        let run = || {
-            common::run_with(
-                &suite,
-                &s,
-                &mut expert(&suite, ExpertOptions::default()),
-                suite.max_decision_steps,
-                Runner::Controller,
-            )
-        };
-        let r = run();
-        assert!(r.success, "{task}: {:?}, {:?}", r.failure, outcomes(&r));
-        assert!(
-            r.steps
-                .iter()
-                .all(|st| !matches!(st.outcome, Outcome::Stopped(_))),
-            "{task}: {:?}",
-            outcomes(&r)
-        );
-        let again = run();
-        assert_eq!(again.sim_time_s, r.sim_time_s, "{task}");
-        assert_eq!(outcomes(&again), outcomes(&r), "{task}");
     }
 }
 
@@ -242,7 +219,12 @@ fn a_hand_closed_deep_in_a_large_object_still_lifts_it() {
             .vector
             .z
     };
-    assert!(z(4) > z(0) + 0.1, "the lemon stayed at {} m", z(4));
+    assert!(
+        z(4) > z(0) + 0.1,
+        "the lemon stayed at {} m: {:?}",
+        z(4),
+        outcomes(&r)
+    );
 }
 
 /// Seed 21's red cube shoved away from the robot's base at 1 m/s, 0.4 s into the first
@@ -275,7 +257,7 @@ fn pushed_approach(
             pushed_at = Some(sim.time());
         }
     };
-    let params = EpisodeParams::of(&suite, Runner::Controller);
+    let params = EpisodeParams::of(&suite);
     let r = run_episode(
         &astra_robots::panda(),
         &s,
@@ -429,12 +411,11 @@ fn a_disturbed_target_is_moved_once_before_the_first_close_and_recovered() {
         };
         assert!((0.03..=0.08).contains(&distance), "{distance}");
         let run = || {
-            common::run_with(
+            common::run(
                 &suite,
                 &s,
                 &mut expert(&suite, ExpertOptions::default()),
                 suite.max_decision_steps,
-                Runner::Controller,
             )
         };
         let r = run();
@@ -490,17 +471,16 @@ fn a_target_knocked_out_of_the_hand_during_the_carry_is_regrasped() {
         "/suites/disturbed.toml"
     ))
     .unwrap();
-    for (task, seed, runner) in [
-        ("red_cube_into_blue_bin", 41, Runner::Controller),
-        ("green_apple_into_gray_box", 43, Runner::OpenLoop),
+    for (task, seed) in [
+        ("red_cube_into_blue_bin", 41),
+        ("green_apple_into_gray_box", 43),
     ] {
         let s = setup(&suite, "disturbed_grasp", task, seed);
-        let r = common::run_with(
+        let r = common::run(
             &suite,
             &s,
             &mut expert(&suite, ExpertOptions::default()),
             suite.max_decision_steps,
-            runner,
         );
         let d = r.disturbance.clone().expect("a disturbance record");
         assert_eq!(d.kind, "grasp");
@@ -541,12 +521,11 @@ fn a_target_thrown_off_the_table_ends_the_episode_with_a_named_failure() {
         .unwrap();
     split.disturbance = Some(astra_scenarios::suite::Disturbance::Grasp { speed: [2.0, 2.0] });
     let s = setup(&suite, "disturbed_grasp", "white_ball_into_blue_bin", 44);
-    let r = common::run_with(
+    let r = common::run(
         &suite,
         &s,
         &mut expert(&suite, ExpertOptions::default()),
         suite.max_decision_steps,
-        Runner::Controller,
     );
     assert!(r.disturbance.as_ref().is_some_and(|d| d.at_s.is_some()));
     assert!(!r.success);
@@ -565,7 +544,7 @@ fn a_target_thrown_off_the_table_ends_the_episode_with_a_named_failure() {
 }
 
 /// The disturbed_arm split: the hand is bumped once while the arm moves (40-80 N for 50 ms);
-/// the expert still places the target, with either runner, and the record says when.
+/// the expert still places the target, and the record says when.
 #[test]
 fn a_bumped_arm_rides_it_out_and_places_the_target() {
     let suite = Suite::from_file(concat!(
@@ -573,9 +552,9 @@ fn a_bumped_arm_rides_it_out_and_places_the_target() {
         "/suites/disturbed.toml"
     ))
     .unwrap();
-    for (task, seed, runner) in [
-        ("red_cube_into_blue_bin", 51, Runner::Controller),
-        ("white_ball_into_blue_bin", 52, Runner::OpenLoop),
+    for (task, seed) in [
+        ("red_cube_into_blue_bin", 51),
+        ("white_ball_into_blue_bin", 52),
     ] {
         let s = setup(&suite, "disturbed_arm", task, seed);
         let Some(astra_scenarios::sample::DrawnDisturbance::Arm { at_s, force, .. }) =
@@ -584,12 +563,11 @@ fn a_bumped_arm_rides_it_out_and_places_the_target() {
             panic!("no arm disturbance drawn");
         };
         assert!((40.0..=80.0).contains(&force));
-        let r = common::run_with(
+        let r = common::run(
             &suite,
             &s,
             &mut expert(&suite, ExpertOptions::default()),
             suite.max_decision_steps,
-            runner,
         );
         let d = r.disturbance.clone().expect("a disturbance record");
         assert_eq!(d.kind, "arm");

@@ -8,8 +8,7 @@ use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, Frame, save_gif};
 use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
 use astra_mpc::scenarios::eval::{
-    FailureCause, Tally, classify, episode_seed, evaluate_split, first_grasp_error,
-    first_grasp_errors, run_task,
+    FailureCause, Tally, classify, evaluate_split, first_grasp_error, first_grasp_errors, run_task,
 };
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions, ForcedMiss};
 use astra_mpc::scenarios::learned::AstraPolicy;
@@ -36,26 +35,6 @@ impl PolicyKind {
         match self {
             PolicyKind::Expert => "expert",
             PolicyKind::Astra => "astra",
-        }
-    }
-}
-
-/// How motions are executed (`astra_scenarios::episode::Runner`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum RunnerKind {
-    /// The planned trajectory sampled into the joint drives, nothing checked while moving.
-    OpenLoop,
-    /// The 1 kHz Controller in the loop: re-planned from the measured state every tick, every
-    /// command checked (limits, static scene, self), safe stops.
-    Controller,
-}
-
-impl RunnerKind {
-    pub(crate) fn runner(self) -> astra_mpc::scenarios::episode::Runner {
-        use astra_mpc::scenarios::episode::Runner;
-        match self {
-            RunnerKind::OpenLoop => Runner::OpenLoop,
-            RunnerKind::Controller => Runner::Controller,
         }
     }
 }
@@ -124,11 +103,6 @@ pub struct RunArgs {
     /// Injected failures: the policy's first K grasps close beside the object.
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
-    /// How motions are executed: through the Controller (checked, re-planned from the
-    /// measured state every tick; the default), or sampled open loop into the joint drives
-    /// (the runner of older measurements and of the shipped checkpoint's training data).
-    #[arg(long, value_enum, default_value_t = RunnerKind::Controller)]
-    runner: RunnerKind,
     /// Write an animated GIF of the episode (320×240, 10 frames per simulated second).
     #[arg(long)]
     render: Option<PathBuf>,
@@ -168,11 +142,6 @@ pub struct EvalArgs {
     /// recovery: the success rate is then the share of injected failures recovered).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
-    /// How motions are executed: through the Controller (checked, re-planned from the
-    /// measured state every tick; the default), or sampled open loop into the joint drives
-    /// (the runner of older measurements and of the shipped checkpoint's training data).
-    #[arg(long, value_enum, default_value_t = RunnerKind::Controller)]
-    runner: RunnerKind,
     /// Write every failed episode to FILE, one JSON object per line (split, index, task, seed,
     /// why, decisions, grasp attempts): `astra run SUITE --split S --task T --seed SEED`
     /// replays one.
@@ -332,7 +301,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         split,
         task,
         args.seed,
-        args.runner.runner(),
         policy.as_mut(),
         &mut on_step,
     )?;
@@ -735,7 +703,6 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             name,
             &indices,
             args.seed,
-            args.runner.runner(),
             &|s| make_policy(&acting, &suite, s, args.grasp_noise, args.miss_first),
             &|| progress.tick(name),
         )?;
@@ -780,7 +747,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             (PolicyKind::Astra, None) => json!(format!("built-in {}", astra_mpc::policy::builtin::NAME)),
         },
         "miss_first": args.miss_first,
-        "runner": args.runner.runner().name(),
+        "runner": astra_mpc::scenarios::episode::RUNNER,
         "split_filter": args.splits,
         "suite": path.display().to_string(),
         "seed": args.seed,
@@ -803,11 +770,21 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
             std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
         let v: Value = serde_json::from_str(text.trim())
             .with_context(|| format!("{}: not the JSON `astra eval --json` writes", f.display()))?;
-        // Results from before eval files named their runner ran open loop.
+        // Results from before eval files named their runner ran open loop, a runner this
+        // version no longer has: a merge of them would name the wrong one.
         let runner = match &v["runner"] {
             Value::Null => Value::from("open-loop"),
             r => r.clone(),
         };
+        if runner != astra_mpc::scenarios::episode::RUNNER {
+            bail!(
+                "{}: measured with the {} runner; this version runs every motion through \
+                 the Controller (commit 034f5f4 has the open-loop runner): merge results of one \
+                 runner",
+                f.display(),
+                runner.as_str().unwrap_or("?")
+            );
+        }
         let h = [
             v["policy"].clone(),
             v["suite"].clone(),

@@ -68,11 +68,6 @@ pub struct GenerateArgs {
     /// --label expert the labels say what to do instead (go back up, regrasp).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
-    /// How motions are executed: through the Controller (checked, re-planned from the
-    /// measured state every tick; the default), or sampled open loop into the joint drives
-    /// (the runner of older measurements and of the shipped checkpoint's training data).
-    #[arg(long, value_enum, default_value_t = super::episode::RunnerKind::Controller)]
-    runner: super::episode::RunnerKind,
     /// Keep the episode files already in OUT (written whole, by the same command) and run
     /// only the missing ones: an interrupted run continues where it stopped.
     #[arg(long)]
@@ -149,7 +144,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
             ("actor", json!(args.policy.name())),
             ("beta", json!(args.beta)),
             ("miss_first", json!(args.miss_first)),
-            ("runner", json!(args.runner.runner().name())),
+            ("runner", json!(astra_mpc::scenarios::episode::RUNNER)),
             ("object_features", json!(OBJECT_FEATURES)),
         ] {
             // Datasets from before dataset.json named its runner were generated open loop.
@@ -176,7 +171,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         "labels": args.label.map(|_| "expert"),
         "beta": args.beta,
         "miss_first": args.miss_first,
-        "runner": args.runner.runner().name(),
+        "runner": astra_mpc::scenarios::episode::RUNNER,
         "suite": suite.name,
         "split": split.name,
         "seed": args.seed,
@@ -257,7 +252,6 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                 split,
                 task,
                 seed,
-                args.runner.runner(),
                 policy.as_mut(),
                 &mut |_| {},
             )

@@ -10,7 +10,7 @@ use astra_mpc::policy::mask::{Layout, Mask, TokenKind};
 use astra_mpc::policy::plot::write_mask_png;
 use astra_mpc::policy::train::train_from;
 use astra_mpc::policy::{Attention, Config, Decoding};
-use astra_mpc::scenarios::episode::Runner;
+use astra_mpc::scenarios::episode::RUNNER;
 use clap::{Args, Subcommand};
 use serde_json::json;
 
@@ -184,14 +184,20 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
             if v["miss_first"].as_u64().unwrap_or(0) > 0 {
                 command.push_str(&format!(" --miss-first {}", v["miss_first"]));
             }
-            // The default runner is the controller; results that name none predate it and
-            // ran open loop.
+            // Results that name no runner predate the Controller runner and ran open loop,
+            // which this version no longer has: their command names the commit that has it.
             let runner = v["runner"].as_str().unwrap_or("open-loop");
-            if runner != Runner::default().name() {
-                command.push_str(&format!(" --runner {runner}"));
+            if runner != RUNNER {
+                command.push_str(&format!(
+                    " --runner {runner} (at commit 034f5f4, which has that runner)"
+                ));
             }
-            evals
-                .push(json!({"command": command, "checkpoint": v["checkpoint"], "splits": splits}));
+            evals.push(json!({
+                "command": command,
+                "runner": runner,
+                "checkpoint": v["checkpoint"],
+                "splits": splits,
+            }));
         }
         let mut card = json!({
             "name": a.name.clone().or_else(|| a.out.file_name().map(|n| n.to_string_lossy().into_owned())),

@@ -2,7 +2,7 @@
 #![allow(dead_code)] // each test file uses its own subset
 
 use astra_scenarios::Suite;
-use astra_scenarios::episode::{EpisodeParams, EpisodeRecord, Policy, Runner, run_episode};
+use astra_scenarios::episode::{EpisodeParams, EpisodeRecord, Policy, run_episode};
 use astra_scenarios::sample::{EpisodeSetup, Placement, draw};
 
 /// `scenarios/suites/eval.toml`.
@@ -22,23 +22,12 @@ pub fn setup(suite: &Suite, split: &str, task: &str, seed: u64) -> EpisodeSetup 
     .unwrap()
 }
 
-/// Runs `policy` on `setup` for at most `steps` decisions (motions open loop).
+/// Runs `policy` on `setup` for at most `steps` decisions.
 pub fn run(
     suite: &Suite,
     setup: &EpisodeSetup,
     policy: &mut dyn Policy,
     steps: usize,
-) -> EpisodeRecord {
-    run_with(suite, setup, policy, steps, Runner::OpenLoop)
-}
-
-/// [`run`] with motions executed by `runner`.
-pub fn run_with(
-    suite: &Suite,
-    setup: &EpisodeSetup,
-    policy: &mut dyn Policy,
-    steps: usize,
-    runner: Runner,
 ) -> EpisodeRecord {
     let interior = suite
         .catalogue
@@ -53,7 +42,6 @@ pub fn run_with(
         &EpisodeParams {
             max_decision_steps: steps,
             time_limit_s: suite.time_limit_s,
-            runner,
             redecide_m: astra_scenarios::episode::REDECIDE_M,
         },
         &mut |_| {},
