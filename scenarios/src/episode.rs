@@ -43,6 +43,30 @@ pub const CARRY_SPEED: f64 = 0.3;
 /// A hand within this much of its largest opening (m) is open: it holds nothing.
 const OPEN_SLACK: f64 = 0.005;
 
+/// The hand's full opening (m): what `Open` and a grasp disturbance open the fingers to, and
+/// the widest a grasp closes from.
+const OPEN_WIDTH_M: f64 = 0.08;
+
+/// How long the held object may be out of the hand before the motion carrying it is
+/// preempted (s).
+const LOST_FOR_S: f64 = 0.03;
+
+/// How long the fingers may take to settle after a gripper command (s), at least
+/// ([`GRIPPER_MIN_S`]), and the window whose width change (below [`GRIPPER_STEADY_M`]) means
+/// they stopped (s).
+const GRIPPER_MAX_S: f64 = 1.0;
+const GRIPPER_MIN_S: f64 = 0.1;
+const GRIPPER_WINDOW_S: f64 = 0.05;
+const GRIPPER_STEADY_M: f64 = 1e-4;
+
+/// How long the objects settle after the fingers stop (s; a release drops the object).
+const OBJECTS_SETTLE_S: f64 = 0.2;
+
+/// Simulator steps in `seconds` (at least one).
+fn steps(sim: &Sim, seconds: f64) -> usize {
+    ((seconds / sim.dt()).round() as usize).max(1)
+}
+
 /// What an observed object is.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObjectObservation {
@@ -410,7 +434,7 @@ impl<'a> Disturber<'a> {
                     .body(name)
                     .and_then(|b| b.mass)
                     .unwrap_or(0.0);
-                sim.gripper_move(0.08, FINGER_SPEED)?;
+                sim.gripper_move(OPEN_WIDTH_M, FINGER_SPEED)?;
                 let push = Vector3::new(direction.cos(), direction.sin(), 0.0) * (mass * speed);
                 sim.push_object(name, push)?;
                 if let Some(r) = &mut self.record {
@@ -1015,11 +1039,11 @@ fn execute(
     // The gripper.
     match action.gripper {
         Gripper::Close => {
-            sim.gripper_grasp(0.0, FINGER_SPEED, GRASP_FORCE, 0.0, 0.08)?;
+            sim.gripper_grasp(0.0, FINGER_SPEED, GRASP_FORCE, 0.0, OPEN_WIDTH_M)?;
             settle_gripper(sim, time_limit_s, on_step)?;
         }
         Gripper::Open => {
-            sim.gripper_move(0.08, FINGER_SPEED)?;
+            sim.gripper_move(OPEN_WIDTH_M, FINGER_SPEED)?;
             settle_gripper(sim, time_limit_s, on_step)?;
         }
     }
@@ -1237,6 +1261,7 @@ fn run_motion(
         return Ok(Some(Outcome::Stopped(e.to_string())));
     }
     let mut lost = 0;
+    let lost_steps = steps(sim, LOST_FOR_S);
     let moved: std::cell::Cell<Option<f64>> = std::cell::Cell::new(None);
     let mut run = |exec: &mut Executor, sim: &mut Sim, watch: bool| {
         exec.run(sim, time_limit_s, &mut |sim| {
@@ -1256,7 +1281,7 @@ fn run_motion(
             match held {
                 Some(h) => {
                     lost = if hand.holds(sim, h) { 0 } else { lost + 1 };
-                    lost >= 30
+                    lost >= lost_steps
                 }
                 None => false,
             }
@@ -1293,27 +1318,32 @@ fn run_motion(
     })
 }
 
-/// Steps until the fingers stop (width steady to 0.1 mm over 50 ms, at least 100 ms), at most
-/// 1 s, holding the arm's command.
+/// Steps until the fingers stop (width steady to [`GRIPPER_STEADY_M`] over
+/// [`GRIPPER_WINDOW_S`], at least [`GRIPPER_MIN_S`]), at most [`GRIPPER_MAX_S`], holding the
+/// arm's command; then [`OBJECTS_SETTLE_S`] more.
 fn settle_gripper(
     sim: &mut Sim,
     time_limit_s: f64,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<(), SimError> {
-    let mut widths = Vec::new();
-    for k in 0..1000 {
+    let (most, least, window) = (
+        steps(sim, GRIPPER_MAX_S),
+        steps(sim, GRIPPER_MIN_S),
+        steps(sim, GRIPPER_WINDOW_S),
+    );
+    let mut widths = Vec::with_capacity(most);
+    for k in 0..most {
         if sim.time() >= time_limit_s {
             break;
         }
         sim.step()?;
         on_step(sim);
         widths.push(sim.gripper_status().map_or(0.0, |s| s.width));
-        if k >= 100 && (widths[k] - widths[k - 50]).abs() < 1e-4 {
+        if k >= least && (widths[k] - widths[k - window]).abs() < GRIPPER_STEADY_M {
             break;
         }
     }
-    // Let the objects settle a little (a release drops the object).
-    for _ in 0..200 {
+    for _ in 0..steps(sim, OBJECTS_SETTLE_S) {
         sim.step()?;
         on_step(sim);
     }
