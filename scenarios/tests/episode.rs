@@ -634,3 +634,42 @@ fn a_repeated_keypose_after_an_interruption_is_not_cut_short_again() {
 fn same_xy(a: &Keypose, b: &Keypose) -> bool {
     (a.pose.translation.vector - b.pose.translation.vector).norm() < 1e-9
 }
+
+/// A guard on the expert's success rate: a small fixed-seed evaluation (3 episodes of each of
+/// the 8 evaluation splits, seed 77) with a floor below its rate (99 % in BENCHMARKS.md; 24/24
+/// here), at 22/24, so that a regression fails here: grasps 2 cm off centre place 19/24.
+#[test]
+fn the_expert_passes_a_small_fixed_seed_evaluation() {
+    let suite = suite();
+    let catalogue = suite.catalogue.clone();
+    let make = move |_seed: u64| -> Box<dyn Policy> {
+        Box::new(Expert::new(catalogue.clone(), ExpertOptions::default()))
+    };
+    let (mut successes, mut episodes) = (0, 0);
+    let mut failed = Vec::new();
+    for split in &suite.splits {
+        let records = astra_scenarios::eval::evaluate_split(
+            &suite,
+            &split.name,
+            &[0, 1, 2],
+            77,
+            &make,
+            &|| {},
+        )
+        .unwrap();
+        for r in records {
+            episodes += 1;
+            if r.success {
+                successes += 1;
+            } else {
+                failed.push(format!(
+                    "{} {} seed {}: {:?}",
+                    r.split, r.task, r.seed, r.failure
+                ));
+            }
+        }
+    }
+    eprintln!("measured: the expert placed {successes}/{episodes}; failed: {failed:?}");
+    assert_eq!(episodes, 24);
+    assert!(successes >= 22, "{successes}/{episodes}: {failed:?}");
+}

@@ -67,11 +67,34 @@ fn an_astra_policy_drives_an_episode_to_its_end() {
         "{} decisions",
         record.steps.len()
     );
-    // Every action is a keypose inside the action space (bins at their centres).
+    // Every action is the centre of its bins (what the policy decodes), not just a pose in
+    // the box.
     let space = ActionSpace::default();
     for s in &record.steps {
-        assert!(space.discretise(&s.action).is_ok(), "{:?}", s.action);
+        let bins = space.discretise(&s.action).unwrap();
+        let centre = space.continuous(&bins).unwrap();
+        let d = (centre.pose.translation.vector - s.action.pose.translation.vector).norm();
+        let r = centre
+            .pose
+            .rotation
+            .rotation_to(&s.action.pose.rotation)
+            .angle();
+        assert!(
+            d < 1e-9 && r < 1e-9,
+            "{:?} is {d} m, {r} rad off its bins",
+            s.action
+        );
     }
+    // The first decision is what the model answers for the first observation on its own: the
+    // runner hands the policy the episode's prompt and observation.
+    let mut alone = proto.fresh();
+    let first = &record.steps[0].observation;
+    alone.reset(&setup.prompt, first);
+    let a = alone.act(&[], first).unwrap();
+    assert_eq!(
+        space.discretise(&a).unwrap(),
+        space.discretise(&record.steps[0].action).unwrap()
+    );
 }
 
 #[test]
