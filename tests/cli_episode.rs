@@ -118,6 +118,17 @@ fn eval_shards_merge_into_the_whole_run() {
     ])))
     .unwrap();
     assert_eq!(merged["runner"], "controller", "the merge names the runner");
+    // Every episode is counted once by its target's difficulty, and the merge keeps them.
+    let levels = whole["overall"]["difficulty"].as_object().unwrap();
+    let counted: u64 = levels
+        .values()
+        .map(|c| c["episodes"].as_u64().unwrap())
+        .sum();
+    assert_eq!(counted, whole["overall"]["episodes"].as_u64().unwrap());
+    assert_eq!(
+        merged["overall"]["difficulty"],
+        whole["overall"]["difficulty"]
+    );
     for key in [
         "episodes",
         "successes",
@@ -693,4 +704,34 @@ fn a_killed_generate_resumes_to_the_same_dataset() {
             "{f}"
         );
     }
+}
+
+/// `astra report` tables the committed results: every eval result a row, Markdown or JSON; a
+/// folder that is not there is a named error.
+#[test]
+fn report_tables_the_committed_results() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/results");
+    let md = ok(&astra(&["report", dir]));
+    assert!(md.contains("| `astra-small-eval` |"), "{md}");
+    assert!(
+        md.contains("| row | seen_0 | seen_2_4 | seen_6_8 |"),
+        "{md}"
+    );
+    let v: Value = serde_json::from_str(&ok(&astra(&["report", dir, "--json"]))).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    let shipped = rows
+        .iter()
+        .find(|r| r["name"] == "astra-small-eval")
+        .unwrap();
+    let file: Value = serde_json::from_str(
+        &std::fs::read_to_string(format!("{dir}/astra-small-eval.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        shipped["overall"]["successes"],
+        file["overall"]["successes"]
+    );
+    let out = astra(&["report", "/no/such/results"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read /no/such/results"));
 }

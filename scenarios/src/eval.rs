@@ -381,6 +381,10 @@ pub struct Tally {
     pub recovered: usize,
     /// Their times from the disturbance to holding the target, summed (s).
     pub recovery_time_sum: f64,
+    /// Episodes and successes by the paper's difficulty of the target at its size
+    /// ([`crate::catalogue::ObjectType::difficulty_at`]; results written before these were
+    /// counted have none).
+    pub by_difficulty: std::collections::BTreeMap<crate::catalogue::Difficulty, (usize, usize)>,
 }
 
 impl Tally {
@@ -408,6 +412,11 @@ impl Tally {
             self.first_grasps_height_within_1cm += usize::from(e.height.abs() <= 0.01);
             self.first_grasps_yaw_within_10deg += usize::from(e.yaw <= 10f64.to_radians());
             self.first_grasp_yaw_error_sum += e.yaw;
+        }
+        if let Some(d) = target_difficulty(r, catalogue) {
+            let e = self.by_difficulty.entry(d).or_default();
+            e.0 += 1;
+            e.1 += usize::from(r.success);
         }
         if let Some(d) = r.disturbance.as_ref().filter(|d| d.at_s.is_some()) {
             self.disturbed += 1;
@@ -451,6 +460,11 @@ impl Tally {
         self.disturbed += o.disturbed;
         self.recovered += o.recovered;
         self.recovery_time_sum += o.recovery_time_sum;
+        for (d, (n, k)) in &o.by_difficulty {
+            let e = self.by_difficulty.entry(*d).or_default();
+            e.0 += n;
+            e.1 += k;
+        }
     }
 
     /// Success rate (0 for no episodes).
@@ -466,4 +480,14 @@ impl Tally {
     pub fn ci95(&self) -> (f64, f64) {
         wilson(self.successes, self.episodes)
     }
+}
+
+/// The paper's difficulty of an episode's target at its size, from the record's last
+/// observation of it and `catalogue` (`None` where the target or its kind is unknown).
+pub fn target_difficulty(
+    r: &EpisodeRecord,
+    catalogue: &crate::Catalogue,
+) -> Option<crate::catalogue::Difficulty> {
+    let o = r.final_observation.object(&r.target)?;
+    Some(catalogue.object(&o.kind)?.difficulty_at(o.size))
 }

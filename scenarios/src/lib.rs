@@ -23,6 +23,7 @@ pub mod executor;
 pub mod expert;
 pub mod language;
 pub mod learned;
+pub mod report;
 pub mod sample;
 pub mod suite;
 

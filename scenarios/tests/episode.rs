@@ -658,6 +658,13 @@ fn the_expert_passes_a_small_fixed_seed_evaluation() {
         )
         .unwrap();
         for r in records {
+            // Results group episodes by the difficulty the suite gives the task.
+            assert_eq!(
+                astra_scenarios::eval::target_difficulty(&r, &suite.catalogue),
+                Some(suite.task(&r.task).unwrap().difficulty),
+                "{}",
+                r.task
+            );
             episodes += 1;
             if r.success {
                 successes += 1;

@@ -6,9 +6,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, Frame, save_gif};
+use astra_mpc::scenarios::catalogue::Difficulty;
 use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
 use astra_mpc::scenarios::eval::{
     FailureCause, Tally, classify, evaluate_split, first_grasp_error, first_grasp_errors, run_task,
+    wilson,
 };
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions, ForcedMiss};
 use astra_mpc::scenarios::learned::AstraPolicy;
@@ -437,6 +439,9 @@ fn tally_json(t: &Tally) -> Value {
             "recovery_time_sum_s": t.recovery_time_sum,
             "mean_recovery_s": t.mean_recovery_s(),
         },
+        "difficulty": t.by_difficulty.iter().map(|(d, (n, k))| {
+            (d.name().to_string(), json!({"episodes": n, "successes": k}))
+        }).collect::<serde_json::Map<String, Value>>(),
     })
 }
 
@@ -506,6 +511,22 @@ fn tally_from(v: &Value) -> anyhow::Result<Tally> {
         recovery_time_sum: v["disturbance"]["recovery_time_sum_s"]
             .as_f64()
             .unwrap_or(0.0),
+        by_difficulty: match v["difficulty"].as_object() {
+            Some(m) => m
+                .iter()
+                .map(|(k, c)| {
+                    let d = Difficulty::from_name(k)
+                        .with_context(|| format!("unknown difficulty `{k}`"))?;
+                    let n = |f: &str| {
+                        c[f].as_u64()
+                            .map(|x| x as usize)
+                            .with_context(|| format!("`difficulty.{k}.{f}` missing"))
+                    };
+                    Ok((d, (n("episodes")?, n("successes")?)))
+                })
+                .collect::<anyhow::Result<_>>()?,
+            None => Default::default(),
+        },
     })
 }
 
@@ -647,16 +668,53 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
             })
             .collect();
         text.push_str(
-            "
-disturbances: episodes disturbed, share that held the target again, mean time              from the disturbance to holding it
-",
+            "\ndisturbances: episodes disturbed, share that held the target again, mean time \
+             from the disturbance to holding it\n",
         );
         text.push_str(&render(
             &["split", "disturbed", "re-held %", "recovery s"],
             &rows,
         ));
     }
+    // The same episodes by the paper's difficulty of their target (the ablation table's
+    // grouping); results written before it was counted have none.
+    let levels = &v["overall"]["difficulty"];
+    if levels.as_object().is_some_and(|m| !m.is_empty()) {
+        let rows: Vec<Vec<String>> = Difficulty::ALL
+            .iter()
+            .filter_map(|d| {
+                let c = levels.get(d.name())?;
+                let (n, k) = (c["episodes"].as_u64()?, c["successes"].as_u64()?);
+                let (lo, hi) = wilson(k as usize, n as usize);
+                Some(vec![
+                    d.name().to_string(),
+                    n.to_string(),
+                    k.to_string(),
+                    percent_1(k, n),
+                    format!("{:.1}-{:.1}", 100.0 * lo, 100.0 * hi),
+                ])
+            })
+            .collect();
+        text.push_str(
+            "
+by difficulty of the target (all splits)
+",
+        );
+        text.push_str(&render(
+            &["difficulty", "episodes", "successes", "success %", "95% CI"],
+            &rows,
+        ));
+    }
     Ok(emit(&text)?)
+}
+
+/// `count` of `of` in percent to one decimal, "-" of none.
+fn percent_1(count: u64, of: u64) -> String {
+    if of == 0 {
+        "-".to_string()
+    } else {
+        format!("{:.1}", 100.0 * count as f64 / of as f64)
+    }
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
@@ -750,6 +808,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "runner": astra_mpc::scenarios::episode::RUNNER,
         "split_filter": args.splits,
         "suite": path.display().to_string(),
+        "suite_hash": astra_mpc::scenarios::report::suite_hash(&suite),
         "seed": args.seed,
         "episodes_per_split": args.episodes,
         "shard": args.shard.map(|(i, n)| vec![i, n]),
@@ -762,7 +821,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 
 fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
     let mut splits: Vec<(String, Tally)> = Vec::new();
-    let mut header: Option<[Value; 5]> = None;
+    let mut header: Option<[Value; 6]> = None;
     let mut shards: Vec<(u64, u64)> = Vec::new();
     let mut order: Vec<String> = Vec::new();
     for f in files {
@@ -791,6 +850,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
             v["seed"].clone(),
             runner,
             v["miss_first"].clone(),
+            v["suite_hash"].clone(),
         ];
         if order.is_empty() {
             order = v["split_order"]
@@ -805,7 +865,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
         match &header {
             None => header = Some(h),
             Some(first) if *first != h => bail!(
-                "{}: policy, suite, seed, runner or miss_first differ from {} ({:?} vs {:?})",
+                "{}: policy, suite, seed, runner, miss_first or suite_hash differ from {} ({:?} vs {:?})",
                 f.display(),
                 files[0].display(),
                 h,
@@ -831,7 +891,8 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
             }
         }
     }
-    let [policy, suite, seed, runner, miss_first] = header.context("no files to merge")?;
+    let [policy, suite, seed, runner, miss_first, suite_hash] =
+        header.context("no files to merge")?;
     splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
     let mut overall = Tally::default();
     let mut per_split = serde_json::Map::new();
@@ -842,6 +903,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
     let v = json!({
         "policy": policy,
         "suite": suite,
+        "suite_hash": suite_hash,
         "seed": seed,
         "runner": runner,
         "miss_first": miss_first,

@@ -9,6 +9,8 @@ mod ik;
 mod plan;
 #[cfg(feature = "policy")]
 mod policy;
+#[cfg(feature = "physics")]
+mod report;
 mod robot;
 #[cfg(feature = "physics")]
 mod sim;
@@ -63,6 +65,12 @@ enum Command {
     /// bins, outcome) and a summary per shard. The same seed gives byte-identical files.
     #[cfg(feature = "physics")]
     Generate(generate::GenerateArgs),
+    /// The paper's tables from a folder of evaluation results (each `astra eval --json` file a
+    /// row): success by split with Wilson 95% intervals, by the target's difficulty, regrasps
+    /// and failures by cause, as Markdown (for BENCHMARKS.md) or --json; rows run with another
+    /// episode count per cell, suite (path or content) or seed are flagged.
+    #[cfg(feature = "physics")]
+    Report(report::ReportArgs),
     /// Inspect the Astra policy: its attention matrices and model configurations.
     #[cfg(feature = "policy")]
     #[command(subcommand)]
@@ -118,6 +126,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => episode::eval(args),
         #[cfg(feature = "physics")]
         Command::Generate(args) => generate::run(args),
+        #[cfg(feature = "physics")]
+        Command::Report(args) => report::run(args),
         #[cfg(feature = "policy")]
         Command::Policy(cmd) => policy::run(cmd),
         #[cfg(feature = "policy")]

@@ -1,0 +1,638 @@
+//! Tables of evaluation results (`astra report DIR`): every file of `astra eval --json` (or
+//! `--merge`) in a folder is a row, named by its file stem; the tables are the paper's
+//! (`shared/astra-paper.tex`): success by split with Wilson 95 % intervals, the same episodes
+//! by the target's difficulty, and regrasps and the failure taxonomy per row. A row whose
+//! cells hold another episode count than the other rows', or that was run on another suite
+//! (path or content hash, [`suite_hash`]) or another seed, is flagged, not hidden.
+//!
+//! ```
+//! use astra_scenarios::report::Report;
+//! let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/results");
+//! let report = Report::from_dir(dir)?;
+//! assert!(report.rows.iter().any(|r| r.name == "astra-small-eval"));
+//! assert!(report.markdown().contains("| row |"));
+//! # Ok::<(), astra_scenarios::report::ReportError>(())
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+
+use crate::catalogue::Difficulty;
+use crate::eval::wilson;
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The folder or a file in it could not be read.
+    #[error("cannot read {path}: {reason}")]
+    Io {
+        /// What was read.
+        path: PathBuf,
+        /// Why not.
+        reason: std::io::Error,
+    },
+    /// A result file is not valid JSON.
+    #[error("{path}: not JSON: {reason}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        reason: String,
+    },
+    /// A result file lacks a count the tables need.
+    #[error("{path}: {what}")]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+    /// No file of the folder is an evaluation result.
+    #[error("{0}: no evaluation results (the JSON of `astra eval --json`)")]
+    Empty(PathBuf),
+}
+
+/// Successes of some episodes, with the Wilson 95 % interval.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cell {
+    /// Episodes.
+    pub episodes: u64,
+    /// Successful ones.
+    pub successes: u64,
+}
+
+impl Cell {
+    /// The success rate (0 of none).
+    pub fn rate(&self) -> f64 {
+        if self.episodes == 0 {
+            0.0
+        } else {
+            self.successes as f64 / self.episodes as f64
+        }
+    }
+
+    /// The Wilson 95 % interval of [`Self::rate`].
+    pub fn ci95(&self) -> (f64, f64) {
+        wilson(self.successes as usize, self.episodes as usize)
+    }
+
+    /// `89.0 (84.0–92.6)`, `-` of none.
+    pub fn text(&self) -> String {
+        if self.episodes == 0 {
+            return "-".into();
+        }
+        let (lo, hi) = self.ci95();
+        format!(
+            "{:.1} ({:.1}–{:.1})",
+            100.0 * self.rate(),
+            100.0 * lo,
+            100.0 * hi
+        )
+    }
+}
+
+/// One result file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    /// The file stem.
+    pub name: String,
+    /// The file.
+    pub file: PathBuf,
+    /// `astra` or `expert`, with the checkpoint where the file names one.
+    pub policy: String,
+    /// The suite file it ran, and the hash of its content where the result records one.
+    pub suite: String,
+    /// [`suite_hash`] of the suite it ran (results written before it was recorded have none).
+    pub suite_hash: Option<String>,
+    /// The evaluation seed.
+    pub seed: Option<u64>,
+    /// Forced misses per episode (`--miss-first`).
+    pub miss_first: u64,
+    /// Its splits, in its order.
+    pub splits: Vec<(String, Cell)>,
+    /// All its episodes.
+    pub overall: Cell,
+    /// Its episodes by the target's difficulty (empty for results written before it was
+    /// counted).
+    pub difficulty: BTreeMap<Difficulty, Cell>,
+    /// Regrasps, summed.
+    pub regrasps: u64,
+    /// Failed episodes by cause.
+    pub failures: BTreeMap<String, u64>,
+    /// What sets it apart from the other rows (another episode count, suite or seed).
+    pub flags: Vec<String>,
+}
+
+impl Row {
+    /// The cell of split `name`.
+    pub fn split(&self, name: &str) -> Option<Cell> {
+        self.splits.iter().find(|(n, _)| n == name).map(|(_, c)| *c)
+    }
+
+    /// Reads the JSON of `astra eval --json` (or `--merge`).
+    pub fn from_json(name: &str, file: &Path, v: &Value) -> Result<Self, ReportError> {
+        let bad = |what: String| ReportError::Malformed {
+            path: file.to_path_buf(),
+            what,
+        };
+        let cell = |t: &Value, at: &str| -> Result<Cell, ReportError> {
+            let n = |k: &str| {
+                t[k].as_u64()
+                    .ok_or_else(|| bad(format!("`{at}.{k}` is missing or not a count")))
+            };
+            let c = Cell {
+                episodes: n("episodes")?,
+                successes: n("successes")?,
+            };
+            if c.successes > c.episodes {
+                return Err(bad(format!(
+                    "`{at}`: {} successes of {} episodes",
+                    c.successes, c.episodes
+                )));
+            }
+            Ok(c)
+        };
+        let map = v["splits"]
+            .as_object()
+            .ok_or_else(|| bad("no `splits`: not a result of `astra eval --json`".into()))?;
+        let mut order: Vec<String> = v["split_order"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|n| n.as_str().map(str::to_string))
+                    .collect()
+            })
+            .unwrap_or_default();
+        for name in map.keys() {
+            if !order.contains(name) {
+                order.push(name.clone());
+            }
+        }
+        let mut splits = Vec::new();
+        for s in order.iter().filter(|s| map.contains_key(*s)) {
+            splits.push((s.clone(), cell(&map[s], &format!("splits.{s}"))?));
+        }
+        let overall = cell(&v["overall"], "overall")?;
+        let mut difficulty = BTreeMap::new();
+        if let Some(m) = v["overall"]["difficulty"].as_object() {
+            for (k, c) in m {
+                let d = Difficulty::from_name(k)
+                    .ok_or_else(|| bad(format!("`overall.difficulty`: unknown level `{k}`")))?;
+                difficulty.insert(d, cell(c, &format!("overall.difficulty.{k}"))?);
+            }
+        }
+        let failures = v["overall"]["failures"]
+            .as_object()
+            .map(|m| {
+                m.iter()
+                    .filter_map(|(k, n)| Some((k.clone(), n.as_u64()?)))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let policy = match v["checkpoint"].as_str() {
+            Some(c) => format!("{} ({c})", v["policy"].as_str().unwrap_or("?")),
+            None => v["policy"].as_str().unwrap_or("?").to_string(),
+        };
+        Ok(Self {
+            name: name.to_string(),
+            file: file.to_path_buf(),
+            policy,
+            suite: v["suite"].as_str().unwrap_or("?").to_string(),
+            suite_hash: v["suite_hash"].as_str().map(str::to_string),
+            seed: v["seed"].as_u64(),
+            miss_first: v["miss_first"].as_u64().unwrap_or(0),
+            splits,
+            overall,
+            difficulty,
+            regrasps: v["overall"]["regrasps"].as_u64().unwrap_or(0),
+            failures,
+            flags: Vec::new(),
+        })
+    }
+}
+
+/// The rows of a folder and what sets them apart.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// The rows, by name.
+    pub rows: Vec<Row>,
+    /// Every split of any row, in the order they first appear.
+    pub splits: Vec<String>,
+    /// Files of the folder that are not evaluation results (skipped).
+    pub skipped: Vec<PathBuf>,
+}
+
+impl Report {
+    /// Every `*.json` of `dir` that is an evaluation result, as a row named by its stem;
+    /// other JSON files (no `splits`) are skipped and listed.
+    pub fn from_dir(dir: impl AsRef<Path>) -> Result<Self, ReportError> {
+        let dir = dir.as_ref();
+        let io = |path: &Path, reason| ReportError::Io {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| io(dir, e))?
+            .map(|e| e.map(|e| e.path()).map_err(|e| io(dir, e)))
+            .collect::<Result<_, _>>()?;
+        files.retain(|p| p.extension().is_some_and(|e| e == "json"));
+        files.sort();
+        let mut results = Vec::new();
+        let mut skipped = Vec::new();
+        for f in files {
+            let text = std::fs::read_to_string(&f).map_err(|e| io(&f, e))?;
+            let v: Value = serde_json::from_str(text.trim()).map_err(|e| ReportError::Json {
+                path: f.clone(),
+                reason: e.to_string(),
+            })?;
+            if v.get("splits").is_none() {
+                skipped.push(f);
+                continue;
+            }
+            let name = f
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            results.push(Row::from_json(&name, &f, &v)?);
+        }
+        if results.is_empty() {
+            return Err(ReportError::Empty(dir.to_path_buf()));
+        }
+        let mut report = Self::from_rows(results);
+        report.skipped = skipped;
+        Ok(report)
+    }
+
+    /// The report of `rows`, flagged against each other: a cell count other than the most
+    /// common one among all rows' cells, a suite (path or hash) or seed other than the most
+    /// common one.
+    pub fn from_rows(mut rows: Vec<Row>) -> Self {
+        // Columns in the order of the row with the most splits (the whole suite's), then any
+        // others.
+        let mut splits: Vec<String> = Vec::new();
+        let mut by_size: Vec<&Row> = rows.iter().collect();
+        by_size.sort_by_key(|r| std::cmp::Reverse(r.splits.len()));
+        for r in by_size {
+            for (s, _) in &r.splits {
+                if !splits.contains(s) {
+                    splits.push(s.clone());
+                }
+            }
+        }
+        let counts: Vec<u64> = rows
+            .iter()
+            .flat_map(|r| r.splits.iter().map(|(_, c)| c.episodes))
+            .collect();
+        let common_count = most_common(&counts);
+        let suites: Vec<(String, Option<String>)> = rows
+            .iter()
+            .map(|r| (r.suite.clone(), r.suite_hash.clone()))
+            .collect();
+        let common_suite = most_common(&suites);
+        let seeds: Vec<Option<u64>> = rows.iter().map(|r| r.seed).collect();
+        let common_seed = most_common(&seeds);
+        for r in &mut rows {
+            let mut flags = Vec::new();
+            if let Some(n) = common_count {
+                let other: Vec<String> = r
+                    .splits
+                    .iter()
+                    .filter(|(_, c)| c.episodes != n)
+                    .map(|(s, c)| format!("{s} {}", c.episodes))
+                    .collect();
+                if !other.is_empty() {
+                    flags.push(format!(
+                        "episodes per cell differ from the others' {n}: {}",
+                        other.join(", ")
+                    ));
+                }
+            }
+            if let Some((path, hash)) = &common_suite {
+                if r.suite != *path {
+                    flags.push(format!("another suite: {}", r.suite));
+                } else if r.suite_hash.is_some() && hash.is_some() && r.suite_hash != *hash {
+                    flags.push(format!(
+                        "another version of {} (hash {})",
+                        r.suite,
+                        r.suite_hash.as_deref().unwrap_or("?")
+                    ));
+                }
+            }
+            if let Some(seed) = common_seed
+                && r.seed != seed
+            {
+                flags.push(format!(
+                    "another seed: {}",
+                    r.seed.map_or("?".into(), |s| s.to_string())
+                ));
+            }
+            if r.miss_first > 0 {
+                flags.push(format!(
+                    "recovery: first {} grasp(s) forced to miss",
+                    r.miss_first
+                ));
+            }
+            r.flags = flags;
+        }
+        Self {
+            rows,
+            splits,
+            skipped: Vec::new(),
+        }
+    }
+
+    /// The tables as Markdown: by split, by difficulty, regrasps and failures; then the flags.
+    pub fn markdown(&self) -> String {
+        let mut out = String::new();
+        let line = |cells: Vec<String>| format!("| {} |\n", cells.join(" | "));
+        // 1. By split.
+        out.push_str(
+            "Success by split, % (Wilson 95 % interval); episodes per cell in the last column.\n\n",
+        );
+        let mut head = vec!["row".to_string()];
+        head.extend(self.splits.iter().cloned());
+        head.extend(["overall".into(), "episodes".into()]);
+        out.push_str(&line(head.clone()));
+        out.push_str(&line(head.iter().map(|_| "---".to_string()).collect()));
+        for r in &self.rows {
+            let mut cells = vec![flagged(r)];
+            cells.extend(
+                self.splits
+                    .iter()
+                    .map(|s| r.split(s).map_or("-".into(), |c| c.text())),
+            );
+            cells.push(format!("**{}**", r.overall.text()));
+            cells.push(per_cell(r));
+            out.push_str(&line(cells));
+        }
+        // 2. By difficulty.
+        out.push_str("\nThe same episodes by the target's difficulty, %.\n\n");
+        let mut head = vec!["row".to_string()];
+        head.extend(Difficulty::ALL.iter().map(|d| d.name().to_string()));
+        out.push_str(&line(head.clone()));
+        out.push_str(&line(head.iter().map(|_| "---".to_string()).collect()));
+        for r in &self.rows {
+            let mut cells = vec![flagged(r)];
+            cells.extend(Difficulty::ALL.iter().map(|d| {
+                r.difficulty
+                    .get(d)
+                    .map_or("-".into(), |c| format!("{} of {}", c.text(), c.episodes))
+            }));
+            out.push_str(&line(cells));
+        }
+        // 3. Regrasps and failures.
+        let mut causes: Vec<String> = Vec::new();
+        for r in &self.rows {
+            for (c, n) in &r.failures {
+                if *n > 0 && !causes.contains(c) {
+                    causes.push(c.clone());
+                }
+            }
+        }
+        out.push_str("\nRegrasps per episode and failed episodes by cause (all splits).\n\n");
+        let mut head = vec!["row".to_string(), "regrasps/episode".to_string()];
+        head.extend(causes.iter().cloned());
+        out.push_str(&line(head.clone()));
+        out.push_str(&line(head.iter().map(|_| "---".to_string()).collect()));
+        for r in &self.rows {
+            let mut cells = vec![
+                flagged(r),
+                format!(
+                    "{:.2}",
+                    r.regrasps as f64 / r.overall.episodes.max(1) as f64
+                ),
+            ];
+            cells.extend(
+                causes
+                    .iter()
+                    .map(|c| r.failures.get(c).copied().unwrap_or(0).to_string()),
+            );
+            out.push_str(&line(cells));
+        }
+        let flagged_rows: Vec<&Row> = self.rows.iter().filter(|r| !r.flags.is_empty()).collect();
+        if !flagged_rows.is_empty() {
+            out.push('\n');
+            for r in flagged_rows {
+                out.push_str(&format!("- ⚠ `{}`: {}\n", r.name, r.flags.join("; ")));
+            }
+        }
+        out
+    }
+
+    /// The tables as JSON: `{"splits", "rows": [{"name", "file", "policy", "suite",
+    /// "suite_hash", "seed", "miss_first", "splits": {NAME: {"episodes", "successes",
+    /// "success_rate", "ci95"}}, "overall", "difficulty", "regrasps_per_episode", "failures",
+    /// "flags"}], "skipped"}`.
+    pub fn json(&self) -> Value {
+        let cell = |c: &Cell| {
+            let (lo, hi) = c.ci95();
+            json!({
+                "episodes": c.episodes,
+                "successes": c.successes,
+                "success_rate": c.rate(),
+                "ci95": [lo, hi],
+            })
+        };
+        json!({
+            "splits": self.splits,
+            "rows": self.rows.iter().map(|r| json!({
+                "name": r.name,
+                "file": r.file.display().to_string(),
+                "policy": r.policy,
+                "suite": r.suite,
+                "suite_hash": r.suite_hash,
+                "seed": r.seed,
+                "miss_first": r.miss_first,
+                "splits": r.splits.iter().map(|(s, c)| (s.clone(), cell(c))).collect::<serde_json::Map<_, _>>(),
+                "overall": cell(&r.overall),
+                "difficulty": r.difficulty.iter().map(|(d, c)| (d.name().to_string(), cell(c))).collect::<serde_json::Map<_, _>>(),
+                "regrasps_per_episode": r.regrasps as f64 / r.overall.episodes.max(1) as f64,
+                "failures": r.failures,
+                "flags": r.flags,
+            })).collect::<Vec<_>>(),
+            "skipped": self.skipped.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        })
+    }
+}
+
+/// The row's name, marked where it is flagged.
+fn flagged(r: &Row) -> String {
+    if r.flags.is_empty() {
+        format!("`{}`", r.name)
+    } else {
+        format!("`{}` ⚠", r.name)
+    }
+}
+
+/// The row's episodes per cell: one number, or the range where its cells differ.
+fn per_cell(r: &Row) -> String {
+    let lo = r.splits.iter().map(|(_, c)| c.episodes).min().unwrap_or(0);
+    let hi = r.splits.iter().map(|(_, c)| c.episodes).max().unwrap_or(0);
+    if lo == hi {
+        lo.to_string()
+    } else {
+        format!("{lo}–{hi}")
+    }
+}
+
+/// The most common value (the first of equally common ones), `None` of none.
+fn most_common<T: PartialEq + Clone>(values: &[T]) -> Option<T> {
+    let mut best: Option<(&T, usize)> = None;
+    for v in values {
+        let n = values.iter().filter(|w| *w == v).count();
+        if best.is_none_or(|(_, m)| n > m) {
+            best = Some((v, n));
+        }
+    }
+    best.map(|(v, _)| v.clone())
+}
+
+/// A hash of what a suite's results depend on (its splits, tasks, limits and catalogue, as
+/// parsed), FNV-1a over their debug form, as 16 hex digits: results carry it so that a table
+/// can tell two versions of the same suite file apart.
+pub fn suite_hash(suite: &crate::Suite) -> String {
+    // The catalogue's content, not the path it was read from.
+    let text = format!(
+        "{:?}{:?}{}{}{:?}{:?}",
+        suite.splits,
+        suite.tasks,
+        suite.max_decision_steps,
+        suite.time_limit_s,
+        suite.catalogue.objects,
+        suite.catalogue.containers
+    );
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(seed: u64, episodes: u64, successes: [u64; 2], hash: &str) -> Value {
+        json!({
+            "policy": "astra",
+            "suite": "scenarios/suites/eval.toml",
+            "suite_hash": hash,
+            "seed": seed,
+            "miss_first": 0,
+            "split_order": ["seen_0", "unseen_all"],
+            "splits": {
+                "seen_0": {"episodes": episodes, "successes": successes[0]},
+                "unseen_all": {"episodes": episodes, "successes": successes[1]},
+            },
+            "overall": {
+                "episodes": 2 * episodes,
+                "successes": successes[0] + successes[1],
+                "regrasps": 10,
+                "failures": {"wrong_object": 2 * episodes - successes[0] - successes[1]},
+                "difficulty": {"easy": {"episodes": episodes, "successes": successes[0]}},
+            },
+        })
+    }
+
+    fn row(name: &str, v: &Value) -> Row {
+        Row::from_json(name, Path::new(name), v).unwrap()
+    }
+
+    #[test]
+    fn rows_read_their_cells_and_the_odd_ones_are_flagged() {
+        let report = Report::from_rows(vec![
+            row("a", &result(1, 200, [180, 20], "h1")),
+            row("b", &result(1, 200, [150, 0], "h1")),
+            row("c", &result(1, 100, [90, 10], "h1")),
+            row("d", &result(7, 200, [190, 30], "h2")),
+        ]);
+        assert_eq!(report.splits, ["seen_0", "unseen_all"]);
+        let a = &report.rows[0];
+        assert_eq!(
+            a.split("seen_0"),
+            Some(Cell {
+                episodes: 200,
+                successes: 180
+            })
+        );
+        assert!((a.split("seen_0").unwrap().rate() - 0.9).abs() < 1e-12);
+        assert_eq!(a.overall.successes, 200);
+        assert!(a.flags.is_empty() && report.rows[1].flags.is_empty());
+        assert_eq!(report.rows[2].flags.len(), 1, "{:?}", report.rows[2].flags);
+        assert!(report.rows[2].flags[0].contains("seen_0 100"));
+        let d = report.rows[3].flags.join("; ");
+        assert!(
+            d.contains("another version") && d.contains("another seed: 7"),
+            "{d}"
+        );
+        let md = report.markdown();
+        // 180 of 200: 90.0 % (85.1-93.4 by Wilson).
+        let (lo, hi) = wilson(180, 200);
+        let cell = format!("90.0 ({:.1}–{:.1})", 100.0 * lo, 100.0 * hi);
+        assert!(md.contains(&format!("| `a` | {cell} |")), "{md}");
+        assert!(md.contains("| `c` ⚠ |"), "{md}");
+        assert!(
+            md.contains("| `b` | 0.03 | 250 |"),
+            "regrasps and wrong_object of b: {md}"
+        );
+        let j = report.json();
+        assert_eq!(j["rows"][3]["splits"]["seen_0"]["successes"], 190);
+        assert_eq!(j["rows"][0]["difficulty"]["easy"]["episodes"], 200);
+    }
+
+    #[test]
+    fn bad_results_are_named_errors() {
+        let mut v = result(1, 10, [11, 0], "h");
+        let e = Row::from_json("x", Path::new("x.json"), &v).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("x.json: `splits.seen_0`: 11 successes of 10"),
+            "{e}"
+        );
+        v["splits"]["seen_0"] = json!({"episodes": "ten"});
+        let e = Row::from_json("x", Path::new("x.json"), &v).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`splits.seen_0.episodes` is missing"),
+            "{e}"
+        );
+        v["overall"]["difficulty"] = json!({"impossible": {}});
+        v["splits"]["seen_0"] = json!({"episodes": 10, "successes": 1});
+        let e = Row::from_json("x", Path::new("x.json"), &v).unwrap_err();
+        assert!(e.to_string().contains("unknown level `impossible`"), "{e}");
+        let dir = std::env::temp_dir().join(format!("astra-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("card.json"), "{\"name\": 1}").unwrap();
+        assert!(matches!(Report::from_dir(&dir), Err(ReportError::Empty(_))));
+        std::fs::write(dir.join("broken.json"), "{").unwrap();
+        let e = Report::from_dir(&dir).unwrap_err().to_string();
+        assert!(e.contains("broken.json: not JSON"), "{e}");
+        std::fs::remove_file(dir.join("broken.json")).unwrap();
+        std::fs::write(dir.join("r.json"), result(1, 10, [5, 5], "h").to_string()).unwrap();
+        let r = Report::from_dir(&dir).unwrap();
+        assert_eq!(r.rows.len(), 1);
+        assert_eq!(r.skipped, [dir.join("card.json")]);
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(
+            Report::from_dir(&dir)
+                .unwrap_err()
+                .to_string()
+                .contains("cannot read")
+        );
+    }
+
+    #[test]
+    fn the_suite_hash_follows_the_content() {
+        let a = crate::Suite::builtin_train();
+        let mut b = a.clone();
+        assert_eq!(suite_hash(&a), suite_hash(&b));
+        b.source = "elsewhere/train.toml".into();
+        b.catalogue.source = "elsewhere/catalogue.toml".into();
+        assert_eq!(suite_hash(&a), suite_hash(&b), "not the paths");
+        b.splits[0].distractors = [3, 4];
+        assert_ne!(suite_hash(&a), suite_hash(&b));
+    }
+}
