@@ -731,6 +731,9 @@ fn report_tables_the_committed_results() {
         shipped["overall"]["successes"],
         file["overall"]["successes"]
     );
+    let png = tmp("report.png");
+    ok(&astra(&["report", dir, "--png", png.to_str().unwrap()]));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
     let out = astra(&["report", "/no/such/results"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read /no/such/results"));

@@ -1,6 +1,8 @@
-//! A small PNG line chart for training curves (no plotting dependency): panels side by side,
-//! each with its series in distinct colours, axes, and the y range printed at the top-left and
-//! bottom-left corner in a built-in 3×5 digit font.
+//! Small PNG charts with no plotting dependency: line charts for training curves (panels side
+//! by side, each with its series in distinct colours, axes, and the y range printed at the
+//! top-left and bottom-left corner) and grouped bar charts with interval whiskers for
+//! evaluation results ([`write_bars`]), labelled in a built-in 3×5 font (digits, capitals,
+//! `. - _ %`).
 
 use std::path::Path;
 
@@ -42,18 +44,50 @@ fn glyph(c: char) -> Option<[u8; 5]> {
         '.' => [0, 0, 0, 0, 2],
         '-' => [0, 0, 7, 0, 0],
         'e' => [0, 7, 7, 4, 7],
+        '_' => [0, 0, 0, 0, 7],
+        '%' => [5, 1, 2, 4, 5],
+        'A' => [2, 5, 7, 5, 5],
+        'B' => [6, 5, 6, 5, 6],
+        'C' => [3, 4, 4, 4, 3],
+        'D' => [6, 5, 5, 5, 6],
+        'E' => [7, 4, 6, 4, 7],
+        'F' => [7, 4, 6, 4, 4],
+        'G' => [3, 4, 5, 5, 3],
+        'H' => [5, 5, 7, 5, 5],
+        'I' => [7, 2, 2, 2, 7],
+        'J' => [1, 1, 1, 5, 2],
+        'K' => [5, 5, 6, 5, 5],
+        'L' => [4, 4, 4, 4, 7],
+        'M' => [5, 7, 7, 5, 5],
+        'N' => [6, 5, 5, 5, 5],
+        'O' => [2, 5, 5, 5, 2],
+        'P' => [6, 5, 6, 4, 4],
+        'Q' => [2, 5, 5, 6, 3],
+        'R' => [6, 5, 6, 5, 5],
+        'S' => [3, 4, 2, 1, 6],
+        'T' => [7, 2, 2, 2, 2],
+        'U' => [5, 5, 5, 5, 7],
+        'V' => [5, 5, 5, 5, 2],
+        'W' => [5, 5, 7, 7, 5],
+        'X' => [5, 5, 2, 5, 5],
+        'Y' => [5, 5, 2, 2, 2],
+        'Z' => [7, 1, 2, 4, 7],
         _ => return None,
     })
 }
 
+/// Width of one character of [`Canvas::text`] (px).
+const CHAR_W: i64 = 8;
+
 struct Canvas {
     w: usize,
+    h: usize,
     px: Vec<u8>,
 }
 
 impl Canvas {
     fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x < 0 || y < 0 || x as usize >= self.w || y as usize >= H {
+        if x < 0 || y < 0 || x as usize >= self.w || y as usize >= self.h {
             return;
         }
         let i = (y as usize * self.w + x as usize) * 3;
@@ -90,7 +124,7 @@ impl Canvas {
                         if bits >> (2 - b) & 1 == 1 {
                             for (ox, oy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
                                 self.set(
-                                    x + k as i64 * 8 + b * 2 + ox,
+                                    x + k as i64 * CHAR_W + b * 2 + ox,
                                     y + r as i64 * 2 + oy,
                                     [0; 3],
                                 );
@@ -116,6 +150,7 @@ pub fn write_png(path: &Path, panels: &[Panel]) -> Result<(), PolicyError> {
     let w = W * panels.len().max(1);
     let mut cv = Canvas {
         w,
+        h: H,
         px: vec![255; w * H * 3],
     };
     for (pi, panel) in panels.iter().enumerate() {
@@ -175,6 +210,122 @@ pub fn write_png(path: &Path, panels: &[Panel]) -> Result<(), PolicyError> {
         }
     }
     encode(path, w, H, &cv.px)
+}
+
+impl Canvas {
+    fn rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: [u8; 3]) {
+        for y in y0.min(y1)..=y0.max(y1) {
+            for x in x0.min(x1)..=x0.max(x1) {
+                self.set(x, y, c);
+            }
+        }
+    }
+}
+
+/// A grouped bar chart: for each group (a split) one bar per series (a result), its height a
+/// percentage, with a whisker over its interval.
+#[derive(Clone, Debug, Default)]
+pub struct Bars {
+    /// The groups' labels, left to right.
+    pub groups: Vec<String>,
+    /// The series (one bar in each group).
+    pub series: Vec<BarSeries>,
+}
+
+/// One series of [`Bars`]: its label and, per group, its bar (`None`: none).
+#[derive(Clone, Debug, Default)]
+pub struct BarSeries {
+    /// The legend's label.
+    pub label: String,
+    /// Per group.
+    pub bars: Vec<Option<Bar>>,
+}
+
+/// A bar: its value and the interval of its whisker, in percent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bar {
+    /// Its height.
+    pub value: f64,
+    /// The whisker's bottom.
+    pub lo: f64,
+    /// The whisker's top.
+    pub hi: f64,
+}
+
+/// Colours of the bars, one per series (repeating).
+const PALETTE: [[u8; 3]; 8] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+];
+
+/// Draws `bars` into a PNG at `path`: a y axis from 0 to 100 % with gridlines every 20, the
+/// groups along x with their labels (capitals) under them, a bar per series with its interval
+/// as a whisker, and a legend of the series' colours above. The picture is the same for the
+/// same input.
+pub fn write_bars(path: &Path, bars: &Bars) -> Result<(), PolicyError> {
+    let series = bars.series.len().max(1) as i64;
+    let longest = bars
+        .groups
+        .iter()
+        .map(|g| g.chars().count())
+        .max()
+        .unwrap_or(1) as i64;
+    let bar = 10i64;
+    let group_w = (series * bar + 12).max((longest + 1) * CHAR_W);
+    let (left, top) = (48i64, 24 + 16 * bars.series.len() as i64);
+    let plot_h = 240i64;
+    let w = (left + group_w * bars.groups.len().max(1) as i64 + 16) as usize;
+    let h = (top + plot_h + 40) as usize;
+    let mut cv = Canvas {
+        w,
+        h,
+        px: vec![255; w * h * 3],
+    };
+    let bottom = top + plot_h;
+    let y_of = |v: f64| bottom - (v.clamp(0.0, 100.0) / 100.0 * plot_h as f64).round() as i64;
+    for g in (0..=100).step_by(20) {
+        let y = y_of(g as f64);
+        let shade = if g == 0 { [0; 3] } else { [225; 3] };
+        cv.rect(left, y, w as i64 - 8, y, shade);
+        cv.text(
+            left - 8 - CHAR_W * g.to_string().len() as i64,
+            y - 4,
+            &g.to_string(),
+        );
+    }
+    cv.rect(left, top, left, bottom, [0; 3]);
+    for (k, BarSeries { label: name, .. }) in bars.series.iter().enumerate() {
+        let y = 8 + 16 * k as i64;
+        let c = PALETTE[k % PALETTE.len()];
+        cv.rect(left, y, left + 10, y + 10, c);
+        cv.text(left + 16, y + 1, &name.to_uppercase());
+    }
+    for (gi, label) in bars.groups.iter().enumerate() {
+        let x0 = left + 8 + gi as i64 * group_w;
+        for (k, s) in bars.series.iter().enumerate() {
+            let Some(Some(Bar { value: v, lo, hi })) = s.bars.get(gi) else {
+                continue;
+            };
+            let c = PALETTE[k % PALETTE.len()];
+            let (bx0, bx1) = (x0 + k as i64 * bar, x0 + k as i64 * bar + bar - 3);
+            if *v > 0.0 {
+                cv.rect(bx0, y_of(*v), bx1, bottom - 1, c);
+            }
+            let mid = (bx0 + bx1) / 2;
+            let (ylo, yhi) = (y_of(*lo), y_of(*hi));
+            cv.rect(mid, yhi, mid, ylo, [0; 3]);
+            cv.rect(mid - 2, yhi, mid + 2, yhi, [0; 3]);
+            cv.rect(mid - 2, ylo, mid + 2, ylo, [0; 3]);
+        }
+        cv.text(x0, bottom + 10, &label.to_uppercase());
+    }
+    encode(path, w, h, &cv.px)
 }
 
 /// Writes an RGB image (`px`: `w * h * 3` bytes) as a PNG, atomically.
@@ -256,4 +407,74 @@ pub fn write_mask_png(path: &Path, layout: &crate::mask::Layout) -> Result<(), P
         ox += m.n * cell + gap;
     }
     encode(path, w, h, &px)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decode(path: &Path) -> (usize, usize, Vec<u8>) {
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+        let mut r = dec.read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size().unwrap()];
+        let info = r.next_frame(&mut buf).unwrap();
+        (info.width as usize, info.height as usize, buf)
+    }
+
+    fn bar(value: f64, lo: f64, hi: f64) -> Bar {
+        Bar { value, lo, hi }
+    }
+
+    fn series(label: &str, bars: Vec<Option<Bar>>) -> BarSeries {
+        BarSeries {
+            label: label.into(),
+            bars,
+        }
+    }
+
+    /// Each bar fills its group's slot up to its value, in its series' colour, and stops there;
+    /// a bar of 0 draws nothing but its whisker.
+    #[test]
+    fn bars_stand_as_high_as_their_values() {
+        let path = std::env::temp_dir().join(format!("astra-bars-{}.png", std::process::id()));
+        let bars = Bars {
+            groups: vec!["seen_0".into(), "unseen_all".into()],
+            series: vec![
+                series(
+                    "a",
+                    vec![Some(bar(50.0, 40.0, 60.0)), Some(bar(0.0, 0.0, 5.0))],
+                ),
+                series("b", vec![Some(bar(90.0, 85.0, 95.0)), None]),
+            ],
+        };
+        write_bars(&path, &bars).unwrap();
+        let (w, h, px) = decode(&path);
+        let at = |x: i64, y: i64| {
+            let i = (y as usize * w + x as usize) * 3;
+            [px[i], px[i + 1], px[i + 2]]
+        };
+        // The layout of write_bars: 2 series of 10 px bars, the plot 240 px high under a
+        // legend of 2 lines.
+        let (left, top, plot_h) = (48i64, 24 + 32, 240i64);
+        let bottom = top + plot_h;
+        let group_w = (2 * 10 + 12).max(11 * CHAR_W);
+        assert_eq!((w as i64, h as i64), (left + 2 * group_w + 16, bottom + 40));
+        let y = |v: f64| bottom - (v / 100.0 * plot_h as f64).round() as i64;
+        let x0 = left + 8;
+        // Series a, group 0: up to 50 %, not above (x off the whisker in the middle).
+        assert_eq!(at(x0 + 1, y(25.0)), PALETTE[0]);
+        assert_eq!(at(x0 + 1, y(50.0) + 1), PALETTE[0]);
+        assert_eq!(at(x0 + 1, y(55.0)), [255; 3]);
+        // Series b, group 0: up to 90 %.
+        assert_eq!(at(x0 + 10 + 1, y(88.0)), PALETTE[1]);
+        assert_eq!(at(x0 + 10 + 1, y(92.0)), [255; 3]);
+        // The whisker of a: black from 40 % to 60 % in the bar's middle.
+        let mid = x0 + 3;
+        assert_eq!(at(mid, y(58.0)), [0; 3]);
+        // Group 1: a's 0 % draws no bar; b has none.
+        let x1 = x0 + group_w;
+        assert_eq!(at(x1 + 1, y(1.0) - 1), [255; 3]);
+        assert_eq!(at(x1 + 10 + 1, y(10.0)), [255; 3]);
+        let _ = std::fs::remove_file(&path);
+    }
 }

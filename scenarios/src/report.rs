@@ -421,6 +421,41 @@ impl Report {
         out
     }
 
+    /// The by-split table as a grouped bar chart ([`astra_policy::plot::write_bars`]): a group
+    /// per split and one for overall, a bar per row with its Wilson interval as a whisker.
+    pub fn bars(&self) -> astra_policy::plot::Bars {
+        use astra_policy::plot::{Bar, BarSeries, Bars};
+        let mut groups = self.splits.clone();
+        groups.push("overall".into());
+        let bar = |c: Cell| {
+            let (lo, hi) = c.ci95();
+            Bar {
+                value: 100.0 * c.rate(),
+                lo: 100.0 * lo,
+                hi: 100.0 * hi,
+            }
+        };
+        Bars {
+            series: self
+                .rows
+                .iter()
+                .map(|r| {
+                    let mut bars: Vec<Option<Bar>> = self
+                        .splits
+                        .iter()
+                        .map(|s| r.split(s).filter(|c| c.episodes > 0).map(bar))
+                        .collect();
+                    bars.push(Some(bar(r.overall)));
+                    BarSeries {
+                        label: r.name.clone(),
+                        bars,
+                    }
+                })
+                .collect(),
+            groups,
+        }
+    }
+
     /// The tables as JSON: `{"splits", "rows": [{"name", "file", "policy", "suite",
     /// "suite_hash", "seed", "miss_first", "splits": {NAME: {"episodes", "successes",
     /// "success_rate", "ci95"}}, "overall", "difficulty", "regrasps_per_episode", "failures",

@@ -13,10 +13,17 @@ pub struct ReportArgs {
     /// Print the tables as JSON instead of Markdown.
     #[arg(long)]
     json: bool,
+    /// Also draw the by-split table as a grouped bar chart (a bar per row, its 95% interval
+    /// as a whisker) into this PNG.
+    #[arg(long, value_name = "FILE")]
+    png: Option<PathBuf>,
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     let report = Report::from_dir(&args.dir)?;
+    if let Some(png) = &args.png {
+        astra_mpc::policy::plot::write_bars(png, &report.bars())?;
+    }
     let text = if args.json {
         format!("{}\n", report.json())
     } else {
