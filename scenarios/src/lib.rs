@@ -22,6 +22,7 @@ pub mod eval;
 pub mod executor;
 pub mod expert;
 pub mod language;
+#[cfg(feature = "policy")]
 pub mod learned;
 pub mod report;
 pub mod sample;

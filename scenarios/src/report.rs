@@ -423,6 +423,7 @@ impl Report {
 
     /// The by-split table as a grouped bar chart ([`astra_policy::plot::write_bars`]): a group
     /// per split and one for overall, a bar per row with its Wilson interval as a whisker.
+    #[cfg(feature = "policy")]
     pub fn bars(&self) -> astra_policy::plot::Bars {
         use astra_policy::plot::{Bar, BarSeries, Bars};
         let mut groups = self.splits.clone();

@@ -12,7 +12,10 @@ use astra_mpc::scenarios::eval::{
     FailureCause, Tally, classify, evaluate_split, first_grasp_error, first_grasp_errors, run_task,
     wilson,
 };
-use astra_mpc::scenarios::expert::{Expert, ExpertOptions, ForcedMiss};
+#[cfg(feature = "policy")]
+use astra_mpc::scenarios::expert::ForcedMiss;
+use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
+#[cfg(feature = "policy")]
 use astra_mpc::scenarios::learned::AstraPolicy;
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::{Args, ValueEnum};
@@ -44,6 +47,7 @@ impl PolicyKind {
 /// The policy to act, loaded once and shared by every episode.
 pub(crate) enum Acting {
     Expert,
+    #[cfg(feature = "policy")]
     Astra(Box<AstraPolicy>),
 }
 
@@ -56,6 +60,12 @@ impl Acting {
         match (kind, checkpoint) {
             (PolicyKind::Expert, None) => Ok(Acting::Expert),
             (PolicyKind::Expert, Some(_)) => bail!("--checkpoint needs --policy astra"),
+            #[cfg(not(feature = "policy"))]
+            (PolicyKind::Astra, _) => {
+                let _ = suite;
+                bail!("this astra was built without the `policy` feature: only --policy expert")
+            }
+            #[cfg(feature = "policy")]
             (PolicyKind::Astra, None) => {
                 let p = AstraPolicy::builtin(
                     astra_mpc::scenarios::language::vocabulary(&suite.catalogue),
@@ -65,6 +75,7 @@ impl Acting {
                 .context("loading the built-in checkpoint")?;
                 Ok(Acting::Astra(Box::new(p)))
             }
+            #[cfg(feature = "policy")]
             (PolicyKind::Astra, Some(dir)) => {
                 let p = AstraPolicy::load(
                     dir,
@@ -84,7 +95,11 @@ pub struct RunArgs {
     /// A suite file (scenarios/suites/*.toml); a single scenario is a suite with one task.
     file: PathBuf,
     /// The policy: Astra (default: the built-in checkpoint) or the scripted expert.
-    #[arg(long, value_enum, default_value_t = PolicyKind::Astra)]
+    #[cfg_attr(feature = "policy", arg(long, value_enum, default_value_t = PolicyKind::Astra))]
+    #[cfg_attr(
+        not(feature = "policy"),
+        arg(long, value_enum, default_value_t = PolicyKind::Expert)
+    )]
     policy: PolicyKind,
     /// A checkpoint folder for --policy astra instead of the built-in one.
     #[arg(long)]
@@ -119,7 +134,11 @@ pub struct EvalArgs {
     #[arg(required_unless_present = "merge")]
     suite: Option<PathBuf>,
     /// The policy: Astra (default: the built-in checkpoint) or the scripted expert.
-    #[arg(long, value_enum, default_value_t = PolicyKind::Astra)]
+    #[cfg_attr(feature = "policy", arg(long, value_enum, default_value_t = PolicyKind::Astra))]
+    #[cfg_attr(
+        not(feature = "policy"),
+        arg(long, value_enum, default_value_t = PolicyKind::Expert)
+    )]
     policy: PolicyKind,
     /// A checkpoint folder for --policy astra instead of the built-in one.
     #[arg(long)]
@@ -183,11 +202,13 @@ fn make_policy(
     miss_first: usize,
 ) -> Box<dyn Policy> {
     match kind {
+        #[cfg(feature = "policy")]
         Acting::Astra(p) if miss_first > 0 => Box::new(ForcedMiss::new(
             Box::new(p.fresh()),
             suite.catalogue.clone(),
             miss_first,
         )),
+        #[cfg(feature = "policy")]
         Acting::Astra(p) => Box::new(p.fresh()),
         Acting::Expert => Box::new(Expert::new(
             suite.catalogue.clone(),
@@ -802,7 +823,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "checkpoint": match (args.policy, &args.checkpoint) {
             (PolicyKind::Expert, _) => Value::Null,
             (PolicyKind::Astra, Some(dir)) => json!(dir.display().to_string()),
-            (PolicyKind::Astra, None) => json!(format!("built-in {}", astra_mpc::policy::builtin::NAME)),
+            (PolicyKind::Astra, None) => builtin_name(),
         },
         "miss_first": args.miss_first,
         "runner": astra_mpc::scenarios::episode::RUNNER,
@@ -913,4 +934,12 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
         "overall": tally_json(&overall),
     });
     print_eval(&v, as_json)
+}
+
+/// How results name the built-in checkpoint.
+fn builtin_name() -> Value {
+    #[cfg(feature = "policy")]
+    return json!(format!("built-in {}", astra_mpc::policy::builtin::NAME));
+    #[cfg(not(feature = "policy"))]
+    Value::Null
 }

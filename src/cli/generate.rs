@@ -12,7 +12,9 @@ use astra_mpc::scenarios::dataset::{
 };
 use astra_mpc::scenarios::episode::{Actor, Policy};
 use astra_mpc::scenarios::eval::{episode_seed, run_task};
-use astra_mpc::scenarios::expert::{Expert, ExpertOptions, ForcedMiss, Labelled};
+#[cfg(feature = "policy")]
+use astra_mpc::scenarios::expert::ForcedMiss;
+use astra_mpc::scenarios::expert::{Expert, ExpertOptions, Labelled};
 use astra_mpc::scenarios::language::vocabulary;
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::Args;
@@ -230,6 +232,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                     args.beta,
                     seed,
                 )),
+                #[cfg(feature = "policy")]
                 (super::episode::Acting::Astra(p), _) => Box::new(Labelled::new(
                     if args.miss_first > 0 {
                         Box::new(ForcedMiss::new(

@@ -15,12 +15,14 @@ pub struct ReportArgs {
     json: bool,
     /// Also draw the by-split table as a grouped bar chart (a bar per row, its 95% interval
     /// as a whisker) into this PNG.
+    #[cfg(feature = "policy")]
     #[arg(long, value_name = "FILE")]
     png: Option<PathBuf>,
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     let report = Report::from_dir(&args.dir)?;
+    #[cfg(feature = "policy")]
     if let Some(png) = &args.png {
         astra_mpc::policy::plot::write_bars(png, &report.bars())?;
     }
