@@ -37,9 +37,12 @@
 #     steps): more steps are what helped.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Every episode of data generation and selection runs its motions through the Controller (the
-# only runner since the commit after 034f5f4; the checkpoint shipped before it, the fifth
-# round, was trained on data generated open loop: `git checkout 034f5f4` and RUNNER=open-loop
-# reproduce it).
+# only runner since cf11865), on the training split whose distractors carry only the words its
+# tasks name (since 4b1cc61). The shipped checkpoint's data were generated open loop with the
+# old training split: `git checkout ec1c1d8` and this script (its RUNNER=open-loop default)
+# reproduce them and its rounds 0-2. At HEAD the script gave a much weaker round 1 (6/40 on the
+# selection seeds against the shipped 20/40; BENCHMARKS.md "sixth round"): it is not yet the
+# recipe of a checkpoint that ships.
 # ASTRA=PATH runs a binary built beforehand instead of building one (a long run that must not
 # pick up a rebuild of the working tree half-way).
 # Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
