@@ -1263,6 +1263,10 @@ fn run_motion(
     let mut lost = 0;
     let lost_steps = steps(sim, LOST_FOR_S);
     let moved: std::cell::Cell<Option<f64>> = std::cell::Cell::new(None);
+    // Once a finger touches the watched object, its moving is the hand's doing (a descent
+    // landing on its edge pushes it): not a change of the world to decide on; it is no longer
+    // watched for the rest of the motion.
+    let touched = std::cell::Cell::new(false);
     let mut run = |exec: &mut Executor, sim: &mut Sim, watch: bool| {
         exec.run(sim, time_limit_s, &mut |sim| {
             on_step(sim);
@@ -1270,6 +1274,13 @@ fn run_motion(
                 return false;
             }
             if let Some(w) = &motion.watched
+                && !touched.get()
+                && hand.touches(sim, &w.name)
+            {
+                touched.set(true);
+            }
+            if let Some(w) = &motion.watched
+                && !touched.get()
                 && let Some((x, _)) = sim.object_state(&w.name)
             {
                 let d = (x.translation.vector - w.at).norm();

@@ -680,3 +680,30 @@ fn the_expert_passes_a_small_fixed_seed_evaluation() {
     assert_eq!(episodes, 24);
     assert!(successes >= 22, "{successes}/{episodes}: {failed:?}");
 }
+
+/// A descent whose fingers land on the target's edge (1 cm of grasp noise) pushes it more than
+/// 1 cm: that is the hand's doing, so the motion goes on (it used to be cut short at every
+/// centimetre, 18 times here, until the decisions ran out); the expert then regrasps and
+/// places the strawberry.
+#[test]
+fn an_object_the_fingers_push_does_not_cut_the_motion_short() {
+    let suite = suite();
+    let s = setup(&suite, "seen_0", "red_strawberry_into_blue_bin", 22);
+    let mut policy = expert(
+        &suite,
+        ExpertOptions {
+            seed: 22,
+            grasp_noise: (0.01, 0.0),
+            ..ExpertOptions::default()
+        },
+    );
+    let r = run(&suite, &s, &mut policy);
+    assert!(
+        r.steps
+            .iter()
+            .all(|st| !matches!(st.outcome, Outcome::Interrupted(_))),
+        "{:?}",
+        outcomes(&r)
+    );
+    assert!(r.success, "{:?} {:?}", r.failure, outcomes(&r));
+}
