@@ -6,7 +6,6 @@
 //! 1)`. Depth is the distance along the optical axis (m), infinite where nothing is hit.
 //! Shading is Lambertian from a fixed light above and in front of the robot plus ambient.
 
-use std::io::BufWriter;
 use std::path::Path;
 
 use nalgebra::{IsometryMatrix3, Point3, Rotation3, Translation3, Vector3};
@@ -112,18 +111,22 @@ impl Frame {
 
     /// Saves the RGB image as an 8-bit PNG.
     pub fn save_png(&self, path: &Path) -> Result<(), ImageError> {
-        let file = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), self.width, self.height);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc.write_header().map_err(|e| io_error(path, e))?;
-        w.write_image_data(&self.rgb).map_err(|e| io_error(path, e))
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, self.width, self.height);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut w = enc.write_header().map_err(|e| io_error(path, e))?;
+            w.write_image_data(&self.rgb)
+                .map_err(|e| io_error(path, e))?;
+        }
+        astra_fs::write_atomic(path, &bytes).map_err(|e| io_error(path, e))
     }
 
     /// Saves the depth image as a 16-bit grey PNG in millimetres (0: nothing hit).
     pub fn save_depth_png(&self, path: &Path) -> Result<(), ImageError> {
-        let file = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), self.width, self.height);
+        let mut bytes = Vec::new();
+        let mut enc = png::Encoder::new(&mut bytes, self.width, self.height);
         enc.set_color(png::ColorType::Grayscale);
         enc.set_depth(png::BitDepth::Sixteen);
         let mut w = enc.write_header().map_err(|e| io_error(path, e))?;
@@ -139,7 +142,9 @@ impl Frame {
                 mm.to_be_bytes()
             })
             .collect();
-        w.write_image_data(&data).map_err(|e| io_error(path, e))
+        w.write_image_data(&data).map_err(|e| io_error(path, e))?;
+        w.finish().map_err(|e| io_error(path, e))?;
+        astra_fs::write_atomic(path, &bytes).map_err(|e| io_error(path, e))
     }
 }
 
@@ -149,15 +154,16 @@ pub fn save_gif(frames: &[Frame], delay_cs: u16, path: &Path) -> Result<(), Imag
         return Err(io_error(path, "no frames"));
     };
     let (w, h) = (first.width as u16, first.height as u16);
-    let file = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
-    let mut enc =
-        gif::Encoder::new(BufWriter::new(file), w, h, &[]).map_err(|e| io_error(path, e))?;
-    enc.set_repeat(gif::Repeat::Infinite)
-        .map_err(|e| io_error(path, e))?;
-    for f in frames {
-        let mut frame = gif::Frame::from_rgb_speed(w, h, &f.rgb, 10);
-        frame.delay = delay_cs;
-        enc.write_frame(&frame).map_err(|e| io_error(path, e))?;
+    let mut bytes = Vec::new();
+    {
+        let mut enc = gif::Encoder::new(&mut bytes, w, h, &[]).map_err(|e| io_error(path, e))?;
+        enc.set_repeat(gif::Repeat::Infinite)
+            .map_err(|e| io_error(path, e))?;
+        for f in frames {
+            let mut frame = gif::Frame::from_rgb_speed(w, h, &f.rgb, 10);
+            frame.delay = delay_cs;
+            enc.write_frame(&frame).map_err(|e| io_error(path, e))?;
+        }
     }
-    Ok(())
+    astra_fs::write_atomic(path, &bytes).map_err(|e| io_error(path, e))
 }

@@ -85,11 +85,9 @@ pub fn named_parameters(model: &Astra) -> BTreeMap<String, Vec<usize>> {
     c.tensors.into_iter().map(|(k, v)| (k, v.shape)).collect()
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder.
+/// Writes `bytes` to `path` whole or not at all ([`astra_fs::write_atomic`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes)
-        .and_then(|()| std::fs::rename(&tmp, path))
+    astra_fs::write_atomic(path, bytes)
         .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))
 }
 

@@ -190,9 +190,7 @@ pub fn episode_json(
     })
 }
 
-/// Writes `text` to `path` through a temporary file in the same folder.
+/// Writes `text` to `path` whole or not at all ([`astra_fs::write_atomic`]).
 pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path)
+    astra_fs::write_atomic(path, text.as_bytes())
 }

@@ -190,11 +190,9 @@ impl Tokenizer {
             path: path.to_path_buf(),
             reason,
         };
-        let tmp = path.with_extension("tmp");
         let mut text = self.words.join("\n");
         text.push('\n');
-        std::fs::write(&tmp, text).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
+        astra_fs::write_atomic(path, text.as_bytes()).map_err(io)
     }
 
     /// Number of tokens, `<pad>` and `<unk>` included.

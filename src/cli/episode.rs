@@ -816,7 +816,8 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             text.push_str(&serde_json::to_string(f)?);
             text.push('\n');
         }
-        std::fs::write(file, text).with_context(|| format!("writing {}", file.display()))?;
+        astra_fs::write_atomic(file, text.as_bytes())
+            .with_context(|| format!("writing {}", file.display()))?;
     }
     let v = json!({
         "policy": args.policy.name(),

@@ -1,7 +1,6 @@
 //! `astra plan` and `astra check-trajectory`: plan a motion in a scene, and check any sampled
 //! trajectory file against the limits and the scene.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -97,25 +96,10 @@ pub(super) fn load_scene(path: &Path) -> anyhow::Result<Scene> {
     Scene::from_file(path).with_context(|| format!("loading scene {}", path.display()))
 }
 
-/// Writes `text` to `path` through a temporary file in the same folder, so that an existing
-/// file is replaced whole or not at all.
+/// Writes `text` to `path` whole or not at all ([`astra_fs::write_atomic`]).
 fn write_atomically(path: &Path, text: &str) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "trajectory.json".into());
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(text.as_bytes())
-        .and_then(|_| f.sync_all())
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+    astra_fs::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 pub fn run_plan(args: PlanArgs) -> anyhow::Result<()> {

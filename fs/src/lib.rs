@@ -1,0 +1,106 @@
+//! How every file of Astra-MPC is written: [`write_atomic`]. A reader never sees a partly
+//! written file, and a failed write (a full disk, a folder that is not there) leaves the file
+//! that was there intact and no temporary file behind.
+//!
+//! ```
+//! let dir = std::env::temp_dir().join(format!("astra-fs-doc-{}", std::process::id()));
+//! std::fs::create_dir_all(&dir)?;
+//! let path = dir.join("result.json");
+//! astra_fs::write_atomic(&path, b"{\"ok\": true}\n")?;
+//! assert_eq!(std::fs::read(&path)?, b"{\"ok\": true}\n");
+//! # std::fs::remove_dir_all(&dir)?;
+//! # Ok::<(), std::io::Error>(())
+//! ```
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Writes `bytes` to `path` whole or not at all: into a temporary file in the same folder
+/// (`.NAME.tmp.PID.N`), flushed to disk (`fsync`), then renamed over `path`, and the folder
+/// synced so that the rename itself survives a crash. On any error the temporary file is
+/// removed and what was at `path` is untouched.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("{} names no file", path.display()),
+            )
+        })?;
+    let tmp: PathBuf = dir.join(format!(
+        ".{name}.tmp.{}.{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    // Best effort: some file systems cannot open or sync a folder.
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("astra-fs-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn leftovers(d: &Path) -> Vec<String> {
+        std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains(".tmp."))
+            .collect()
+    }
+
+    #[test]
+    fn a_file_is_replaced_whole_and_nothing_is_left_behind() {
+        let d = dir("replace");
+        let p = d.join("a.json");
+        write_atomic(&p, b"first").unwrap();
+        write_atomic(&p, b"second, longer").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"second, longer");
+        assert!(leftovers(&d).is_empty());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// A rename that fails (the path is a folder) leaves the folder as it was and no
+    /// temporary file; a folder that is not there is an error too.
+    #[test]
+    fn a_failed_write_keeps_what_was_there() {
+        let d = dir("fail");
+        let target = d.join("taken");
+        std::fs::create_dir(&target).unwrap();
+        std::fs::write(target.join("inside"), b"kept").unwrap();
+        assert!(write_atomic(&target, b"new").is_err());
+        assert_eq!(std::fs::read(target.join("inside")).unwrap(), b"kept");
+        assert!(leftovers(&d).is_empty(), "{:?}", leftovers(&d));
+        assert!(write_atomic(&d.join("no/such/folder/x"), b"x").is_err());
+        assert!(write_atomic(Path::new("/"), b"x").is_err());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
