@@ -549,7 +549,7 @@ fn the_card_names_the_runner_a_result_was_measured_with() {
     let shipped = format!("{root}/policy/checkpoints/astra-small");
     let dir = tmp("card-runner");
     std::fs::create_dir_all(&dir).unwrap();
-    let open_loop = format!("{root}/scenarios/results/astra-small-eval-openloop.json");
+    let open_loop = format!("{root}/scenarios/results/astra-round5-eval-openloop.json");
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&open_loop).unwrap()).unwrap();
     assert_eq!(v["runner"], "open-loop");

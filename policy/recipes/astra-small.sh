@@ -35,14 +35,23 @@
 #     schedule; kept when it does better on the same selection seeds (the shipped one: round 1
 #     17/40, round 2 25/40). The model is underfit after rounds 0-1 (about 1000 optimiser
 #     steps): more steps are what helped.
+#  4b. Round 3 (R3_EPOCHS=N, default 8; 0 skips it): where round 2 was kept, it is continued
+#     the same way for N more epochs, kept when better on the selection seeds (the shipped
+#     checkpoint is round 3 of work/astra-v7: round 2 19/40, round 3 29/40 on the training
+#     suite's seeds since 4b1cc61).
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Every episode of data generation and selection runs its motions through the Controller (the
 # only runner since cf11865), on the training split whose distractors carry only the words its
 # tasks name (since 4b1cc61). The shipped checkpoint's data were generated open loop with the
 # old training split: `git checkout ec1c1d8` and this script (its RUNNER=open-loop default)
-# reproduce them and its rounds 0-2. At HEAD the script gave a much weaker round 1 (6/40 on the
-# selection seeds against the shipped 20/40; BENCHMARKS.md "sixth round"): it is not yet the
-# recipe of a checkpoint that ships.
+# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its round 3 (stage 4b here, which
+# that commit lacks) then by hand, at HEAD (whose `generate --resume` refuses open-loop data):
+#   astra train --config policy/configs/astra-small-binned.toml --data work/astra-v7/dart0 \
+#     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --init work/astra-v7/r2/best \
+#     --out work/astra-v7/r3 --epochs 8
+# At HEAD from scratch the script gave a much weaker round 1 (6/40 on the selection seeds
+# against 20/40; BENCHMARKS.md "sixth round"): it is not yet the recipe of a checkpoint that
+# ships.
 # ASTRA=PATH runs a binary built beforehand instead of building one (a long run that must not
 # pick up a rebuild of the working tree half-way).
 # Evaluation is not part of the recipe (BENCHMARKS.md): astra eval scenarios/suites/eval.toml.
@@ -58,6 +67,7 @@ DAGGER=${DAGGER:-500}
 DAGGER_MISSES=${DAGGER_MISSES:-0}
 R1_EPOCHS=${R1_EPOCHS:-3}
 R2_EPOCHS=${R2_EPOCHS:-8}
+R3_EPOCHS=${R3_EPOCHS:-8}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
@@ -136,6 +146,17 @@ if [ "$R2_EPOCHS" -gt 0 ]; then
   echo "selection (train suite, seed 1000, $SELECT episodes): $best $rb, r2 $r2" >&2
   if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r2" "$rb"; then
     best=r2
+  fi
+fi
+
+if [ "$R3_EPOCHS" -gt 0 ] && [ "$best" = r2 ]; then
+  # The model is still underfit after round 2: one more fresh schedule on the same data.
+  stage "4b. round 3: r2 continued for $R3_EPOCHS epochs (a fresh learning-rate schedule)"
+  train "$WORK/r3" "$R3_EPOCHS" "$WORK/r2/best" "${data[@]}"
+  r2=$(select_rate r2); r3=$(select_rate r3)
+  echo "selection (train suite, seed 1000, $SELECT episodes): r2 $r2, r3 $r3" >&2
+  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r3" "$r2"; then
+    best=r3
   fi
 fi
 
