@@ -157,14 +157,7 @@ impl Row {
         let map = v["splits"]
             .as_object()
             .ok_or_else(|| bad("no `splits`: not a result of `astra eval --json`".into()))?;
-        let mut order: Vec<String> = v["split_order"]
-            .as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|n| n.as_str().map(str::to_string))
-                    .collect()
-            })
-            .unwrap_or_default();
+        let mut order = split_order(v);
         for name in map.keys() {
             if !order.contains(name) {
                 order.push(name.clone());
@@ -491,6 +484,18 @@ impl Report {
             "skipped": self.skipped.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         })
     }
+}
+
+/// The `split_order` of an `astra eval --json` result (empty where it has none).
+pub fn split_order(v: &Value) -> Vec<String> {
+    v["split_order"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|n| n.as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// The row's name, marked where it is flagged.

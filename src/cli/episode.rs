@@ -875,14 +875,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
             v["suite_hash"].clone(),
         ];
         if order.is_empty() {
-            order = v["split_order"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|n| n.as_str().map(str::to_string))
-                        .collect()
-                })
-                .unwrap_or_default();
+            order = astra_mpc::scenarios::report::split_order(&v);
         }
         match &header {
             None => header = Some(h),
