@@ -84,6 +84,42 @@ pub fn reinitialise(model: Astra, seed: u64) -> Astra {
     model.map(&mut m)
 }
 
+/// `model` with the rows of the word table at `ids` drawn again from `seed` like an
+/// untrained row (`N(0, 0.02²)`), every other parameter unchanged; ids past the table are
+/// ignored. A warm start uses it for the words [`crate::augment`] keeps fresh: their rows
+/// never train, so they must hold what an untrained row holds, not what an earlier run
+/// learned for them.
+pub fn redraw_word_rows(
+    mut model: Astra,
+    ids: &std::collections::BTreeSet<u32>,
+    seed: u64,
+) -> Result<Astra, PolicyError> {
+    if ids.is_empty() {
+        return Ok(model);
+    }
+    let width = model.config.width;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7265_6472_6177);
+    let table = model.word.weight.val();
+    let (shape, device, grad) = (table.shape(), table.device(), table.is_require_grad());
+    let mut values: Vec<f32> = table
+        .into_data()
+        .to_vec()
+        .map_err(|e| PolicyError::Checkpoint(format!("word table: {e:?}")))?;
+    let rows = values.len() / width.max(1);
+    for &id in ids {
+        let id = id as usize;
+        if id < rows {
+            for v in &mut values[id * width..(id + 1) * width] {
+                *v = (INIT_STD * normal(&mut rng)) as f32;
+            }
+        }
+    }
+    let fresh = Tensor::<2>::from_data(TensorData::new(values, shape), &device);
+    let fresh = if grad { fresh.require_grad() } else { fresh };
+    model.word.weight = model.word.weight.map(|_| fresh);
+    Ok(model)
+}
+
 impl Astra {
     /// A model whose weights depend only on `config` and `seed`.
     pub fn seeded(config: &ModelConfig, seed: u64, device: &Device) -> Result<Self, PolicyError> {

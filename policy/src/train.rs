@@ -344,6 +344,11 @@ pub fn train_from(
     };
     let val: Vec<&Trajectory> = val_idx.iter().map(|&i| &data[i]).collect();
     let augment = Augment::new(m, c, train_idx.iter().map(|&i| &data[i]));
+    if init.is_some() && !resume {
+        // The words kept fresh never train: a warm start must not carry what the initial
+        // checkpoint learned for them (e.g. "never the target" for a distractor-only colour).
+        model = crate::init::redraw_word_rows(model, augment.unnamed(), c.seed)?;
+    }
     let mut best = f64::NEG_INFINITY;
     for epoch in first_epoch..c.epochs {
         let mut rng = epoch_rng(c.seed, epoch);

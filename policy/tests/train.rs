@@ -675,3 +675,69 @@ fn training_with_fresh_words_leaves_unnamed_rows_as_drawn() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A warm start with fresh words redraws the rows of the words kept fresh: the initial
+/// checkpoint trained them (a distractor-only colour learned as "never the target"), and a
+/// row that never trains again must hold what an untrained row holds.
+#[test]
+fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
+    use astra_policy::init::redraw_word_rows;
+    use astra_policy::train::train_from;
+    let mut plain = tiny();
+    plain.train.epochs = 2;
+    plain.train.validation_fraction = 0.0;
+    let mut data = synthetic(&plain.model, 12, 3, 21);
+    // Colour 60 only on a distractor of every trajectory, never in a prompt.
+    for t in &mut data {
+        for w in &mut t.prompt {
+            if *w == 60 {
+                *w = 61;
+            }
+        }
+        for s in &mut t.steps {
+            if let Some(o) = s.objects.last_mut() {
+                o[1] = 60.0;
+            }
+        }
+    }
+    let first = tmp("warm-fresh-first");
+    train(&plain, &data, &first, false, |_| ControlFlow::Continue(())).expect("trains");
+    let (warm, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
+    let seeded = Astra::seeded(&plain.model, plain.train.seed, &device()).expect("model");
+    let row = |m: &Astra, r: usize| m.word_embedding(r).expect("in the vocabulary");
+    assert_ne!(row(&warm, 60), row(&seeded, 60), "the distractor colour trained");
+
+    let mut c = fresh_config(0.0, true);
+    c.train.epochs = 1;
+    c.train.weight_decay = 0.0;
+    c.train.validation_fraction = 0.0;
+    let out = tmp("warm-fresh-second");
+    train_from(
+        &device(),
+        &c,
+        &data,
+        &out,
+        false,
+        Some(&first.join("last")),
+        |_| ControlFlow::Continue(()),
+    )
+    .expect("trains from the warm start");
+    let (trained, _) = checkpoint::load(&out.join("last"), &device()).expect("loads");
+    let unnamed = astra_policy::augment::Augment::new(&c.model, &c.train, data.iter())
+        .unnamed()
+        .clone();
+    assert!(unnamed.contains(&60) && !unnamed.contains(&61), "{unnamed:?}");
+    let redrawn = redraw_word_rows(warm, &unnamed, c.train.seed).expect("redraws");
+    assert_eq!(row(&trained, 60), row(&redrawn, 60), "not the redrawn row");
+    let norm = row(&trained, 60).iter().map(|x| x * x).sum::<f32>().sqrt();
+    let expected = 0.02 * (c.model.width as f32).sqrt();
+    assert!(
+        (norm - expected).abs() < 0.3 * expected,
+        "row norm {norm}, an untrained row has about {expected}"
+    );
+    // Rows of named words keep training from the warm start, not from a redraw.
+    let (warm_again, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
+    assert_eq!(row(&redrawn, 61), row(&warm_again, 61));
+    let _ = std::fs::remove_dir_all(&first);
+    let _ = std::fs::remove_dir_all(&out);
+}
