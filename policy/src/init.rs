@@ -103,7 +103,8 @@ pub fn redraw_word_rows(
     let (shape, device, grad) = (table.shape(), table.device(), table.is_require_grad());
     let mut values: Vec<f32> = table
         .into_data()
-        .to_vec()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
         .map_err(|e| PolicyError::Checkpoint(format!("word table: {e:?}")))?;
     let rows = values.len() / width.max(1);
     for &id in ids {
