@@ -11,13 +11,21 @@ use nalgebra::Vector3;
 use proptest::prelude::*;
 
 /// Brute force: every moving robot shape against every scene body, every non-allowed shape pair,
-/// exact parry tests, no bounds.
-fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> bool {
+/// exact parry tests, no bounds. Returns the colliding pairs by name (sorted within a pair),
+/// each once.
+fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> Vec<(String, String)> {
     let mut kin = KinematicsData::new(model);
     forward_kinematics(model, &mut kin, q).unwrap();
     let shapes = model.collision_shapes();
     let pose = |s: &astra_robots::CollisionShape| to_parry_pose(&(kin.pose(s.link) * s.origin));
     let root = model.link(model.root()).name.clone();
+    let mut hits = Vec::new();
+    let mut hit = |a: &str, b: &str| {
+        let pair = ordered(a, b);
+        if !hits.contains(&pair) {
+            hits.push(pair);
+        }
+    };
     for s in shapes {
         // Shapes fixed to the base are not checked against the (fixed) scene.
         if model
@@ -38,7 +46,7 @@ fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> bool {
             .unwrap()
             .intersecting
             {
-                return true;
+                hit(&model.link(s.link).name, &b.name);
             }
         }
     }
@@ -56,11 +64,28 @@ fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> bool {
             .unwrap()
             .intersecting
             {
-                return true;
+                hit(&model.link(a.link).name, &model.link(b.link).name);
             }
         }
     }
-    false
+    hits
+}
+
+fn ordered(a: &str, b: &str) -> (String, String) {
+    if a <= b {
+        (a.to_string(), b.to_string())
+    } else {
+        (b.to_string(), a.to_string())
+    }
+}
+
+/// The name of a body of `checker` (robot links by their URDF name).
+fn body_name(model: &RobotModel, checker: &CollisionChecker, body: Body) -> String {
+    match body {
+        Body::Link(l) => model.link(l).name.clone(),
+        Body::Scene(i) => checker.scene_names()[i].clone(),
+        Body::Attached(i) => checker.attached_names()[i].clone(),
+    }
 }
 
 #[test]
@@ -95,15 +120,34 @@ proptest! {
         let scene = Scene::from_file(scenes_dir().join("tabletop.toml")).unwrap();
         let checker = CollisionChecker::new(&panda, &scene);
         let mut data = checker.data();
-        let fast = checker.in_collision(&mut data, &q).unwrap();
-        if fast != brute_force(&panda, &scene, &q) {
-            // parry's f32 GJK misjudges pairs within millimetres of touching: link5/link7 at
-            // one configuration here are 2.5 mm apart (exact), where parry's intersection test
-            // says "intersecting" and its contact query says 1.5 mm (`parry_gjk_report`
-            // below). Any disagreement must be such a near pair.
+        let fast = checker
+            .first_collision(&mut data, &q)
+            .unwrap()
+            .map(|(a, b)| ordered(&body_name(&panda, &checker, a), &body_name(&panda, &checker, b)));
+        let brute = brute_force(&panda, &scene, &q);
+        prop_assert_eq!(fast.is_some(), checker.in_collision(&mut data, &q).unwrap());
+        // parry's f32 GJK misjudges pairs within millimetres of touching: link5/link7 at one
+        // configuration here are 2.5 mm apart (exact), where parry's intersection test says
+        // "intersecting" and its contact query says 1.5 mm (`parry_gjk_report` below). So a
+        // disagreement is excused only for the pairs that disagreed, and only when each of
+        // them is such a near pair: every pair brute force finds when the checker finds none,
+        // or the pair the checker reports when brute force does not find it.
+        let disagreeing: Vec<(String, String)> = match &fast {
+            None => brute.clone(),
+            Some(pair) if brute.contains(pair) => Vec::new(),
+            Some(pair) => vec![pair.clone()],
+        };
+        if !disagreeing.is_empty() {
             let mut near = Vec::new();
             checker.proximities(&mut data, &q, 0.005, &mut near).unwrap();
-            prop_assert!(near.iter().any(|p| p.distance.abs() < 0.005), "checker {fast}, brute force {}", !fast);
+            let near: Vec<(String, String)> = near
+                .iter()
+                .filter(|p| p.distance.abs() < 0.005)
+                .map(|p| ordered(&body_name(&panda, &checker, p.a), &body_name(&panda, &checker, p.b)))
+                .collect();
+            for pair in &disagreeing {
+                prop_assert!(near.contains(pair), "checker {:?}, brute force {:?}: {:?} is not within 5 mm", fast, brute, pair);
+            }
         }
     }
 

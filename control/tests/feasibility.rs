@@ -151,19 +151,48 @@ fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
     // Start and end.
     let s = traj.at(0.0);
     let e = traj.at(traj.duration());
-    for d in 0..7 {
-        prop_assert!((s.q[d] - start.q[d]).abs() < 1e-12 && (s.qd[d] - start.qd[d]).abs() < 1e-12);
-        prop_assert!(e.qd[d].abs() < 1e-8 && e.qdd[d].abs() < 1e-8);
+    prop_assert_eq!(s.q.len(), panda.nq());
+    for d in 0..panda.nq() {
+        prop_assert!(
+            (s.q[d] - start.q[d]).abs() < 1e-12 && (s.qd[d] - start.qd[d]).abs() < 1e-12,
+            "joint {} does not start at the start",
+            d
+        );
+        prop_assert!(
+            e.qd[d].abs() < 1e-8 && e.qdd[d].abs() < 1e-8,
+            "joint {} does not end at rest",
+            d
+        );
     }
     match target {
         Some(x) => {
             let mut kin = KinematicsData::new(&panda);
             let reached = frame_pose(&panda, &mut kin, &e.q, panda.tcp().unwrap()).unwrap();
-            prop_assert!((reached.translation.vector - x.translation.vector).norm() < 1e-5 + 1e-8);
+            // The IK's default tolerances: 10 µm and 0.1 mrad (the angle of the residual).
+            let ik = astra_control::IkOptions::default();
+            let err = astra_control::pose_error(&reached, &x);
+            let (dp, angle) = (err.fixed_rows::<3>(0).norm(), err.fixed_rows::<3>(3).norm());
+            prop_assert!(
+                dp < ik.position_tolerance + 1e-8,
+                "position off by {} m",
+                dp
+            );
+            prop_assert!(
+                angle < ik.rotation_tolerance + 1e-8,
+                "orientation off by {} rad",
+                angle
+            );
         }
         None => {
-            for (reached, goal) in e.q.iter().zip(&q1).take(7) {
-                prop_assert!((reached - goal).abs() < 1e-8);
+            prop_assert_eq!(e.q.len(), q1.len());
+            for (d, (reached, goal)) in e.q.iter().zip(&q1).enumerate() {
+                prop_assert!(
+                    (reached - goal).abs() < 1e-8,
+                    "joint {} ends at {} for {}",
+                    d,
+                    reached,
+                    goal
+                );
             }
         }
     }

@@ -149,21 +149,147 @@ impl Frame {
 }
 
 /// Writes frames as an animated GIF (looping, `delay_cs` hundredths of a second each).
+///
+/// One palette serves every frame (no colour flicker between frames): the frames' colours
+/// exactly when there are at most 256 distinct ones, else 256 by median cut over the distinct
+/// colours, each counted once whatever its area (the box with the widest channel range is
+/// split at its median until there are 256, each pixel then takes the nearest box mean), so a
+/// small object keeps its colour beside the table and the sky (`tests/camera.rs` checks the
+/// red cube's pixel). Frames of
+/// different sizes, or larger than a GIF can hold (65,535 px), are an error.
 pub fn save_gif(frames: &[Frame], delay_cs: u16, path: &Path) -> Result<(), ImageError> {
     let Some(first) = frames.first() else {
         return Err(io_error(path, "no frames"));
     };
-    let (w, h) = (first.width as u16, first.height as u16);
+    let (Ok(w), Ok(h)) = (u16::try_from(first.width), u16::try_from(first.height)) else {
+        return Err(io_error(
+            path,
+            format!(
+                "{} x {} px is larger than a GIF can hold",
+                first.width, first.height
+            ),
+        ));
+    };
+    let n = usize::from(w) * usize::from(h);
+    if let Some((i, f)) = frames
+        .iter()
+        .enumerate()
+        .find(|(_, f)| (f.width, f.height) != (first.width, first.height) || f.rgb.len() != 3 * n)
+    {
+        return Err(io_error(
+            path,
+            format!(
+                "frame {i} is {} x {} px ({} bytes), frame 0 {w} x {h}",
+                f.width,
+                f.height,
+                f.rgb.len()
+            ),
+        ));
+    }
+    // The distinct colours of all frames, in order of first appearance.
+    let mut index: std::collections::HashMap<[u8; 3], u8> = std::collections::HashMap::new();
+    let mut distinct: Vec<[u8; 3]> = Vec::new();
+    let mut seen: std::collections::HashSet<[u8; 3]> = std::collections::HashSet::new();
+    for f in frames {
+        for p in f.rgb.chunks_exact(3) {
+            let c = [p[0], p[1], p[2]];
+            if seen.insert(c) {
+                distinct.push(c);
+            }
+        }
+    }
+    let palette: Vec<u8> = if distinct.len() <= 256 {
+        for (i, c) in distinct.iter().enumerate() {
+            index.insert(*c, i as u8);
+        }
+        distinct.iter().flatten().copied().collect()
+    } else {
+        let palette = median_cut(distinct.clone(), 256);
+        for c in &distinct {
+            index.insert(*c, nearest(&palette, *c));
+        }
+        palette.iter().flatten().copied().collect()
+    };
     let mut bytes = Vec::new();
     {
-        let mut enc = gif::Encoder::new(&mut bytes, w, h, &[]).map_err(|e| io_error(path, e))?;
+        let mut enc =
+            gif::Encoder::new(&mut bytes, w, h, &palette).map_err(|e| io_error(path, e))?;
         enc.set_repeat(gif::Repeat::Infinite)
             .map_err(|e| io_error(path, e))?;
         for f in frames {
-            let mut frame = gif::Frame::from_rgb_speed(w, h, &f.rgb, 10);
+            let pixels: Vec<u8> = f
+                .rgb
+                .chunks_exact(3)
+                .map(|p| index.get(&[p[0], p[1], p[2]]).copied().unwrap_or(0))
+                .collect();
+            let mut frame = gif::Frame::from_indexed_pixels(w, h, pixels, None);
             frame.delay = delay_cs;
             enc.write_frame(&frame).map_err(|e| io_error(path, e))?;
         }
     }
     astra_fs::write_atomic(path, &bytes).map_err(|e| io_error(path, e))
+}
+
+/// Median cut: `colors` split into at most `n` boxes, the box whose widest channel range is
+/// largest split at the median of that channel each time; the boxes' means.
+fn median_cut(colors: Vec<[u8; 3]>, n: usize) -> Vec<[u8; 3]> {
+    let range = |b: &[[u8; 3]]| -> (u8, usize) {
+        (0..3)
+            .map(|c| {
+                let (lo, hi) = b.iter().fold((u8::MAX, u8::MIN), |(lo, hi), p| {
+                    (lo.min(p[c]), hi.max(p[c]))
+                });
+                (hi.saturating_sub(lo), c)
+            })
+            .max()
+            .unwrap_or((0, 0))
+    };
+    let mut boxes: Vec<Vec<[u8; 3]>> = vec![colors];
+    while boxes.len() < n {
+        let Some((i, (width, channel))) = boxes
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.len() > 1)
+            .map(|(i, b)| (i, range(b)))
+            .max_by_key(|&(_, (w, _))| w)
+        else {
+            break;
+        };
+        if width == 0 {
+            break;
+        }
+        let mut b = boxes.swap_remove(i);
+        b.sort_unstable_by_key(|p| p[channel]);
+        let upper = b.split_off(b.len() / 2);
+        boxes.push(b);
+        boxes.push(upper);
+    }
+    boxes
+        .iter()
+        .filter(|b| !b.is_empty())
+        .map(|b| {
+            let mut sum = [0u64; 3];
+            for p in b {
+                for c in 0..3 {
+                    sum[c] += u64::from(p[c]);
+                }
+            }
+            let k = b.len() as u64;
+            [0, 1, 2].map(|c| ((sum[c] + k / 2) / k) as u8)
+        })
+        .collect()
+}
+
+/// The index of the palette entry nearest to `c` (squared RGB distance).
+fn nearest(palette: &[[u8; 3]], c: [u8; 3]) -> u8 {
+    let d = |p: &[u8; 3]| -> i32 {
+        (0..3)
+            .map(|i| (i32::from(p[i]) - i32::from(c[i])).pow(2))
+            .sum()
+    };
+    palette
+        .iter()
+        .enumerate()
+        .min_by_key(|(_, p)| d(p))
+        .map_or(0, |(i, _)| i as u8)
 }

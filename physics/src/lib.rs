@@ -47,7 +47,8 @@ pub struct SimOptions {
     /// PGS iterations inside each substep (cheap: contacts and joints only).
     pub pgs_iterations: usize,
     /// Solve friction in the stabilisation pass too: without it a grasped cube creeps out of
-    /// the fingers (3.0 mm instead of 0.6 mm over the carry test: `physics/tests/report.rs`).
+    /// the fingers, several times as far over the carry test (`tests/grasp.rs` guards it;
+    /// `tests/report.rs` measures it, BENCHMARKS.md "Physics accuracy" has the numbers).
     pub friction_in_bias_pass: bool,
     /// Motor stiffness per configuration index (N·m/rad or N/m); `None`: [`default_gains`].
     pub stiffness: Option<Vec<f64>>,
@@ -69,14 +70,14 @@ pub struct SimOptions {
     /// table) make rapier's default expensive; objects also have CCD.
     pub prediction_distance: f64,
     /// Stiffness of the contacts of the gripper's fingers (with the objects they squeeze and
-    /// anything else they touch), as a multiple of rapier's. Rapier's soft contacts scale with the bodies' masses, so at 20 N its own
-    /// stiffness lets the 15 g fingers sink 5 mm into a 50–100 g object (the width read 34.6
-    /// mm on a 45 mm remote), and a thin or long object then turns out of the hand as it is
+    /// anything else they touch), as a multiple of rapier's. Rapier's soft contacts scale with
+    /// the bodies' masses, so at 20 N its own stiffness lets the 15 g fingers sink millimetres
+    /// into a light object, and a thin or long one then turns out of the hand as it is
     /// carried. Values above 1 scale the penetration the solver sees in those contacts (a
     /// contact-modification hook), so it pushes back that much harder at the same depth; 1
-    /// leaves rapier's contacts as they are. The default, 4, keeps the pads within 1–1.5 mm of the
-    /// faces they squeeze (42.6 mm on that remote; 37.2 mm on a 40 mm, 50 g bar, against
-    /// 30.6 mm at 1: `tests/grasp.rs`).
+    /// leaves rapier's contacts as they are. The default, 4, keeps a 40 mm, 50 g bar in the
+    /// hand with the pads close to its faces (`tests/grasp.rs` guards it; the widths per
+    /// stiffness are in BENCHMARKS.md "Physics accuracy", from `tests/report.rs`).
     pub finger_contact_stiffness: f64,
 }
 

@@ -76,14 +76,26 @@ fn the_same_grasp_4cm_to_the_side_across_the_closing_axis_misses() {
 }
 
 /// Grasped, lifted 20 cm, then carried back and forth between y = ±0.2 m for 5 s with the TCP
-/// reaching at least 0.5 m/s (at 40 % of the joint limits): the cube stays within 5 mm of
-/// where it sat in the hand. Measured values: `physics/tests/report.rs`.
+/// reaching at least 0.5 m/s (at 40 % of the joint limits): the cube stays within 1.5 mm of
+/// where it sat in the hand. The bound is what catches the regression the default options
+/// fix: without friction in the stabilisation pass the same carry lets the cube creep out of
+/// the fingers by more than that (measured values: `physics/tests/report.rs`).
 #[test]
 fn a_grasped_cube_is_carried_without_slipping() {
+    const SLIP: f64 = 0.0015;
     let (fastest, worst, status) = carry(&SimOptions::default(), 0.4);
     assert!(fastest >= 0.5, "the TCP only reached {fastest} m/s");
-    assert!(worst <= 0.005, "the cube slipped {worst} m in the hand");
+    assert!(worst <= SLIP, "the cube slipped {worst} m in the hand");
     assert!(status.is_grasped, "{status:?}");
+    let no_bias_friction = SimOptions {
+        friction_in_bias_pass: false,
+        ..SimOptions::default()
+    };
+    let (_, creep, _) = carry(&no_bias_friction, 0.4);
+    assert!(
+        creep > SLIP,
+        "without friction in the bias pass the cube slipped only {creep} m: the bound guards nothing"
+    );
 }
 
 /// Rapier's soft contacts scale with the bodies' masses: at 20 N its own stiffness lets the

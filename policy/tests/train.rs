@@ -705,7 +705,11 @@ fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
     let (warm, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
     let seeded = Astra::seeded(&plain.model, plain.train.seed, &device()).expect("model");
     let row = |m: &Astra, r: usize| m.word_embedding(r).expect("in the vocabulary");
-    assert_ne!(row(&warm, 60), row(&seeded, 60), "the distractor colour trained");
+    assert_ne!(
+        row(&warm, 60),
+        row(&seeded, 60),
+        "the distractor colour trained"
+    );
 
     let mut c = fresh_config(0.0, true);
     c.train.epochs = 1;
@@ -726,7 +730,10 @@ fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
     let unnamed = astra_policy::augment::Augment::new(&c.model, &c.train, data.iter())
         .unnamed()
         .clone();
-    assert!(unnamed.contains(&60) && !unnamed.contains(&61), "{unnamed:?}");
+    assert!(
+        unnamed.contains(&60) && !unnamed.contains(&61),
+        "{unnamed:?}"
+    );
     let redrawn = redraw_word_rows(warm, &unnamed, c.train.seed).expect("redraws");
     assert_eq!(row(&trained, 60), row(&redrawn, 60), "not the redrawn row");
     let norm = row(&trained, 60).iter().map(|x| x * x).sum::<f32>().sqrt();
