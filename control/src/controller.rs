@@ -541,10 +541,11 @@ impl Controller {
         let r = self
             .brake
             .update(&mut self.brake_input, &mut self.brake_output);
-        if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
-            return Err(ControlError::Trajectory(TrajectoryError::Ruckig(format!(
-                "braking: {r:?}"
-            ))));
+        if let Some(code) = crate::trajectory::RuckigCode::of(&r) {
+            return Err(ControlError::Trajectory(TrajectoryError::Ruckig {
+                stage: Some("braking"),
+                code,
+            }));
         }
         for (i, &d) in dofs.iter().enumerate() {
             out.q[d] = self.brake_output.new_position[i];

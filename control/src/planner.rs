@@ -174,8 +174,19 @@ pub enum PlanError {
 pub struct TrajectoryReport {
     /// Every exceeded limit.
     pub limit_violations: Vec<LimitViolation>,
-    /// Every collision found at the check resolution: time, bodies.
-    pub collisions: Vec<(f64, String, String)>,
+    /// Every collision found at the check resolution.
+    pub collisions: Vec<TrajectoryCollision>,
+}
+
+/// A collision along a trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajectoryCollision {
+    /// When (s from the trajectory's start).
+    pub t: f64,
+    /// The first body (a link or an attached object).
+    pub a: String,
+    /// The second body.
+    pub b: String,
 }
 
 /// Planner over one robot and one scene; holds the checker, IK and generator.
@@ -338,7 +349,7 @@ impl Planner {
                 }
                 Ok(_) | Err(TrajectoryError::PositionLimit { .. }) => {
                     let stop = self.generator.brake(start)?;
-                    if let Some((t, a, b)) = self.first_collision_on(&stop)? {
+                    if let Some(TrajectoryCollision { t, a, b }) = self.first_collision_on(&stop)? {
                         return Err(PlanError::StopCollides { t, a, b });
                     }
                     let end = stop.end_state().q;
@@ -532,7 +543,7 @@ impl Planner {
     fn first_collision_on(
         &mut self,
         traj: &JointTrajectory,
-    ) -> Result<Option<(f64, String, String)>, PlanError> {
+    ) -> Result<Option<TrajectoryCollision>, PlanError> {
         let dofs = traj.dofs().to_vec();
         // Largest speed per joint over the trajectory (sampled at the pieces' scale, padded by
         // the velocity limit when larger: the bound must hold between samples).
@@ -556,11 +567,11 @@ impl Planner {
                 .checker
                 .first_collision(&mut self.data, &self.point.q)?
             {
-                return Ok(Some((
+                return Ok(Some(TrajectoryCollision {
                     t,
-                    self.checker.body_name(a).to_string(),
-                    self.checker.body_name(b).to_string(),
-                )));
+                    a: self.checker.body_name(a).to_string(),
+                    b: self.checker.body_name(b).to_string(),
+                }));
             }
         }
         Ok(None)

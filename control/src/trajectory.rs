@@ -78,6 +78,68 @@ impl TrajectoryPoint {
     }
 }
 
+/// Why ruckig refused a problem: its error results, by name (ruckig's `Result` codes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RuckigCode {
+    /// An unclassified error (-1).
+    Error,
+    /// The input is invalid, e.g. a non-finite value or a negative limit (-100).
+    InvalidInput,
+    /// The trajectory would last longer than ruckig allows (-101).
+    TrajectoryDuration,
+    /// The positional limits cannot be kept (-102).
+    PositionalLimits,
+    /// A velocity, acceleration or jerk limit is zero (-104).
+    ZeroLimits,
+    /// The time-optimal profile of a degree of freedom could not be found (-110).
+    ExecutionTimeCalculation,
+    /// The degrees of freedom could not be synchronised (-111).
+    SynchronizationCalculation,
+}
+
+impl RuckigCode {
+    /// The code of an error result, `None` for `Working` and `Finished`.
+    pub(crate) fn of(r: &RuckigResult) -> Option<Self> {
+        Some(match r {
+            RuckigResult::Working | RuckigResult::Finished => return None,
+            RuckigResult::Error => Self::Error,
+            RuckigResult::ErrorInvalidInput => Self::InvalidInput,
+            RuckigResult::ErrorTrajectoryDuration => Self::TrajectoryDuration,
+            RuckigResult::ErrorPositionalLimits => Self::PositionalLimits,
+            RuckigResult::ErrorZeroLimits => Self::ZeroLimits,
+            RuckigResult::ErrorExecutionTimeCalculation => Self::ExecutionTimeCalculation,
+            RuckigResult::ErrorSynchronizationCalculation => Self::SynchronizationCalculation,
+        })
+    }
+
+    /// ruckig's numeric code.
+    pub fn code(self) -> i32 {
+        match self {
+            Self::Error => -1,
+            Self::InvalidInput => -100,
+            Self::TrajectoryDuration => -101,
+            Self::PositionalLimits => -102,
+            Self::ZeroLimits => -104,
+            Self::ExecutionTimeCalculation => -110,
+            Self::SynchronizationCalculation => -111,
+        }
+    }
+}
+
+impl std::fmt::Display for RuckigCode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Error => "error",
+            Self::InvalidInput => "invalid input",
+            Self::TrajectoryDuration => "trajectory too long",
+            Self::PositionalLimits => "positional limits cannot be kept",
+            Self::ZeroLimits => "a zero limit",
+            Self::ExecutionTimeCalculation => "no time-optimal profile found",
+            Self::SynchronizationCalculation => "the joints could not be synchronised",
+        })
+    }
+}
+
 /// Which limit a [`LimitViolation`] is about.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LimitKind {
@@ -151,22 +213,27 @@ pub enum TrajectoryError {
         joint: usize,
     },
     /// A state outside the limits it must respect.
-    #[error("{what}: joint {joint} {kind} {value} is outside its limit {limit}")]
+    #[error("{what}: joint {joint} {} {value} is outside its limit {limit}", kind.as_str())]
     StateOutsideLimits {
         /// Which input.
         what: &'static str,
         /// Configuration index.
         joint: usize,
-        /// `position`, `velocity` or `acceleration`.
-        kind: &'static str,
+        /// Position, velocity or acceleration.
+        kind: LimitKind,
         /// The value.
         value: f64,
         /// The limit.
         limit: f64,
     },
     /// ruckig refused the problem.
-    #[error("ruckig failed: {0}")]
-    Ruckig(String),
+    #[error("ruckig failed{}: {code} (code {})", stage.map(|s| format!(" while {s}")).unwrap_or_default(), code.code())]
+    Ruckig {
+        /// What was being calculated, when not a plain motion (`braking`).
+        stage: Option<&'static str>,
+        /// ruckig's result code.
+        code: RuckigCode,
+    },
     /// The motion leaves the joint position limits (ruckig's Community version ignores
     /// them), e.g. when the start velocity cannot be braked in time.
     #[error(
@@ -539,17 +606,17 @@ impl TrajectoryGenerator {
                 limit,
             };
             if s.q[d] < l.lower[i] - tol {
-                return Err(out("position", s.q[d], l.lower[i]));
+                return Err(out(LimitKind::Position, s.q[d], l.lower[i]));
             }
             if s.q[d] > l.upper[i] + tol {
-                return Err(out("position", s.q[d], l.upper[i]));
+                return Err(out(LimitKind::Position, s.q[d], l.upper[i]));
             }
             if full {
                 if s.qd[d].abs() > l.velocity[i] * (1.0 + tol) {
-                    return Err(out("velocity", s.qd[d], l.velocity[i]));
+                    return Err(out(LimitKind::Velocity, s.qd[d], l.velocity[i]));
                 }
                 if s.qdd[d].abs() > l.acceleration[i] * (1.0 + tol) {
-                    return Err(out("acceleration", s.qdd[d], l.acceleration[i]));
+                    return Err(out(LimitKind::Acceleration, s.qdd[d], l.acceleration[i]));
                 }
             }
         }
@@ -588,8 +655,8 @@ impl TrajectoryGenerator {
         let r = self
             .line_ruckig
             .calculate(&mut self.line_input, &mut self.line_traj);
-        if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
-            return Err(TrajectoryError::Ruckig(format!("{r:?}")));
+        if let Some(code) = RuckigCode::of(&r) {
+            return Err(TrajectoryError::Ruckig { stage: None, code });
         }
         let s = reconstruct(&self.line_traj, 1, &[0], &[0.0]);
         let n = dofs.len();
@@ -659,8 +726,8 @@ impl TrajectoryGenerator {
         dofs: &[usize],
         rest: &[f64],
     ) -> Result<JointTrajectory, TrajectoryError> {
-        if !matches!(r, RuckigResult::Working | RuckigResult::Finished) {
-            return Err(TrajectoryError::Ruckig(format!("{r:?}")));
+        if let Some(code) = RuckigCode::of(&r) {
+            return Err(TrajectoryError::Ruckig { stage: None, code });
         }
         let traj = reconstruct(&self.traj, self.nq, dofs, rest);
         if let Some(v) = traj
@@ -892,4 +959,40 @@ fn reconstruct(traj: &Trajectory, nq: usize, dofs: &[usize], rest: &[f64]) -> Jo
     }
     out.times.push(duration);
     out
+}
+
+#[cfg(test)]
+mod ruckig_codes {
+    use super::*;
+
+    /// Every error result of ruckig maps to a code with ruckig's own number; the two success
+    /// results to none.
+    #[test]
+    fn codes_are_ruckigs() {
+        use RuckigResult as R;
+        assert_eq!(RuckigCode::of(&R::Working), None);
+        assert_eq!(RuckigCode::of(&R::Finished), None);
+        for r in [
+            R::Error,
+            R::ErrorInvalidInput,
+            R::ErrorTrajectoryDuration,
+            R::ErrorPositionalLimits,
+            R::ErrorZeroLimits,
+            R::ErrorExecutionTimeCalculation,
+            R::ErrorSynchronizationCalculation,
+        ] {
+            let n = r as i32;
+            let code = RuckigCode::of(&RuckigResult::from(n)).expect("an error");
+            assert_eq!(code.code(), n, "{code:?}");
+            let e = TrajectoryError::Ruckig {
+                stage: Some("braking"),
+                code,
+            }
+            .to_string();
+            assert!(
+                e.contains("while braking") && e.contains(&n.to_string()),
+                "{e}"
+            );
+        }
+    }
 }

@@ -291,7 +291,7 @@ fn errors_are_typed() {
     assert!(matches!(
         generator.state_to_state(&fast, &start),
         Err(TrajectoryError::StateOutsideLimits {
-            kind: "velocity",
+            kind: LimitKind::Velocity,
             ..
         })
     ));

@@ -205,8 +205,19 @@ struct DofJoint {
     axis: JointAxis,
     /// Index of the joint's coordinate in rapier's spatial coordinates.
     coord: usize,
-    /// Mimic joints driven by this index: handle, axis, coordinate, multiplier, offset.
-    mimics: Vec<(MultibodyJointHandle, JointAxis, usize, f64, f64)>,
+    /// Mimic joints driven by this index.
+    mimics: Vec<Mimic>,
+}
+
+/// A joint that mimics a configuration index: `q = multiplier · q[dof] + offset`.
+#[derive(Debug, Clone, Copy)]
+struct Mimic {
+    handle: MultibodyJointHandle,
+    axis: JointAxis,
+    /// Index of the joint's coordinate in rapier's spatial coordinates.
+    coord: usize,
+    multiplier: f64,
+    offset: f64,
 }
 
 /// A simulated robot in a scene.
@@ -544,9 +555,13 @@ impl Sim {
             if let (Some(m), Some((h, axis, coord))) = (joint.mimic, by_joint[ji])
                 && let Some(d) = model.joint(m.joint).dof
             {
-                dofs[d]
-                    .mimics
-                    .push((h, axis, coord, m.multiplier, m.offset));
+                dofs[d].mimics.push(Mimic {
+                    handle: h,
+                    axis,
+                    coord,
+                    multiplier: m.multiplier,
+                    offset: m.offset,
+                });
             }
         }
         let mut sim = Self {
@@ -607,7 +622,14 @@ impl Sim {
         if let Some(g) = &sim.gripper {
             // Couple the mimic fingers exactly (rapier3d-urdf would ignore <mimic>).
             let src = sim.dofs[g.dof].clone();
-            for &(h, _, coord, mult, off) in &src.mimics {
+            for &Mimic {
+                handle: h,
+                coord,
+                multiplier: mult,
+                offset: off,
+                ..
+            } in &src.mimics
+            {
                 let l1 = sim.world.multibody_joints.get(src.handle).map(|(_, l)| l);
                 let l2 = sim.world.multibody_joints.get(h).map(|(_, l)| l);
                 if let (Some(l1), Some(l2), Some((mb, _))) =
@@ -684,8 +706,8 @@ impl Sim {
         let mut entries = Vec::new();
         for (d, dj) in self.dofs.iter().enumerate() {
             entries.push((dj.handle, q[d]));
-            for &(h, _, _, mult, off) in &dj.mimics {
-                entries.push((h, mult * q[d] + off));
+            for m in &dj.mimics {
+                entries.push((m.handle, m.multiplier * q[d] + m.offset));
             }
         }
         for (h, value) in entries {
@@ -768,7 +790,13 @@ impl Sim {
                 );
             }
             for m in 0..self.dofs[d].mimics.len() {
-                let (h, axis, _, mult, off) = self.dofs[d].mimics[m];
+                let Mimic {
+                    handle: h,
+                    axis,
+                    multiplier: mult,
+                    offset: off,
+                    ..
+                } = self.dofs[d].mimics[m];
                 if let Some((mb, link)) = self.world.multibody_joints.get_mut(h)
                     && let Some(l) = mb.link_mut(link)
                 {
