@@ -1,8 +1,7 @@
 //! `astra run` and `astra eval`: episodes of a task suite with a policy in the simulator.
 
-use std::io::IsTerminal;
+use super::progress::Progress;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, Frame, save_gif};
@@ -401,32 +400,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     Ok(emit(&text)?)
 }
 
-/// A progress line on stderr when it is a terminal.
-struct Progress {
-    total: usize,
-    done: AtomicUsize,
-    show: bool,
-}
-
-impl Progress {
-    fn tick(&self, label: &str) {
-        let d = self.done.fetch_add(1, Ordering::Relaxed) + 1;
-        if self.show {
-            let w = 30;
-            let filled = d * w / self.total.max(1);
-            eprint!(
-                "\r[{}{}] {d}/{} episodes ({label})",
-                "=".repeat(filled),
-                " ".repeat(w - filled),
-                self.total
-            );
-            if d == self.total {
-                eprintln!();
-            }
-        }
-    }
-}
-
 fn tally_json(t: &Tally) -> Value {
     let (lo, hi) = t.ci95();
     json!({
@@ -768,11 +741,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         Some((i, n)) => (0..args.episodes).filter(|k| k % n == i).collect(),
         None => (0..args.episodes).collect(),
     };
-    let progress = Progress {
-        total: indices.len() * splits.len(),
-        done: AtomicUsize::new(0),
-        show: std::io::stderr().is_terminal() && !args.json,
-    };
+    let progress = Progress::new(indices.len() * splits.len(), "episodes", args.json);
     let mut per_split = serde_json::Map::new();
     let mut overall = Tally::default();
     let mut failed: Vec<Value> = Vec::new();

@@ -1,9 +1,8 @@
 //! `astra generate`: expert demonstrations for training, in the dataset format of
 //! `astra_scenarios::dataset`.
 
-use std::io::IsTerminal;
+use super::progress::Progress;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -194,8 +193,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         .save(args.out.join("vocab.txt"))
         .context("writing the vocabulary")?;
     let model = astra_mpc::robots::panda();
-    let done = AtomicUsize::new(0);
-    let show = std::io::stderr().is_terminal();
+    let progress = Progress::new(indices.len(), "episodes", false);
     let wall = Instant::now();
     let results: Vec<anyhow::Result<Written>> = indices
         .par_iter()
@@ -209,7 +207,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                     .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
                     .and_then(|v| written_from(i, &v))
             {
-                done.fetch_add(1, Ordering::Relaxed);
+                progress.skip();
                 return Ok(w);
             }
             let expert = || {
@@ -267,17 +265,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                 ),
             )
             .with_context(|| format!("writing {}", path.display()))?;
-            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if show {
-                let w = 30;
-                let filled = d * w / indices.len().max(1);
-                eprint!(
-                    "\r[{}{}] {d}/{} episodes",
-                    "=".repeat(filled),
-                    " ".repeat(w - filled),
-                    indices.len()
-                );
-            }
+            progress.tick("");
             Ok(Written {
                 index: i,
                 success: record.success,
@@ -287,9 +275,6 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
             })
         })
         .collect();
-    if show {
-        eprintln!();
-    }
     let mut rows = Vec::new();
     for r in results {
         rows.push(r?);

@@ -9,6 +9,7 @@ mod ik;
 mod plan;
 #[cfg(feature = "policy")]
 mod policy;
+mod progress;
 #[cfg(feature = "physics")]
 mod report;
 mod robot;

@@ -1,5 +1,6 @@
 //! `astra policy mask` (the attention matrices) and `astra train` (Astra on a dataset).
 
+use super::progress::Progress;
 use std::io::IsTerminal;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -510,6 +511,8 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     if show {
         eprintln!("training on {source}");
     }
+    // The total is known once training has read the data: the first report creates the line.
+    let bar: std::sync::OnceLock<Progress> = std::sync::OnceLock::new();
     let report = train_from(
         &device,
         &config,
@@ -518,25 +521,14 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
         a.resume,
         a.init.as_deref(),
         |p| {
-            if show {
-                let w = 30;
-                let filled = p.step * w / p.total_steps.max(1);
-                eprint!(
-                    "\r[{}{}] step {}/{} epoch {} loss {:.4}   ",
-                    "=".repeat(filled.min(w)),
-                    " ".repeat(w - filled.min(w)),
-                    p.step,
-                    p.total_steps,
-                    p.epoch + 1,
-                    p.loss
-                );
-            }
+            let line = bar.get_or_init(|| Progress::new(p.total_steps, "steps", !show));
+            line.set(
+                p.step,
+                &format!("epoch {}, loss {:.4}", p.epoch + 1, p.loss),
+            );
             ControlFlow::Continue(())
         },
     )?;
-    if show {
-        eprintln!();
-    }
     // The checkpoints carry the dataset's vocabulary, so `astra run --policy astra` tokenises
     // prompts the way the training data was.
     if let Some(dir) = a.data.first() {
