@@ -738,3 +738,49 @@ fn report_tables_the_committed_results() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read /no/such/results"));
 }
+
+/// `--render-failures DIR`: a GIF per failed episode, annotated, and a page that shows them
+/// with their causes and the command that replays each; the replay ends as the evaluated
+/// episode did.
+#[test]
+fn eval_renders_its_failures_into_a_gallery() {
+    let e = suite("eval.toml");
+    let dir = std::env::temp_dir().join(format!("astra-gallery-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // Every grasp of the expert forced beside the target: each episode fails.
+    let out = ok(&astra(&[
+        "eval",
+        &e,
+        "--policy",
+        "expert",
+        "--episodes",
+        "1",
+        "--seed",
+        "9",
+        "--split",
+        "seen_0",
+        "--miss-first",
+        "20",
+        "--json",
+        "--render-failures",
+        dir.to_str().unwrap(),
+    ]));
+    let v: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["overall"]["successes"], 0);
+    let gifs: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|f| f.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|n| n.ends_with(".gif"))
+        .collect();
+    assert_eq!(gifs.len(), 1, "{gifs:?}");
+    assert!(gifs[0].starts_with("seen_0-"), "{}", gifs[0]);
+    let html = std::fs::read_to_string(dir.join("index.html")).unwrap();
+    assert!(
+        html.contains(&format!("<img src=\"{}\"", gifs[0])),
+        "{html}"
+    );
+    assert!(html.contains("FAILURE: "), "{html}");
+    assert!(html.contains("--miss-first 20"), "{html}");
+    assert!(!html.contains("replay differs"), "{html}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

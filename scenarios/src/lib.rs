@@ -21,6 +21,7 @@ pub mod episode;
 pub mod eval;
 pub mod executor;
 pub mod expert;
+pub mod gallery;
 pub mod language;
 #[cfg(feature = "policy")]
 pub mod learned;

@@ -4,7 +4,7 @@ use super::progress::Progress;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use astra_mpc::physics::{Camera, Frame, save_gif};
+use astra_mpc::physics::{Camera, save_gif};
 use astra_mpc::scenarios::catalogue::Difficulty;
 use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
 use astra_mpc::scenarios::eval::{
@@ -119,7 +119,8 @@ pub struct RunArgs {
     /// Injected failures: the policy's first K grasps close beside the object.
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
-    /// Write an animated GIF of the episode (320×240, 10 frames per simulated second).
+    /// Write an animated GIF of the episode (320×240, 10 frames per simulated second; each
+    /// decision, its keypose and how it ended drawn across the top, the verdict at the end).
     #[arg(long)]
     render: Option<PathBuf>,
     /// Print the episode record as JSON (every decision included).
@@ -167,6 +168,12 @@ pub struct EvalArgs {
     /// replays one.
     #[arg(long)]
     failures: Option<PathBuf>,
+    /// Replay every failed episode with the camera on and write DIR/SPLIT-TASK-SEED.gif for
+    /// each (the decision, its keypose and how it ended drawn on the frames, the failure
+    /// cause on the last ones) and DIR/index.html, a page showing them in a grid with their
+    /// causes and the commands that replay them.
+    #[arg(long, value_name = "DIR")]
+    render_failures: Option<PathBuf>,
     /// Merge the JSON outputs of shards instead of running.
     #[arg(long, num_args = 1.., conflicts_with = "suite")]
     merge: Vec<PathBuf>,
@@ -310,11 +317,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         args.miss_first,
     );
     let camera = Camera::tabletop(320, 240);
-    let mut frames: Vec<Frame> = Vec::new();
+    let mut recording = astra_mpc::scenarios::gallery::Recording::default();
     let rendering = args.render.is_some();
     let mut on_step = |s: &mut astra_mpc::physics::Sim| {
-        if rendering && s.steps().is_multiple_of(100) {
-            frames.push(s.render(&camera));
+        if rendering {
+            recording.capture(s, &camera);
         }
     };
     let record = run_task(
@@ -327,7 +334,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         &mut on_step,
     )?;
     if let Some(path) = &args.render {
-        save_gif(&frames, 10, path)?;
+        astra_mpc::scenarios::gallery::annotate(&mut recording, &record, suite.max_decision_steps);
+        save_gif(&recording.frames, 10, path)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     if args.json {
         return Ok(emit(&format!(
@@ -711,6 +720,105 @@ fn percent_1(count: u64, of: u64) -> String {
     }
 }
 
+/// Replays `failed` (episodes of `suite` at `path`) with the camera on: a GIF per episode in
+/// `dir` and the page that shows them ([`astra_mpc::scenarios::gallery`]).
+fn render_failures(
+    dir: &Path,
+    path: &Path,
+    suite: &Suite,
+    acting: &Acting,
+    args: &EvalArgs,
+    failed: &[EpisodeRecord],
+) -> anyhow::Result<()> {
+    use astra_mpc::scenarios::gallery::{self, Entry};
+    use rayon::prelude::*;
+    let model = astra_mpc::robots::panda();
+    let camera = Camera::tabletop(320, 240);
+    let progress = Progress::new(failed.len(), "failures rendered", args.json);
+    let mut policy_args = format!("--policy {}", args.policy.name());
+    if let Some(c) = &args.checkpoint {
+        policy_args.push_str(&format!(" --checkpoint {}", c.display()));
+    }
+    if args.grasp_noise > 0.0 {
+        policy_args.push_str(&format!(" --grasp-noise {}", args.grasp_noise));
+    }
+    if args.miss_first > 0 {
+        policy_args.push_str(&format!(" --miss-first {}", args.miss_first));
+    }
+    let entries: Vec<anyhow::Result<Entry>> = failed
+        .par_iter()
+        .map(|r| {
+            let split = suite
+                .split(&r.split)
+                .with_context(|| format!("no split {}", r.split))?;
+            let task = suite
+                .split_tasks(split)
+                .find(|t| t.name == r.task)
+                .with_context(|| format!("no task {} in {}", r.task, r.split))?;
+            let mut policy = make_policy(acting, suite, r.seed, args.grasp_noise, args.miss_first);
+            let (replay, mut recording) =
+                gallery::record_task(&model, suite, split, task, r.seed, policy.as_mut(), &camera)
+                    .with_context(|| format!("replaying {} {} seed {}", r.split, r.task, r.seed))?;
+            let mismatch = (replay.success != r.success
+                || replay.failure != r.failure
+                || replay.decision_steps != r.decision_steps)
+                .then(|| {
+                    format!(
+                        "evaluated: {} after {} decisions; replayed: {} after {}",
+                        r.failure.as_deref().unwrap_or("success"),
+                        r.decision_steps,
+                        replay.failure.as_deref().unwrap_or("success"),
+                        replay.decision_steps
+                    )
+                });
+            gallery::annotate(&mut recording, &replay, suite.max_decision_steps);
+            let file = gallery::gif_name(&r.split, &r.task, r.seed);
+            save_gif(&recording.frames, 10, &dir.join(&file))
+                .with_context(|| format!("writing {}", dir.join(&file).display()))?;
+            progress.tick(&r.split);
+            Ok(Entry {
+                file,
+                split: r.split.clone(),
+                task: r.task.clone(),
+                seed: r.seed,
+                prompt: r.prompt.clone(),
+                verdict: gallery::verdict(r),
+                failure: r.failure.clone(),
+                command: format!(
+                    "astra run {} --split {} --task {} --seed {} {policy_args} --render {}",
+                    path.display(),
+                    r.split,
+                    r.task,
+                    r.seed,
+                    gallery::gif_name(&r.split, &r.task, r.seed)
+                ),
+                mismatch,
+            })
+        })
+        .collect();
+    let entries = entries
+        .into_iter()
+        .collect::<anyhow::Result<Vec<Entry>>>()?;
+    let title = format!(
+        "{} failures of {} on {} (seed {}, {} episodes per split)",
+        entries.len(),
+        args.policy.name(),
+        path.display(),
+        args.seed,
+        args.episodes
+    );
+    gallery::write_index(dir, &title, &entries)
+        .with_context(|| format!("writing {}", dir.join("index.html").display()))?;
+    if !args.json {
+        eprintln!(
+            "wrote {} GIFs and {}",
+            entries.len(),
+            dir.join("index.html").display()
+        );
+    }
+    Ok(())
+}
+
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     if !args.merge.is_empty() {
         return merge(&args.merge, args.json);
@@ -741,10 +849,15 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         Some((i, n)) => (0..args.episodes).filter(|k| k % n == i).collect(),
         None => (0..args.episodes).collect(),
     };
+    if let Some(dir) = &args.render_failures {
+        // Fail before the evaluation, not after it, when the folder cannot be made.
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let progress = Progress::new(indices.len() * splits.len(), "episodes", args.json);
     let mut per_split = serde_json::Map::new();
     let mut overall = Tally::default();
     let mut failed: Vec<Value> = Vec::new();
+    let mut to_render: Vec<EpisodeRecord> = Vec::new();
     for name in &splits {
         let records = evaluate_split(
             &suite,
@@ -774,6 +887,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
                     "regrasps": r.regrasps,
                     "planning_failures": r.planning_failures,
                 }));
+                if args.render_failures.is_some() {
+                    to_render.push(r.clone());
+                }
             }
         }
         overall.merge(&t);
@@ -787,6 +903,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         }
         astra_fs::write_atomic(file, text.as_bytes())
             .with_context(|| format!("writing {}", file.display()))?;
+    }
+    if let Some(dir) = &args.render_failures {
+        render_failures(dir, path, &suite, &acting, &args, &to_render)?;
     }
     let v = json!({
         "policy": args.policy.name(),
