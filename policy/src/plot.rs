@@ -1,8 +1,7 @@
 //! Small PNG charts with no plotting dependency: line charts for training curves (panels side
 //! by side, each with its series in distinct colours, axes, and the y range printed at the
 //! top-left and bottom-left corner) and grouped bar charts with interval whiskers for
-//! evaluation results ([`write_bars`]), labelled in a built-in 3×5 font (digits, capitals,
-//! `. - _ %`).
+//! evaluation results ([`write_bars`]), labelled in the 3×5 font of `astra-raster`.
 
 use std::path::Path;
 
@@ -28,56 +27,8 @@ const W: usize = 420;
 const H: usize = 300;
 const PAD: usize = 28;
 
-/// 3×5 glyphs of `0-9 . - e`, one row per 3-bit line.
-fn glyph(c: char) -> Option<[u8; 5]> {
-    Some(match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 1, 1],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        '-' => [0, 0, 7, 0, 0],
-        'e' => [0, 7, 7, 4, 7],
-        '_' => [0, 0, 0, 0, 7],
-        '%' => [5, 1, 2, 4, 5],
-        'A' => [2, 5, 7, 5, 5],
-        'B' => [6, 5, 6, 5, 6],
-        'C' => [3, 4, 4, 4, 3],
-        'D' => [6, 5, 5, 5, 6],
-        'E' => [7, 4, 6, 4, 7],
-        'F' => [7, 4, 6, 4, 4],
-        'G' => [3, 4, 5, 5, 3],
-        'H' => [5, 5, 7, 5, 5],
-        'I' => [7, 2, 2, 2, 7],
-        'J' => [1, 1, 1, 5, 2],
-        'K' => [5, 5, 6, 5, 5],
-        'L' => [4, 4, 4, 4, 7],
-        'M' => [5, 7, 7, 5, 5],
-        'N' => [6, 5, 5, 5, 5],
-        'O' => [2, 5, 5, 5, 2],
-        'P' => [6, 5, 6, 4, 4],
-        'Q' => [2, 5, 5, 6, 3],
-        'R' => [6, 5, 6, 5, 5],
-        'S' => [3, 4, 2, 1, 6],
-        'T' => [7, 2, 2, 2, 2],
-        'U' => [5, 5, 5, 5, 7],
-        'V' => [5, 5, 5, 5, 2],
-        'W' => [5, 5, 7, 7, 5],
-        'X' => [5, 5, 2, 5, 5],
-        'Y' => [5, 5, 2, 2, 2],
-        'Z' => [7, 1, 2, 4, 7],
-        _ => return None,
-    })
-}
-
 /// Width of one character of [`Canvas::text`] (px).
-const CHAR_W: i64 = 8;
+const CHAR_W: i64 = (astra_raster::GLYPH_W as i64 + 1) * 2;
 
 struct Canvas {
     w: usize,
@@ -117,22 +68,8 @@ impl Canvas {
     }
 
     fn text(&mut self, x: i64, y: i64, s: &str) {
-        for (k, ch) in s.chars().enumerate() {
-            if let Some(g) = glyph(ch) {
-                for (r, bits) in g.iter().enumerate() {
-                    for b in 0..3 {
-                        if bits >> (2 - b) & 1 == 1 {
-                            for (ox, oy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                                self.set(
-                                    x + k as i64 * CHAR_W + b * 2 + ox,
-                                    y + r as i64 * 2 + oy,
-                                    [0; 3],
-                                );
-                            }
-                        }
-                    }
-                }
-            }
+        if let Some(mut image) = astra_raster::Image::new(&mut self.px, self.w, self.h) {
+            image.text(x, y, s, 2, [0; 3]);
         }
     }
 }
