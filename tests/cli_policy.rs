@@ -314,6 +314,8 @@ fn run_with_a_trained_checkpoint() {
         cfg.to_str().unwrap(),
         "--synthetic",
         "8",
+        "--vocab",
+        &format!("{}/scenarios/vocab.txt", env!("CARGO_MANIFEST_DIR")),
         "--epochs",
         "1",
         "--out",
@@ -417,6 +419,8 @@ fn run_with_a_trained_checkpoint() {
         &config("tiny.toml"),
         "--synthetic",
         "4",
+        "--vocab",
+        &format!("{}/scenarios/vocab.txt", env!("CARGO_MANIFEST_DIR")),
         "--epochs",
         "1",
         "--out",
@@ -433,6 +437,22 @@ fn run_with_a_trained_checkpoint() {
     ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("action bins"));
+    // A checkpoint without its vocabulary is refused, not run with the suite's.
+    std::fs::remove_file(tiny_dir.join("last").join("vocab.txt")).unwrap();
+    let out = astra(&[
+        "run",
+        &suite,
+        "--policy",
+        "astra",
+        "--checkpoint",
+        tiny_dir.join("last").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("vocab.txt") && err.contains("trained with"),
+        "{err}"
+    );
 }
 
 /// With no policy named, `run` acts with the built-in checkpoint from any directory; `policy

@@ -19,6 +19,7 @@ use safetensors::tensor::{Dtype, View};
 use crate::PolicyError;
 use crate::config::Config;
 use crate::model::Astra;
+use crate::vocab::Vocabulary;
 
 /// File names inside a checkpoint folder.
 pub const WEIGHTS: &str = "model.safetensors";
@@ -91,19 +92,45 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
         .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))
 }
 
-/// Saves `model` and `config` into `dir` (created if needed).
-pub fn save(model: &Astra, config: &Config, dir: &Path) -> Result<(), PolicyError> {
-    save_as(model, config, dir, false)
+/// Saves `model`, `config` and the vocabulary it was trained with into `dir` (created if
+/// needed), each file whole or not at all.
+pub fn save(
+    model: &Astra,
+    config: &Config,
+    vocab: &Vocabulary,
+    dir: &Path,
+) -> Result<(), PolicyError> {
+    save_as(model, config, vocab, dir, false)
 }
 
 /// [`save`] with every parameter rounded to IEEE half precision (`f16`: half the bytes, for
 /// a checkpoint that ships; [`load`] reads both). No optimiser state is involved.
-pub fn save_f16(model: &Astra, config: &Config, dir: &Path) -> Result<(), PolicyError> {
-    save_as(model, config, dir, true)
+pub fn save_f16(
+    model: &Astra,
+    config: &Config,
+    vocab: &Vocabulary,
+    dir: &Path,
+) -> Result<(), PolicyError> {
+    save_as(model, config, vocab, dir, true)
 }
 
-fn save_as(model: &Astra, config: &Config, dir: &Path, f16: bool) -> Result<(), PolicyError> {
+fn save_as(
+    model: &Astra,
+    config: &Config,
+    vocab: &Vocabulary,
+    dir: &Path,
+    f16: bool,
+) -> Result<(), PolicyError> {
+    if vocab.len() > config.model.vocab_size {
+        return Err(PolicyError::Checkpoint(format!(
+            "{}: a vocabulary of {} words for a word table of {} rows",
+            dir.display(),
+            vocab.len(),
+            config.model.vocab_size
+        )));
+    }
     std::fs::create_dir_all(dir).map_err(|e| PolicyError::Io(format!("{}: {e}", dir.display())))?;
+    write_atomic(&dir.join(crate::vocab::FILE), vocab.text().as_bytes())?;
     let mut c = Collect::default();
     model.visit(&mut c);
     if f16 {

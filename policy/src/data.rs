@@ -17,6 +17,7 @@ use serde_json::Value;
 use crate::PolicyError;
 use crate::batch::{Step, Trajectory};
 use crate::config::ModelConfig;
+use crate::vocab::Vocabulary;
 
 /// The dataset formats the loader reads: `astra-demos-v2` is v1 plus an optional `label`
 /// (the expert's bins for the state, when another actor acted) and `actor` per step.
@@ -34,8 +35,8 @@ pub struct Dataset {
     /// Whether each episode's steps carry expert labels (DART or DAgger data: every step is a
     /// lesson, successful episode or not).
     pub labelled: Vec<bool>,
-    /// Vocabulary size of the dataset's `vocab.txt` (0 when absent).
-    pub vocab_size: usize,
+    /// The dataset's `vocab.txt` (a dataset without one is an error).
+    pub vocab: Vocabulary,
 }
 
 fn ds_err(path: &Path, what: impl std::fmt::Display) -> PolicyError {
@@ -108,14 +109,16 @@ impl Dataset {
                 ),
             ));
         }
-        let vocab_size = std::fs::read_to_string(dir.join("vocab.txt"))
-            .map(|t| t.lines().filter(|l| !l.trim().is_empty()).count())
-            .unwrap_or(0);
-        if vocab_size > config.vocab_size {
+        let vocab_path = dir.join(crate::vocab::FILE);
+        let vocab_text =
+            std::fs::read_to_string(&vocab_path).map_err(|e| ds_err(&vocab_path, e))?;
+        let vocab = Vocabulary::from_text(&vocab_text, &vocab_path.display().to_string())?;
+        if vocab.len() > config.vocab_size {
             return Err(ds_err(
-                &dir.join("vocab.txt"),
+                &vocab_path,
                 format!(
-                    "{vocab_size} words, the model's vocab_size is {}",
+                    "{} words, the model's vocab_size is {}",
+                    vocab.len(),
                     config.vocab_size
                 ),
             ));
@@ -136,7 +139,7 @@ impl Dataset {
             success: Vec::with_capacity(files.len()),
             tasks: Vec::with_capacity(files.len()),
             labelled: Vec::with_capacity(files.len()),
-            vocab_size,
+            vocab,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for f in &files {

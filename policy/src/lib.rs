@@ -53,12 +53,14 @@ pub mod mask;
 pub mod model;
 pub mod plot;
 pub mod train;
+pub mod vocab;
 
 pub use batch::{Batch, State, Step, Trajectory};
 pub use config::{Attention, Config, Decoding, ModelConfig, TrainConfig};
 pub use engine::Engine;
 pub use infer::Session;
 pub use model::Astra;
+pub use vocab::Vocabulary;
 
 /// The configuration files shipped with the crate (`policy/configs/`).
 pub mod configs {

@@ -40,6 +40,7 @@ use crate::loss::{
 };
 use crate::model::Astra;
 use crate::plot::{Panel, Series, write_png};
+use crate::vocab::Vocabulary;
 
 /// The learning rate at optimiser step `step` of `total`: linear warm-up to the peak over
 /// `warmup_steps`, then a cosine decay to `min_learning_rate` at `total`.
@@ -214,11 +215,12 @@ pub fn evaluate(model: &Astra, data: &[&Trajectory], batch_size: usize) -> (f64,
 pub fn train(
     config: &Config,
     data: &[Trajectory],
+    vocab: &Vocabulary,
     out: &Path,
     resume: bool,
     progress: impl FnMut(&Progress) -> ControlFlow<()>,
 ) -> Result<Report, PolicyError> {
-    train_on(&crate::device(), config, data, out, resume, progress)
+    train_on(&crate::device(), config, data, vocab, out, resume, progress)
 }
 
 /// [`train`] on `device` (from [`crate::device_named`]; the checkpoints are the same files
@@ -227,20 +229,24 @@ pub fn train_on(
     device: &Device,
     config: &Config,
     data: &[Trajectory],
+    vocab: &Vocabulary,
     out: &Path,
     resume: bool,
     progress: impl FnMut(&Progress) -> ControlFlow<()>,
 ) -> Result<Report, PolicyError> {
-    train_from(device, config, data, out, resume, None, progress)
+    train_from(device, config, data, vocab, out, resume, None, progress)
 }
 
 /// [`train_on`], starting (unless resuming) from the weights of the checkpoint `init` instead
 /// of a seeded initialisation: a warm start, e.g. the next DAgger round from the last one's
-/// model. The optimiser starts fresh; `init`'s model configuration must equal `config`'s.
+/// model. The optimiser starts fresh; `init`'s model configuration and vocabulary must equal
+/// `config`'s and `vocab`.
+#[allow(clippy::too_many_arguments)]
 pub fn train_from(
     device: &Device,
     config: &Config,
     data: &[Trajectory],
+    vocab: &Vocabulary,
     out: &Path,
     resume: bool,
     init: Option<&Path>,
@@ -254,6 +260,28 @@ pub fn train_from(
     }
     if data.is_empty() {
         return Err(PolicyError::Data("no trajectories to train on".into()));
+    }
+    if vocab.len() > m.vocab_size {
+        return Err(PolicyError::Data(format!(
+            "a vocabulary of {} words for a word table of {} rows (the model's vocab_size)",
+            vocab.len(),
+            m.vocab_size
+        )));
+    }
+    // Row i of the word table embeds word i: a checkpoint trained with other words cannot
+    // be continued with these.
+    if resume {
+        Vocabulary::read(&out.join("last"))?.expect_same(
+            vocab,
+            &out.join("last").display().to_string(),
+            "the training data",
+        )?;
+    } else if let Some(dir) = init {
+        Vocabulary::read(dir)?.expect_same(
+            vocab,
+            &dir.display().to_string(),
+            "the training data",
+        )?;
     }
     std::fs::create_dir_all(out).map_err(|e| PolicyError::Io(format!("{}: {e}", out.display())))?;
     let (train_idx, val_idx) = split(data.len(), c.validation_fraction, c.seed);
@@ -451,7 +479,7 @@ pub fn train_from(
         }))?;
         let finished = epoch + 1 == c.epochs;
         if (epoch + 1) % c.checkpoint_every == 0 || finished {
-            checkpoint::save(&model, config, &last)?;
+            checkpoint::save(&model, config, vocab, &last)?;
             let bytes = optim
                 .into_bytes()
                 .map_err(|e| PolicyError::Checkpoint(format!("optimizer state: {e:?}")))?;
@@ -470,7 +498,7 @@ pub fn train_from(
         };
         if score > best {
             best = score;
-            checkpoint::save(&model, config, &out.join("best"))?;
+            checkpoint::save(&model, config, vocab, &out.join("best"))?;
         }
         report.epochs.push(e);
         plot_curves(out)?;

@@ -8,11 +8,16 @@ use astra_policy::batch::{Batch, Trajectory};
 use astra_policy::checkpoint;
 use astra_policy::data::{Dataset, synthetic};
 use astra_policy::train::{clip_global_norm, evaluate, learning_rate, split, train};
-use astra_policy::{Astra, Config, PolicyError, configs, device};
+use astra_policy::{Astra, Config, PolicyError, Vocabulary, configs, device};
 use burn::optim::GradientsParams;
 
 fn tiny() -> Config {
     Config::from_toml(configs::TINY, "tiny.toml").expect("tiny config")
+}
+
+/// The vocabulary of synthetic trajectories for `c`'s word table.
+fn syn(c: &Config) -> Vocabulary {
+    Vocabulary::synthetic(c.model.vocab_size)
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -45,7 +50,10 @@ fn tiny_model_overfits_a_small_synthetic_set() {
     cfg.train.batch_size = 4;
     let data = synthetic(&cfg.model, 8, 4, 11);
     let out = tmp("overfit");
-    let report = train(&cfg, &data, &out, false, |_| ControlFlow::Continue(())).unwrap();
+    let report = train(&cfg, &data, &syn(&cfg), &out, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     let first = report.epochs.first().unwrap().train_loss;
     let last = report.epochs.last().unwrap().train_loss;
     assert!(last < 0.05 * first, "loss {first} -> {last}");
@@ -84,12 +92,15 @@ fn a_resumed_run_continues_exactly() {
     cfg.train.cdl_alpha = 0.2;
     let data = synthetic(&cfg.model, 10, 3, 12);
     let whole = tmp("whole");
-    let r = train(&cfg, &data, &whole, false, |_| ControlFlow::Continue(())).unwrap();
+    let r = train(&cfg, &data, &syn(&cfg), &whole, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     assert!(!r.interrupted);
     let steps_per_epoch = 9usize.div_ceil(cfg.train.batch_size);
     // Interrupt in the middle of the third epoch: the checkpoint holds two epochs.
     let parts = tmp("parts");
-    let r = train(&cfg, &data, &parts, false, |p| {
+    let r = train(&cfg, &data, &syn(&cfg), &parts, false, |p| {
         if p.step == 2 * steps_per_epoch + 1 {
             ControlFlow::Break(())
         } else {
@@ -99,7 +110,10 @@ fn a_resumed_run_continues_exactly() {
     .unwrap();
     assert!(r.interrupted);
     assert_eq!(r.epochs.len(), 2);
-    let r = train(&cfg, &data, &parts, true, |_| ControlFlow::Continue(())).unwrap();
+    let r = train(&cfg, &data, &syn(&cfg), &parts, true, |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     assert_eq!(
         r.epochs.iter().map(|e| e.epoch).collect::<Vec<_>>(),
         vec![2, 3]
@@ -124,7 +138,9 @@ fn a_resumed_run_continues_exactly() {
     let mut other = cfg.clone();
     other.model.width = 48;
     assert!(matches!(
-        train(&other, &data, &parts, true, |_| ControlFlow::Continue(())),
+        train(&other, &data, &syn(&other), &parts, true, |_| {
+            ControlFlow::Continue(())
+        }),
         Err(PolicyError::Checkpoint(_))
     ));
 }
@@ -136,7 +152,7 @@ fn checkpoints_round_trip_and_reject_bad_files() {
     let model = Astra::seeded(&cfg.model, 21, &dev).unwrap();
     let data = synthetic(&cfg.model, 3, 3, 22);
     let dir = tmp("ckpt");
-    checkpoint::save(&model, &cfg, &dir).unwrap();
+    checkpoint::save(&model, &cfg, &syn(&cfg), &dir).unwrap();
     let (back, back_cfg) = checkpoint::load(&dir, &dev).unwrap();
     assert_eq!(back_cfg, cfg);
     assert!(
@@ -149,7 +165,7 @@ fn checkpoints_round_trip_and_reject_bad_files() {
     wide.model.width = 48;
     let other = Astra::seeded(&wide.model, 1, &dev).unwrap();
     let wrong = tmp("ckpt-wrong");
-    checkpoint::save(&other, &wide, &wrong).unwrap();
+    checkpoint::save(&other, &wide, &syn(&wide), &wrong).unwrap();
     let err = checkpoint::load_weights(Astra::new(&cfg.model, &dev).unwrap(), &wrong).unwrap_err();
     assert!(
         matches!(&err, PolicyError::Checkpoint(m) if m.contains("shape")),
@@ -249,7 +265,7 @@ fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
         "action_space": {"bins": c.action_bins},
     });
     std::fs::write(dir.join("dataset.json"), meta.to_string()).unwrap();
-    std::fs::write(dir.join("vocab.txt"), "regular\npick\nred\n").unwrap();
+    std::fs::write(dir.join("vocab.txt"), "<pad>\n<unk>\npick\nred\n").unwrap();
     let obj = |id: f64| {
         let mut v = vec![0.0; c.object_features];
         v[0] = id;
@@ -265,13 +281,29 @@ fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
     std::fs::write(dir.join("episodes/000000.json"), ep.to_string()).unwrap();
     let ds = Dataset::load(&dir, c, 0).unwrap();
     assert_eq!(ds.trajectories.len(), 1);
-    assert_eq!(ds.vocab_size, 3);
+    assert_eq!(ds.vocab.words(), &["<pad>", "<unk>", "pick", "red"]);
     let t = &ds.trajectories[0];
     assert_eq!(t.prompt, vec![1, 2]);
     assert_eq!(t.steps.len(), 1, "a step without an action is left out");
     let mut ids: Vec<f32> = t.steps[0].objects.iter().map(|o| o[0]).collect();
     ids.sort_by(f32::total_cmp);
     assert_eq!(ids, vec![1.0, 2.0, 3.0]);
+
+    // A dataset without a vocabulary, or with one that does not start with <pad> and
+    // <unk>, or lists a word twice, is refused, naming the file.
+    for (text, says) in [
+        (None, "vocab.txt"),
+        (Some("pick\nred\n"), "<pad> and <unk>"),
+        (Some("<pad>\n<unk>\nred\nred\n"), "twice"),
+    ] {
+        match text {
+            Some(t) => std::fs::write(dir.join("vocab.txt"), t).unwrap(),
+            None => std::fs::remove_file(dir.join("vocab.txt")).unwrap(),
+        }
+        let err = Dataset::load(&dir, c, 0).unwrap_err().to_string();
+        assert!(err.contains("vocab.txt") && err.contains(says), "{err}");
+    }
+    std::fs::write(dir.join("vocab.txt"), "<pad>\n<unk>\npick\nred\n").unwrap();
 
     // A bin out of range names the file and step.
     let bad = ep.to_string().replace("[1,2,3,4,5,6,1]", "[1,2,3,4,5,6,7]");
@@ -662,7 +694,10 @@ fn training_with_fresh_words_leaves_unnamed_rows_as_drawn() {
         }
     }
     let out = tmp("fresh-train");
-    let report = train(&c, &data, &out, false, |_| ControlFlow::Continue(())).expect("trains");
+    let report = train(&c, &data, &syn(&c), &out, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("trains");
     assert!(!report.interrupted);
     let init = Astra::seeded(&c.model, c.train.seed, &device()).expect("model");
     let (trained, _) = checkpoint::load(&out.join("last"), &device()).expect("loads");
@@ -701,7 +736,10 @@ fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
         }
     }
     let first = tmp("warm-fresh-first");
-    train(&plain, &data, &first, false, |_| ControlFlow::Continue(())).expect("trains");
+    train(&plain, &data, &syn(&plain), &first, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("trains");
     let (warm, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
     let seeded = Astra::seeded(&plain.model, plain.train.seed, &device()).expect("model");
     let row = |m: &Astra, r: usize| m.word_embedding(r).expect("in the vocabulary");
@@ -720,6 +758,7 @@ fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
         &device(),
         &c,
         &data,
+        &syn(&c),
         &out,
         false,
         Some(&first.join("last")),
@@ -747,4 +786,64 @@ fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
     assert_eq!(row(&redrawn, 61), row(&warm_again, 61));
     let _ = std::fs::remove_dir_all(&first);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The vocabulary is part of a checkpoint: saved with the weights, required to load a
+/// tokenizer, and a warm start or a resumed run with other words is refused.
+#[test]
+fn checkpoints_carry_their_vocabulary_and_refuse_another() {
+    let mut cfg = tiny();
+    cfg.train.epochs = 1;
+    cfg.train.validation_fraction = 0.0;
+    let data = synthetic(&cfg.model, 6, 2, 3);
+    let words = syn(&cfg);
+    let out = tmp("vocab-first");
+    train(&cfg, &data, &words, &out, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("trains");
+    for sub in ["last", "best"] {
+        assert_eq!(Vocabulary::read(&out.join(sub)).expect("saved"), words);
+    }
+    // Other words: the same ids, one renamed.
+    let mut text = words.text();
+    text = text.replacen("w2\n", "apple\n", 1);
+    let other = Vocabulary::from_text(&text, "other").expect("valid");
+    let second = tmp("vocab-second");
+    let e = astra_policy::train::train_from(
+        &device(),
+        &cfg,
+        &data,
+        &other,
+        &second,
+        false,
+        Some(&out.join("last")),
+        |_| ControlFlow::Continue(()),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("id 2") && e.contains("apple"), "{e}");
+    let e = train(&cfg, &data, &other, &out, true, |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("vocabulary"), "{e}");
+    // A vocabulary longer than the word table is refused before anything is written.
+    let long = Vocabulary::synthetic(cfg.model.vocab_size + 1);
+    let third = tmp("vocab-third");
+    let e = train(&cfg, &data, &long, &third, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("vocab_size"), "{e}");
+    assert!(!third.join("last").exists());
+    // A checkpoint folder without vocab.txt.
+    std::fs::remove_file(out.join("best").join("vocab.txt")).unwrap();
+    let e = Vocabulary::read(&out.join("best")).unwrap_err().to_string();
+    assert!(e.contains("vocab.txt") && e.contains("trained with"), "{e}");
+    for d in [out, second, third] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }

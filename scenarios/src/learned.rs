@@ -87,8 +87,9 @@ impl AstraPolicy {
         })
     }
 
-    /// Loads a checkpoint folder ([`astra_policy::checkpoint`]). Its `vocab.txt` (which
-    /// `astra train` copies from the dataset) is the tokenizer when present, else `vocab`.
+    /// Loads a checkpoint folder ([`astra_policy::checkpoint`]): its weights, configuration
+    /// and `vocab.txt` (the vocabulary it was trained with, which tokenises the prompts; a
+    /// checkpoint without one is an error), checked against the suite's vocabulary `vocab`.
     pub fn load(
         dir: &Path,
         vocab: Tokenizer,
@@ -96,16 +97,12 @@ impl AstraPolicy {
         space: ActionSpace,
     ) -> Result<Self, PolicyError> {
         let (model, _) = astra_policy::checkpoint::load(dir, &astra_policy::device())?;
-        let file = dir.join("vocab.txt");
-        let vocab = if file.is_file() {
-            let own = Tokenizer::from_file(&file)
-                .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", file.display())))?;
-            check_vocabulary(&own, &vocab, &file.display().to_string())?;
-            own
-        } else {
-            vocab
-        };
-        Self::new(model, vocab, catalogue, space)
+        let words = astra_policy::Vocabulary::read(dir)?;
+        let file = dir.join(astra_policy::vocab::FILE);
+        let own = Tokenizer::from_text(&words.text(), file.display().to_string())
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", file.display())))?;
+        check_vocabulary(&own, &vocab, &file.display().to_string())?;
+        Self::new(model, own, catalogue, space)
     }
 
     /// The checkpoint built into the binary ([`astra_policy::builtin`]), checked against the

@@ -10,7 +10,7 @@ use astra_mpc::policy::data::{Dataset, synthetic};
 use astra_mpc::policy::mask::{Layout, Mask, TokenKind};
 use astra_mpc::policy::plot::write_mask_png;
 use astra_mpc::policy::train::train_from;
-use astra_mpc::policy::{Attention, Config, Decoding};
+use astra_mpc::policy::{Attention, Config, Decoding, Vocabulary};
 use astra_mpc::scenarios::episode::RUNNER;
 use clap::{Args, Subcommand};
 use serde_json::json;
@@ -137,15 +137,11 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
     if a.out.canonicalize().ok() == a.checkpoint.canonicalize().ok() {
         bail!("--out must differ from --checkpoint");
     }
+    let vocab = astra_mpc::policy::Vocabulary::read(&a.checkpoint)?;
     if a.f16 {
-        astra_mpc::policy::checkpoint::save_f16(&model, &config, &a.out)?;
+        astra_mpc::policy::checkpoint::save_f16(&model, &config, &vocab, &a.out)?;
     } else {
-        astra_mpc::policy::checkpoint::save(&model, &config, &a.out)?;
-    }
-    let vocab = a.checkpoint.join("vocab.txt");
-    if vocab.is_file() {
-        let text = std::fs::read(&vocab).with_context(|| format!("reading {}", vocab.display()))?;
-        astra_mpc::policy::checkpoint::write_atomic(&a.out.join("vocab.txt"), &text)?;
+        astra_mpc::policy::checkpoint::save(&model, &config, &vocab, &a.out)?;
     }
     if let Some(recipe) = &a.recipe {
         let mut evals = Vec::new();
@@ -424,6 +420,11 @@ pub struct TrainArgs {
     /// is the prompt-coloured object's position and yaw), for smoke tests and benchmarks.
     #[arg(long)]
     synthetic: Option<usize>,
+    /// With --synthetic: the vocabulary to save with the checkpoints (a `vocab.txt`, e.g.
+    /// scenarios/vocab.txt, so the checkpoint can be run on a suite); default `<pad>`,
+    /// `<unk>`, `w2`, `w3`, ... (a dataset brings its own).
+    #[arg(long, conflicts_with = "data", requires = "synthetic")]
+    vocab: Option<PathBuf>,
     /// Output folder: last/ and best/ checkpoints, metrics.jsonl, curves.png.
     #[arg(long)]
     out: PathBuf,
@@ -459,20 +460,21 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
     }
     config.validate()?;
     let device = astra_mpc::policy::device_named(&a.device)?;
-    let (data, source) = match (a.data.first(), a.synthetic) {
+    let (data, vocab, source) = match (a.data.first(), a.synthetic) {
         (Some(first), _) => {
-            let vocab_of = |dir: &PathBuf| std::fs::read_to_string(dir.join("vocab.txt")).ok();
             let mut keep = Vec::new();
             let mut parts = Vec::new();
+            let mut vocab: Option<Vocabulary> = None;
             for dir in &a.data {
-                if vocab_of(dir) != vocab_of(first) {
-                    bail!(
-                        "{}: its vocab.txt differs from {}'s",
-                        dir.display(),
-                        first.display()
-                    );
-                }
                 let ds = Dataset::load(dir, &config.model, config.train.seed)?;
+                match &vocab {
+                    None => vocab = Some(ds.vocab.clone()),
+                    Some(v) => ds.vocab.expect_same(
+                        v,
+                        &dir.display().to_string(),
+                        &first.display().to_string(),
+                    )?,
+                }
                 let total = ds.trajectories.len();
                 let before = keep.len();
                 // Labelled episodes (DART, DAgger) teach at every step, failed or not.
@@ -491,7 +493,8 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
                     keep.len() - before
                 ));
             }
-            (keep, parts.join(", "))
+            let vocab = vocab.context("no dataset")?;
+            (keep, vocab, parts.join(", "))
         }
         (None, Some(n)) => (
             synthetic(
@@ -500,6 +503,14 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
                 config.model.max_steps.min(8),
                 config.train.seed,
             ),
+            match &a.vocab {
+                Some(f) => Vocabulary::from_text(
+                    &std::fs::read_to_string(f)
+                        .with_context(|| format!("reading {}", f.display()))?,
+                    &f.display().to_string(),
+                )?,
+                None => Vocabulary::synthetic(config.model.vocab_size),
+            },
             format!("{n} synthetic trajectories"),
         ),
         (None, None) => bail!("give --data DIR or --synthetic N"),
@@ -517,6 +528,7 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
         &device,
         &config,
         &data,
+        &vocab,
         &a.out,
         a.resume,
         a.init.as_deref(),
@@ -529,21 +541,6 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
             ControlFlow::Continue(())
         },
     )?;
-    // The checkpoints carry the dataset's vocabulary, so `astra run --policy astra` tokenises
-    // prompts the way the training data was.
-    if let Some(dir) = a.data.first() {
-        let vocab = dir.join("vocab.txt");
-        if vocab.is_file() {
-            for sub in ["last", "best"] {
-                let to = a.out.join(sub).join("vocab.txt");
-                if to.parent().is_some_and(|p| p.is_dir()) {
-                    std::fs::copy(&vocab, &to).with_context(|| {
-                        format!("copying {} to {}", vocab.display(), to.display())
-                    })?;
-                }
-            }
-        }
-    }
     let mean = |v: &[f64]| {
         if v.is_empty() {
             f64::NAN
