@@ -181,6 +181,27 @@ fn checkpoints_round_trip_and_reject_bad_files() {
         "{err}"
     );
 
+    // A header that claims more bytes than the file has (a length prefix of 2^60, then an
+    // offset past the end), refused by name, nothing of that size reserved.
+    let mut huge = (1u64 << 60).to_le_bytes().to_vec();
+    huge.extend_from_slice(b"{}");
+    std::fs::write(dir.join(checkpoint::WEIGHTS), &huge).unwrap();
+    let err = checkpoint::load(&dir, &dev).unwrap_err();
+    assert!(
+        matches!(&err, PolicyError::Checkpoint(m) if m.contains("safetensors")),
+        "{err}"
+    );
+    let header = br#"{"word.weight":{"dtype":"F32","shape":[64,32],"data_offsets":[0,8192]}}"#;
+    let mut past = (header.len() as u64).to_le_bytes().to_vec();
+    past.extend_from_slice(header);
+    past.extend_from_slice(&[0u8; 16]);
+    std::fs::write(dir.join(checkpoint::WEIGHTS), &past).unwrap();
+    let err = checkpoint::load(&dir, &dev).unwrap_err();
+    assert!(
+        matches!(&err, PolicyError::Checkpoint(m) if m.contains("safetensors")),
+        "{err}"
+    );
+
     // Garbage config.
     std::fs::write(dir.join(checkpoint::CONFIG), "{\"model\": 3}").unwrap();
     assert!(matches!(
