@@ -12,9 +12,10 @@ use nalgebra::UnitQuaternion;
 use serde_json::{Value, json};
 
 use super::emit;
-use super::plan::{TrajectoryFile, load_scene, validate_samples};
+use super::plan::load_scene;
 use super::robot::{RobotArg, parse_q};
 use super::table::render;
+use astra_mpc::control::sampled::SampledTrajectory;
 
 #[derive(Debug, Args)]
 pub struct SimArgs {
@@ -59,11 +60,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let samples: Vec<astra_mpc::physics::Sample> = match &args.trajectory {
         None => Vec::new(),
         Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let file: TrajectoryFile = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a trajectory file", path.display()))?;
-            validate_samples(&model, &file).with_context(|| path.display().to_string())?;
+            let file = SampledTrajectory::read(path)?;
+            file.validate(&model)
+                .with_context(|| path.display().to_string())?;
             let first = file
                 .samples
                 .first()
