@@ -286,11 +286,6 @@ enum GripperMode {
     },
 }
 
-/// One sample of a sampled trajectory: time, positions, velocities, accelerations (the format
-/// `astra plan` writes; `astra sim` runs them through the executor,
-/// `astra_scenarios::executor`).
-pub type Sample = (f64, Vec<f64>, Vec<f64>, Vec<f64>);
-
 /// The gripper's state, like libfranka's `GripperState`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GripperStatus {

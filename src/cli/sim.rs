@@ -15,7 +15,7 @@ use super::emit;
 use super::plan::load_scene;
 use super::robot::{RobotArg, parse_q};
 use super::table::render;
-use astra_mpc::control::sampled::SampledTrajectory;
+use astra_mpc::control::sampled::{Sample, SampledTrajectory};
 
 #[derive(Debug, Args)]
 pub struct SimArgs {
@@ -57,7 +57,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let scene = load_scene(&args.scene)?;
     let start_name = scene.robot_start.clone().unwrap_or_else(|| "ready".into());
     let start = parse_q(&model, &start_name).context("the scene's [robot] start")?;
-    let samples: Vec<astra_mpc::physics::Sample> = match &args.trajectory {
+    let samples: Vec<Sample> = match &args.trajectory {
         None => Vec::new(),
         Some(path) => {
             let file = SampledTrajectory::read(path)?;
@@ -80,12 +80,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
                 );
             }
             file.samples
-                .into_iter()
-                .map(|s| (s.t, s.q, s.qd, s.qdd))
-                .collect()
         }
     };
-    let traj_duration = samples.last().map_or(0.0, |s| s.0);
+    let traj_duration = samples.last().map_or(0.0, |s| s.t);
     let duration = args.duration.unwrap_or(if samples.is_empty() {
         2.0
     } else {
@@ -127,15 +124,15 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         // reaches at most one target per tick, so a file sampled at the tick or finer would
         // run slow), and the last sample.
         let mut targets: Vec<JointState> = Vec::new();
-        let mut last_t = samples[0].0;
-        for (k, (t, q, qd, qdd)) in samples.iter().enumerate().skip(1) {
-            if t - last_t >= TARGET_SPACING_S || k + 1 == samples.len() {
+        let mut last_t = samples[0].t;
+        for (k, s) in samples.iter().enumerate().skip(1) {
+            if s.t - last_t >= TARGET_SPACING_S || k + 1 == samples.len() {
                 targets.push(JointState {
-                    q: q.clone(),
-                    qd: qd.clone(),
-                    qdd: qdd.clone(),
+                    q: s.q.clone(),
+                    qd: s.qd.clone(),
+                    qdd: s.qdd.clone(),
                 });
-                last_t = *t;
+                last_t = s.t;
             }
         }
         let checker = astra_mpc::control::CollisionChecker::new(&model, &scene);
