@@ -41,7 +41,8 @@ use crate::collision::CollisionChecker;
 use crate::scene::Scene;
 use crate::trajectory::{JointTrajectory, LimitKind};
 
-/// One sample: time and the joints' positions, velocities and accelerations.
+/// One sample: time and the joints' positions, velocities and accelerations (a file's
+/// record: [`crate::trajectory::TrajectoryPoint`] without the jerk, which files do not carry).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sample {
