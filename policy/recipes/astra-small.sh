@@ -39,6 +39,11 @@
 #     the same way for N more epochs, kept when better on the selection seeds (the shipped
 #     checkpoint is round 3 of work/astra-v7: round 2 19/40, round 3 29/40 on the training
 #     suite's seeds since 4b1cc61).
+#  4c. Round 4 (R4_EPOCHS=N, default 8; 0 skips it): where round 3 was kept, it is continued
+#     for N more epochs with fresh words (R4_CONFIG, default
+#     policy/configs/astra-small-binned-fresh.toml: a named kind or colour word replaced by a
+#     fresh random vector with probability 0.2, the words no training prompt names always
+#     fresh, their rows redrawn at the warm start), kept when better on the selection seeds.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Every episode of data generation and selection runs its motions through the Controller (the
 # only runner since cf11865), on the training split whose distractors carry only the words its
@@ -68,6 +73,8 @@ DAGGER_MISSES=${DAGGER_MISSES:-0}
 R1_EPOCHS=${R1_EPOCHS:-3}
 R2_EPOCHS=${R2_EPOCHS:-8}
 R3_EPOCHS=${R3_EPOCHS:-8}
+R4_EPOCHS=${R4_EPOCHS:-8}
+R4_CONFIG=${R4_CONFIG:-policy/configs/astra-small-binned-fresh.toml}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
@@ -157,6 +164,18 @@ if [ "$R3_EPOCHS" -gt 0 ] && [ "$best" = r2 ]; then
   echo "selection (train suite, seed 1000, $SELECT episodes): r2 $r2, r3 $r3" >&2
   if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r3" "$r2"; then
     best=r3
+  fi
+fi
+
+if [ "$R4_EPOCHS" -gt 0 ] && [ "$best" = r3 ]; then
+  # Now that positions are copied well, the word matching: round 3 continued with fresh words
+  # (R4_CONFIG; its warm start redraws the rows of the words no training prompt names).
+  stage "4c. round 4: r3 continued for $R4_EPOCHS epochs with $R4_CONFIG"
+  CONFIG="$R4_CONFIG" train "$WORK/r4" "$R4_EPOCHS" "$WORK/r3/best" "${data[@]}"
+  r3=$(select_rate r3); r4=$(select_rate r4)
+  echo "selection (train suite, seed 1000, $SELECT episodes): r3 $r3, r4 $r4" >&2
+  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r4" "$r3"; then
+    best=r4
   fi
 fi
 
