@@ -36,24 +36,29 @@
 #     17/40, round 2 25/40). The model is underfit after rounds 0-1 (about 1000 optimiser
 #     steps): more steps are what helped.
 #  4b. Round 3 (R3_EPOCHS=N, default 8; 0 skips it): where round 2 was kept, it is continued
-#     the same way for N more epochs, kept when better on the selection seeds (the shipped
-#     checkpoint is round 3 of work/astra-v7: round 2 19/40, round 3 29/40 on the training
-#     suite's seeds since 4b1cc61).
+#     the same way for N more epochs, kept when better on the selection seeds (work/astra-v7:
+#     round 2 19/40, round 3 29/40 on the training suite's seeds since 4b1cc61).
 #  4c. Round 4 (R4_EPOCHS=N, default 8; 0 skips it): where round 3 was kept, it is continued
 #     for N more epochs with fresh words (R4_CONFIG, default
 #     policy/configs/astra-small-binned-fresh.toml: a named kind or colour word replaced by a
 #     fresh random vector with probability 0.2, the words no training prompt names always
-#     fresh, their rows redrawn at the warm start), kept when better on the selection seeds.
+#     fresh, their rows redrawn at the warm start), kept when better on the selection seeds
+#     (the shipped checkpoint is round 4 of work/astra-v7's data: round 3 29/40, round 4
+#     36/40; the plain configuration continued the same way 33/40).
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Every episode of data generation and selection runs its motions through the Controller (the
 # only runner since cf11865), on the training split whose distractors carry only the words its
 # tasks name (since 4b1cc61). The shipped checkpoint's data were generated open loop with the
 # old training split: `git checkout ec1c1d8` and this script (its RUNNER=open-loop default)
-# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its round 3 (stage 4b here, which
-# that commit lacks) then by hand, at HEAD (whose `generate --resume` refuses open-loop data):
+# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its rounds 3 and 4 (stages 4b and
+# 4c here, which that commit lacks) then by hand, at HEAD (whose `generate --resume` refuses
+# open-loop data):
 #   astra train --config policy/configs/astra-small-binned.toml --data work/astra-v7/dart0 \
 #     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --init work/astra-v7/r2/best \
 #     --out work/astra-v7/r3 --epochs 8
+#   astra train --config policy/configs/astra-small-binned-fresh.toml --data work/astra-v7/dart0 \
+#     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --init work/astra-v7/r3/best \
+#     --out work/astra-v7/r4 --epochs 8
 # At HEAD from scratch the script gave a much weaker round 1 (6/40 on the selection seeds
 # against 20/40; BENCHMARKS.md "sixth round"): it is not yet the recipe of a checkpoint that
 # ships.
