@@ -427,28 +427,22 @@ fn run_with_a_trained_checkpoint() {
         tiny_dir.to_str().unwrap(),
     ]);
     assert!(out.status.success());
-    let out = astra(&[
-        "run",
-        &suite,
-        "--policy",
-        "astra",
-        "--checkpoint",
-        tiny_dir.join("last").to_str().unwrap(),
-    ]);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("action bins"));
+    let refused = || {
+        let out = astra(&[
+            "run",
+            &suite,
+            "--policy",
+            "astra",
+            "--checkpoint",
+            tiny_dir.join("last").to_str().unwrap(),
+        ]);
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    assert!(refused().contains("action bins"));
     // A checkpoint without its vocabulary is refused, not run with the suite's.
     std::fs::remove_file(tiny_dir.join("last").join("vocab.txt")).unwrap();
-    let out = astra(&[
-        "run",
-        &suite,
-        "--policy",
-        "astra",
-        "--checkpoint",
-        tiny_dir.join("last").to_str().unwrap(),
-    ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = refused();
     assert!(
         err.contains("vocab.txt") && err.contains("trained with"),
         "{err}"

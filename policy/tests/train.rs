@@ -690,6 +690,23 @@ fn fresh_words_stand_for_a_named_word_everywhere_and_unnamed_words_are_always_fr
     assert!(e.contains("fresh_probability"), "{e}");
 }
 
+/// Colour `c` on the last object (a distractor) of every step of every trajectory, and in no
+/// prompt (`c` there becomes `c + 1`).
+fn distractor_only_colour(data: &mut [Trajectory], c: u32) {
+    for t in data {
+        for w in &mut t.prompt {
+            if *w == c {
+                *w = c + 1;
+            }
+        }
+        for s in &mut t.steps {
+            if let Some(o) = s.objects.last_mut() {
+                o[1] = c as f32;
+            }
+        }
+    }
+}
+
 /// Training with fresh words runs, and the row of a word that only distractors carry does not
 /// move from its initial draw (no gradient, no decay beyond AdamW's).
 #[test]
@@ -701,19 +718,7 @@ fn training_with_fresh_words_leaves_unnamed_rows_as_drawn() {
     c.train.cdl_negatives = 1;
     c.train.validation_fraction = 0.0;
     let mut data = synthetic(&c.model, 12, 3, 21);
-    // Colour 60 only on a distractor of every trajectory, never in a prompt.
-    for t in &mut data {
-        for w in &mut t.prompt {
-            if *w == 60 {
-                *w = 61;
-            }
-        }
-        for s in &mut t.steps {
-            if let Some(o) = s.objects.last_mut() {
-                o[1] = 60.0;
-            }
-        }
-    }
+    distractor_only_colour(&mut data, 60);
     let out = tmp("fresh-train");
     let report = train(&c, &data, &syn(&c), &out, false, |_| {
         ControlFlow::Continue(())
@@ -743,19 +748,7 @@ fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
     plain.train.epochs = 2;
     plain.train.validation_fraction = 0.0;
     let mut data = synthetic(&plain.model, 12, 3, 21);
-    // Colour 60 only on a distractor of every trajectory, never in a prompt.
-    for t in &mut data {
-        for w in &mut t.prompt {
-            if *w == 60 {
-                *w = 61;
-            }
-        }
-        for s in &mut t.steps {
-            if let Some(o) = s.objects.last_mut() {
-                o[1] = 60.0;
-            }
-        }
-    }
+    distractor_only_colour(&mut data, 60);
     let first = tmp("warm-fresh-first");
     train(&plain, &data, &syn(&plain), &first, false, |_| {
         ControlFlow::Continue(())

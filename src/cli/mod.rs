@@ -9,6 +9,7 @@ mod ik;
 mod plan;
 #[cfg(feature = "policy")]
 mod policy;
+#[cfg(any(feature = "physics", feature = "policy"))]
 mod progress;
 #[cfg(feature = "physics")]
 mod report;

@@ -18,6 +18,7 @@ pub struct Progress {
     /// Units done without this run's work (resumed): not counted in the time per unit.
     skipped: AtomicUsize,
     /// Whether [`Self::set`] has been called (its first call sets `skipped`).
+    #[cfg_attr(not(feature = "policy"), allow(dead_code))]
     set_before: std::sync::atomic::AtomicBool,
     show: bool,
     started: Instant,
@@ -59,6 +60,7 @@ impl Progress {
 
     /// `done` units done in all. The first call's count less one is taken as done before this
     /// run (a resumed training run's first step is past 0).
+    #[cfg_attr(not(feature = "policy"), allow(dead_code))]
     pub fn set(&self, done: usize, label: &str) {
         if !self.set_before.swap(true, Ordering::Relaxed) {
             self.skipped
