@@ -21,6 +21,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// synced so that the rename itself survives a crash. On any error the temporary file is
 /// removed and what was at `path` is untouched.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// [`write_atomic`] with the temporary file's contents written by `write` (tests inject a
+/// failing writer through it).
+fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let dir = path
         .parent()
@@ -42,7 +51,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     ));
     let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        write(&mut f)?;
         f.sync_all()?;
         drop(f);
         std::fs::rename(&tmp, path)
@@ -102,5 +111,56 @@ mod tests {
         assert!(write_atomic(&d.join("no/such/folder/x"), b"x").is_err());
         assert!(write_atomic(Path::new("/"), b"x").is_err());
         let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// A disk that fills up half-way through the write: the error is the writer's
+    /// (`StorageFull`), the previous file is intact and no temporary file is left. Injected
+    /// here; `a_full_tmpfs_keeps_what_was_there` does it with a real full file system where
+    /// the machine lets a test mount one.
+    #[test]
+    fn a_full_disk_keeps_what_was_there() {
+        let d = dir("full");
+        let p = d.join("results.json");
+        write_atomic(&p, b"the old results").unwrap();
+        let e = write_atomic_with(&p, |f| {
+            f.write_all(b"half of the new")?;
+            Err(std::io::Error::from(std::io::ErrorKind::StorageFull))
+        })
+        .unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::StorageFull);
+        assert_eq!(std::fs::read(&p).unwrap(), b"the old results");
+        assert!(leftovers(&d).is_empty(), "{:?}", leftovers(&d));
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// The same on a real 64 KiB tmpfs (Linux, where the test may mount one: as root in a
+    /// container that allows it); elsewhere it says why it did not run.
+    #[test]
+    fn a_full_tmpfs_keeps_what_was_there() {
+        let d = dir("tmpfs");
+        let mounted = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
+            .arg(&d)
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if !mounted {
+            eprintln!("no tmpfs could be mounted here: the injected test covers a full disk");
+            let _ = std::fs::remove_dir_all(&d);
+            return;
+        }
+        let p = d.join("results.json");
+        let outcome = std::panic::catch_unwind(|| {
+            write_atomic(&p, b"the old results").unwrap();
+            let e = write_atomic(&p, &vec![7u8; 256 * 1024]).unwrap_err();
+            assert_eq!(e.raw_os_error(), Some(28), "ENOSPC expected: {e}");
+            assert_eq!(std::fs::read(&p).unwrap(), b"the old results");
+            assert!(leftovers(&d).is_empty(), "{:?}", leftovers(&d));
+        });
+        let _ = std::process::Command::new("umount").arg(&d).status();
+        let _ = std::fs::remove_dir_all(&d);
+        if let Err(e) = outcome {
+            std::panic::resume_unwind(e);
+        }
     }
 }
