@@ -79,15 +79,6 @@ fn ordered(a: &str, b: &str) -> (String, String) {
     }
 }
 
-/// The name of a body of `checker` (robot links by their URDF name).
-fn body_name(model: &RobotModel, checker: &CollisionChecker, body: Body) -> String {
-    match body {
-        Body::Link(l) => model.link(l).name.clone(),
-        Body::Scene(i) => checker.scene_names()[i].clone(),
-        Body::Attached(i) => checker.attached_names()[i].clone(),
-    }
-}
-
 #[test]
 fn example_scenes_load_and_ready_is_free() {
     let panda = astra_robots::panda();
@@ -123,7 +114,7 @@ proptest! {
         let fast = checker
             .first_collision(&mut data, &q)
             .unwrap()
-            .map(|(a, b)| ordered(&body_name(&panda, &checker, a), &body_name(&panda, &checker, b)));
+            .map(|(a, b)| ordered(checker.body_name(a), checker.body_name(b)));
         let brute = brute_force(&panda, &scene, &q);
         prop_assert_eq!(fast.is_some(), checker.in_collision(&mut data, &q).unwrap());
         // parry's f32 GJK misjudges pairs within millimetres of touching: link5/link7 at one
@@ -143,7 +134,7 @@ proptest! {
             let near: Vec<(String, String)> = near
                 .iter()
                 .filter(|p| p.distance.abs() < 0.005)
-                .map(|p| ordered(&body_name(&panda, &checker, p.a), &body_name(&panda, &checker, p.b)))
+                .map(|p| ordered(checker.body_name(p.a), checker.body_name(p.b)))
                 .collect();
             for pair in &disagreeing {
                 prop_assert!(near.contains(pair), "checker {:?}, brute force {:?}: {:?} is not within 5 mm", fast, brute, pair);

@@ -186,27 +186,31 @@ pub fn save_gif(frames: &[Frame], delay_cs: u16, path: &Path) -> Result<(), Imag
             ),
         ));
     }
-    // The distinct colours of all frames, in order of first appearance.
-    let mut index: std::collections::HashMap<[u8; 3], u8> = std::collections::HashMap::new();
+    // The distinct colours of all frames, in order of first appearance: a bit per 24-bit
+    // colour (2 MiB).
+    let key = |p: &[u8]| (usize::from(p[0]) << 16) | (usize::from(p[1]) << 8) | usize::from(p[2]);
+    let mut seen = vec![0u64; (1 << 24) / 64];
     let mut distinct: Vec<[u8; 3]> = Vec::new();
-    let mut seen: std::collections::HashSet<[u8; 3]> = std::collections::HashSet::new();
     for f in frames {
         for p in f.rgb.chunks_exact(3) {
-            let c = [p[0], p[1], p[2]];
-            if seen.insert(c) {
-                distinct.push(c);
+            let k = key(p);
+            if seen[k / 64] >> (k % 64) & 1 == 0 {
+                seen[k / 64] |= 1 << (k % 64);
+                distinct.push([p[0], p[1], p[2]]);
             }
         }
     }
+    // Each colour's palette entry, by its 24-bit key (16 MiB: no hashing per pixel).
+    let mut index = vec![0u8; 1 << 24];
     let palette: Vec<u8> = if distinct.len() <= 256 {
         for (i, c) in distinct.iter().enumerate() {
-            index.insert(*c, i as u8);
+            index[key(c)] = i as u8;
         }
         distinct.iter().flatten().copied().collect()
     } else {
         let palette = median_cut(distinct.clone(), 256);
         for c in &distinct {
-            index.insert(*c, nearest(&palette, *c));
+            index[key(c)] = nearest(&palette, *c);
         }
         palette.iter().flatten().copied().collect()
     };
@@ -217,11 +221,7 @@ pub fn save_gif(frames: &[Frame], delay_cs: u16, path: &Path) -> Result<(), Imag
         enc.set_repeat(gif::Repeat::Infinite)
             .map_err(|e| io_error(path, e))?;
         for f in frames {
-            let pixels: Vec<u8> = f
-                .rgb
-                .chunks_exact(3)
-                .map(|p| index.get(&[p[0], p[1], p[2]]).copied().unwrap_or(0))
-                .collect();
+            let pixels: Vec<u8> = f.rgb.chunks_exact(3).map(|p| index[key(p)]).collect();
             let mut frame = gif::Frame::from_indexed_pixels(w, h, pixels, None);
             frame.delay = delay_cs;
             enc.write_frame(&frame).map_err(|e| io_error(path, e))?;

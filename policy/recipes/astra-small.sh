@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The recipe of the shipped checkpoint policy/checkpoints/astra-small/: data, training,
-# selection and export, from a fresh clone on a 2-core machine (about 2 h here: at e53f223,
+# selection and export, from a fresh clone on a 2-core machine (about 3.5 h here: at e53f223,
 # with the distractors in view, 20 min of DART data and 3 of forced misses, 26 min of round 0,
 # 4 of DAgger data, 13 of round 1, 5 of selection runs; at 7452c63 40 min of round 2 and 2 of
-# its selection run). Every stage is resumable and
+# its selection run; rounds 3 and 4 about 45 min each beside other work). Every stage is resumable and
 # deterministic by its seed: rerun the script after an interruption and it continues where it
 # stopped (finished stages are skipped, an interrupted one resumes).
 #

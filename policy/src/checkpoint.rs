@@ -1,12 +1,15 @@
-//! Checkpoints: a folder with `model.safetensors` (every parameter as f32, named by its path
-//! in the module tree, e.g. `blocks.0.attention.query.weight`) and `config.json` (the
-//! [`Config`] it was built from). Training adds `optimizer.bpk` (burn's AdamW state) and
+//! Checkpoints: a folder with `model.safetensors` (every parameter as f32, or f16 for a
+//! shipped one, named by its path in the module tree, e.g. `blocks.0.attention.query.weight`),
+//! `config.json` (the [`Config`] it was built from) and `vocab.txt` (the vocabulary it was
+//! trained with, [`crate::vocab`]). Training adds `optimizer.bpk` (burn's AdamW state) and
 //! `state.json` (epoch and step) so a run can resume.
 //!
 //! Loading checks every tensor: a missing or unexpected name, a shape that differs from the
 //! configuration's, a truncated or corrupt file: each is a [`PolicyError::Checkpoint`] naming
-//! the tensor and the file. Files are written to a temporary name and renamed, so an
-//! interrupted save never leaves a half-written checkpoint behind.
+//! the tensor and the file. Each file is written to a temporary name and renamed, so an
+//! interrupted save never leaves a half-written file behind (the guarantee is per file: a
+//! save interrupted between two files leaves the newer vocabulary beside older weights, which
+//! only a resumed run reads, and then checks).
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;

@@ -240,7 +240,8 @@ pub fn train_on(
 /// [`train_on`], starting (unless resuming) from the weights of the checkpoint `init` instead
 /// of a seeded initialisation: a warm start, e.g. the next DAgger round from the last one's
 /// model. The optimiser starts fresh; `init`'s model configuration and vocabulary must equal
-/// `config`'s and `vocab`.
+/// `config`'s and `vocab`. With `fresh_unnamed`, the rows of the always-fresh words are drawn
+/// again ([`crate::init::redraw_word_rows`]) instead of taken from `init`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_from(
     device: &Device,

@@ -19,27 +19,42 @@ pub struct Vocabulary {
 }
 
 impl Vocabulary {
-    /// Parses the text of a `vocab.txt` (`source` names it in errors): one word per line,
-    /// blank lines ignored, the first two `<pad>` and `<unk>`, no word twice.
+    /// Parses the text of a `vocab.txt` (`source` names it in errors, with the line): one
+    /// word per line, the first two `<pad>` and `<unk>`, every other a normalised word (lower
+    /// case letters, digits, `_` and `-`; the rule of `astra_scenarios::language`), no empty
+    /// line and no word twice.
     pub fn from_text(text: &str, source: &str) -> Result<Self, PolicyError> {
-        let words: Vec<String> = text
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty())
-            .map(str::to_string)
-            .collect();
-        let bad = |m: String| PolicyError::Data(format!("{source}: {m}"));
-        if words.len() < 2 || words[0] != "<pad>" || words[1] != "<unk>" {
-            return Err(bad(format!(
-                "a vocabulary starts with <pad> and <unk>, this one with {:?}",
-                words.iter().take(2).collect::<Vec<_>>()
-            )));
+        let bad = |line: usize, m: String| PolicyError::Data(format!("{source}: line {line}: {m}"));
+        let lines: Vec<&str> = text.lines().map(str::trim).collect();
+        for (i, special) in ["<pad>", "<unk>"].into_iter().enumerate() {
+            if lines.get(i) != Some(&special) {
+                return Err(bad(
+                    i + 1,
+                    format!("a vocabulary starts with <pad> and <unk>, expected `{special}`"),
+                ));
+            }
         }
-        let mut seen = std::collections::HashSet::new();
-        if let Some((line, w)) = words.iter().enumerate().find(|(_, w)| !seen.insert(*w)) {
-            return Err(bad(format!("word {w:?} (id {line}) is listed twice")));
+        let mut seen = std::collections::HashMap::new();
+        for (i, w) in lines.iter().enumerate().skip(2) {
+            if w.is_empty() {
+                return Err(bad(i + 1, "empty line".into()));
+            }
+            let normalised = w
+                .chars()
+                .all(|c| (c.is_alphanumeric() && !c.is_uppercase()) || c == '_' || c == '-');
+            if !normalised {
+                return Err(bad(
+                    i + 1,
+                    format!("`{w}` is not one normalised word (lower case, no punctuation)"),
+                ));
+            }
+            if let Some(first) = seen.insert(*w, i + 1) {
+                return Err(bad(i + 1, format!("`{w}` is listed twice (line {first})")));
+            }
         }
-        Ok(Self { words })
+        Ok(Self {
+            words: lines.iter().map(|w| w.to_string()).collect(),
+        })
     }
 
     /// `dir`'s `vocab.txt`; a folder without one is an error.

@@ -315,7 +315,15 @@ fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
     for (text, says) in [
         (None, "vocab.txt"),
         (Some("pick\nred\n"), "<pad> and <unk>"),
-        (Some("<pad>\n<unk>\nred\nred\n"), "twice"),
+        (
+            Some("<pad>\n<unk>\nred\nred\n"),
+            "line 4: `red` is listed twice",
+        ),
+        (Some("<pad>\n<unk>\nred\n\npick\n"), "line 4: empty line"),
+        (
+            Some("<pad>\n<unk>\nRed\n"),
+            "line 3: `Red` is not one normalised word",
+        ),
     ] {
         match text {
             Some(t) => std::fs::write(dir.join("vocab.txt"), t).unwrap(),
@@ -795,9 +803,21 @@ fn a_warm_start_with_fresh_words_redraws_the_unnamed_rows() {
         (norm - expected).abs() < 0.3 * expected,
         "row norm {norm}, an untrained row has about {expected}"
     );
-    // Rows of named words keep training from the warm start, not from a redraw.
+    // Rows of named words keep training from the warm start, not from a redraw: after one
+    // epoch the trained row still points where the warm one did (a redrawn row would be at
+    // a cosine near 0 with it).
     let (warm_again, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
     assert_eq!(row(&redrawn, 61), row(&warm_again, 61));
+    let cosine = |a: &[f32], b: &[f32]| {
+        let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+        let n = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        dot / (n(a) * n(b))
+    };
+    let c = cosine(&row(&trained, 61), &row(&warm_again, 61));
+    assert!(
+        c > 0.9,
+        "the named word's row moved to cosine {c} of its warm start"
+    );
     let _ = std::fs::remove_dir_all(&first);
     let _ = std::fs::remove_dir_all(&out);
 }

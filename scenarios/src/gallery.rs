@@ -135,13 +135,14 @@ pub fn annotate(recording: &mut Recording, record: &EpisodeRecord, max_decisions
         if i >= held_from {
             lines.push(verdict(record));
         }
-        draw_band(frame, &lines, i >= held_from && record.success);
+        let verdict = (i >= held_from).then_some(record.success);
+        draw_band(frame, &lines, verdict);
     }
 }
 
-/// A dark band at the top of `frame` with `lines` in white (the last in green or red when
-/// `verdict` lines are shown: green for `success`).
-fn draw_band(frame: &mut Frame, lines: &[String], success: bool) {
+/// A dark band at the top of `frame` with `lines` in white, the last in green (`verdict`
+/// `Some(true)`: a success) or red (`Some(false)`) when it is the verdict.
+fn draw_band(frame: &mut Frame, lines: &[String], verdict: Option<bool>) {
     let (w, h) = (frame.width as usize, frame.height as usize);
     let Some(mut image) = Image::new(&mut frame.rgb, w, h) else {
         return;
@@ -149,9 +150,9 @@ fn draw_band(frame: &mut Frame, lines: &[String], success: bool) {
     let line_h = (astra_raster::GLYPH_H + 2) * SCALE;
     image.fill(0, 0, w, line_h * lines.len() + SCALE, [20, 20, 28]);
     for (n, line) in lines.iter().enumerate() {
-        let color = match n {
-            2 if success => [90, 220, 90],
-            2 => [240, 90, 80],
+        let color = match verdict {
+            Some(true) if n + 1 == lines.len() => [90, 220, 90],
+            Some(false) if n + 1 == lines.len() => [240, 90, 80],
             _ => [240, 240, 240],
         };
         // Capitals throughout: the font's own `e` is an exponent's.

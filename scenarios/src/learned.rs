@@ -97,9 +97,11 @@ impl AstraPolicy {
         space: ActionSpace,
     ) -> Result<Self, PolicyError> {
         let (model, _) = astra_policy::checkpoint::load(dir, &astra_policy::device())?;
-        let words = astra_policy::Vocabulary::read(dir)?;
+        // Required (a named error when missing), then read as the tokenizer, whose errors
+        // cite the file's own lines.
+        astra_policy::Vocabulary::read(dir)?;
         let file = dir.join(astra_policy::vocab::FILE);
-        let own = Tokenizer::from_text(&words.text(), file.display().to_string())
+        let own = Tokenizer::from_file(&file)
             .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", file.display())))?;
         check_vocabulary(&own, &vocab, &file.display().to_string())?;
         Self::new(model, own, catalogue, space)

@@ -172,7 +172,8 @@ pub struct EvalArgs {
     /// each (the decision, its keypose and how it ended drawn on the frames, the failure
     /// cause on the last ones) and DIR/index.html, a page showing them in a grid with their
     /// causes and the commands that replay them.
-    #[arg(long, value_name = "DIR")]
+    /// The page lists this run's episodes: give each shard its own DIR.
+    #[arg(long, value_name = "DIR", conflicts_with = "merge")]
     render_failures: Option<PathBuf>,
     /// Merge the JSON outputs of shards instead of running.
     #[arg(long, num_args = 1.., conflicts_with = "suite")]
@@ -904,9 +905,6 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         astra_fs::write_atomic(file, text.as_bytes())
             .with_context(|| format!("writing {}", file.display()))?;
     }
-    if let Some(dir) = &args.render_failures {
-        render_failures(dir, path, &suite, &acting, &args, &to_render)?;
-    }
     let v = json!({
         "policy": args.policy.name(),
         "checkpoint": match (args.policy, &args.checkpoint) {
@@ -926,7 +924,12 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "splits": per_split,
         "overall": tally_json(&overall),
     });
-    print_eval(&v, args.json)
+    // The results first: a failure while rendering must not lose the evaluation.
+    print_eval(&v, args.json)?;
+    if let Some(dir) = &args.render_failures {
+        render_failures(dir, path, &suite, &acting, &args, &to_render)?;
+    }
+    Ok(())
 }
 
 fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {

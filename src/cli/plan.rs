@@ -70,7 +70,6 @@ pub struct CheckArgs {
     json: bool,
 }
 
-/// One sample of the trajectory file format.
 pub(super) fn load_scene(path: &Path) -> anyhow::Result<Scene> {
     Scene::from_file(path).with_context(|| format!("loading scene {}", path.display()))
 }

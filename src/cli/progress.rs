@@ -22,8 +22,9 @@ pub struct Progress {
     set_before: std::sync::atomic::AtomicBool,
     show: bool,
     started: Instant,
-    /// Serialises the redraws of concurrent ticks.
-    line: Mutex<()>,
+    /// Serialises the redraws of concurrent ticks; true once the full line has been drawn
+    /// (and its newline printed), after which nothing is redrawn.
+    line: Mutex<bool>,
 }
 
 impl Progress {
@@ -41,21 +42,21 @@ impl Progress {
             set_before: std::sync::atomic::AtomicBool::new(false),
             show,
             started: Instant::now(),
-            line: Mutex::new(()),
+            line: Mutex::new(false),
         }
     }
 
     /// One more unit done; `label` says what (a split name, a loss).
     pub fn tick(&self, label: &str) {
-        let d = self.done.fetch_add(1, Ordering::Relaxed) + 1;
-        self.draw(d, label);
+        self.done.fetch_add(1, Ordering::Relaxed);
+        self.draw(label);
     }
 
     /// One more unit that was already done (a resumed episode): counted, not timed.
     pub fn skip(&self) {
         self.skipped.fetch_add(1, Ordering::Relaxed);
-        let d = self.done.fetch_add(1, Ordering::Relaxed) + 1;
-        self.draw(d, "resumed");
+        self.done.fetch_add(1, Ordering::Relaxed);
+        self.draw("resumed");
     }
 
     /// `done` units done in all. The first call's count less one is taken as done before this
@@ -67,16 +68,22 @@ impl Progress {
                 .store(done.saturating_sub(1), Ordering::Relaxed);
         }
         self.done.store(done, Ordering::Relaxed);
-        self.draw(done, label);
+        self.draw(label);
     }
 
-    fn draw(&self, done: usize, label: &str) {
+    /// Redraws the line with the count as it is now, read under the lock, so concurrent ticks
+    /// never draw an older count over a newer one.
+    fn draw(&self, label: &str) {
         if !self.show {
             return;
         }
-        let Ok(_guard) = self.line.lock() else {
+        let Ok(mut finished) = self.line.lock() else {
             return;
         };
+        if *finished {
+            return;
+        }
+        let done = self.done.load(Ordering::Relaxed);
         let skipped = self.skipped.load(Ordering::Relaxed);
         eprint!(
             "\r{}   ",
@@ -84,6 +91,7 @@ impl Progress {
         );
         if done >= self.total {
             eprintln!();
+            *finished = true;
         }
     }
 
@@ -111,6 +119,17 @@ impl Progress {
             self.unit,
             clock(elapsed),
         )
+    }
+}
+
+impl Drop for Progress {
+    /// A line left short of its total (an error stopped the work) still ends with a newline,
+    /// so what is printed next starts on a line of its own.
+    fn drop(&mut self) {
+        let drawn = self.show && self.done.load(Ordering::Relaxed) > 0;
+        if drawn && self.line.lock().is_ok_and(|f| !*f) {
+            eprintln!();
+        }
     }
 }
 
