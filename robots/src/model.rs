@@ -238,6 +238,8 @@ pub struct RobotModel {
     pub(crate) tcp: Option<LinkId>,
     pub(crate) allowed_pairs: Vec<(LinkId, LinkId)>,
     pub(crate) safety_margin: f64,
+    /// The sidecar's `[gripper]`: the hand link and its finger links.
+    pub(crate) gripper: Option<(LinkId, Vec<LinkId>)>,
     pub(crate) warnings: Vec<String>,
 }
 
@@ -381,6 +383,25 @@ impl RobotModel {
     /// The tool centre point frame from the sidecar, when given.
     pub fn tcp(&self) -> Option<LinkId> {
         self.tcp
+    }
+
+    /// The hand link from the sidecar's `[gripper]` (what a grasped object is attached to),
+    /// when given.
+    ///
+    /// ```
+    /// let panda = astra_robots::panda();
+    /// let hand = panda.hand().expect("the Panda's sidecar names its hand");
+    /// assert_eq!(panda.link(hand).name, "panda_hand");
+    /// let fingers: Vec<&str> = panda.fingers().iter().map(|&f| panda.link(f).name.as_str()).collect();
+    /// assert_eq!(fingers, ["panda_leftfinger", "panda_rightfinger"]);
+    /// ```
+    pub fn hand(&self) -> Option<LinkId> {
+        self.gripper.as_ref().map(|(h, _)| *h)
+    }
+
+    /// The finger links from the sidecar's `[gripper]` (empty when it names none).
+    pub fn fingers(&self) -> &[LinkId] {
+        self.gripper.as_ref().map_or(&[], |(_, f)| f.as_slice())
     }
 
     /// Link pairs whose collisions are ignored (each pair ordered `(a, b)` with `a < b`).

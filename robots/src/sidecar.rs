@@ -14,6 +14,10 @@
 //! [collision]
 //! safety_margin = 0.01          # m by which the collision shapes exceed the true geometry
 //! allowed_pairs = [["panda_link0", "panda_link1"]]   # link pairs never checked
+//!
+//! [gripper]                     # optional: the hand and the links that touch what it holds
+//! hand = "panda_hand"           # the link a grasped object is attached to
+//! fingers = ["panda_leftfinger", "panda_rightfinger"]   # each a link below the hand
 //! ```
 //!
 //! Unknown keys, unknown links or joints, non-positive limits, configurations of the wrong
@@ -36,6 +40,14 @@ struct SidecarFile {
     #[serde(default)]
     configurations: BTreeMap<String, Vec<f64>>,
     collision: Option<CollisionSection>,
+    gripper: Option<GripperSection>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GripperSection {
+    hand: String,
+    fingers: Vec<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -145,6 +157,34 @@ pub(crate) fn apply_sidecar(
     pairs.sort();
     pairs.dedup();
 
+    let gripper = match &file.gripper {
+        None => None,
+        Some(g) => {
+            let hand = link("gripper.hand", &g.hand)?;
+            if g.fingers.is_empty() {
+                return Err(err(
+                    "`gripper.fingers`: give at least one finger link".into()
+                ));
+            }
+            let mut fingers = Vec::new();
+            for f in &g.fingers {
+                let id = link("gripper.fingers", f)?;
+                let below = model.chain(&g.hand, f).is_ok_and(|c| !c.joints.is_empty());
+                if !below {
+                    return Err(err(format!(
+                        "`gripper.fingers`: `{f}` is not a link below the hand `{}`",
+                        g.hand
+                    )));
+                }
+                if fingers.contains(&id) {
+                    return Err(err(format!("`gripper.fingers`: `{f}` is listed twice")));
+                }
+                fingers.push(id);
+            }
+            Some((hand, fingers))
+        }
+    };
+
     for (id, acceleration, jerk) in extras {
         if let Some(l) = model.joints[id.0].limits.as_mut() {
             l.acceleration = acceleration.or(l.acceleration);
@@ -156,5 +196,6 @@ pub(crate) fn apply_sidecar(
     model.configurations = configurations;
     model.allowed_pairs = pairs;
     model.safety_margin = margin;
+    model.gripper = gripper;
     Ok(())
 }

@@ -769,6 +769,7 @@ pub(crate) fn load(
         configurations: Vec::new(),
         base: None,
         tcp: None,
+        gripper: None,
         allowed_pairs: Vec::new(),
         safety_margin: 0.0,
         warnings,

@@ -411,6 +411,23 @@ fn bad_sidecars_name_the_key() {
             "unknown link `tpi`",
         ),
         ("base = \"panda_link0\"\ntcp = ", "line 2, column 7"),
+        (
+            "[gripper]\nhand = \"palm\"\nfingers = [\"tip\"]",
+            "`gripper.hand`: unknown link `palm`",
+        ),
+        (
+            "[gripper]\nhand = \"tip\"\nfingers = [\"base\"]",
+            "`base` is not a link below the hand `tip`",
+        ),
+        (
+            "[gripper]\nhand = \"base\"\nfingers = []",
+            "`gripper.fingers`: give at least one",
+        ),
+        (
+            "[gripper]\nhand = \"base\"\nfingers = [\"tip\", \"tip\"]",
+            "`tip` is listed twice",
+        ),
+        ("[gripper]\nhand = \"base\"", "missing field `fingers`"),
     ];
     for (text, needle) in cases {
         let options = LoadOptions {
@@ -424,6 +441,21 @@ fn bad_sidecars_name_the_key() {
             "`{text}`: `{err}` lacks `{needle}`"
         );
     }
+}
+
+/// A sidecar's `[gripper]` names the hand and its fingers; without one there is none.
+#[test]
+fn the_gripper_comes_from_the_sidecar() {
+    let options = LoadOptions {
+        search_paths: vec![],
+        sidecar: SidecarSource::Text("[gripper]\nhand = \"base\"\nfingers = [\"tip\"]".into()),
+    };
+    let m = RobotModel::from_urdf_str(TWO_LINKS, None, &options).unwrap();
+    assert_eq!(m.hand(), Some(m.link_id("base").unwrap()));
+    assert_eq!(m.fingers(), &[m.link_id("tip").unwrap()]);
+    let bare = load_str(TWO_LINKS).unwrap();
+    assert_eq!(bare.hand(), None);
+    assert!(bare.fingers().is_empty());
 }
 
 /// The named configurations are free of self-collision between the pairs the sidecar does not

@@ -392,13 +392,7 @@ impl<'a> Disturber<'a> {
                     return Ok(());
                 }
                 self.pending = None;
-                let hand = self
-                    .model
-                    .link_id("panda_hand")
-                    .map_err(|e| SimError::BadInput {
-                        what: "link",
-                        reason: e.to_string(),
-                    })?;
+                let hand = self.hand.link;
                 let push = Vector3::new(direction.cos(), direction.sin(), 0.0) * force;
                 sim.push_link(hand, push, crate::suite::ARM_PUSH_S)?;
                 if let Some(r) = &mut self.record {
@@ -607,7 +601,7 @@ pub fn run_episode(
         .body(&setup.container)
         .map(|b| b.pose)
         .unwrap_or_else(IsometryMatrix3::identity);
-    let hand = Hand::new(model);
+    let hand = Hand::new(model)?;
     let success = |sim: &Sim| -> bool {
         let Some((x, v)) = sim.object_state(&setup.target) else {
             return false;
@@ -733,17 +727,25 @@ fn measured_q(model: &RobotModel, sim: &Sim) -> Vec<f64> {
 
 /// The hand's fingers, looked up once per episode.
 struct Hand {
+    /// The hand link (the sidecar's `[gripper] hand`).
+    link: astra_robots::LinkId,
+    /// Its fingers (`[gripper] fingers`).
     fingers: Vec<astra_robots::LinkId>,
 }
 
 impl Hand {
-    fn new(model: &RobotModel) -> Self {
-        Self {
-            fingers: ["panda_leftfinger", "panda_rightfinger"]
-                .iter()
-                .filter_map(|n| model.link_id(n).ok())
-                .collect(),
-        }
+    /// The robot's hand from its sidecar; an episode needs one.
+    fn new(model: &RobotModel) -> Result<Self, EpisodeError> {
+        let link = model.hand().ok_or_else(|| {
+            EpisodeError::Planner(format!(
+                "{}: the robot's sidecar names no [gripper] hand and fingers",
+                model.source()
+            ))
+        })?;
+        Ok(Self {
+            link,
+            fingers: model.fingers().to_vec(),
+        })
     }
 
     /// Whether object `name` touches both fingers (in the hand, lifted or not).
@@ -780,6 +782,12 @@ impl Hand {
     }
 }
 
+/// The name of the robot's hand link (the sidecar's `[gripper] hand`; [`run_episode`] refuses a
+/// robot without one, and an empty name is an unknown link for the checker).
+fn hand_name(model: &RobotModel) -> &str {
+    model.hand().map_or("", |h| model.link(h).name.as_str())
+}
+
 /// A planner in `scene` with the object in the hand, when it is in the scene, attached.
 fn planner_for(
     model: &RobotModel,
@@ -790,7 +798,7 @@ fn planner_for(
 ) -> Result<Planner, astra_control::planner::PlanError> {
     let mut planner = Planner::new(model, scene, options.clone())?;
     if let Some(h) = held.filter(|h| scene.body(h).is_some()) {
-        planner.checker_mut().attach(h, "panda_hand", q)?;
+        planner.checker_mut().attach(h, hand_name(model), q)?;
     }
     Ok(planner)
 }
@@ -918,7 +926,7 @@ fn safety_checker(
     let build = |scene: &astra_control::Scene| {
         let mut c = astra_control::CollisionChecker::new(model, scene);
         if let Some(h) = held.filter(|h| scene.body(h).is_some()) {
-            c.attach(h, "panda_hand", &q).map_err(planner_error)?;
+            c.attach(h, hand_name(model), &q).map_err(planner_error)?;
         }
         Ok::<_, EpisodeError>(c)
     };
