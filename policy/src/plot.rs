@@ -37,12 +37,15 @@ struct Canvas {
 }
 
 impl Canvas {
+    /// The pixels as an `astra_raster` image (`None` only if `px` is not `3 · w · h` long).
+    fn image(&mut self) -> Option<astra_raster::Image<'_>> {
+        astra_raster::Image::new(&mut self.px, self.w, self.h)
+    }
+
     fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x < 0 || y < 0 || x as usize >= self.w || y as usize >= self.h {
-            return;
+        if let Some(mut image) = self.image() {
+            image.set(x, y, c);
         }
-        let i = (y as usize * self.w + x as usize) * 3;
-        self.px[i..i + 3].copy_from_slice(&c);
     }
 
     fn line(&mut self, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: [u8; 3]) {
@@ -68,7 +71,7 @@ impl Canvas {
     }
 
     fn text(&mut self, x: i64, y: i64, s: &str) {
-        if let Some(mut image) = astra_raster::Image::new(&mut self.px, self.w, self.h) {
+        if let Some(mut image) = self.image() {
             image.text(x, y, s, 2, [0; 3]);
         }
     }
@@ -150,11 +153,11 @@ pub fn write_png(path: &Path, panels: &[Panel]) -> Result<(), PolicyError> {
 }
 
 impl Canvas {
+    /// Fills the rectangle between the corners (`x0`, `y0`) and (`x1`, `y1`), both included.
     fn rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: [u8; 3]) {
-        for y in y0.min(y1)..=y0.max(y1) {
-            for x in x0.min(x1)..=x0.max(x1) {
-                self.set(x, y, c);
-            }
+        let (w, h) = ((x1 - x0).unsigned_abs() + 1, (y1 - y0).unsigned_abs() + 1);
+        if let Some(mut image) = self.image() {
+            image.fill(x0.min(x1), y0.min(y1), w as usize, h as usize, c);
         }
     }
 }
