@@ -24,7 +24,12 @@
 //!   prompt's. With [`crate::TrainConfig::fresh_unnamed`], every word of those features that no
 //!   training prompt names (colours and kinds seen only on distractors) is always fresh, so
 //!   its row never trains: an evaluation prompt that names it then names a word as new as
-//!   the fresh ones, not one the policy learned never to pick.
+//!   the fresh ones, not one the policy learned never to pick. With
+//!   [`crate::TrainConfig::fresh_distractor_probability`], a word the objects carry but the
+//!   prompt does not name is fresh too, with that probability (its own vector): otherwise every
+//!   fresh word in training marks the target or the container, and the policy can learn to go
+//!   for the unfamiliar word, which the evaluation's distractors (drawn from the whole
+//!   catalogue) carry as well.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -45,6 +50,9 @@ pub struct Augment {
     /// The id features of the fresh words.
     fresh: Vec<usize>,
     fresh_probability: f64,
+    /// The chance of a fresh word for each word at the fresh features that the objects carry
+    /// but the prompt does not name.
+    distractor_probability: f64,
     /// Words at the fresh features that no training prompt names: always fresh.
     unnamed: BTreeSet<u32>,
 }
@@ -109,6 +117,7 @@ impl Augment {
             reshuffle: train.reshuffle_objects,
             fresh,
             fresh_probability: train.fresh_probability,
+            distractor_probability: train.fresh_distractor_probability,
             unnamed,
         }
     }
@@ -120,7 +129,9 @@ impl Augment {
 
     /// Whether [`Self::apply_batch`] draws fresh words.
     pub fn draws_fresh(&self) -> bool {
-        !self.unnamed.is_empty() || (self.fresh_probability > 0.0 && !self.fresh.is_empty())
+        !self.unnamed.is_empty()
+            || ((self.fresh_probability > 0.0 || self.distractor_probability > 0.0)
+                && !self.fresh.is_empty())
     }
 
     /// The words no training prompt names, always fresh (empty without `fresh_unnamed`).
@@ -173,9 +184,19 @@ impl Augment {
                     }
                 }
                 let p = self.fresh_probability.clamp(0.0, 1.0);
-                for id in prompt_words {
+                for &id in &prompt_words {
                     if rng.random_bool(p) {
                         map.insert(id, 0);
+                    }
+                }
+                // Unfamiliar words on the objects the prompt does not name, so that a word the
+                // policy never learned does not mark the target.
+                let pd = self.distractor_probability.clamp(0.0, 1.0);
+                if pd > 0.0 {
+                    for &id in present.difference(&self.unnamed) {
+                        if !prompt_words.contains(&id) && rng.random_bool(pd) {
+                            map.insert(id, 0);
+                        }
                     }
                 }
                 for &id in present.intersection(&self.unnamed) {

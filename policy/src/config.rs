@@ -425,6 +425,13 @@ pub struct TrainConfig {
     /// shrinks every row a little.)
     #[serde(default)]
     pub fresh_unnamed: bool,
+    /// The chance, per word and batch, that a word at [`Self::fresh_words`]' features which
+    /// the objects carry but the prompt does not name (a distractor's kind or colour) is a
+    /// fresh random vector too, each word its own. Without it every fresh word in training
+    /// marks the target or the container, and "go for the word you do not know" is a shortcut
+    /// that the evaluation's distractors, which carry unseen words as well, punish. 0: never.
+    #[serde(default)]
+    pub fresh_distractor_probability: f64,
 }
 
 fn default_fresh_probability() -> f64 {
@@ -542,6 +549,10 @@ impl TrainConfig {
         for (f, v) in [
             ("permute_probability", self.permute_probability),
             ("fresh_probability", self.fresh_probability),
+            (
+                "fresh_distractor_probability",
+                self.fresh_distractor_probability,
+            ),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(f, format!("{v} is not in [0, 1]"));

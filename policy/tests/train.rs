@@ -698,6 +698,60 @@ fn fresh_words_stand_for_a_named_word_everywhere_and_unnamed_words_are_always_fr
     assert!(e.contains("fresh_probability"), "{e}");
 }
 
+/// With `fresh_distractor_probability` 1, every word at the fresh features that the objects
+/// carry and the prompt does not name is fresh (its own vector, the same at every step); the
+/// prompt's words and the objects' other features stay. 0 changes nothing.
+#[test]
+fn distractor_words_can_be_fresh_too() {
+    use astra_policy::augment::Augment;
+    use rand::SeedableRng;
+    let anchor = scene(&[20, 30, 9], &[(20, 30), (20, 31), (21, 30), (22, 35)], 3);
+    let data = [anchor.clone()];
+    let mut c = fresh_config(0.0, false);
+    c.train.fresh_distractor_probability = 1.0;
+    c.validate().expect("valid");
+    let vocab = c.model.vocab_size as u32;
+    let aug = Augment::new(&c.model, &c.train, data.iter());
+    assert!(aug.draws_fresh());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let (out, fresh) = aug.apply_batch(&[&anchor], &c.model, &mut rng);
+    let t = &out[0];
+    assert_eq!(t.prompt, anchor.prompt);
+    // 31, 21, 22, 35: four words, four rows.
+    assert_eq!(fresh.len(), 4 * c.model.width);
+    let first = &t.steps[0].objects;
+    for (s, so) in t.steps.iter().zip(&anchor.steps) {
+        for ((x, y), x0) in s.objects.iter().zip(&so.objects).zip(first) {
+            for f in 0..2 {
+                let named = anchor.prompt.contains(&(y[f] as u32));
+                assert_eq!(x[f] as u32 >= vocab, !named, "{y:?} became {x:?}");
+                assert_eq!(x[f], x0[f], "the same word at every step");
+            }
+            assert_eq!(x[2..], y[2..]);
+        }
+    }
+    // Two different words never share a vector: kind 21 and 22 stay apart.
+    assert_ne!(first[2][0], first[3][0]);
+    // The target still is the only object with the prompt's kind and colour.
+    let named = first
+        .iter()
+        .filter(|x| x[0] == 20.0 && x[1] == 30.0)
+        .count();
+    assert_eq!(named, 1);
+    // Probability 0 (the default): nothing changes.
+    let c0 = fresh_config(0.0, false);
+    assert_eq!(c0.train.fresh_distractor_probability, 0.0);
+    let aug0 = Augment::new(&c0.model, &c0.train, data.iter());
+    assert!(!aug0.draws_fresh());
+    let (same, rows) = aug0.apply_batch(&[&anchor], &c0.model, &mut rng);
+    assert_eq!(same[0], anchor);
+    assert!(rows.is_empty());
+    let mut bad = fresh_config(0.0, false);
+    bad.train.fresh_distractor_probability = 2.0;
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("fresh_distractor_probability"), "{e}");
+}
+
 /// Colour `c` on the last object (a distractor) of every step of every trajectory, and in no
 /// prompt (`c` there becomes `c + 1`).
 fn distractor_only_colour(data: &mut [Trajectory], c: u32) {
