@@ -3,7 +3,8 @@
 # selection and export, from a fresh clone on a 2-core machine (about 3.5 h here: at e53f223,
 # with the distractors in view, 20 min of DART data and 3 of forced misses, 26 min of round 0,
 # 4 of DAgger data, 13 of round 1, 5 of selection runs; at 7452c63 40 min of round 2 and 2 of
-# its selection run; rounds 3 and 4 about 45 min each beside other work). Every stage is resumable and
+# its selection run; rounds 3 and 4 about 45 min each beside other work, round 5's DAgger data
+# 10 min and its training about 65 min). Every stage is resumable and
 # deterministic by its seed: rerun the script after an interruption and it continues where it
 # stopped (finished stages are skipped, an interrupted one resumes).
 #
@@ -45,20 +46,36 @@
 #     fresh, their rows redrawn at the warm start), kept when better on the selection seeds
 #     (the shipped checkpoint is round 4 of work/astra-v7's data: round 3 29/40, round 4
 #     36/40; the plain configuration continued the same way 33/40).
+#  4d. Round 5 (R5_EPOCHS=N, default 8; 0 skips it): where round 4 was kept, a second DAgger
+#     round with round 4 acting (its f16 export, as shipped): DAGGER2 episodes (default 600,
+#     seed 4) and DAGGER2_MISSES (default 300, seed 5) whose first grasp is forced beside the
+#     object, labelled by the expert (beta BETA, no grasp noise); round 4 continued for N
+#     epochs with R4_CONFIG on all the data, kept when better on the selection seeds (the
+#     shipped checkpoint is round 5 of work/astra-v10: round 4 36/40, round 5 39/40;
+#     validation, the evaluation suite at seed 11, 217/320 and 236/320).
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Every episode of data generation and selection runs its motions through the Controller (the
 # only runner since cf11865), on the training split whose distractors carry only the words its
 # tasks name (since 4b1cc61). The shipped checkpoint's data were generated open loop with the
 # old training split: `git checkout ec1c1d8` and this script (its RUNNER=open-loop default)
-# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its rounds 3 and 4 (stages 4b and
-# 4c here, which that commit lacks) then by hand, at HEAD (whose `generate --resume` refuses
-# open-loop data):
+# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its rounds 3, 4 and 5 (stages 4b,
+# 4c and 4d here, which that commit lacks) then by hand, at HEAD (whose `generate --resume`
+# refuses open-loop data):
 #   astra train --config policy/configs/astra-small-binned.toml --data work/astra-v7/dart0 \
 #     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --init work/astra-v7/r2/best \
 #     --out work/astra-v7/r3 --epochs 8
 #   astra train --config policy/configs/astra-small-binned-fresh.toml --data work/astra-v7/dart0 \
 #     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --init work/astra-v7/r3/best \
 #     --out work/astra-v7/r4 --epochs 8
+#   astra policy export --checkpoint work/astra-v7/r4/best --out work/astra-v7/export-r4 --f16
+#   astra generate --suite scenarios/suites/train.toml --episodes 600 --out work/astra-v7/dagger2 \
+#     --seed 4 --policy astra --checkpoint work/astra-v7/export-r4 --label expert --beta 0.2 \
+#     --grasp-noise 0
+#   (the same with --episodes 300 --out work/astra-v7/dagger2-miss --seed 5 --miss-first 1)
+#   astra train --config policy/configs/astra-small-binned-fresh.toml --data work/astra-v7/dart0 \
+#     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --data work/astra-v7/dagger2 \
+#     --data work/astra-v7/dagger2-miss --init work/astra-v7/r4/best --out work/astra-v7/r5 \
+#     --epochs 8
 # At HEAD from scratch the script gave a much weaker round 1 (6/40 on the selection seeds
 # against 20/40; BENCHMARKS.md "sixth round"): it is not yet the recipe of a checkpoint that
 # ships.
@@ -80,6 +97,9 @@ R2_EPOCHS=${R2_EPOCHS:-8}
 R3_EPOCHS=${R3_EPOCHS:-8}
 R4_EPOCHS=${R4_EPOCHS:-8}
 R4_CONFIG=${R4_CONFIG:-policy/configs/astra-small-binned-fresh.toml}
+R5_EPOCHS=${R5_EPOCHS:-8}
+DAGGER2=${DAGGER2:-600}
+DAGGER2_MISSES=${DAGGER2_MISSES:-300}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
@@ -181,6 +201,26 @@ if [ "$R4_EPOCHS" -gt 0 ] && [ "$best" = r3 ]; then
   echo "selection (train suite, seed 1000, $SELECT episodes): r3 $r3, r4 $r4" >&2
   if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r4" "$r3"; then
     best=r4
+  fi
+fi
+
+if [ "$R5_EPOCHS" -gt 0 ] && [ "$best" = r4 ]; then
+  # DAgger again, now with the learner that matches words: its own states and recoveries.
+  stage "4d. round 5: DAgger with r4 ($DAGGER2 + $DAGGER2_MISSES forced misses), r4 continued for $R5_EPOCHS epochs"
+  [ -f "$WORK/export-r4/model.safetensors" ] ||
+    "$ASTRA" policy export --checkpoint "$WORK/r4/best" --out "$WORK/export-r4" --f16
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER2" --out "$WORK/dagger2" --seed 4 \
+    --policy astra --checkpoint "$WORK/export-r4" --label expert --beta "$BETA" --grasp-noise 0 \
+    --resume
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER2_MISSES" --out "$WORK/dagger2-miss" \
+    --seed 5 --policy astra --checkpoint "$WORK/export-r4" --label expert --beta "$BETA" \
+    --grasp-noise 0 --miss-first 1 --resume
+  data+=("$WORK/dagger2" "$WORK/dagger2-miss")
+  CONFIG="$R4_CONFIG" train "$WORK/r5" "$R5_EPOCHS" "$WORK/r4/best" "${data[@]}"
+  r4=$(select_rate r4); r5=$(select_rate r5)
+  echo "selection (train suite, seed 1000, $SELECT episodes): r4 $r4, r5 $r5" >&2
+  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r5" "$r4"; then
+    best=r5
   fi
 fi
 
