@@ -70,6 +70,7 @@ pub mod diffik;
 pub mod ik;
 mod narrow;
 pub mod planner;
+pub mod pose;
 pub mod sampled;
 pub mod scene;
 pub mod trajectory;

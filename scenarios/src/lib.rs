@@ -26,6 +26,7 @@ pub mod language;
 #[cfg(feature = "policy")]
 pub mod learned;
 pub mod report;
+pub mod results;
 pub mod sample;
 pub mod suite;
 

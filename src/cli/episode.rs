@@ -16,6 +16,7 @@ use astra_mpc::scenarios::expert::ForcedMiss;
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
 #[cfg(feature = "policy")]
 use astra_mpc::scenarios::learned::AstraPolicy;
+use astra_mpc::scenarios::results;
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::{Args, ValueEnum};
 use nalgebra::{IsometryMatrix3, UnitQuaternion};
@@ -410,45 +411,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     Ok(emit(&text)?)
 }
 
-fn tally_json(t: &Tally) -> Value {
-    let (lo, hi) = t.ci95();
-    json!({
-        "episodes": t.episodes,
-        "successes": t.successes,
-        "success_rate": t.rate(),
-        "ci95": [lo, hi],
-        "grasp_attempts": t.grasp_attempts,
-        "regrasps": t.regrasps,
-        "decision_steps": t.decision_steps,
-        "sim_time_s": t.sim_time_s,
-        "wall_time_s": t.wall_time_s,
-        "failures": FailureCause::ALL
-            .iter()
-            .map(|c| (c.name().to_string(), json!(t.causes.get(c).copied().unwrap_or(0))))
-            .collect::<serde_json::Map<String, Value>>(),
-        "first_grasp": {
-            "episodes": t.first_grasps,
-            "error_sum_m": t.first_grasp_error_sum,
-            "mean_error_m": t.mean_first_grasp_error(),
-            "within_1cm": t.first_grasps_within_1cm,
-            "within_2cm": t.first_grasps_within_2cm,
-            "posed": t.first_grasps_posed,
-            "height_within_1cm": t.first_grasps_height_within_1cm,
-            "yaw_within_10deg": t.first_grasps_yaw_within_10deg,
-            "yaw_error_sum_rad": t.first_grasp_yaw_error_sum,
-        },
-        "disturbance": {
-            "episodes": t.disturbed,
-            "recovered": t.recovered,
-            "recovery_time_sum_s": t.recovery_time_sum,
-            "mean_recovery_s": t.mean_recovery_s(),
-        },
-        "difficulty": t.by_difficulty.iter().map(|(d, (n, k))| {
-            (d.name().to_string(), json!({"episodes": n, "successes": k}))
-        }).collect::<serde_json::Map<String, Value>>(),
-    })
-}
-
 /// `count` of `of` in whole percent, "-" of none.
 fn percent(count: u64, of: u64) -> String {
     if of == 0 {
@@ -456,82 +418,6 @@ fn percent(count: u64, of: u64) -> String {
     } else {
         format!("{:.0}", 100.0 * count as f64 / of as f64)
     }
-}
-
-/// The first grasps measured against the clean grasp in a result's `first_grasp`: `posed`;
-/// in results written before it, every first grasp where the height and yaw columns exist,
-/// none where they do not.
-fn posed_count(fg: &Value) -> u64 {
-    match fg["posed"].as_u64() {
-        Some(n) => n,
-        None if fg.get("height_within_1cm").is_some() => fg["episodes"].as_u64().unwrap_or(0),
-        None => 0,
-    }
-}
-
-fn tally_from(v: &Value) -> anyhow::Result<Tally> {
-    let u = |k: &str| {
-        v[k].as_u64()
-            .map(|x| x as usize)
-            .with_context(|| format!("`{k}` missing"))
-    };
-    let f = |k: &str| v[k].as_f64().with_context(|| format!("`{k}` missing"));
-    Ok(Tally {
-        episodes: u("episodes")?,
-        successes: u("successes")?,
-        grasp_attempts: u("grasp_attempts")?,
-        regrasps: u("regrasps")?,
-        decision_steps: u("decision_steps")?,
-        sim_time_s: f("sim_time_s")?,
-        wall_time_s: f("wall_time_s")?,
-        causes: match v["failures"].as_object() {
-            Some(m) => m
-                .iter()
-                .map(|(k, n)| {
-                    let c = FailureCause::from_name(k)
-                        .with_context(|| format!("unknown failure cause `{k}`"))?;
-                    Ok((
-                        c,
-                        n.as_u64().context("a failure count is not a number")? as usize,
-                    ))
-                })
-                .collect::<anyhow::Result<_>>()?,
-            None => Default::default(),
-        },
-        first_grasps: v["first_grasp"]["episodes"].as_u64().unwrap_or(0) as usize,
-        first_grasp_error_sum: v["first_grasp"]["error_sum_m"].as_f64().unwrap_or(0.0),
-        first_grasps_within_1cm: v["first_grasp"]["within_1cm"].as_u64().unwrap_or(0) as usize,
-        first_grasps_within_2cm: v["first_grasp"]["within_2cm"].as_u64().unwrap_or(0) as usize,
-        first_grasps_posed: posed_count(&v["first_grasp"]) as usize,
-        first_grasps_height_within_1cm: v["first_grasp"]["height_within_1cm"].as_u64().unwrap_or(0)
-            as usize,
-        first_grasps_yaw_within_10deg: v["first_grasp"]["yaw_within_10deg"].as_u64().unwrap_or(0)
-            as usize,
-        first_grasp_yaw_error_sum: v["first_grasp"]["yaw_error_sum_rad"]
-            .as_f64()
-            .unwrap_or(0.0),
-        disturbed: v["disturbance"]["episodes"].as_u64().unwrap_or(0) as usize,
-        recovered: v["disturbance"]["recovered"].as_u64().unwrap_or(0) as usize,
-        recovery_time_sum: v["disturbance"]["recovery_time_sum_s"]
-            .as_f64()
-            .unwrap_or(0.0),
-        by_difficulty: match v["difficulty"].as_object() {
-            Some(m) => m
-                .iter()
-                .map(|(k, c)| {
-                    let d = Difficulty::from_name(k)
-                        .with_context(|| format!("unknown difficulty `{k}`"))?;
-                    let n = |f: &str| {
-                        c[f].as_u64()
-                            .map(|x| x as usize)
-                            .with_context(|| format!("`difficulty.{k}.{f}` missing"))
-                    };
-                    Ok((d, (n("episodes")?, n("successes")?)))
-                })
-                .collect::<anyhow::Result<_>>()?,
-            None => Default::default(),
-        },
-    })
 }
 
 fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
@@ -625,7 +511,7 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
         r.push(pct("within_2cm"));
         // Over the grasps measured against the clean grasp ("-" for results written before
         // these columns existed).
-        let posed = posed_count(fg);
+        let posed = results::posed_count(fg);
         let pct_posed = |key: &str| percent(fg[key].as_u64().unwrap_or(0), posed);
         r.push(pct_posed("height_within_1cm"));
         r.push(pct_posed("yaw_within_10deg"));
@@ -894,7 +780,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             }
         }
         overall.merge(&t);
-        per_split.insert(name.clone(), tally_json(&t));
+        per_split.insert(name.clone(), results::tally_json(&t));
     }
     if let Some(file) = &args.failures {
         let mut text = String::new();
@@ -922,7 +808,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         "shard": args.shard.map(|(i, n)| vec![i, n]),
         "split_order": splits,
         "splits": per_split,
-        "overall": tally_json(&overall),
+        "overall": results::tally_json(&overall),
     });
     // The results first: a failure while rendering must not lose the evaluation.
     print_eval(&v, args.json)?;
@@ -933,91 +819,15 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 }
 
 fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
-    let mut splits: Vec<(String, Tally)> = Vec::new();
-    let mut header: Option<[Value; 6]> = None;
-    let mut shards: Vec<(u64, u64)> = Vec::new();
-    let mut order: Vec<String> = Vec::new();
-    for f in files {
-        let text =
-            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
-        let v: Value = serde_json::from_str(text.trim())
-            .with_context(|| format!("{}: not the JSON `astra eval --json` writes", f.display()))?;
-        // Results from before eval files named their runner ran open loop, a runner this
-        // version no longer has: a merge of them would name the wrong one.
-        let runner = match &v["runner"] {
-            Value::Null => Value::from("open-loop"),
-            r => r.clone(),
-        };
-        if runner != astra_mpc::scenarios::episode::RUNNER {
-            bail!(
-                "{}: measured with the {} runner; this version runs every motion through \
-                 the Controller (commit 034f5f4 has the open-loop runner): merge results of one \
-                 runner",
-                f.display(),
-                runner.as_str().unwrap_or("?")
-            );
-        }
-        let h = [
-            v["policy"].clone(),
-            v["suite"].clone(),
-            v["seed"].clone(),
-            runner,
-            v["miss_first"].clone(),
-            v["suite_hash"].clone(),
-        ];
-        if order.is_empty() {
-            order = astra_mpc::scenarios::report::split_order(&v);
-        }
-        match &header {
-            None => header = Some(h),
-            Some(first) if *first != h => bail!(
-                "{}: policy, suite, seed, runner, miss_first or suite_hash differ from {} ({:?} vs {:?})",
-                f.display(),
-                files[0].display(),
-                h,
-                first
-            ),
-            _ => {}
-        }
-        if let Some(s) = v["shard"].as_array() {
-            let s = (s[0].as_u64().unwrap_or(0), s[1].as_u64().unwrap_or(1));
-            if shards.contains(&s) {
-                bail!("{}: shard {}/{} is given twice", f.display(), s.0, s.1);
-            }
-            shards.push(s);
-        }
-        let map = v["splits"]
-            .as_object()
-            .with_context(|| format!("{}: no `splits`", f.display()))?;
-        for (name, t) in map {
-            let t = tally_from(t).with_context(|| format!("{}: split {name}", f.display()))?;
-            match splits.iter_mut().find(|(n, _)| n == name) {
-                Some((_, acc)) => acc.merge(&t),
-                None => splits.push((name.clone(), t)),
-            }
-        }
-    }
-    let [policy, suite, seed, runner, miss_first, suite_hash] =
-        header.context("no files to merge")?;
-    splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
-    let mut overall = Tally::default();
-    let mut per_split = serde_json::Map::new();
-    for (name, t) in &splits {
-        overall.merge(t);
-        per_split.insert(name.clone(), tally_json(t));
-    }
-    let v = json!({
-        "policy": policy,
-        "suite": suite,
-        "suite_hash": suite_hash,
-        "seed": seed,
-        "runner": runner,
-        "miss_first": miss_first,
-        "merged_shards": shards.len(),
-        "split_order": splits.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(),
-        "splits": per_split,
-        "overall": tally_json(&overall),
-    });
+    let texts = files
+        .iter()
+        .map(|f| {
+            let text =
+                std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+            Ok((f.display().to_string(), text))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let v = results::merge(&texts, astra_mpc::scenarios::episode::RUNNER)?;
     print_eval(&v, as_json)
 }
 

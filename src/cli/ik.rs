@@ -5,11 +5,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use astra_mpc::control::{CollisionChecker, IkOptions, PoseIk, Scene};
+use astra_mpc::control::{CollisionChecker, IkOptions, PoseIk, Scene, pose};
 use astra_mpc::robots::RobotModel;
 use clap::Args;
-use nalgebra::{IsometryMatrix3, Quaternion, Translation3, UnitQuaternion};
-use serde::Deserialize;
+use nalgebra::IsometryMatrix3;
 use serde_json::{Value, json};
 
 use super::emit;
@@ -44,50 +43,6 @@ pub struct IkArgs {
     /// Print JSON (one object) instead of a table for a single --pose.
     #[arg(long)]
     json: bool,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PoseLine {
-    position: [f64; 3],
-    quaternion_xyzw: [f64; 4],
-}
-
-fn pose_from(position: [f64; 3], xyzw: [f64; 4]) -> anyhow::Result<IsometryMatrix3<f64>> {
-    if position.iter().chain(&xyzw).any(|v| !v.is_finite()) {
-        bail!("the pose has a value that is not a finite number");
-    }
-    let q = Quaternion::new(xyzw[3], xyzw[0], xyzw[1], xyzw[2]);
-    let norm = q.norm();
-    if norm < 1e-9 {
-        bail!("the quaternion has zero length");
-    }
-    let r = UnitQuaternion::from_quaternion(q);
-    Ok(IsometryMatrix3::from_parts(
-        Translation3::new(position[0], position[1], position[2]),
-        r.to_rotation_matrix(),
-    ))
-}
-
-pub(super) fn parse_pose(text: &str) -> anyhow::Result<IsometryMatrix3<f64>> {
-    let values: Vec<f64> = text
-        .split(',')
-        .map(|s| {
-            s.trim()
-                .parse::<f64>()
-                .with_context(|| format!("`{}` is not a number", s.trim()))
-        })
-        .collect::<anyhow::Result<_>>()?;
-    if values.len() != 7 {
-        bail!(
-            "a pose is 7 numbers x,y,z,qx,qy,qz,qw; got {}",
-            values.len()
-        );
-    }
-    pose_from(
-        [values[0], values[1], values[2]],
-        [values[3], values[4], values[5], values[6]],
-    )
 }
 
 struct Solver {
@@ -153,7 +108,7 @@ pub fn run(args: IkArgs) -> anyhow::Result<()> {
     };
     match (&args.pose, &args.pose_file) {
         (Some(p), _) => {
-            let target = parse_pose(p).context("--pose")?;
+            let target = pose::parse(p).context("--pose")?;
             let out = solver.solve(&target);
             if args.json {
                 emit(&format!("{}\n", serde_json::to_string_pretty(&out)?))?;
@@ -214,14 +169,7 @@ fn batch(solver: &mut Solver, file: &std::path::Path) -> anyhow::Result<()> {
         if text.is_empty() {
             continue;
         }
-        let parsed: PoseLine = serde_json::from_str(text).with_context(|| {
-            format!(
-                "{name}:{}: expected {{\"position\":[x,y,z],\"quaternion_xyzw\":[x,y,z,w]}}",
-                i + 1
-            )
-        })?;
-        let target = pose_from(parsed.position, parsed.quaternion_xyzw)
-            .with_context(|| format!("{name}:{}", i + 1))?;
+        let target = pose::parse_json(text).with_context(|| format!("{name}:{}", i + 1))?;
         serde_json::to_writer(&mut out, &solver.solve(&target))?;
         writeln!(out)?;
         out.flush()?;

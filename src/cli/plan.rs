@@ -12,7 +12,6 @@ use clap::Args;
 use serde_json::json;
 
 use super::emit;
-use super::ik::parse_pose;
 use super::robot::{RobotArg, parse_q};
 use super::table::render;
 
@@ -89,7 +88,7 @@ pub fn run_plan(args: PlanArgs) -> anyhow::Result<()> {
     let start_state = JointState::at_rest(&start);
     let plan = match (&args.goal_pose, &args.goal_q) {
         (Some(p), _) => {
-            let goal = parse_pose(p).context("--goal-pose")?;
+            let goal = astra_mpc::control::pose::parse(p).context("--goal-pose")?;
             planner.plan_to_pose(&start_state, &goal)
         }
         (None, Some(q)) => {

@@ -1,0 +1,449 @@
+//! The result files of `astra eval --json`: a [`Tally`] as JSON and back, and the merge of
+//! shards' results into one.
+//!
+//! A result file is `{"policy", "checkpoint", "miss_first", "runner", "split_filter", "suite",
+//! "suite_hash", "seed", "episodes_per_split", "shard": [I, N] | null, "split_order": [..],
+//! "splits": {NAME: TALLY}, "overall": TALLY}` with each TALLY as [`tally_json`] writes it.
+//! [`merge`] reads such files, refuses what it cannot add up honestly (other policy,
+//! checkpoint, suite, seed, runner, injected failures, episodes per split or split filter; a
+//! shard given twice; a count that is not a count) with
+//! an error naming the file and the field, and returns the merged result.
+
+use std::collections::BTreeMap;
+
+use serde_json::{Map, Value, json};
+
+use crate::catalogue::Difficulty;
+use crate::eval::{FailureCause, Tally};
+
+/// The largest count a result file may hold (2^40 episodes): far above any real run, and low
+/// enough that no merge of result files can overflow.
+pub const MAX_COUNT: u64 = 1 << 40;
+
+/// A result file that cannot be read or merged.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{source_name}: {reason}")]
+pub struct ResultsError {
+    /// The file (or `-`).
+    pub source_name: String,
+    /// What is wrong, with the field where there is one.
+    pub reason: String,
+}
+
+/// A tally as result files hold it.
+pub fn tally_json(t: &Tally) -> Value {
+    let (lo, hi) = t.ci95();
+    json!({
+        "episodes": t.episodes,
+        "successes": t.successes,
+        "success_rate": t.rate(),
+        "ci95": [lo, hi],
+        "grasp_attempts": t.grasp_attempts,
+        "regrasps": t.regrasps,
+        "decision_steps": t.decision_steps,
+        "sim_time_s": t.sim_time_s,
+        "wall_time_s": t.wall_time_s,
+        "failures": FailureCause::ALL
+            .iter()
+            .map(|c| (c.name().to_string(), json!(t.causes.get(c).copied().unwrap_or(0))))
+            .collect::<Map<String, Value>>(),
+        "first_grasp": {
+            "episodes": t.first_grasps,
+            "error_sum_m": t.first_grasp_error_sum,
+            "mean_error_m": t.mean_first_grasp_error(),
+            "within_1cm": t.first_grasps_within_1cm,
+            "within_2cm": t.first_grasps_within_2cm,
+            "posed": t.first_grasps_posed,
+            "height_within_1cm": t.first_grasps_height_within_1cm,
+            "yaw_within_10deg": t.first_grasps_yaw_within_10deg,
+            "yaw_error_sum_rad": t.first_grasp_yaw_error_sum,
+        },
+        "disturbance": {
+            "episodes": t.disturbed,
+            "recovered": t.recovered,
+            "recovery_time_sum_s": t.recovery_time_sum,
+            "mean_recovery_s": t.mean_recovery_s(),
+        },
+        "difficulty": t.by_difficulty.iter().map(|(d, (n, k))| {
+            (d.name().to_string(), json!({"episodes": n, "successes": k}))
+        }).collect::<Map<String, Value>>(),
+    })
+}
+
+/// The first grasps measured against the clean grasp in a result's `first_grasp`: `posed`;
+/// in results written before it, every first grasp where the height and yaw columns exist,
+/// none where they do not.
+pub fn posed_count(first_grasp: &Value) -> u64 {
+    match first_grasp["posed"].as_u64() {
+        Some(n) => n,
+        None if first_grasp.get("height_within_1cm").is_some() => {
+            first_grasp["episodes"].as_u64().unwrap_or(0)
+        }
+        None => 0,
+    }
+}
+
+/// A count at `path` of `v` (absent: `default`, when given).
+fn count(v: &Value, path: &str, default: Option<u64>) -> Result<usize, String> {
+    let x = path.split('.').fold(v, |v, k| &v[k]);
+    match (x, default) {
+        (Value::Null, Some(d)) => Ok(d as usize),
+        (Value::Null, None) => Err(format!("`{path}` is missing")),
+        (x, _) => match x.as_u64() {
+            Some(n) if n <= MAX_COUNT => Ok(n as usize),
+            Some(n) => Err(format!("`{path}` = {n} is more than {MAX_COUNT}")),
+            None => Err(format!("`{path}` = {x} is not a count")),
+        },
+    }
+}
+
+/// A non-negative finite number at `path` of `v` (absent: `default`, when given).
+fn amount(v: &Value, path: &str, default: Option<f64>) -> Result<f64, String> {
+    let x = path.split('.').fold(v, |v, k| &v[k]);
+    match (x, default) {
+        (Value::Null, Some(d)) => Ok(d),
+        (Value::Null, None) => Err(format!("`{path}` is missing")),
+        (x, _) => match x.as_f64() {
+            Some(f) if (0.0..1e15).contains(&f) => Ok(f),
+            _ => Err(format!("`{path}` = {x} is not a non-negative number")),
+        },
+    }
+}
+
+/// Reads a tally as [`tally_json`] writes it (older files lack the first-grasp, disturbance
+/// and difficulty counts: zero). Every count is checked: a count is a whole number of at
+/// most [`MAX_COUNT`], successes are at most the episodes.
+pub fn tally_from_json(v: &Value) -> Result<Tally, String> {
+    if !v.is_object() {
+        return Err(format!("{v} is not a tally object"));
+    }
+    let causes = match &v["failures"] {
+        Value::Null => BTreeMap::new(),
+        Value::Object(m) => m
+            .iter()
+            .map(|(k, _)| {
+                let c = FailureCause::from_name(k)
+                    .ok_or_else(|| format!("unknown failure cause `{k}`"))?;
+                Ok((c, count(v, &format!("failures.{k}"), None)?))
+            })
+            // As [`Tally::add`] counts them: a cause with no episode has no entry.
+            .filter(|r| !matches!(r, Ok((_, 0))))
+            .collect::<Result<_, String>>()?,
+        x => return Err(format!("`failures` = {x} is not an object")),
+    };
+    let by_difficulty = match &v["difficulty"] {
+        Value::Null => BTreeMap::new(),
+        Value::Object(m) => m
+            .iter()
+            .map(|(k, _)| {
+                let d =
+                    Difficulty::from_name(k).ok_or_else(|| format!("unknown difficulty `{k}`"))?;
+                let n = count(v, &format!("difficulty.{k}.episodes"), None)?;
+                let s = count(v, &format!("difficulty.{k}.successes"), None)?;
+                if s > n {
+                    return Err(format!("`difficulty.{k}`: {s} successes of {n} episodes"));
+                }
+                Ok((d, (n, s)))
+            })
+            .collect::<Result<_, String>>()?,
+        x => return Err(format!("`difficulty` = {x} is not an object")),
+    };
+    let t = Tally {
+        episodes: count(v, "episodes", None)?,
+        successes: count(v, "successes", None)?,
+        grasp_attempts: count(v, "grasp_attempts", None)?,
+        regrasps: count(v, "regrasps", None)?,
+        decision_steps: count(v, "decision_steps", None)?,
+        sim_time_s: amount(v, "sim_time_s", None)?,
+        wall_time_s: amount(v, "wall_time_s", None)?,
+        causes,
+        first_grasps: count(v, "first_grasp.episodes", Some(0))?,
+        first_grasp_error_sum: amount(v, "first_grasp.error_sum_m", Some(0.0))?,
+        first_grasps_within_1cm: count(v, "first_grasp.within_1cm", Some(0))?,
+        first_grasps_within_2cm: count(v, "first_grasp.within_2cm", Some(0))?,
+        first_grasps_posed: posed_count(&v["first_grasp"]).min(MAX_COUNT) as usize,
+        first_grasps_height_within_1cm: count(v, "first_grasp.height_within_1cm", Some(0))?,
+        first_grasps_yaw_within_10deg: count(v, "first_grasp.yaw_within_10deg", Some(0))?,
+        first_grasp_yaw_error_sum: amount(v, "first_grasp.yaw_error_sum_rad", Some(0.0))?,
+        disturbed: count(v, "disturbance.episodes", Some(0))?,
+        recovered: count(v, "disturbance.recovered", Some(0))?,
+        recovery_time_sum: amount(v, "disturbance.recovery_time_sum_s", Some(0.0))?,
+        by_difficulty,
+    };
+    if t.successes > t.episodes {
+        return Err(format!(
+            "{} successes of {} episodes",
+            t.successes, t.episodes
+        ));
+    }
+    Ok(t)
+}
+
+/// Merges the results of shards (`(file name, text)` each, as `astra eval --json` wrote
+/// them): the splits' tallies added, in the first file's split order. `runner` is the runner
+/// this version has ([`crate::episode::RUNNER`]): results of another are refused.
+pub fn merge(files: &[(String, String)], runner: &str) -> Result<Value, ResultsError> {
+    let mut splits: Vec<(String, Tally)> = Vec::new();
+    let mut header: Option<(String, [Value; 9])> = None;
+    let mut shards: Vec<(u64, u64)> = Vec::new();
+    let mut order: Vec<String> = Vec::new();
+    for (name, text) in files {
+        let bad = |reason: String| ResultsError {
+            source_name: name.clone(),
+            reason,
+        };
+        let v: Value = serde_json::from_str(text.trim())
+            .map_err(|e| bad(format!("not the JSON `astra eval --json` writes ({e})")))?;
+        if !v.is_object() {
+            return Err(bad("not the JSON object `astra eval --json` writes".into()));
+        }
+        // Results from before eval files named their runner ran open loop, a runner this
+        // version no longer has: a merge of them would name the wrong one.
+        let file_runner = match &v["runner"] {
+            Value::Null => Value::from("open-loop"),
+            r => r.clone(),
+        };
+        if file_runner != runner {
+            return Err(bad(format!(
+                "measured with the {} runner; this version runs every motion through the \
+                 Controller (commit 034f5f4 has the open-loop runner): merge results of one \
+                 runner",
+                file_runner.as_str().unwrap_or("?")
+            )));
+        }
+        let h = [
+            v["policy"].clone(),
+            v["suite"].clone(),
+            v["seed"].clone(),
+            file_runner,
+            v["miss_first"].clone(),
+            v["suite_hash"].clone(),
+            v["checkpoint"].clone(),
+            v["episodes_per_split"].clone(),
+            v["split_filter"].clone(),
+        ];
+        if order.is_empty() {
+            order = crate::report::split_order(&v);
+        }
+        match &header {
+            None => header = Some((name.clone(), h)),
+            Some((first_name, first)) if *first != h => {
+                return Err(bad(format!(
+                    "policy, suite, seed, runner, miss_first, suite_hash, checkpoint, \
+                     episodes_per_split or split_filter differ from {first_name} ({h:?} vs \
+                     {first:?})"
+                )));
+            }
+            _ => {}
+        }
+        match &v["shard"] {
+            Value::Null => {}
+            Value::Array(s) => {
+                let (Some(i), Some(n), 2) = (
+                    s.first().and_then(Value::as_u64),
+                    s.get(1).and_then(Value::as_u64),
+                    s.len(),
+                ) else {
+                    return Err(bad(format!("`shard` = {} is not [I, N]", v["shard"])));
+                };
+                if n == 0 || i >= n {
+                    return Err(bad(format!("`shard` = [{i}, {n}] is not a shard I of N")));
+                }
+                if shards.contains(&(i, n)) {
+                    return Err(bad(format!("shard {i}/{n} is given twice")));
+                }
+                shards.push((i, n));
+            }
+            x => return Err(bad(format!("`shard` = {x} is not [I, N]"))),
+        }
+        let map = v["splits"]
+            .as_object()
+            .ok_or_else(|| bad("no `splits` object".into()))?;
+        for (split, t) in map {
+            let t = tally_from_json(t).map_err(|e| bad(format!("split {split}: {e}")))?;
+            match splits.iter_mut().find(|(n, _)| n == split) {
+                Some((_, acc)) => acc.merge(&t),
+                None => splits.push((split.clone(), t)),
+            }
+        }
+    }
+    let Some((
+        _,
+        [
+            policy,
+            suite,
+            seed,
+            runner,
+            miss_first,
+            suite_hash,
+            checkpoint,
+            episodes_per_split,
+            split_filter,
+        ],
+    )) = header
+    else {
+        return Err(ResultsError {
+            source_name: "--merge".into(),
+            reason: "no files to merge".into(),
+        });
+    };
+    splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
+    let mut overall = Tally::default();
+    let mut per_split = Map::new();
+    for (name, t) in &splits {
+        overall.merge(t);
+        per_split.insert(name.clone(), tally_json(t));
+    }
+    Ok(json!({
+        "policy": policy,
+        "checkpoint": checkpoint,
+        "episodes_per_split": episodes_per_split,
+        "split_filter": split_filter,
+        "suite": suite,
+        "suite_hash": suite_hash,
+        "seed": seed,
+        "runner": runner,
+        "miss_first": miss_first,
+        "merged_shards": shards.len(),
+        "split_order": splits.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(),
+        "splits": per_split,
+        "overall": tally_json(&overall),
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tally() -> Tally {
+        let mut t = Tally {
+            episodes: 20,
+            successes: 13,
+            grasp_attempts: 31,
+            regrasps: 9,
+            decision_steps: 160,
+            sim_time_s: 301.25,
+            wall_time_s: 17.5,
+            first_grasps: 19,
+            first_grasp_error_sum: 0.37,
+            first_grasps_within_1cm: 12,
+            first_grasps_within_2cm: 15,
+            first_grasps_posed: 18,
+            first_grasps_height_within_1cm: 14,
+            first_grasps_yaw_within_10deg: 16,
+            first_grasp_yaw_error_sum: 1.5,
+            disturbed: 4,
+            recovered: 3,
+            recovery_time_sum: 6.5,
+            ..Tally::default()
+        };
+        t.causes.insert(FailureCause::WrongObject, 4);
+        t.causes.insert(FailureCause::RegraspsExhausted, 3);
+        t.by_difficulty.insert(Difficulty::Easy, (12, 9));
+        t.by_difficulty.insert(Difficulty::Hard, (8, 4));
+        t
+    }
+
+    fn file(shard: Value, t: &Tally) -> String {
+        json!({"policy": "expert", "suite": "s.toml", "suite_hash": "h", "seed": 3,
+            "runner": crate::episode::RUNNER, "miss_first": 0, "shard": shard,
+            "split_order": ["b", "a"],
+            "splits": {"a": tally_json(t), "b": tally_json(t)}, "overall": tally_json(t)})
+        .to_string()
+    }
+
+    #[test]
+    fn a_tally_reads_back_as_written() {
+        let t = tally();
+        assert_eq!(tally_from_json(&tally_json(&t)), Ok(t));
+    }
+
+    #[test]
+    fn shards_merge_into_their_sum_in_the_files_split_order() {
+        let t = tally();
+        let files = [
+            ("0.json".to_string(), file(json!([0, 2]), &t)),
+            ("1.json".to_string(), file(json!([1, 2]), &t)),
+        ];
+        let v = merge(&files, crate::episode::RUNNER).expect("merges");
+        let mut twice = t.clone();
+        twice.merge(&t);
+        assert_eq!(tally_from_json(&v["splits"]["a"]), Ok(twice.clone()));
+        assert_eq!(v["split_order"], json!(["b", "a"]));
+        assert_eq!(v["merged_shards"], 2);
+        let mut four = twice.clone();
+        four.merge(&twice);
+        assert_eq!(tally_from_json(&v["overall"]), Ok(four));
+    }
+
+    /// Each bad file is an error naming the file and what is wrong, never a panic.
+    #[test]
+    fn bad_result_files_are_named_errors() {
+        let t = tally();
+        let one = |text: String| merge(&[("r.json".into(), text)], crate::episode::RUNNER);
+        let err = |text: String| one(text).expect_err("refused");
+        for (shard, says) in [
+            (json!([]), "is not [I, N]"),
+            (json!([1]), "is not [I, N]"),
+            (json!([0, 0]), "not a shard"),
+            (json!([2, 2]), "not a shard"),
+            (json!("0/2"), "is not [I, N]"),
+        ] {
+            let e = err(file(shard.clone(), &t));
+            assert_eq!(e.source_name, "r.json");
+            assert!(e.reason.contains(says), "{shard}: {e}");
+        }
+        let two = [
+            ("a.json".to_string(), file(json!([0, 2]), &t)),
+            ("b.json".to_string(), file(json!([0, 2]), &t)),
+        ];
+        let e = merge(&two, crate::episode::RUNNER).expect_err("twice");
+        assert!(
+            e.to_string()
+                .starts_with("b.json: shard 0/2 is given twice"),
+            "{e}"
+        );
+        let mut v: Value = serde_json::from_str(&file(Value::Null, &t)).expect("json");
+        for (field, bad, says) in [
+            ("episodes", json!(-1), "not a count"),
+            ("episodes", json!(1.5), "not a count"),
+            ("episodes", json!(u64::MAX), "more than"),
+            ("successes", json!(21), "13"),
+            ("sim_time_s", json!(-2.0), "non-negative"),
+            (
+                "failures",
+                json!({"gremlins": 1}),
+                "unknown failure cause `gremlins`",
+            ),
+            (
+                "difficulty",
+                json!({"easy": {"episodes": 1, "successes": 2}}),
+                "2 successes",
+            ),
+            (
+                "first_grasp",
+                json!({"episodes": "x"}),
+                "first_grasp.episodes",
+            ),
+        ] {
+            let saved = v["splits"]["a"][field].clone();
+            v["splits"]["a"][field] = bad.clone();
+            let e = err(v.to_string());
+            assert!(e.reason.starts_with("split a: "), "{field}: {e}");
+            let says = if field == "successes" {
+                "21 successes of 20"
+            } else {
+                says
+            };
+            assert!(e.reason.contains(says), "{field} = {bad}: {e}");
+            v["splits"]["a"][field] = saved;
+        }
+        assert!(err("[1, 2]".into()).reason.contains("not the JSON object"));
+        assert!(err("{".into()).reason.contains("not the JSON"));
+        let mut old = v.clone();
+        old["runner"] = Value::Null;
+        assert!(err(old.to_string()).reason.contains("open-loop runner"));
+        let e = merge(&[], crate::episode::RUNNER).expect_err("none");
+        assert!(e.reason.contains("no files"), "{e}");
+    }
+}
