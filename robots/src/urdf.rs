@@ -173,6 +173,17 @@ fn scan(xml: &str, source: &str) -> Result<Scan, RobotError> {
             position: pos,
         })
     };
+    // Both XML readers recurse per element: a file nested thousands deep would overflow the
+    // stack before either could report it.
+    if let Some(at) = too_deep(xml, MAX_XML_DEPTH) {
+        let (line, column) = crate::error::line_column(xml, at);
+        return Err(RobotError::XmlSyntax {
+            location: loc(Some((line as u32, column as u32))),
+            message: format!(
+                "elements nested more than {MAX_XML_DEPTH} deep (a URDF needs about 5)"
+            ),
+        });
+    }
     let doc = roxmltree::Document::parse(xml).map_err(|e| {
         let p = e.pos();
         RobotError::XmlSyntax {
@@ -779,4 +790,94 @@ pub(crate) fn load(
     }
     compile(&mut model);
     Ok(model)
+}
+
+/// The deepest nesting of elements a URDF may have.
+pub const MAX_XML_DEPTH: usize = 64;
+
+/// The byte offset of the first element nested deeper than `max` in `xml`, if there is one. A
+/// lexical scan: comments, CDATA, processing instructions, declarations and quoted attribute
+/// values are skipped; every `<name` opens an element, `/>` and `</name>` close one (malformed
+/// text is left for the XML reader to report).
+fn too_deep(xml: &str, max: usize) -> Option<usize> {
+    let b = xml.as_bytes();
+    let find = |from: usize, pat: &[u8]| {
+        b.get(from..)
+            .and_then(|rest| rest.windows(pat.len()).position(|w| w == pat))
+            .map(|i| from + i + pat.len())
+    };
+    let (mut i, mut depth) = (0usize, 0usize);
+    while i < b.len() {
+        if b[i] != b'<' {
+            i += 1;
+            continue;
+        }
+        let rest = &b[i..];
+        let skip = if rest.starts_with(b"<!--") {
+            find(i + 4, b"-->")
+        } else if rest.starts_with(b"<![CDATA[") {
+            find(i + 9, b"]]>")
+        } else if rest.starts_with(b"<?") {
+            find(i + 2, b"?>")
+        } else if rest.starts_with(b"<!") {
+            find(i + 2, b">")
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            find(i + 2, b">")
+        } else {
+            // An opening tag: to its `>` outside quotes.
+            let start = i;
+            let mut j = i + 1;
+            let mut quote: Option<u8> = None;
+            let mut end = None;
+            while j < b.len() {
+                match (quote, b[j]) {
+                    (Some(q), c) if c == q => quote = None,
+                    (Some(_), _) => {}
+                    (None, c @ (b'"' | b'\'')) => quote = Some(c),
+                    (None, b'>') => {
+                        end = Some(j);
+                        break;
+                    }
+                    _ => {}
+                }
+                j += 1;
+            }
+            let end = end?;
+            if b[end - 1] != b'/' {
+                depth += 1;
+                if depth > max {
+                    return Some(start);
+                }
+            }
+            Some(end + 1)
+        };
+        match skip {
+            Some(next) => i = next,
+            None => return None,
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod depth_tests {
+    use super::too_deep;
+
+    #[test]
+    fn nesting_is_measured_past_comments_quotes_and_empty_elements() {
+        assert_eq!(too_deep("<a><b><c/></b></a>", 2), None);
+        assert_eq!(too_deep("<a><b><c></c></b></a>", 2), Some(6));
+        let deep = format!("<robot>{}", "<a>".repeat(100));
+        assert_eq!(too_deep(&deep, 64), Some(7 + 63 * 3));
+        // Tags inside comments, CDATA and attribute values do not nest.
+        let hidden = format!(
+            "<robot><!-- {0} --><![CDATA[{0}]]><link name=\"{0}\"/><?p {0}?></robot>",
+            "<a>".repeat(100)
+        );
+        assert_eq!(too_deep(&hidden, 2), None);
+        // Closing tags keep the depth down: a long flat file is fine.
+        assert_eq!(too_deep(&"<a></a>".repeat(10_000), 1), None);
+        assert_eq!(too_deep(crate::PANDA_URDF, 8), None);
+    }
 }

@@ -358,7 +358,14 @@ impl Suite {
             _ => p.clone(),
         };
         let catalogue = match &raw.suite.catalogue {
-            Some(p) => Catalogue::from_file(resolve(p))?,
+            Some(p) => Catalogue::from_file(resolve(p)).map_err(|e| match e {
+                // The suite that names a file it cannot read is named too.
+                CatalogueError::Io { path, reason } => invalid(
+                    "suite".into(),
+                    format!("`catalogue` {}: cannot read it: {reason}", path.display()),
+                ),
+                e => e,
+            })?,
             None => Catalogue::builtin(),
         };
         if raw.suite.max_decision_steps == 0 {
@@ -385,9 +392,11 @@ impl Suite {
                 ));
             }
             let p = resolve(inc);
-            let text = std::fs::read_to_string(&p).map_err(|reason| CatalogueError::Io {
-                path: p.clone(),
-                reason,
+            let text = std::fs::read_to_string(&p).map_err(|reason| {
+                invalid(
+                    "suite".into(),
+                    format!("`include` {}: cannot read it: {reason}", p.display()),
+                )
             })?;
             let sub = Self::parse(&text, &p.display().to_string(), p.parent(), depth + 1)?;
             tasks.extend(sub.tasks);

@@ -249,7 +249,7 @@ fn suite_errors_name_the_entry_and_field() {
         ),
         (
             ok.replace("name = \"s\"", "name = \"s\"\ninclude = [\"nowhere.toml\"]"),
-            "cannot read nowhere.toml",
+            "s.toml: suite: `include` nowhere.toml: cannot read it",
         ),
         (
             ok.replace(
