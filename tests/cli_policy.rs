@@ -609,3 +609,126 @@ fn the_card_names_the_runner_a_result_was_measured_with() {
     assert_eq!(card["eval"]["runner"], "open-loop");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `astra train` killed with SIGKILL part-way, then started again with `--resume`: the weights
+/// and the metrics equal an uninterrupted run's, and the checkpoint on disk was never partial
+/// (issue 18, part 3).
+#[test]
+fn a_killed_train_resumes_to_the_same_weights() {
+    let cfg = config("tiny.toml");
+    let args = |out: &std::path::Path| -> Vec<String> {
+        [
+            "train",
+            "--config",
+            &cfg,
+            "--synthetic",
+            "400",
+            "--epochs",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let run = |a: &[String]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_astra"))
+            .args(a)
+            .output()
+            .expect("run astra");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let whole = tmp("killed-train-whole");
+    run(&args(&whole));
+
+    let part = tmp("killed-train-part");
+    let a = args(&part);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(&a)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start astra train");
+    // Kill it a moment after its first checkpoint is on disk.
+    let state = part.join("last/state.json");
+    let start = std::time::Instant::now();
+    while !state.is_file() && start.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(150));
+    child.kill().expect("kill");
+    let _ = child.wait();
+    let saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&state).expect("state.json")).expect("whole JSON");
+    let epoch = saved["epoch"].as_u64().expect("epoch");
+    assert!((1..4).contains(&epoch), "killed after epoch {epoch}");
+    // What is on disk is a whole checkpoint.
+    if let Err(e) =
+        astra_mpc::policy::checkpoint::load(&part.join("last"), &astra_mpc::policy::device())
+    {
+        panic!("the checkpoint left by the kill does not load: {e}");
+    }
+    let mut a = a;
+    a.push("--resume".into());
+    run(&a);
+    for f in ["last/model.safetensors", "best/model.safetensors"] {
+        let (a, b) = (tensors(&whole.join(f)), tensors(&part.join(f)));
+        assert_eq!(a.len(), b.len(), "{f}");
+        for (name, bytes) in &a {
+            assert!(b.get(name) == Some(bytes), "{f}: tensor {name} differs");
+        }
+    }
+    // The metrics without their wall-clock fields.
+    let lines = |d: &std::path::Path| {
+        std::fs::read_to_string(d.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("seconds");
+                    o.remove("tokens_per_second");
+                }
+                v
+            })
+            .collect::<Vec<_>>()
+    };
+    let (a, b) = (lines(&whole), lines(&part));
+    let first = a.iter().zip(&b).position(|(x, y)| x != y);
+    assert!(
+        a.len() == b.len() && first.is_none(),
+        "metrics.jsonl: {} lines against {}, first difference at line {first:?}",
+        a.len(),
+        b.len()
+    );
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&part);
+}
+
+/// The tensors of a safetensors file by name, as bytes (the header's key order may differ
+/// between two writes of the same weights).
+fn tensors(path: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    header
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| *k != "__metadata__")
+        .map(|(k, v)| {
+            let o = &v["data_offsets"];
+            let (a, b) = (
+                o[0].as_u64().unwrap() as usize,
+                o[1].as_u64().unwrap() as usize,
+            );
+            (k.clone(), data[a..b].to_vec())
+        })
+        .collect()
+}
