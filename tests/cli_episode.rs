@@ -784,3 +784,121 @@ fn eval_renders_its_failures_into_a_gallery() {
     assert!(!html.contains("replay differs"), "{html}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn refs(a: &[String]) -> Vec<&str> {
+    a.iter().map(String::as_str).collect()
+}
+
+/// The wall-clock fields of a result dropped, everywhere in it.
+fn without_wall_time(v: &mut Value) {
+    match v {
+        Value::Object(m) => {
+            m.remove("wall_time_s");
+            m.values_mut().for_each(without_wall_time);
+        }
+        Value::Array(a) => a.iter_mut().for_each(without_wall_time),
+        _ => {}
+    }
+}
+
+/// `astra eval --journal` killed with SIGKILL part-way, then started again with the same
+/// arguments: the episodes the journal holds are not run again, and the result (and the
+/// `--failures` file) equal an uninterrupted run's (issue 18, part 3). A journal of another
+/// run is refused by name, and a torn last line is dropped.
+#[test]
+fn a_killed_eval_resumes_from_its_journal() {
+    let failures = |name: &str| tmp(&format!("journal-{name}-failures.jsonl"));
+    let args = |journal: Option<&std::path::Path>, name: &str| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "eval",
+            &suite("eval.toml"),
+            "--policy",
+            "expert",
+            "--episodes",
+            "4",
+            "--seed",
+            "21",
+            "--split",
+            "seen_0",
+            "--split",
+            "unseen_color",
+            "--grasp-noise",
+            "0.03",
+            "--json",
+            "--failures",
+            failures(name).to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        if let Some(j) = journal {
+            a.extend(["--journal".to_string(), j.display().to_string()]);
+        }
+        a
+    };
+    let mut whole: Value = serde_json::from_str(&ok(&astra(&refs(&args(None, "whole"))))).unwrap();
+    without_wall_time(&mut whole);
+
+    let journal = tmp("eval-journal.jsonl");
+    let _ = std::fs::remove_file(&journal);
+    let a = args(Some(&journal), "part");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(&a)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let lines = || {
+        std::fs::read_to_string(&journal)
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    let start = std::time::Instant::now();
+    // The header and at least two episodes.
+    while lines() < 3 && start.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    let _ = child.wait();
+    let kept = std::fs::read_to_string(&journal).unwrap();
+    let n = kept.lines().count();
+    assert!((3..9).contains(&n), "{n} journal lines at the kill");
+    // A torn last line (a kill half-way through a write) is dropped, not read.
+    let whole_lines: String = kept.lines().map(|l| format!("{l}\n")).collect();
+    std::fs::write(
+        &journal,
+        format!("{whole_lines}{{\"split\": \"seen_0\", \"ind"),
+    )
+    .unwrap();
+    let mut resumed: Value = serde_json::from_str(&ok(&astra(&refs(&a)))).unwrap();
+    without_wall_time(&mut resumed);
+    assert_eq!(resumed, whole, "the resumed evaluation differs");
+    let after = std::fs::read_to_string(&journal).unwrap();
+    assert!(
+        after.starts_with(&whole_lines),
+        "the journal's episodes were rewritten"
+    );
+    // One line per episode: none run twice.
+    assert_eq!(after.lines().count(), 1 + 2 * 4);
+    assert_eq!(
+        std::fs::read_to_string(failures("part")).unwrap(),
+        std::fs::read_to_string(failures("whole")).unwrap()
+    );
+    // Run again: nothing left to run, the same result.
+    let mut again: Value = serde_json::from_str(&ok(&astra(&refs(&a)))).unwrap();
+    without_wall_time(&mut again);
+    assert_eq!(again, whole);
+    assert_eq!(std::fs::read_to_string(&journal).unwrap(), after);
+    // Another run's journal is refused, by name.
+    let mut other = a.clone();
+    let seed = other.iter().position(|x| x == "21").unwrap();
+    other[seed] = "22".into();
+    let out = astra(&refs(&other));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("eval-journal.jsonl") && err.contains("journal of another run"),
+        "{err}"
+    );
+}

@@ -107,14 +107,15 @@ pub fn run_task(
 
 /// Runs the episodes `indices` of `split` (`0..n` for all of n; a shard `I/N` takes the
 /// indices `≡ I mod N`), with policies from `make_policy` (one per episode, given the episode's
-/// seed), calling `progress` after each. Records come back in the order of `indices`.
+/// seed), calling `done(index, record)` as each finishes (in any order: they run in
+/// parallel). Records come back in the order of `indices`.
 pub fn evaluate_split(
     suite: &Suite,
     split: &str,
     indices: &[usize],
     seed: u64,
     make_policy: &(dyn Fn(u64) -> Box<dyn Policy> + Sync),
-    progress: &(dyn Fn() + Sync),
+    done: &(dyn Fn(usize, &EpisodeRecord) + Sync),
 ) -> Result<Vec<EpisodeRecord>, EvalError> {
     let split: &Split = suite
         .split(split)
@@ -128,7 +129,7 @@ pub fn evaluate_split(
             let s = episode_seed(seed, &split.name, i);
             let mut policy = make_policy(s);
             let record = run_task(&model, suite, split, task, s, policy.as_mut(), &mut |_| {})?;
-            progress();
+            done(i, &record);
             Ok(record)
         })
         .collect()

@@ -311,6 +311,157 @@ pub fn merge(files: &[(String, String)], runner: &str) -> Result<Value, ResultsE
     }))
 }
 
+/// The format name on a journal's first line.
+pub const JOURNAL_FORMAT: &str = "astra-eval-journal-v1";
+
+/// One finished episode as a journal holds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JournalEntry {
+    /// The episode alone, as a tally (adding these in index order gives the split's tally
+    /// exactly as [`Tally::add`] on the records would).
+    pub tally: Tally,
+    /// The line `--failures` writes for it, when it failed.
+    pub failure: Option<Value>,
+}
+
+/// The journal of an evaluation (`astra eval --journal FILE`): a first line naming the run
+/// (format, and a header such as the command's policy, checkpoint, suite hash, seed, episodes,
+/// shard, splits, injected misses), then one line per finished episode `{"split", "index",
+/// "tally", "failure"}`, each appended, flushed and synced as the episode ends. Reopened with
+/// the same header, the episodes it holds are not run again; a last line cut short by a kill
+/// is dropped (the file is truncated to the lines before it).
+#[derive(Debug)]
+pub struct Journal {
+    path: std::path::PathBuf,
+    file: std::sync::Mutex<std::fs::File>,
+    done: BTreeMap<(String, usize), JournalEntry>,
+}
+
+impl Journal {
+    /// Opens (or starts) the journal at `path` for the run `header`: an existing journal of
+    /// another run, or one with a malformed line before its last, is a named error.
+    pub fn open(path: &std::path::Path, header: &Value) -> Result<Journal, ResultsError> {
+        use std::io::Write;
+        let name = path.display().to_string();
+        let bad = |reason: String| ResultsError {
+            source_name: name.clone(),
+            reason,
+        };
+        let first = json!({"format": JOURNAL_FORMAT, "run": header}).to_string();
+        let mut done = BTreeMap::new();
+        let text = match std::fs::read(path) {
+            Ok(bytes) => Some(bytes),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(bad(format!("cannot read it: {e}"))),
+        };
+        let mut keep = 0usize; // bytes of whole lines to keep
+        if let Some(bytes) = &text {
+            let mut offset = 0usize;
+            let lines: Vec<&[u8]> = bytes.split_inclusive(|&b| b == b'\n').collect();
+            for (i, raw) in lines.iter().enumerate() {
+                let whole = raw.ends_with(b"\n");
+                let line = std::str::from_utf8(raw).ok().map(str::trim);
+                let v: Option<Value> = line.and_then(|l| serde_json::from_str(l).ok());
+                let last = i + 1 == lines.len();
+                match v {
+                    // A line cut short by a kill: only the last one can be.
+                    None | Some(_) if !whole && last => break,
+                    None => return Err(bad(format!("line {}: not a journal line", i + 1))),
+                    Some(v) if i == 0 => {
+                        if v["format"] != JOURNAL_FORMAT {
+                            return Err(bad(format!(
+                                "line 1: not a journal of `astra eval` ({JOURNAL_FORMAT})"
+                            )));
+                        }
+                        if v["run"] != *header {
+                            return Err(bad(format!(
+                                "it is the journal of another run ({} against this run's \
+                                 {header}): give this run its own file",
+                                v["run"]
+                            )));
+                        }
+                    }
+                    Some(v) => {
+                        let split = v["split"]
+                            .as_str()
+                            .ok_or_else(|| bad(format!("line {}: no `split`", i + 1)))?;
+                        let index = v["index"]
+                            .as_u64()
+                            .ok_or_else(|| bad(format!("line {}: no `index`", i + 1)))?;
+                        let tally = tally_from_json(&v["tally"])
+                            .map_err(|e| bad(format!("line {}: {e}", i + 1)))?;
+                        let failure = Some(v["failure"].clone()).filter(|f| !f.is_null());
+                        done.insert(
+                            (split.to_string(), index as usize),
+                            JournalEntry { tally, failure },
+                        );
+                    }
+                }
+                offset += raw.len();
+                keep = offset;
+            }
+        }
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .read(true)
+            .write(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| bad(format!("cannot open it: {e}")))?;
+        let io = |e: std::io::Error| bad(format!("cannot write it: {e}"));
+        // Drop a torn last line; start a new journal with its header.
+        file.set_len(keep as u64).map_err(io)?;
+        use std::io::Seek;
+        file.seek(std::io::SeekFrom::End(0)).map_err(io)?;
+        if keep == 0 {
+            done.clear();
+            writeln!(file, "{first}").map_err(io)?;
+            file.sync_data().map_err(io)?;
+        }
+        Ok(Journal {
+            path: path.to_path_buf(),
+            file: std::sync::Mutex::new(file),
+            done,
+        })
+    }
+
+    /// The finished episode `index` of `split`, if the journal holds it.
+    pub fn done(&self, split: &str, index: usize) -> Option<&JournalEntry> {
+        self.done.get(&(split.to_string(), index))
+    }
+
+    /// How many episodes the journal held when it was opened.
+    pub fn len(&self) -> usize {
+        self.done.len()
+    }
+
+    /// Whether it held none.
+    pub fn is_empty(&self) -> bool {
+        self.done.is_empty()
+    }
+
+    /// Appends a finished episode (flushed and synced before it returns).
+    pub fn record(
+        &self,
+        split: &str,
+        index: usize,
+        tally: &Tally,
+        failure: Option<&Value>,
+    ) -> Result<(), ResultsError> {
+        use std::io::Write;
+        let line = json!({"split": split, "index": index, "tally": tally_json(tally),
+            "failure": failure})
+        .to_string();
+        let mut f = self.file.lock().unwrap_or_else(|e| e.into_inner());
+        writeln!(f, "{line}")
+            .and_then(|()| f.sync_data())
+            .map_err(|e| ResultsError {
+                source_name: self.path.display().to_string(),
+                reason: format!("cannot write it: {e}"),
+            })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -654,7 +654,7 @@ fn the_expert_passes_a_small_fixed_seed_evaluation() {
             &[0, 1, 2],
             77,
             &make,
-            &|| {},
+            &|_, _| {},
         )
         .unwrap();
         for r in records {

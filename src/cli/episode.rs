@@ -176,6 +176,12 @@ pub struct EvalArgs {
     /// The page lists this run's episodes: give each shard its own DIR.
     #[arg(long, value_name = "DIR", conflicts_with = "merge")]
     render_failures: Option<PathBuf>,
+    /// Keep a journal in FILE: each finished episode is appended (and synced) as it ends, and
+    /// when FILE already holds episodes of this same run (same suite, policy, checkpoint,
+    /// seed, episodes, shard, splits and options) they are not run again, so an evaluation
+    /// killed part-way continues where it stopped and prints what an uninterrupted run prints.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["merge", "render_failures"])]
+    journal: Option<PathBuf>,
     /// Merge the JSON outputs of shards instead of running.
     #[arg(long, num_args = 1.., conflicts_with = "suite")]
     merge: Vec<PathBuf>,
@@ -741,43 +747,81 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let progress = Progress::new(indices.len() * splits.len(), "episodes", args.json);
+    let checkpoint = match (args.policy, &args.checkpoint) {
+        (PolicyKind::Expert, _) => Value::Null,
+        (PolicyKind::Astra, Some(dir)) => json!(dir.display().to_string()),
+        (PolicyKind::Astra, None) => builtin_name(),
+    };
+    let suite_hash = astra_mpc::scenarios::report::suite_hash(&suite);
+    let journal = match &args.journal {
+        Some(file) => Some(results::Journal::open(
+            file,
+            &json!({
+                "policy": args.policy.name(), "checkpoint": checkpoint, "suite_hash": suite_hash,
+                "seed": args.seed, "episodes_per_split": args.episodes,
+                "shard": args.shard.map(|(i, n)| vec![i, n]), "splits": splits,
+                "miss_first": args.miss_first, "grasp_noise": args.grasp_noise,
+                "runner": astra_mpc::scenarios::episode::RUNNER,
+            }),
+        )?),
+        None => None,
+    };
     let mut per_split = serde_json::Map::new();
     let mut overall = Tally::default();
     let mut failed: Vec<Value> = Vec::new();
     let mut to_render: Vec<EpisodeRecord> = Vec::new();
     for name in &splits {
+        // Episodes the journal holds are not run again.
+        let todo: Vec<usize> = indices
+            .iter()
+            .copied()
+            .filter(|&i| journal.as_ref().is_none_or(|j| j.done(name, i).is_none()))
+            .collect();
+        for _ in todo.len()..indices.len() {
+            progress.skip();
+        }
+        let journal_error: std::sync::Mutex<Option<results::ResultsError>> = Default::default();
         let records = evaluate_split(
             &suite,
             name,
-            &indices,
+            &todo,
             args.seed,
             &|s| make_policy(&acting, &suite, s, args.grasp_noise, args.miss_first),
-            &|| progress.tick(name),
-        )?;
-        let mut t = Tally::default();
-        for (r, &index) in records.iter().zip(&indices) {
-            t.add(r, &suite.catalogue);
-            if !r.success {
-                failed.push(json!({
-                    "split": r.split,
-                    "index": index,
-                    "task": r.task,
-                    "seed": r.seed,
-                    "failure": r.failure,
-                    "cause": classify(r).map(FailureCause::name),
-                    "first_grasp_error_m": first_grasp_error(r),
-                    "first_grasp": first_grasp_errors(r, &suite.catalogue).map(|e| json!({
-                        "lateral_m": e.lateral, "height_m": e.height, "yaw_deg": e.yaw.to_degrees(),
-                    })),
-                    "decision_steps": r.decision_steps,
-                    "grasp_attempts": r.grasp_attempts,
-                    "regrasps": r.regrasps,
-                    "planning_failures": r.planning_failures,
-                }));
-                if args.render_failures.is_some() {
-                    to_render.push(r.clone());
+            &|index, r| {
+                progress.tick(name);
+                if let Some(j) = &journal {
+                    let (t, f) = episode_entry(r, index, &suite);
+                    if let Err(e) = j.record(name, index, &t, f.as_ref()) {
+                        let mut slot = journal_error.lock().unwrap_or_else(|e| e.into_inner());
+                        slot.get_or_insert(e);
+                    }
                 }
-            }
+            },
+        )?;
+        if let Some(e) = journal_error
+            .into_inner()
+            .unwrap_or_else(|e| e.into_inner())
+        {
+            return Err(e.into());
+        }
+        // Every episode as a tally of its own, added in index order: the same sums whether it
+        // ran now or was read from the journal.
+        let mut ran = todo.iter().copied().zip(&records);
+        let mut t = Tally::default();
+        for &index in &indices {
+            let (one, failure) = match journal.as_ref().and_then(|j| j.done(name, index)) {
+                Some(e) => (e.tally.clone(), e.failure.clone()),
+                None => {
+                    let (i, r) = ran.next().context("an episode's record is missing")?;
+                    debug_assert_eq!(i, index);
+                    if !r.success && args.render_failures.is_some() {
+                        to_render.push(r.clone());
+                    }
+                    episode_entry(r, index, &suite)
+                }
+            };
+            t.merge(&one);
+            failed.extend(failure);
         }
         overall.merge(&t);
         per_split.insert(name.clone(), results::tally_json(&t));
@@ -793,16 +837,12 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     }
     let v = json!({
         "policy": args.policy.name(),
-        "checkpoint": match (args.policy, &args.checkpoint) {
-            (PolicyKind::Expert, _) => Value::Null,
-            (PolicyKind::Astra, Some(dir)) => json!(dir.display().to_string()),
-            (PolicyKind::Astra, None) => builtin_name(),
-        },
+        "checkpoint": checkpoint,
         "miss_first": args.miss_first,
         "runner": astra_mpc::scenarios::episode::RUNNER,
         "split_filter": args.splits,
         "suite": path.display().to_string(),
-        "suite_hash": astra_mpc::scenarios::report::suite_hash(&suite),
+        "suite_hash": suite_hash,
         "seed": args.seed,
         "episodes_per_split": args.episodes,
         "shard": args.shard.map(|(i, n)| vec![i, n]),
@@ -816,6 +856,31 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         render_failures(dir, path, &suite, &acting, &args, &to_render)?;
     }
     Ok(())
+}
+
+/// An episode as a tally of its own and, when it failed, its line of `--failures`.
+fn episode_entry(r: &EpisodeRecord, index: usize, suite: &Suite) -> (Tally, Option<Value>) {
+    let mut t = Tally::default();
+    t.add(r, &suite.catalogue);
+    let failure = (!r.success).then(|| {
+        json!({
+            "split": r.split,
+            "index": index,
+            "task": r.task,
+            "seed": r.seed,
+            "failure": r.failure,
+            "cause": classify(r).map(FailureCause::name),
+            "first_grasp_error_m": first_grasp_error(r),
+            "first_grasp": first_grasp_errors(r, &suite.catalogue).map(|e| json!({
+                "lateral_m": e.lateral, "height_m": e.height, "yaw_deg": e.yaw.to_degrees(),
+            })),
+            "decision_steps": r.decision_steps,
+            "grasp_attempts": r.grasp_attempts,
+            "regrasps": r.regrasps,
+            "planning_failures": r.planning_failures,
+        })
+    });
+    (t, failure)
 }
 
 fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
