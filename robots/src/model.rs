@@ -458,6 +458,8 @@ impl RobotModel {
     /// let q = panda.parse_configuration("0, -0.5, 0, -2, 0, 1.5, 0.8").unwrap();
     /// assert_eq!(q[7], 0.0); // the finger, left out, stays closed
     /// assert!(panda.parse_configuration("0, nan").is_err());
+    /// assert_eq!(panda.parse_configuration("[0, -0.5]").unwrap()[1], -0.5); // a JSON array
+    /// assert!(panda.parse_configuration("[[0, -0.5]]").is_err());
     /// ```
     pub fn parse_configuration(&self, input: &str) -> Result<Vec<f64>, LookupError> {
         let trimmed = input.trim();
@@ -471,11 +473,13 @@ impl RobotModel {
         if trimmed.is_empty() {
             return Err(err("empty".into()));
         }
-        let parts: Vec<&str> = trimmed
-            .trim_start_matches('[')
-            .trim_end_matches(']')
-            .split(',')
-            .collect();
+        // A list, bare or in one pair of brackets (a JSON array of numbers).
+        let list = match (trimmed.strip_prefix('['), trimmed.ends_with(']')) {
+            (Some(inner), true) => &inner[..inner.len() - 1],
+            (None, false) => trimmed,
+            _ => return Err(err("unbalanced brackets".into())),
+        };
+        let parts: Vec<&str> = list.split(',').collect();
         let mut values = Vec::with_capacity(parts.len());
         for (i, part) in parts.iter().enumerate() {
             let v: f64 = part.trim().parse().map_err(|_| {

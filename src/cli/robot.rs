@@ -483,29 +483,16 @@ fn fk_batch(model: &RobotModel, file: &std::path::Path, frames: &[LinkId]) -> an
         if text.is_empty() {
             continue;
         }
-        let q = parse_line(model, text).with_context(|| format!("{name}:{}", i + 1))?;
+        // A JSON array of numbers is a Q string too (`RobotModel::parse_configuration`).
+        let q = model
+            .parse_configuration(text)
+            .with_context(|| format!("{name}:{}", i + 1))?;
         forward_kinematics(model, &mut data, &q).with_context(|| format!("{name}:{}", i + 1))?;
         serde_json::to_writer(&mut out, &fk_json(model, &data, &q, frames))?;
         writeln!(out)?;
         out.flush()?;
     }
     Ok(())
-}
-
-/// A JSON array of numbers (a prefix of the configuration) or a Q string.
-fn parse_line(model: &RobotModel, text: &str) -> anyhow::Result<Vec<f64>> {
-    if text.starts_with('[') {
-        let values: Vec<f64> =
-            serde_json::from_str(text).context("expected a JSON array of numbers")?;
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            bail!("value {} is not finite", i + 1);
-        }
-        model
-            .complete_configuration(&values)
-            .map_err(anyhow::Error::msg)
-    } else {
-        Ok(model.parse_configuration(text)?)
-    }
 }
 
 fn jacobian(
