@@ -637,13 +637,7 @@ fn a_killed_generate_resumes_to_the_same_dataset() {
 
     let part = tmp("killed-part");
     let mut a = args(&part);
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_astra"))
-        .args(&a)
-        .env("RAYON_NUM_THREADS", "1")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_quiet(&a);
     // Kill it once the first episode is on disk (or after 60 s).
     let episodes = part.join("episodes");
     // The episode files written so far (temporary names are not `.json`).
@@ -842,13 +836,7 @@ fn a_killed_eval_resumes_from_its_journal() {
     let journal = tmp("eval-journal.jsonl");
     let _ = std::fs::remove_file(&journal);
     let a = args(Some(&journal), "part");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_astra"))
-        .args(&a)
-        .env("RAYON_NUM_THREADS", "1")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_quiet(&a);
     let lines = || {
         std::fs::read_to_string(&journal)
             .map(|t| t.lines().count())

@@ -27,3 +27,14 @@ pub fn tmp(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("temporary folder");
     dir.join(name)
 }
+
+/// Starts `astra` with `args` on one thread, its output discarded (a run to kill part-way).
+pub fn spawn_quiet(args: &[String]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start astra")
+}
