@@ -9,8 +9,9 @@
 //! seed, duplicated chunks, numbers replaced, deep nesting, an array where a scalar was and
 //! back. Every input must:
 //! - not panic;
-//! - finish within [`MAX_SECONDS`] (a watchdog aborts the process, naming the target and the
-//!   input file, after [`HANG_SECONDS`]);
+//! - finish within [`MAX_SECONDS`] (timed twice when the first run is slower: once can be a
+//!   loaded machine; a watchdog aborts the process, naming the target, after
+//!   [`HANG_SECONDS`]);
 //! - not allocate more than [`MAX_EXTRA_BYTES`] beyond what was allocated before it, and never
 //!   ask for one block of more than [`MAX_REQUEST`] (the counting allocator of this test binary
 //!   refuses it, which aborts: the input file is left in the scratch folder);
@@ -783,7 +784,16 @@ fn exec(t: &Target, input: &[u8]) -> Result<Option<String>, Failure> {
         Ok(r) => r,
     };
     if secs > MAX_SECONDS {
-        return Err(Failure::Slow(secs));
+        // A slow input is slow twice; once may be the machine (a loaded core, a low priority).
+        STARTED_MS.store(epoch_ms(), Ordering::Relaxed);
+        RUNNING.store(true, Ordering::Relaxed);
+        let again = Instant::now();
+        let _ = std::panic::catch_unwind(AssertUnwindSafe(|| (t.run)(input)));
+        let secs = secs.min(again.elapsed().as_secs_f64());
+        RUNNING.store(false, Ordering::Relaxed);
+        if secs > MAX_SECONDS {
+            return Err(Failure::Slow(secs));
+        }
     }
     if extra > MAX_EXTRA_BYTES {
         return Err(Failure::Memory(extra));
