@@ -869,10 +869,12 @@ fn a_killed_eval_resumes_from_its_journal() {
     );
     // One line per episode: none run twice.
     assert_eq!(after.lines().count(), 1 + 2 * 4);
-    assert_eq!(
-        std::fs::read_to_string(failures("part")).unwrap(),
-        std::fs::read_to_string(failures("whole")).unwrap()
+    let failed = std::fs::read_to_string(failures("whole")).unwrap();
+    assert!(
+        !failed.is_empty(),
+        "no episode failed: the journal's failure lines are not tested"
     );
+    assert_eq!(std::fs::read_to_string(failures("part")).unwrap(), failed);
     // Run again: nothing left to run, the same result.
     let mut again: Value = serde_json::from_str(&ok(&astra(&refs(&a)))).unwrap();
     without_wall_time(&mut again);

@@ -2,8 +2,8 @@
 //!
 //! Each target starts from the project's own valid files (the Panda's URDF and sidecar, the
 //! scenes, catalogue, suites, vocabularies, policy configurations, a checkpoint, a dataset that
-//! `astra generate` writes, a trajectory that `astra plan` writes, result files of `astra eval`,
-//! `--q` and `--pose` strings) and applies one to four mutations drawn from a seeded ChaCha
+//! `astra generate` writes, a trajectory that `astra plan` writes, result files and a journal of
+//! `astra eval`, `--q` and `--pose` strings) and applies one to four mutations drawn from a seeded ChaCha
 //! generator: bit flips, interesting bytes, inserted bytes or format tokens (huge numbers,
 //! NaN/inf, `/dev/zero` as a path, brackets), deleted ranges, truncation, splices of another
 //! seed, duplicated chunks, numbers replaced, deep nesting, an array where a scalar was and
@@ -632,6 +632,39 @@ fn targets(dir: &Path) -> Vec<Target> {
                 return Ok(()); // the CLI's read_to_string refuses it, naming the file
             };
             results::merge(&[("fuzz-input.json".into(), t.to_string())], RUNNER)
+                .map(drop)
+                .map_err(|x| e(&x))
+        }),
+    });
+
+    // An evaluation's journal (`astra eval --journal`), reopened.
+    let jdir = dir.join("journal");
+    std::fs::create_dir_all(&jdir).expect("scratch folder");
+    let jpath = jdir.join("journal.jsonl");
+    let header = serde_json::json!({"policy": "expert", "seed": 3});
+    {
+        let seed_path = jdir.join("seed.jsonl");
+        let j = results::Journal::open(&seed_path, &header).expect("a new journal");
+        let mut t = astra_mpc::scenarios::eval::Tally {
+            episodes: 1,
+            successes: 1,
+            sim_time_s: 12.5,
+            ..Default::default()
+        };
+        j.record("seen_0", 0, &t, None).expect("journal line");
+        t.successes = 0;
+        j.record("seen_0", 3, &t, Some(&serde_json::json!({"index": 3})))
+            .expect("journal line");
+    }
+    ts.push(Target {
+        name: "journal",
+        seeds: vec![std::fs::read(jdir.join("seed.jsonl")).expect("the journal")],
+        names: Some("journal.jsonl".into()),
+        head: None,
+        short: 300,
+        run: Box::new(move |bytes| {
+            write(&jpath, bytes);
+            results::Journal::open(&jpath, &header)
                 .map(drop)
                 .map_err(|x| e(&x))
         }),

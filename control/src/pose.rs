@@ -27,7 +27,7 @@ pub enum PoseError {
     #[error("the pose has a value that is not a finite number")]
     NotFinite,
     /// The quaternion cannot be normalised.
-    #[error("the quaternion has zero length")]
+    #[error("the quaternion cannot be normalised (its length is zero or overflows)")]
     ZeroQuaternion,
     /// A JSON line of another shape.
     #[error("expected {{\"position\":[x,y,z],\"quaternion_xyzw\":[x,y,z,w]}} ({0})")]

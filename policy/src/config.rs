@@ -426,8 +426,9 @@ pub struct TrainConfig {
     #[serde(default)]
     pub fresh_unnamed: bool,
     /// The chance, per word and batch, that a word at [`Self::fresh_words`]' features which
-    /// the objects carry but the prompt does not name (a distractor's kind or colour) is a
-    /// fresh random vector too, each word its own. Without it every fresh word in training
+    /// the objects carry but the prompt does not name (a distractor's kind or colour, or the
+    /// target's colour when the prompt names only its kind) is a fresh random vector too,
+    /// each word its own. Without it every fresh word in training
     /// marks the target or the container, and "go for the word you do not know" is a shortcut
     /// that the evaluation's distractors, which carry unseen words as well, punish. 0: never.
     #[serde(default)]

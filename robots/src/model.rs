@@ -460,6 +460,7 @@ impl RobotModel {
     /// assert!(panda.parse_configuration("0, nan").is_err());
     /// assert_eq!(panda.parse_configuration("[0, -0.5]").unwrap()[1], -0.5); // a JSON array
     /// assert!(panda.parse_configuration("[[0, -0.5]]").is_err());
+    /// assert_eq!(panda.parse_configuration("[]").unwrap(), panda.neutral_configuration());
     /// ```
     pub fn parse_configuration(&self, input: &str) -> Result<Vec<f64>, LookupError> {
         let trimmed = input.trim();
@@ -479,6 +480,10 @@ impl RobotModel {
             (None, false) => trimmed,
             _ => return Err(err("unbalanced brackets".into())),
         };
+        // `[]`: no value given (the neutral configuration, as for a JSON array of none).
+        if list.trim().is_empty() && trimmed.starts_with('[') {
+            return self.complete_configuration(&[]).map_err(err);
+        }
         let parts: Vec<&str> = list.split(',').collect();
         let mut values = Vec::with_capacity(parts.len());
         for (i, part) in parts.iter().enumerate() {

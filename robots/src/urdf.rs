@@ -173,8 +173,9 @@ fn scan(xml: &str, source: &str) -> Result<Scan, RobotError> {
             position: pos,
         })
     };
-    // Both XML readers recurse per element: a file nested thousands deep would overflow the
-    // stack before either could report it.
+    // A file nested thousands deep overflows the stack before either XML reader can report
+    // it (roxmltree 0.20: 10,000 nested elements abort the process; urdf-rs recurses through
+    // its serde reader too), so the depth is measured first.
     if let Some(at) = too_deep(xml, MAX_XML_DEPTH) {
         let (line, column) = crate::error::line_column(xml, at);
         return Err(RobotError::XmlSyntax {

@@ -237,7 +237,15 @@ pub fn merge(files: &[(String, String)], runner: &str) -> Result<Value, ResultsE
             _ => {}
         }
         match &v["shard"] {
-            Value::Null => {}
+            // A whole run is shard 0 of 1: it overlaps every other file.
+            Value::Null => {
+                if shards.iter().any(|&(_, n)| n != 1) || shards.contains(&(0, 1)) {
+                    return Err(bad("a whole run cannot be merged with shards or another \
+                         whole run (its episodes would count twice)"
+                        .into()));
+                }
+                shards.push((0, 1));
+            }
             Value::Array(s) => {
                 let (Some(i), Some(n), 2) = (
                     s.first().and_then(Value::as_u64),
@@ -251,6 +259,12 @@ pub fn merge(files: &[(String, String)], runner: &str) -> Result<Value, ResultsE
                 }
                 if shards.contains(&(i, n)) {
                     return Err(bad(format!("shard {i}/{n} is given twice")));
+                }
+                if let Some(&(j, m)) = shards.iter().find(|&&(_, m)| m != n) {
+                    return Err(bad(format!(
+                        "shard {i}/{n} against {j}/{m}: shards of one run share their N \
+                         (others overlap)"
+                    )));
                 }
                 shards.push((i, n));
             }
@@ -364,6 +378,13 @@ impl Journal {
                 let v: Option<Value> = line.and_then(|l| serde_json::from_str(l).ok());
                 let last = i + 1 == lines.len();
                 match v {
+                    // The header cut short by a kill: a journal that never held an episode.
+                    _ if i == 0 && !whole => {
+                        if first.as_bytes().starts_with(raw) {
+                            break;
+                        }
+                        return Err(bad("line 1: not a journal of `astra eval`".into()));
+                    }
                     // A line cut short by a kill: only the last one can be.
                     None | Some(_) if !whole && last => break,
                     None => return Err(bad(format!("line {}: not a journal line", i + 1))),
@@ -390,6 +411,19 @@ impl Journal {
                             .ok_or_else(|| bad(format!("line {}: no `index`", i + 1)))?;
                         let tally = tally_from_json(&v["tally"])
                             .map_err(|e| bad(format!("line {}: {e}", i + 1)))?;
+                        if tally.episodes != 1 {
+                            return Err(bad(format!(
+                                "line {}: a journal line holds one episode, not {}",
+                                i + 1,
+                                tally.episodes
+                            )));
+                        }
+                        if done.contains_key(&(split.to_string(), index as usize)) {
+                            return Err(bad(format!(
+                                "line {}: episode {index} of {split} is there twice",
+                                i + 1
+                            )));
+                        }
                         let failure = Some(v["failure"].clone()).filter(|f| !f.is_null());
                         done.insert(
                             (split.to_string(), index as usize),
@@ -403,19 +437,23 @@ impl Journal {
         }
         let mut file = std::fs::OpenOptions::new()
             .create(true)
-            .read(true)
-            .write(true)
-            .truncate(false)
+            .append(true)
             .open(path)
             .map_err(|e| bad(format!("cannot open it: {e}")))?;
+        // One evaluation per journal: a second one would write between the first's lines.
+        file.try_lock().map_err(|e| {
+            bad(format!(
+                "another evaluation is writing it ({e}): give each run its own journal"
+            ))
+        })?;
         let io = |e: std::io::Error| bad(format!("cannot write it: {e}"));
-        // Drop a torn last line; start a new journal with its header.
+        // Drop a torn last line (appends go to the new end); start a new journal with its
+        // header.
         file.set_len(keep as u64).map_err(io)?;
-        use std::io::Seek;
-        file.seek(std::io::SeekFrom::End(0)).map_err(io)?;
         if keep == 0 {
             done.clear();
-            writeln!(file, "{first}").map_err(io)?;
+            file.write_all(format!("{first}\n").as_bytes())
+                .map_err(io)?;
             file.sync_data().map_err(io)?;
         }
         Ok(Journal {
@@ -451,9 +489,11 @@ impl Journal {
         use std::io::Write;
         let line = json!({"split": split, "index": index, "tally": tally_json(tally),
             "failure": failure})
-        .to_string();
+        .to_string()
+            + "\n";
         let mut f = self.file.lock().unwrap_or_else(|e| e.into_inner());
-        writeln!(f, "{line}")
+        // One write: a kill leaves the line whole or torn, never two lines run together.
+        f.write_all(line.as_bytes())
             .and_then(|()| f.sync_data())
             .map_err(|e| ResultsError {
                 source_name: self.path.display().to_string(),
@@ -596,5 +636,107 @@ mod tests {
         assert!(err(old.to_string()).reason.contains("open-loop runner"));
         let e = merge(&[], crate::episode::RUNNER).expect_err("none");
         assert!(e.reason.contains("no files"), "{e}");
+        // Files whose episodes overlap: a whole run with a shard or with another whole run,
+        // shards of different N.
+        for (a, b) in [
+            (Value::Null, json!([0, 2])),
+            (json!([1, 2]), Value::Null),
+            (Value::Null, Value::Null),
+            (json!([0, 2]), json!([1, 3])),
+        ] {
+            let files = [
+                ("a.json".to_string(), file(a.clone(), &t)),
+                ("b.json".to_string(), file(b.clone(), &t)),
+            ];
+            let e = merge(&files, crate::episode::RUNNER).expect_err("overlap");
+            assert!(e.source_name == "b.json", "{a} + {b}: {e}");
+        }
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("astra-journal-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("scratch");
+        d.join("journal.jsonl")
+    }
+
+    fn one() -> Tally {
+        let mut t = tally();
+        t.episodes = 1;
+        t.successes = 1;
+        t.by_difficulty.clear();
+        t.by_difficulty.insert(Difficulty::Easy, (1, 1));
+        t
+    }
+
+    #[test]
+    fn a_journal_keeps_its_episodes_and_drops_a_torn_line() {
+        let p = scratch("keeps");
+        let header = json!({"seed": 1});
+        let j = Journal::open(&p, &header).expect("new");
+        assert!(j.is_empty());
+        j.record("a", 0, &one(), None).expect("write");
+        j.record("a", 2, &one(), Some(&json!({"index": 2})))
+            .expect("write");
+        drop(j);
+        let text = std::fs::read_to_string(&p).expect("journal");
+        assert_eq!(text.lines().count(), 3);
+        std::fs::write(&p, format!("{text}{{\"split\": \"a\", \"ind")).expect("tear");
+        let j = Journal::open(&p, &header).expect("reopen");
+        assert_eq!(j.len(), 2);
+        assert_eq!(j.done("a", 0).map(|e| &e.tally), Some(&one()));
+        assert_eq!(
+            j.done("a", 2).and_then(|e| e.failure.clone()),
+            Some(json!({"index": 2}))
+        );
+        assert!(j.done("a", 1).is_none());
+        // The torn line is gone; a new line follows the whole ones.
+        j.record("a", 1, &one(), None).expect("write");
+        drop(j);
+        let after = std::fs::read_to_string(&p).expect("journal");
+        assert!(
+            after.starts_with(&text) && after.lines().count() == 4,
+            "{after}"
+        );
+        // A header cut short: a journal that held nothing starts again.
+        let first = after.lines().next().expect("header").to_string();
+        std::fs::write(&p, &first[..10]).expect("tear the header");
+        assert!(Journal::open(&p, &header).expect("restart").is_empty());
+    }
+
+    #[test]
+    fn a_file_that_is_not_this_runs_journal_is_refused_and_kept() {
+        let p = scratch("refused");
+        // Not a journal at all, with or without a newline: refused, not overwritten.
+        for text in ["some notes without a newline", "{\"a\": 1}\n"] {
+            std::fs::write(&p, text).expect("write");
+            let e = Journal::open(&p, &json!({"seed": 1})).expect_err("not a journal");
+            assert!(e.to_string().contains("journal.jsonl"), "{e}");
+            assert_eq!(std::fs::read_to_string(&p).expect("kept"), text);
+        }
+        // Another run's journal.
+        let _ = std::fs::remove_file(&p);
+        drop(Journal::open(&p, &json!({"seed": 1})).expect("new"));
+        let e = Journal::open(&p, &json!({"seed": 2})).expect_err("another run");
+        assert!(e.reason.contains("journal of another run"), "{e}");
+        // A line that holds more than one episode, or one episode twice.
+        let j = Journal::open(&p, &json!({"seed": 1})).expect("open");
+        j.record("a", 0, &tally(), None).expect("write");
+        drop(j);
+        let e = Journal::open(&p, &json!({"seed": 1})).expect_err("20 episodes");
+        assert!(e.reason.contains("holds one episode, not 20"), "{e}");
+        let _ = std::fs::remove_file(&p);
+        let j = Journal::open(&p, &json!({"seed": 1})).expect("open");
+        j.record("a", 0, &one(), None).expect("write");
+        j.record("a", 0, &one(), None).expect("write");
+        drop(j);
+        let e = Journal::open(&p, &json!({"seed": 1})).expect_err("twice");
+        assert!(e.reason.contains("there twice"), "{e}");
+        // Two evaluations on one journal.
+        let _ = std::fs::remove_file(&p);
+        let j = Journal::open(&p, &json!({"seed": 1})).expect("open");
+        let e = Journal::open(&p, &json!({"seed": 1})).expect_err("locked");
+        assert!(e.reason.contains("another evaluation"), "{e}");
+        drop(j);
     }
 }

@@ -757,7 +757,10 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         Some(file) => Some(results::Journal::open(
             file,
             &json!({
-                "policy": args.policy.name(), "checkpoint": checkpoint, "suite_hash": suite_hash,
+                "policy": args.policy.name(), "checkpoint": checkpoint,
+                // The weights, not only their folder: a folder trained again is another run.
+                "checkpoint_digest": args.checkpoint.as_deref().map(checkpoint_digest),
+                "suite_hash": suite_hash,
                 "seed": args.seed, "episodes_per_split": args.episodes,
                 "shard": args.shard.map(|(i, n)| vec![i, n]), "splits": splits,
                 "miss_first": args.miss_first, "grasp_noise": args.grasp_noise,
@@ -856,6 +859,20 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         render_failures(dir, path, &suite, &acting, &args, &to_render)?;
     }
     Ok(())
+}
+
+/// FNV-1a over the files of a checkpoint folder (absent files count as empty), in hex.
+fn checkpoint_digest(dir: &std::path::Path) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for f in ["config.json", "model.safetensors", "vocab.txt"] {
+        for b in std::fs::read(dir.join(f)).unwrap_or_default() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+        h ^= 0xff;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
 }
 
 /// An episode as a tally of its own and, when it failed, its line of `--failures`.
