@@ -182,6 +182,11 @@ pub struct EpisodeParams {
 /// [`EpisodeParams::redecide_m`] by default (m).
 pub const REDECIDE_M: f64 = 0.01;
 
+/// Success: the target inside the container's interior, grown by this (m) ...
+const IN_CONTAINER_M: f64 = 0.05;
+/// ... slower than this (m/s), and touched by no finger.
+const AT_REST_M_S: f64 = 0.02;
+
 /// A joint faster than this (rad/s) means the arm moves (an arm disturbance waits for it).
 const ARM_MOVING_RAD_S: f64 = 0.1;
 
@@ -607,7 +612,9 @@ pub fn run_episode(
             return false;
         };
         let p = container_pose.inverse_transform_point(&Point3::from(x.translation.vector));
-        interior.contains(&p, 0.05) && v.norm() < 0.02 && !hand.touches(sim, &setup.target)
+        interior.contains(&p, IN_CONTAINER_M)
+            && v.norm() < AT_REST_M_S
+            && !hand.touches(sim, &setup.target)
     };
     let mut obs = observe(&sim);
     policy.reset(&setup.prompt, &obs);
@@ -1164,9 +1171,18 @@ fn tool_line(tcp: Option<&IsometryMatrix3<f64>>, goal: &IsometryMatrix3<f64>) ->
     let d = goal.translation.vector - x.translation.vector;
     let along = d.dot(&axis);
     let lateral = (d - axis * along).norm();
-    (x.rotation.angle_to(&goal.rotation) < 0.02 && lateral < 0.005 && along.abs() > 0.002)
+    (x.rotation.angle_to(&goal.rotation) < LINE_ANGLE_RAD
+        && lateral < LINE_LATERAL_M
+        && along.abs() > LINE_MIN_M)
         .then_some(along)
 }
+
+/// A goal on the TCP's axis: its orientation within this of the TCP's (rad) ...
+const LINE_ANGLE_RAD: f64 = 0.02;
+/// ... its position within this of the axis (m) ...
+const LINE_LATERAL_M: f64 = 0.005;
+/// ... and at least this far along it (m; nearer is no motion).
+const LINE_MIN_M: f64 = 0.002;
 
 /// A straight tool-axis line when the goal lies on the TCP's own axis with the same
 /// orientation (approaches, lifts, lowering: a joint-space motion between such poses tilts
