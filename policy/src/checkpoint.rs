@@ -295,6 +295,11 @@ pub fn load_from(
     device: &Device,
 ) -> Result<(Astra, Config), PolicyError> {
     let config = Config::from_json(config_json, &format!("{source}/{CONFIG}"))?;
+    fits(
+        &config,
+        weights.len() as u64,
+        &format!("{source}/{WEIGHTS}"),
+    )?;
     let model = Astra::new(&config.model, device)?;
     Ok((
         load_weights_from(model, weights, &format!("{source}/{WEIGHTS}"))?,
@@ -308,6 +313,26 @@ pub fn load(dir: &Path, device: &Device) -> Result<(Astra, Config), PolicyError>
     let text = std::fs::read_to_string(&cpath)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", cpath.display())))?;
     let config = Config::from_json(&text, &cpath.display().to_string())?;
+    let wpath = dir.join(WEIGHTS);
+    let size = std::fs::metadata(&wpath)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", wpath.display())))?
+        .len();
+    fits(&config, size, &wpath.display().to_string())?;
     let model = Astra::new(&config.model, device)?;
     Ok((load_weights(model, dir)?, config))
+}
+
+/// Refuses a configuration whose model cannot be in a weights file of `size` bytes (at least
+/// two bytes per parameter), before the model is built: a damaged `config.json` must not
+/// allocate a model the file could never fill.
+fn fits(config: &Config, size: u64, weights: &str) -> Result<(), PolicyError> {
+    let need = config.model.min_parameters().saturating_mul(2);
+    if need > size {
+        return Err(PolicyError::Checkpoint(format!(
+            "{weights}: {size} bytes, but the configuration describes a model of at least {} \
+             parameters ({need} bytes in half precision)",
+            config.model.min_parameters()
+        )));
+    }
+    Ok(())
 }

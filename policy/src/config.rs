@@ -219,6 +219,22 @@ impl ModelConfig {
             + 2 * self.position_frequencies * self.object_position_features.len()
     }
 
+    /// A lower bound on the model's parameter count: the attention and MLP matrices of its
+    /// layers, its word table and its proprioception projection (what a checkpoint's weights
+    /// file must at least hold).
+    pub fn min_parameters(&self) -> u64 {
+        let (l, w, r, v, p) = (
+            self.layers as u64,
+            self.width as u64,
+            self.mlp_ratio as u64,
+            self.vocab_size as u64,
+            self.proprio_features as u64,
+        );
+        l.saturating_mul(w.saturating_mul(w))
+            .saturating_mul(4u64.saturating_add(r.saturating_mul(2)))
+            .saturating_add(v.saturating_add(p).saturating_mul(w))
+    }
+
     /// Checks sizes and indices; the error names the field.
     pub fn validate(&self) -> Result<(), PolicyError> {
         let bad = |field: &str, why: String| Err(PolicyError::Config(format!("{field}: {why}")));
@@ -279,6 +295,35 @@ impl ModelConfig {
         if self.action_bins.is_empty() {
             return bad("action_bins", "needs at least one dimension".into());
         }
+        // Sizes no machine trains: a mistyped number must not become a request for terabytes.
+        for (f, v, max) in [
+            ("layers", self.layers, 1 << 10),
+            ("width", self.width, 1 << 16),
+            ("mlp_ratio", self.mlp_ratio, 64),
+            ("vocab_size", self.vocab_size, 1 << 24),
+            ("max_prompt_len", self.max_prompt_len, 1 << 16),
+            ("max_objects", self.max_objects, 1 << 12),
+            ("max_steps", self.max_steps, 1 << 16),
+            ("object_features", self.object_features, 1 << 12),
+            ("proprio_features", self.proprio_features, 1 << 12),
+            ("cdl_dim", self.cdl_dim, 1 << 16),
+        ] {
+            if v > max {
+                return bad(f, format!("{v} is more than {max}"));
+            }
+        }
+        if let Some(b) = self.action_bins.iter().find(|&&b| b > 1 << 20) {
+            return bad("action_bins", format!("{b} bins are more than {}", 1 << 20));
+        }
+        if self.min_parameters() > MAX_PARAMETERS {
+            return bad(
+                "width",
+                format!(
+                    "the model would have at least {} parameters, more than {MAX_PARAMETERS}",
+                    self.min_parameters()
+                ),
+            );
+        }
         if self.action_bins.contains(&0) {
             return bad(
                 "action_bins",
@@ -322,6 +367,9 @@ impl ModelConfig {
         Ok(())
     }
 }
+
+/// The most parameters a configuration may describe (2^34, 64 GiB of f32 weights).
+pub const MAX_PARAMETERS: u64 = 1 << 34;
 
 /// Training hyper-parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

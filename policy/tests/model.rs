@@ -343,3 +343,26 @@ fn kv_cache_matches_the_full_pass_at_a_realistic_width() {
         cache_agrees(&c);
     }
 }
+
+/// `ModelConfig::min_parameters` is a lower bound of the real count for every shipped
+/// configuration (a checkpoint's weights are refused when smaller than it).
+#[test]
+fn the_parameter_lower_bound_holds_for_every_configuration() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let c = astra_policy::Config::load(&p).unwrap();
+            let m = astra_policy::Astra::new(&c.model, &astra_policy::device()).unwrap();
+            let (lo, real) = (c.model.min_parameters(), m.parameters() as u64);
+            assert!(
+                lo <= real && lo * 2 > real / 2,
+                "{}: {lo} vs {real}",
+                p.display()
+            );
+            n += 1;
+        }
+    }
+    assert!(n >= 5, "{n} configurations");
+}

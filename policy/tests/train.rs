@@ -183,10 +183,12 @@ fn checkpoints_round_trip_and_reject_bad_files() {
 
     // A header that claims more bytes than the file has (a length prefix of 2^60, then an
     // offset past the end), refused by name, nothing of that size reserved.
+    // (The weights alone: `load` refuses files this small before reading them, below.)
+    let fresh = || Astra::new(&cfg.model, &dev).unwrap();
     let mut huge = (1u64 << 60).to_le_bytes().to_vec();
     huge.extend_from_slice(b"{}");
     std::fs::write(dir.join(checkpoint::WEIGHTS), &huge).unwrap();
-    let err = checkpoint::load(&dir, &dev).unwrap_err();
+    let err = checkpoint::load_weights(fresh(), &dir).unwrap_err();
     assert!(
         matches!(&err, PolicyError::Checkpoint(m) if m.contains("safetensors")),
         "{err}"
@@ -196,11 +198,33 @@ fn checkpoints_round_trip_and_reject_bad_files() {
     past.extend_from_slice(header);
     past.extend_from_slice(&[0u8; 16]);
     std::fs::write(dir.join(checkpoint::WEIGHTS), &past).unwrap();
-    let err = checkpoint::load(&dir, &dev).unwrap_err();
+    let err = checkpoint::load_weights(fresh(), &dir).unwrap_err();
     assert!(
         matches!(&err, PolicyError::Checkpoint(m) if m.contains("safetensors")),
         "{err}"
     );
+    // A configuration that describes a model far larger than its weights file (a damaged
+    // config.json: the fuzzer's 51 TB request) is refused before the model is built.
+    checkpoint::save(&model, &cfg, &syn(&cfg), &dir).unwrap();
+    let mut big = cfg.clone();
+    big.model.width = 4096;
+    big.model.heads = 4;
+    big.model.layers = 64;
+    big.validate().expect("a valid, large configuration");
+    std::fs::write(
+        dir.join(checkpoint::CONFIG),
+        serde_json::to_string(&big).unwrap(),
+    )
+    .unwrap();
+    let err = checkpoint::load(&dir, &dev).unwrap_err();
+    assert!(
+        matches!(&err, PolicyError::Checkpoint(m) if m.contains("at least") && m.contains("model.safetensors")),
+        "{err}"
+    );
+    // Sizes no machine trains are configuration errors.
+    big.model.width = 1 << 20;
+    let err = big.validate().unwrap_err().to_string();
+    assert!(err.contains("width") && err.contains("more than"), "{err}");
 
     // Garbage config.
     std::fs::write(dir.join(checkpoint::CONFIG), "{\"model\": 3}").unwrap();
