@@ -53,13 +53,19 @@
 #     epochs with R4_CONFIG on all the data, kept when better on the selection seeds (the
 #     shipped checkpoint is round 5 of work/astra-v10: round 4 36/40, round 5 39/40;
 #     validation, the evaluation suite at seed 11, 217/320 and 236/320).
+#  4e. Round 6 (R6_EPOCHS=N, default 4; 0 skips it): where round 5 was kept, it is continued
+#     for N epochs with R6_CONFIG (default policy/configs/astra-small-binned-fresh-distractors.toml:
+#     fresh words on the distractors too), kept when its validation (the evaluation suite at
+#     seed 11, 40 per split: never the evaluation seeds) is higher and its selection at most 3
+#     below (the shipped checkpoint: round 5 236/320 and 39/40, round 6 239/320 and 38/40;
+#     the same 4 epochs with R4_CONFIG, the control, 236/320 and 40/40).
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Every episode of data generation and selection runs its motions through the Controller (the
 # only runner since cf11865), on the training split whose distractors carry only the words its
 # tasks name (since 4b1cc61). The shipped checkpoint's data were generated open loop with the
 # old training split: `git checkout ec1c1d8` and this script (its RUNNER=open-loop default)
-# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its rounds 3, 4 and 5 (stages 4b,
-# 4c and 4d here, which that commit lacks) then by hand, at HEAD (whose `generate --resume`
+# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its rounds 3 to 6 (stages 4b to 4e
+# here, which that commit lacks) then by hand, at HEAD (whose `generate --resume`
 # refuses open-loop data):
 #   astra train --config policy/configs/astra-small-binned.toml --data work/astra-v7/dart0 \
 #     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --init work/astra-v7/r2/best \
@@ -76,6 +82,8 @@
 #     --data work/astra-v7/miss0 --data work/astra-v7/dagger1 --data work/astra-v7/dagger2 \
 #     --data work/astra-v7/dagger2-miss --init work/astra-v7/r4/best --out work/astra-v7/r5 \
 #     --epochs 8
+#   astra train --config policy/configs/astra-small-binned-fresh-distractors.toml (the same
+#     --data) --init work/astra-v7/r5/best --out work/astra-v7/r6 --epochs 4
 # At HEAD from scratch the script gave a much weaker round 1 (6/40 on the selection seeds
 # against 20/40; BENCHMARKS.md "sixth round"): it is not yet the recipe of a checkpoint that
 # ships.
@@ -100,6 +108,8 @@ R4_CONFIG=${R4_CONFIG:-policy/configs/astra-small-binned-fresh.toml}
 R5_EPOCHS=${R5_EPOCHS:-8}
 DAGGER2=${DAGGER2:-600}
 DAGGER2_MISSES=${DAGGER2_MISSES:-300}
+R6_EPOCHS=${R6_EPOCHS:-4}
+R6_CONFIG=${R6_CONFIG:-policy/configs/astra-small-binned-fresh-distractors.toml}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
@@ -221,6 +231,25 @@ if [ "$R5_EPOCHS" -gt 0 ] && [ "$best" = r4 ]; then
   echo "selection (train suite, seed 1000, $SELECT episodes): r4 $r4, r5 $r5" >&2
   if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r5" "$r4"; then
     best=r5
+  fi
+fi
+
+if [ "$R6_EPOCHS" -gt 0 ] && [ "$best" = r5 ]; then
+  stage "4e. round 6: r5 continued for $R6_EPOCHS epochs with $R6_CONFIG"
+  CONFIG="$R6_CONFIG" train "$WORK/r6" "$R6_EPOCHS" "$WORK/r5/best" "${data[@]}"
+  validate() { # ROUND: validation successes (evaluation suite, seed 11, 40 per split)
+    local f="$WORK/val11-$1.json"
+    if [ ! -f "$f" ]; then
+      "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$WORK/$1/best" --episodes 40 \
+        --seed 11 --json > "$f.tmp"
+      mv "$f.tmp" "$f"
+    fi
+    python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$f"
+  }
+  r5=$(select_rate r5); r6=$(select_rate r6); v5=$(validate r5); v6=$(validate r6)
+  echo "selection: r5 $r5, r6 $r6; validation (eval suite, seed 11): r5 $v5, r6 $v6" >&2
+  if python3 -c "import sys; s5, s6, v5, v6 = map(float, sys.argv[1:]); sys.exit(0 if v6 > v5 and s6 >= s5 - 3 / $SELECT else 1)" "$r5" "$r6" "$v5" "$v6"; then
+    best=r6
   fi
 fi
 
