@@ -544,12 +544,20 @@ pub fn suite_hash(suite: &crate::Suite) -> String {
         suite.catalogue.objects,
         suite.catalogue.containers
     );
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h ^= b as u64;
+    format!("{:016x}", fnv1a(FNV_OFFSET, text.as_bytes()))
+}
+
+/// The FNV-1a offset basis: where a hash of [`fnv1a`] starts.
+pub const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// The 64-bit FNV-1a hash `h` continued over `bytes` (start from [`FNV_OFFSET`]): stable
+/// across versions and platforms, for the hashes result files carry.
+pub fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
+    for &b in bytes {
+        h ^= u64::from(b);
         h = h.wrapping_mul(0x0100_0000_01b3);
     }
-    format!("{h:016x}")
+    h
 }
 
 #[cfg(test)]

@@ -863,15 +863,13 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 
 /// FNV-1a over the files of a checkpoint folder (absent files count as empty), in hex.
 fn checkpoint_digest(dir: &std::path::Path) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for f in ["config.json", "model.safetensors", "vocab.txt"] {
-        for b in std::fs::read(dir.join(f)).unwrap_or_default() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        h ^= 0xff;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
+    use astra_mpc::scenarios::report::{FNV_OFFSET, fnv1a};
+    let h = ["config.json", "model.safetensors", "vocab.txt"]
+        .iter()
+        .fold(FNV_OFFSET, |h, f| {
+            let h = fnv1a(h, &std::fs::read(dir.join(f)).unwrap_or_default());
+            fnv1a(h, &[0xff]) // between files
+        });
     format!("{h:016x}")
 }
 
