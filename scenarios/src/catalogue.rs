@@ -17,6 +17,10 @@ use serde::{Deserialize, Serialize};
 /// Widest opening the expert may ask of the Franka Hand (its 80 mm less 5 mm clearance).
 pub const MAX_GRASP_WIDTH: f64 = 0.075;
 
+/// The tallest a height jitter ([`crate::suite::Split::stretch`]) makes an object: this many
+/// times its narrower horizontal extent (the bottle, 17 cm on a 5.6 cm footprint, is 3.0).
+pub const MAX_ASPECT: f64 = 3.0;
+
 /// An object's size variant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -448,19 +452,96 @@ impl ObjectType {
         position: [f64; 3],
         yaw: f64,
     ) -> Result<SceneBody, String> {
+        self.body_shaped(name, color, scale, 1.0, position, yaw)
+    }
+
+    /// Whether a height jitter applies to it ([`crate::suite::Split::stretch`]): a box or a
+    /// cylinder in the catalogue's own orientation, whose height is one of its sizes.
+    pub fn stretches(&self) -> bool {
+        self.height_index().is_some()
+    }
+
+    /// The index of the height in the shape's `size`: a box's third, a cylinder's second
+    /// (its length along its own z); `None` for other shapes and turned entries.
+    fn height_index(&self) -> Option<usize> {
+        if self.shape.contains_key("rpy") {
+            return None;
+        }
+        match self.shape.get("shape").and_then(toml::Value::as_str) {
+            Some("box") => Some(2),
+            Some("cylinder") => Some(1),
+            _ => None,
+        }
+    }
+
+    /// The largest height factor ([`Self::body_shaped`]'s `stretch`) that keeps it no taller
+    /// than [`MAX_ASPECT`] times its narrower horizontal extent (the same at every length
+    /// scale); 1 for kinds that do not [`Self::stretches`], and never below 1.
+    pub fn max_stretch(&self) -> f64 {
+        let size: Vec<f64> = self
+            .shape
+            .get("size")
+            .and_then(|v| v.clone().try_into().ok())
+            .unwrap_or_default();
+        let (height, narrow) = match self.height_index() {
+            Some(2) => (
+                size.get(2).copied(),
+                size.first().zip(size.get(1)).map(|(x, y)| x.min(*y)),
+            ),
+            Some(_) => (size.get(1).copied(), size.first().map(|r| 2.0 * r)),
+            None => (None, None),
+        };
+        match (height, narrow) {
+            (Some(h), Some(w)) if h > 0.0 && w > 0.0 => (MAX_ASPECT * w / h).max(1.0),
+            _ => 1.0,
+        }
+    }
+
+    /// [`Self::body_scaled`] with its height multiplied by `stretch` too (boxes and cylinders,
+    /// [`Self::stretches`]; other shapes must have `stretch` 1). The mass follows `scale`
+    /// alone: a taller box is a hollower one, so the grip forces stay those of its kind.
+    pub fn body_shaped(
+        &self,
+        name: &str,
+        color: &str,
+        scale: f64,
+        stretch: f64,
+        position: [f64; 3],
+        yaw: f64,
+    ) -> Result<SceneBody, String> {
         if !(scale.is_finite() && scale > 0.0) {
             return Err(format!(
                 "{}: scale {scale} is not a positive number",
                 self.name
             ));
         }
+        if !(stretch.is_finite() && stretch > 0.0) {
+            return Err(format!(
+                "{}: stretch {stretch} is not a positive number",
+                self.name
+            ));
+        }
         let s = scale;
+        let mut shape = scaled(&self.shape, s);
+        if stretch != 1.0 {
+            let i = self.height_index().ok_or_else(|| {
+                format!(
+                    "{}: only boxes and cylinders stretch (stretch {stretch})",
+                    self.name
+                )
+            })?;
+            if let Some(toml::Value::Array(size)) = shape.get_mut("size")
+                && let Some(toml::Value::Float(h)) = size.get_mut(i)
+            {
+                *h *= stretch;
+            }
+        }
         let mut extra = toml::Table::new();
         extra.insert("name".into(), name.into());
         extra.insert("color".into(), color.into());
         extra.insert("mass".into(), (self.mass * s * s * s).into());
         extra.insert("friction".into(), self.friction.into());
-        build_body("object", &scaled(&self.shape, s), extra, position, yaw)
+        build_body("object", &shape, extra, position, yaw)
     }
 
     /// The paper's difficulty of this object at `size`: small makes easy medium, large makes

@@ -81,6 +81,9 @@ pub struct ObjectObservation {
     /// Its lengths relative to the catalogue's shape: the size's [`Size::scale`] times the
     /// split's scale jitter ([`crate::suite::Split::scale`]; 1 without one).
     pub scale: f64,
+    /// Its height's further factor: the split's height jitter
+    /// ([`crate::suite::Split::stretch`]; 1 without one, and for shapes that do not stretch).
+    pub stretch: f64,
     /// Whether it is the container kind of thing.
     pub is_container: bool,
     /// `X_WO`.
@@ -581,6 +584,7 @@ pub fn run_episode(
                 color: l.color.clone(),
                 size: l.size,
                 scale: l.scale,
+                stretch: l.stretch,
                 is_container: l.is_container,
                 pose,
                 velocity,

@@ -94,7 +94,7 @@ impl GraspGeometry {
         let kind = catalogue
             .object(&o.kind)
             .ok_or_else(|| format!("{} is not in the catalogue", o.kind))?;
-        let body = kind.body_scaled("probe", &o.color, o.scale, [0.0; 3], 0.0)?;
+        let body = kind.body_shaped("probe", &o.color, o.scale, o.stretch, [0.0; 3], 0.0)?;
         let local = body.shape.compute_local_aabb();
         let half = Vector3::new(
             (local.maxs.x - local.mins.x) as f64 / 2.0,

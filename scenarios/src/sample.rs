@@ -65,6 +65,9 @@ pub struct BodyLabel {
     /// Its lengths relative to the catalogue's shape (the size's scale times the split's
     /// jitter, [`Split::scale`]).
     pub scale: f64,
+    /// Its height's further factor (the split's height jitter, [`Split::stretch`]; 1 for
+    /// shapes that do not stretch and splits without one).
+    pub stretch: f64,
     /// Whether it is the container.
     pub is_container: bool,
 }
@@ -329,32 +332,48 @@ fn draw_once(
         .grasp_width_scaled(task.target.size.scale())
         .map_or(f64::INFINITY, |w| crate::catalogue::MAX_GRASP_WIDTH / w);
     let target_scale = task.target.size.scale() * jitter(&mut rng, fits);
+    // The height jitter: drawn only for splits with one and kinds that stretch, after the
+    // scale, so that everything else keeps its episodes.
+    let stretch = |rng: &mut ChaCha8Rng, o: &crate::catalogue::ObjectType| match split.stretch {
+        Some([lo, hi]) if o.stretches() => {
+            let hi = hi.min(o.max_stretch());
+            rng.random_range(lo.min(hi)..=hi)
+        }
+        _ => 1.0,
+    };
+    let target_stretch = stretch(&mut rng, target_type);
     let target = place(
         &mut rng,
         &target_name,
         placement.objects,
         placement.clearance,
-        &|p, yaw| target_type.body_scaled(&target_name, &task.target.color, target_scale, p, yaw),
+        &|p, yaw| {
+            target_type.body_shaped(
+                &target_name,
+                &task.target.color,
+                target_scale,
+                target_stretch,
+                p,
+                yaw,
+            )
+        },
     )?;
     scene.objects.push(target);
-    let label =
-        |name: &str, kind: &str, color: &str, size: Size, scale: f64, is_container: bool| {
-            BodyLabel {
-                name: name.to_string(),
-                kind: kind.to_string(),
-                color: color.to_string(),
-                size,
-                scale,
-                is_container,
-            }
-        };
+    let label = |name: &str, kind: &str, color: &str, size: Size, scale: [f64; 2]| BodyLabel {
+        name: name.to_string(),
+        kind: kind.to_string(),
+        color: color.to_string(),
+        size,
+        scale: scale[0],
+        stretch: scale[1],
+        is_container: false,
+    };
     let mut labels = vec![label(
         &target_name,
         &task.target.object,
         &task.target.color,
         task.target.size,
-        target_scale,
-        false,
+        [target_scale, target_stretch],
     )];
     let [lo, hi] = split.distractors;
     let n = rng.random_range(lo..=hi);
@@ -382,15 +401,22 @@ fn draw_once(
         };
         let name = format!("distractor{k}_{color}_{}", o.name);
         let scale = jitter(&mut rng, f64::INFINITY);
+        let height = stretch(&mut rng, o);
         let body = place(
             &mut rng,
             &name,
             placement.objects,
             placement.clearance,
-            &|p, yaw| o.body_scaled(&name, &color, scale, p, yaw),
+            &|p, yaw| o.body_shaped(&name, &color, scale, height, p, yaw),
         )?;
         scene.objects.push(body);
-        labels.push(label(&name, &o.name, &color, Size::Regular, scale, false));
+        labels.push(label(
+            &name,
+            &o.name,
+            &color,
+            Size::Regular,
+            [scale, height],
+        ));
     }
     // The start: `ready` with noise, hand open.
     let panda = astra_robots::panda();
@@ -431,14 +457,16 @@ fn draw_once(
             }
         }
     });
-    labels.push(label(
-        &container_name,
-        &task.container.object,
-        &task.container.color,
-        Size::Regular,
-        1.0,
-        true,
-    ));
+    labels.push(BodyLabel {
+        is_container: true,
+        ..label(
+            &container_name,
+            &task.container.object,
+            &task.container.color,
+            Size::Regular,
+            [1.0, 1.0],
+        )
+    });
     Ok(EpisodeSetup {
         task: task.clone(),
         split: split.name.clone(),

@@ -14,6 +14,7 @@
 //! group = "seen"
 //! distractors = [2, 4]         # inclusive range, drawn per episode
 //! scale = [0.85, 1.15]         # optional: per-object length jitter of target and distractors
+//! stretch = [0.8, 3.0]         # optional: per-object height jitter of boxes and cylinders
 //! distractor_words = "tasks"   # optional: distractors only in words the split's tasks name
 //! disturbance = { kind = "target", distance = [0.03, 0.08] }  # optional, see `Disturbance`
 //!
@@ -137,6 +138,16 @@ pub struct Split {
     /// opens ([`MAX_GRASP_WIDTH`]). Without it, objects have their catalogue size.
     #[serde(default)]
     pub scale: Option<[f64; 2]>,
+    /// Optional height jitter `[lo, hi]`: the height of each box- or cylinder-shaped target
+    /// and distractor (its own vertical extent, [`crate::catalogue::ObjectType::stretches`])
+    /// is multiplied by a factor drawn uniformly from it per episode and object, on top of
+    /// `scale`, and capped so that it stands no taller than
+    /// [`crate::catalogue::MAX_ASPECT`] times its narrower side; the prompt's words stay the
+    /// same. It gives the training data objects of one word at many heights, taller than
+    /// any kind of the catalogue is, so that a policy reads the height from the object
+    /// tokens. Without it, heights follow `scale` alone.
+    #[serde(default)]
+    pub stretch: Option<[f64; 2]>,
     /// Optional disturbance of every episode ([`Disturbance`]).
     #[serde(default)]
     pub disturbance: Option<Disturbance>,
@@ -214,6 +225,9 @@ pub const TARGET_DISTURBANCE_WINDOW_S: [f64; 2] = [0.2, 3.0];
 
 /// The widest scale jitter a split may ask for.
 pub const SCALE_RANGE: [f64; 2] = [0.5, 1.5];
+
+/// The widest height jitter ([`Split::stretch`]) a split may ask for.
+pub const STRETCH_RANGE: [f64; 2] = [0.5, 4.0];
 
 /// Why [`Suite::resolve`] found no episode to run.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -439,6 +453,15 @@ impl Suite {
                     return Err(invalid(
                         entry,
                         format!("`scale` = [{lo}, {hi}]: need {min} <= lo <= hi <= {max}"),
+                    ));
+                }
+            }
+            if let Some([lo, hi]) = split.stretch {
+                let [min, max] = STRETCH_RANGE;
+                if !(lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max) {
+                    return Err(invalid(
+                        entry,
+                        format!("`stretch` = [{lo}, {hi}]: need {min} <= lo <= hi <= {max}"),
                     ));
                 }
             }

@@ -400,6 +400,7 @@ fn a_turned_ball_is_grasped_at_the_same_height_and_a_lying_box_by_its_lying_heig
         color: "red".into(),
         size: Size::Regular,
         scale: 1.0,
+        stretch: 1.0,
         is_container: false,
         pose: IsometryMatrix3::from_parts(Translation3::new(0.5, 0.0, z), rotation),
         velocity: Vector3::zeros(),

@@ -121,6 +121,7 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
             color: "red".into(),
             size: astra_scenarios::catalogue::Size::Regular,
             scale: 1.0,
+            stretch: 1.0,
             is_container: false,
             pose: nalgebra::IsometryMatrix3::translation(0.5, 0.0, 0.036),
             velocity: nalgebra::Vector3::zeros(),

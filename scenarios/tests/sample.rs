@@ -123,8 +123,11 @@ fn a_split_with_a_scale_jitter_scales_each_object_within_it_and_keeps_targets_gr
     // The training suite's own jitter.
     assert_eq!(suite.splits[0].scale, Some(range));
     suite.splits[0].scale = Some(range);
+    // Heights follow the scale alone here (the height jitter has a test of its own).
+    suite.splits[0].stretch = None;
     let mut plain = Suite::builtin_train();
     plain.splits[0].scale = None;
+    plain.splits[0].stretch = None;
     let placement = Placement::default();
     let mut scales = Vec::new();
     for (k, task) in suite.split_tasks(&suite.splits[0]).enumerate() {
@@ -175,6 +178,106 @@ fn a_split_with_a_scale_jitter_scales_each_object_within_it_and_keeps_targets_gr
         "{lo}..{hi} over {} objects",
         scales.len()
     );
+}
+
+/// A height jitter stretches boxes and cylinders (targets and distractors) by a factor from
+/// its range, capped at `MAX_ASPECT` times the narrower side, leaves every other shape and
+/// the widths alone, and the expert's grasp follows the taller body (2.5 cm under its top).
+#[test]
+fn a_split_with_a_height_jitter_stretches_boxes_and_cylinders_only() {
+    use astra_scenarios::catalogue::MAX_ASPECT;
+    use astra_scenarios::episode::ObjectObservation;
+    let dir = env!("CARGO_MANIFEST_DIR");
+    let train = Suite::from_file(format!("{dir}/suites/train.toml")).unwrap();
+    let range = [0.8, 3.0];
+    // The training suite's own height jitter.
+    assert_eq!(train.splits[0].stretch, Some(range));
+    let mut suite = train.clone();
+    suite.splits[0].scale = None;
+    let placement = Placement::default();
+    let (mut stretched, mut plain, mut tall) = (0, 0, 0);
+    for (k, task) in suite.split_tasks(&suite.splits[0]).enumerate() {
+        for seed in [70 + k as u64, 170 + k as u64] {
+            let s = draw(&suite, &suite.splits[0], task, seed, &placement).unwrap();
+            for (l, b) in s.labels.iter().zip(&s.scene.objects) {
+                let kind = suite.catalogue.object(&l.kind).unwrap();
+                let regular = kind.body("probe", &l.color, l.size, [0.0; 3], 0.0).unwrap();
+                let (e, r) = (extents(b), extents(&regular));
+                for i in 0..2 {
+                    assert!((e[i] - r[i]).abs() < 1e-6, "{l:?}: {e:?} vs {r:?}");
+                }
+                assert!(
+                    (e[2] / r[2] - l.stretch).abs() < 1e-6,
+                    "{l:?}: {e:?} vs {r:?}"
+                );
+                if !kind.stretches() {
+                    assert_eq!(l.stretch, 1.0, "{l:?}");
+                    plain += 1;
+                    continue;
+                }
+                stretched += 1;
+                assert!(range[0] <= l.stretch && l.stretch <= range[1], "{l:?}");
+                assert!(l.stretch <= kind.max_stretch() + 1e-12, "{l:?}");
+                assert!(
+                    e[2] <= MAX_ASPECT * e[0].min(e[1]) + 1e-6 || l.stretch <= 1.0,
+                    "{l:?}: {e:?}"
+                );
+                if e[2] > 0.09 {
+                    tall += 1;
+                }
+                // The expert grasps the body as drawn: 2.5 cm under its top.
+                let o = ObjectObservation {
+                    name: l.name.clone(),
+                    kind: l.kind.clone(),
+                    color: l.color.clone(),
+                    size: l.size,
+                    scale: l.scale,
+                    stretch: l.stretch,
+                    is_container: false,
+                    pose: b.pose,
+                    velocity: nalgebra::Vector3::zeros(),
+                };
+                let hand = nalgebra::IsometryMatrix3::identity();
+                let [_, grasp_z, bottom_z] =
+                    astra_scenarios::expert::grasp_features(&suite.catalogue, &o, &hand);
+                let (top, bottom) = (
+                    b.pose.translation.z + e[2] / 2.0,
+                    b.pose.translation.z - e[2] / 2.0,
+                );
+                assert!(
+                    (bottom_z - bottom).abs() < 1e-6,
+                    "{l:?}: {bottom_z} vs {bottom}"
+                );
+                let want = (top - 0.025).max(b.pose.translation.z).max(bottom + 0.01);
+                assert!((grasp_z - want).abs() < 1e-6, "{l:?}: {grasp_z} vs {want}");
+            }
+        }
+    }
+    // Both kinds of shape occur, and some objects stand taller than any catalogue kind of
+    // the training tasks (the tea box, 7 cm).
+    assert!(
+        stretched > 20 && plain > 20 && tall > 5,
+        "{stretched} {plain} {tall}"
+    );
+    // Out of range, and on a shape that does not stretch: named errors.
+    let text = std::fs::read_to_string(format!("{dir}/suites/train.toml")).unwrap();
+    let bad = text.replace("stretch = [0.8, 3.0]", "stretch = [0.8, 9.0]");
+    assert_ne!(bad, text);
+    let e = Suite::from_toml_str(&bad, "bad.toml", None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("`stretch` = [0.8, 9]") && e.contains("bad.toml"),
+        "{e}"
+    );
+    let apple = suite.catalogue.object("apple").unwrap();
+    let e = apple
+        .body_shaped("a", "red", 1.0, 2.0, [0.0; 3], 0.0)
+        .unwrap_err();
+    assert!(e.contains("only boxes and cylinders stretch"), "{e}");
+    assert_eq!(apple.max_stretch(), 1.0);
+    let cube = suite.catalogue.object("cube").unwrap();
+    assert!((cube.max_stretch() - MAX_ASPECT).abs() < 1e-9);
 }
 
 /// The training split's distractors carry only words its prompts name (and distractor-only

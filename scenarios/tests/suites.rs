@@ -58,7 +58,11 @@ fn the_suites_follow_the_papers_protocol() {
     );
     // The paper's splits neither disturb nor scale.
     for s in &eval.splits {
-        assert!(s.disturbance.is_none() && s.scale.is_none(), "{}", s.name);
+        assert!(
+            s.disturbance.is_none() && s.scale.is_none() && s.stretch.is_none(),
+            "{}",
+            s.name
+        );
     }
     for s in &eval.splits {
         let expect = match s.name.as_str() {

@@ -261,6 +261,7 @@ fn observation_json(o: &Observation) -> Value {
             v["color"] = json!(b.color);
             v["size"] = json!(format!("{:?}", b.size).to_lowercase());
             v["scale"] = json!(b.scale);
+            v["stretch"] = json!(b.stretch);
             v["container"] = json!(b.is_container);
             v
         }).collect::<Vec<_>>(),
