@@ -31,6 +31,8 @@
 //! ```
 
 pub use astra_control as control;
+#[cfg(feature = "lerobot")]
+pub use astra_lerobot as lerobot;
 #[cfg(feature = "physics")]
 pub use astra_physics as physics;
 #[cfg(feature = "policy")]

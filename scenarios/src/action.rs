@@ -192,8 +192,10 @@ impl ActionSpace {
         Ok(out)
     }
 
-    /// The keypose a set of bins stands for (every bin at its centre).
-    pub fn continuous(&self, bins: &Bins) -> Result<Keypose, ActionError> {
+    /// The values a set of bins stands for, in [`ACTION_NAMES`]' order: every bin at its
+    /// centre (x, y, z in m; roll, pitch, yaw in rad), the gripper as its bin (0 close, 1
+    /// open).
+    pub fn values(&self, bins: &Bins) -> Result<[f64; ACTION_DIMS], ActionError> {
         let counts = self.bins();
         for d in 0..ACTION_DIMS {
             if bins[d] >= counts[d] {
@@ -204,10 +206,18 @@ impl ActionSpace {
                 });
             }
         }
-        let v: [f64; 6] = std::array::from_fn(|d| {
+        Ok(std::array::from_fn(|d| {
+            if d == ACTION_DIMS - 1 {
+                return bins[d] as f64;
+            }
             let (lo, hi) = self.range(d);
             lo + (bins[d] as f64 + 0.5) * (hi - lo) / counts[d] as f64
-        });
+        }))
+    }
+
+    /// The keypose a set of bins stands for (every bin at its centre).
+    pub fn continuous(&self, bins: &Bins) -> Result<Keypose, ActionError> {
+        let v = self.values(bins)?;
         Ok(Keypose {
             pose: IsometryMatrix3::from_parts(
                 Translation3::from(Vector3::new(v[0], v[1], v[2])),

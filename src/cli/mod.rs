@@ -3,6 +3,8 @@
 
 #[cfg(feature = "physics")]
 mod episode;
+#[cfg(feature = "lerobot")]
+mod export;
 #[cfg(feature = "physics")]
 mod generate;
 mod ik;
@@ -73,6 +75,12 @@ enum Command {
     /// episode count per cell, suite (path or content) or seed are flagged.
     #[cfg(feature = "physics")]
     Report(report::ReportArgs),
+    /// Export a dataset (`astra generate`) in another project's format: `lerobot` writes a
+    /// LeRobot v3.0 dataset (state-only parquet) that `LeRobotDataset(repo_id, root=OUT)`
+    /// loads.
+    #[cfg(feature = "lerobot")]
+    #[command(subcommand)]
+    Export(export::ExportCommand),
     /// Inspect the Astra policy: its attention matrices and model configurations.
     #[cfg(feature = "policy")]
     #[command(subcommand)]
@@ -130,6 +138,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate(args) => generate::run(args),
         #[cfg(feature = "physics")]
         Command::Report(args) => report::run(args),
+        #[cfg(feature = "lerobot")]
+        Command::Export(cmd) => export::run(cmd),
         #[cfg(feature = "policy")]
         Command::Policy(cmd) => policy::run(cmd),
         #[cfg(feature = "policy")]
