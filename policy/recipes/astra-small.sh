@@ -59,7 +59,16 @@
 #     seed 11, 40 per split: never the evaluation seeds) is higher and its selection at most 3
 #     below (the shipped checkpoint: round 5 236/320 and 39/40, round 6 239/320 and 38/40;
 #     the same 4 epochs with R4_CONFIG, the control, 236/320 and 40/40).
+#  4f. Round 7 (R7_EPOCHS=N, default 6; 0 skips it): where round 6 was kept, DART (DART3,
+#     default 600, seed 8) and DAgger with round 6 acting (DAGGER3, default 600, seed 6, and
+#     DAGGER3_MISSES, default 300, seed 7, forced misses) on the training suite with its height
+#     jitter (`stretch`: boxes up to three times their narrower side, since ee8ef03); round 6
+#     continued for N epochs with R6_CONFIG on all the data, kept when its validation is at
+#     least 8 higher (about one binomial sd) and its selection at most 3 below.
+#     (work/astra-v11 on the machine that ran it: work/bin/r7.sh, the same commands.)
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
+# Since ee8ef03 the training suite stretches boxes in height (`stretch`), so a run from scratch
+# draws every stage's data from the stretched suite; the shipped rounds 0-6 had none.
 # Every episode of data generation and selection runs its motions through the Controller (the
 # only runner since cf11865), on the training split whose distractors carry only the words its
 # tasks name (since 4b1cc61). The shipped checkpoint's data were generated open loop with the
@@ -110,6 +119,10 @@ DAGGER2=${DAGGER2:-600}
 DAGGER2_MISSES=${DAGGER2_MISSES:-300}
 R6_EPOCHS=${R6_EPOCHS:-4}
 R6_CONFIG=${R6_CONFIG:-policy/configs/astra-small-binned-fresh-distractors.toml}
+R7_EPOCHS=${R7_EPOCHS:-6}
+DART3=${DART3:-600}
+DAGGER3=${DAGGER3:-600}
+DAGGER3_MISSES=${DAGGER3_MISSES:-300}
 BETA=${BETA:-0.2}
 SELECT=${SELECT:-40}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned.toml}
@@ -146,6 +159,17 @@ select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
     mv "$f.tmp" "$f"
   fi
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['success_rate'])" "$f"
+}
+
+validate() { # ROUND: validation successes (evaluation suite, seed 11, 40 per split; never the
+  # evaluation seeds)
+  local f="$WORK/val11-$1.json"
+  if [ ! -f "$f" ]; then
+    "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$WORK/$1/best" --episodes 40 \
+      --seed 11 --json > "$f.tmp"
+    mv "$f.tmp" "$f"
+  fi
+  python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$f"
 }
 
 stage "1. DART demonstrations ($DEMOS episodes, $NOISE m grasp noise) and $MISSES with a forced first miss"
@@ -237,19 +261,34 @@ fi
 if [ "$R6_EPOCHS" -gt 0 ] && [ "$best" = r5 ]; then
   stage "4e. round 6: r5 continued for $R6_EPOCHS epochs with $R6_CONFIG"
   CONFIG="$R6_CONFIG" train "$WORK/r6" "$R6_EPOCHS" "$WORK/r5/best" "${data[@]}"
-  validate() { # ROUND: validation successes (evaluation suite, seed 11, 40 per split)
-    local f="$WORK/val11-$1.json"
-    if [ ! -f "$f" ]; then
-      "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$WORK/$1/best" --episodes 40 \
-        --seed 11 --json > "$f.tmp"
-      mv "$f.tmp" "$f"
-    fi
-    python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$f"
-  }
   r5=$(select_rate r5); r6=$(select_rate r6); v5=$(validate r5); v6=$(validate r6)
   echo "selection: r5 $r5, r6 $r6; validation (eval suite, seed 11): r5 $v5, r6 $v6" >&2
   if python3 -c "import sys; s5, s6, v5, v6 = map(float, sys.argv[1:]); sys.exit(0 if v6 > v5 and s6 >= s5 - 3 / $SELECT else 1)" "$r5" "$r6" "$v5" "$v6"; then
     best=r6
+  fi
+fi
+
+if [ "$R7_EPOCHS" -gt 0 ] && [ "$best" = r6 ]; then
+  # Taller objects: train.toml's height jitter (`stretch`) puts boxes up to 3x their narrower
+  # side in the data, DART and DAgger with round 6 acting on it; round 6 continued on all.
+  stage "4f. round 7: DART ($DART3) and DAgger with r6 ($DAGGER3 + $DAGGER3_MISSES) on the stretched suite, r6 continued for $R7_EPOCHS epochs"
+  [ -f "$WORK/export-r6/model.safetensors" ] ||
+    "$ASTRA" policy export --checkpoint "$WORK/r6/best" --out "$WORK/export-r6" --f16
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DART3" --out "$WORK/dart3" --seed 8 \
+    --label expert --resume
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER3" --out "$WORK/dagger3" --seed 6 \
+    --policy astra --checkpoint "$WORK/export-r6" --label expert --beta "$BETA" --grasp-noise 0 \
+    --resume
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER3_MISSES" --out "$WORK/dagger3-miss" \
+    --seed 7 --policy astra --checkpoint "$WORK/export-r6" --label expert --beta "$BETA" \
+    --grasp-noise 0 --miss-first 1 --resume
+  data+=("$WORK/dart3" "$WORK/dagger3" "$WORK/dagger3-miss")
+  CONFIG="$R6_CONFIG" train "$WORK/r7" "$R7_EPOCHS" "$WORK/r6/best" "${data[@]}"
+  r6=$(select_rate r6); r7=$(select_rate r7); v6=$(validate r6); v7=$(validate r7)
+  echo "selection: r6 $r6, r7 $r7; validation (eval suite, seed 11): r6 $v6, r7 $v7" >&2
+  # Kept only with a margin: 8 more validation successes (about one binomial sd).
+  if python3 -c "import sys; s6, s7, v6, v7 = map(float, sys.argv[1:]); sys.exit(0 if v7 >= v6 + 8 and s7 >= s6 - 3 / $SELECT else 1)" "$r6" "$r7" "$v6" "$v7"; then
+    best=r7
   fi
 fi
 
