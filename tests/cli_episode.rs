@@ -15,15 +15,6 @@ fn suite(name: &str) -> String {
         .into_owned()
 }
 
-fn ok(out: &std::process::Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
 #[test]
 fn run_prints_the_episode_record() {
     let out = astra(&[

@@ -9,15 +9,6 @@ mod common;
 use common::*;
 use serde_json::Value;
 
-fn ok(out: &std::process::Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
 #[test]
 fn a_generated_dataset_exports_with_the_sources_counts_and_bad_input_is_refused() {
     let suite = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -16,6 +16,18 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+/// The files (not folders) of folder `dir` whose names end in `.EXT` (`ext` without the dot), sorted by
+/// path: how datasets' episode files and result folders are listed. An unreadable folder or
+/// entry is an error, not a shorter list.
+pub fn files_with_extension(dir: &Path, ext: &str) -> std::io::Result<Vec<PathBuf>> {
+    let mut files = std::fs::read_dir(dir)?
+        .map(|e| e.map(|e| e.path()))
+        .collect::<std::io::Result<Vec<PathBuf>>>()?;
+    files.retain(|p| p.extension().is_some_and(|e| e == ext) && p.is_file());
+    files.sort();
+    Ok(files)
+}
+
 /// Writes `bytes` to `path` whole or not at all: into a temporary file in the same folder
 /// (`.NAME.tmp.PID.N`), flushed to disk (`fsync`), then renamed over `path`, and the folder
 /// synced so that the rename itself survives a crash. On any error the temporary file is
@@ -84,6 +96,29 @@ mod tests {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .filter(|n| n.contains(".tmp."))
             .collect()
+    }
+
+    #[test]
+    fn files_with_an_extension_are_listed_sorted_and_a_missing_folder_is_an_error() {
+        let d = dir("list");
+        for n in [
+            "000002.json",
+            "000000.json",
+            "notes.txt",
+            "000001.json",
+            "json",
+        ] {
+            std::fs::write(d.join(n), "x").unwrap();
+        }
+        std::fs::create_dir_all(d.join("folder.json")).unwrap();
+        let names: Vec<String> = files_with_extension(&d, "json")
+            .unwrap()
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["000000.json", "000001.json", "000002.json"]);
+        assert!(files_with_extension(&d.join("absent"), "json").is_err());
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]

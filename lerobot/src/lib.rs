@@ -253,13 +253,8 @@ fn read(dir: &Path) -> Result<Source, ExportError> {
         .validate()
         .map_err(|e| bad(&meta_path, e.to_string()))?;
     let episodes_dir = dir.join("episodes");
-    let mut files: Vec<PathBuf> = fs::read_dir(&episodes_dir)
-        .map_err(|e| bad(&episodes_dir, e.to_string()))?
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    files.sort();
+    let files = astra_fs::files_with_extension(&episodes_dir, "json")
+        .map_err(|e| bad(&episodes_dir, e.to_string()))?;
     if files.is_empty() {
         return Err(bad(&episodes_dir, "no episode files (*.json)"));
     }

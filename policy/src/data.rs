@@ -124,13 +124,8 @@ impl Dataset {
             ));
         }
         let ep_dir = dir.join("episodes");
-        let mut files: Vec<_> = std::fs::read_dir(&ep_dir)
-            .map_err(|e| ds_err(&ep_dir, e))?
-            .filter_map(Result::ok)
-            .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|x| x == "json"))
-            .collect();
-        files.sort();
+        let files =
+            astra_fs::files_with_extension(&ep_dir, "json").map_err(|e| ds_err(&ep_dir, e))?;
         if files.is_empty() {
             return Err(ds_err(&ep_dir, "no episode files"));
         }

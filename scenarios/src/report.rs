@@ -226,12 +226,7 @@ impl Report {
             path: path.to_path_buf(),
             reason,
         };
-        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-            .map_err(|e| io(dir, e))?
-            .map(|e| e.map(|e| e.path()).map_err(|e| io(dir, e)))
-            .collect::<Result<_, _>>()?;
-        files.retain(|p| p.extension().is_some_and(|e| e == "json"));
-        files.sort();
+        let files = astra_fs::files_with_extension(dir, "json").map_err(|e| io(dir, e))?;
         let mut results = Vec::new();
         let mut skipped = Vec::new();
         for f in files {

@@ -12,6 +12,16 @@ pub fn astra(args: &[&str]) -> Output {
         .expect("astra runs")
 }
 
+/// The standard output of a run that must succeed (its standard error in the panic if not).
+pub fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone()).expect("UTF-8 output")
+}
+
 /// The path of an example scene.
 pub fn scene(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
