@@ -400,6 +400,33 @@ fn run_with_a_trained_checkpoint() {
         let r: serde_json::Value = serde_json::from_slice(&replay.stdout).unwrap();
         assert_eq!(r["success"], false);
         assert_eq!(r["decision_steps"], f["decision_steps"], "{f}");
+        // `grasped_near`: per grasp closed, the nearest object as the replay observed it.
+        let closes: Vec<&serde_json::Value> = r["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["action"]["gripper"] == "close" && s["outcome"] == "reached")
+            .collect();
+        let near = f["grasped_near"].as_array().unwrap();
+        assert_eq!(near.len(), closes.len(), "{f}");
+        for (n, s) in near.iter().zip(&closes) {
+            let p = &s["action"]["tcp"]["position"];
+            let d = |o: &serde_json::Value| {
+                let q = &o["position"];
+                let dx = q[0].as_f64().unwrap() - p[0].as_f64().unwrap();
+                let dy = q[1].as_f64().unwrap() - p[1].as_f64().unwrap();
+                dx.hypot(dy)
+            };
+            let nearest = s["observation"]["objects"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|o| o["container"] == false)
+                .min_by(|a, b| d(a).total_cmp(&d(b)))
+                .unwrap();
+            assert_eq!(n["object"], nearest["name"], "{f}");
+            assert!((n["distance_m"].as_f64().unwrap() - d(nearest)).abs() < 1e-6);
+        }
     }
     // The expert takes no checkpoint, and a checkpoint of another layout is refused.
     let out = astra(&[

@@ -223,6 +223,23 @@ fn nearest_object<'a>(
         .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
+/// Where each grasp closed (each `Close` keypose reached, in order): the non-container object
+/// whose centre was horizontally nearest the keypose as observed then, and that distance (m).
+/// What a `wrong_object` failure went for.
+pub fn grasp_objects(r: &EpisodeRecord) -> Vec<(String, f64)> {
+    use crate::action::Gripper;
+    r.steps
+        .iter()
+        .filter(|s| {
+            s.action.gripper == Gripper::Close && s.outcome == crate::episode::Outcome::Reached
+        })
+        .filter_map(|s| {
+            nearest_object(&s.observation, &s.action.pose.translation.vector)
+                .map(|(n, d)| (n.to_string(), d))
+        })
+        .collect()
+}
+
 /// The cause of a failed episode (`None` for a success). Read from the record alone, in this
 /// order: a time-out or a policy error as such; then, if the target was ever lifted, whether
 /// it was released outside the container, dropped, or never released; if not, whether most

@@ -165,8 +165,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
     /// Write every failed episode to FILE, one JSON object per line (split, index, task, seed,
-    /// why, decisions, grasp attempts): `astra run SUITE --split S --task T --seed SEED`
-    /// replays one.
+    /// why, its cause, the first grasp's errors, the object nearest each grasp that closed,
+    /// decisions, grasp attempts): `astra run SUITE --split S --task T --seed SEED` replays one.
     #[arg(long)]
     failures: Option<PathBuf>,
     /// Replay every failed episode with the camera on and write DIR/SPLIT-TASK-SEED.gif for
@@ -890,6 +890,9 @@ fn episode_entry(r: &EpisodeRecord, index: usize, suite: &Suite) -> (Tally, Opti
             "first_grasp": first_grasp_errors(r, &suite.catalogue).map(|e| json!({
                 "lateral_m": e.lateral, "height_m": e.height, "yaw_deg": e.yaw.to_degrees(),
             })),
+            "grasped_near": astra_mpc::scenarios::eval::grasp_objects(r).iter().map(|(n, d)| json!({
+                "object": n, "distance_m": d,
+            })).collect::<Vec<_>>(),
             "decision_steps": r.decision_steps,
             "grasp_attempts": r.grasp_attempts,
             "regrasps": r.regrasps,
