@@ -29,7 +29,9 @@
 //!   prompt does not name is fresh too, with that probability (its own vector): otherwise every
 //!   fresh word in training marks the target or the container, and the policy can learn to go
 //!   for the unfamiliar word, which the evaluation's distractors (drawn from the whole
-//!   catalogue) carry as well.
+//!   catalogue) carry as well. With [`crate::TrainConfig::fresh_all_probability`], every word
+//!   the prompt names at those features is fresh at once in that share of the trajectories:
+//!   a task of only unseen words.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -50,6 +52,8 @@ pub struct Augment {
     /// The id features of the fresh words.
     fresh: Vec<usize>,
     fresh_probability: f64,
+    /// The chance per trajectory that every prompt word at the fresh features is fresh.
+    all_probability: f64,
     /// The chance of a fresh word for each word at the fresh features that the objects carry
     /// but the prompt does not name.
     distractor_probability: f64,
@@ -117,6 +121,7 @@ impl Augment {
             reshuffle: train.reshuffle_objects,
             fresh,
             fresh_probability: train.fresh_probability,
+            all_probability: train.fresh_all_probability,
             distractor_probability: train.fresh_distractor_probability,
             unnamed,
         }
@@ -130,7 +135,9 @@ impl Augment {
     /// Whether [`Self::apply_batch`] draws fresh words.
     pub fn draws_fresh(&self) -> bool {
         !self.unnamed.is_empty()
-            || ((self.fresh_probability > 0.0 || self.distractor_probability > 0.0)
+            || ((self.fresh_probability > 0.0
+                || self.distractor_probability > 0.0
+                || self.all_probability > 0.0)
                 && !self.fresh.is_empty())
     }
 
@@ -186,6 +193,14 @@ impl Augment {
                 let p = self.fresh_probability.clamp(0.0, 1.0);
                 for &id in &prompt_words {
                     if rng.random_bool(p) {
+                        map.insert(id, 0);
+                    }
+                }
+                // Now and then all of them at once: a task of only unseen words. (Drawn only
+                // when asked for, so that other configurations keep their streams.)
+                let pa = self.all_probability.clamp(0.0, 1.0);
+                if pa > 0.0 && rng.random_bool(pa) {
+                    for &id in &prompt_words {
                         map.insert(id, 0);
                     }
                 }

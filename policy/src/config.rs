@@ -481,6 +481,14 @@ pub struct TrainConfig {
     /// that the evaluation's distractors, which carry unseen words as well, punish. 0: never.
     #[serde(default)]
     pub fresh_distractor_probability: f64,
+    /// The chance, per trajectory and batch, that *every* word at [`Self::fresh_words`]'
+    /// features which the prompt names is fresh at once (the target's kind and colour and the
+    /// container's words together), on top of [`Self::fresh_probability`]'s word-by-word
+    /// draw, which makes that rare (0.2 per word: 0.04 for a kind and a colour together). It
+    /// is what an evaluation task of only unseen words (`unseen_all`) looks like: without it
+    /// the policy picks among the objects at random there. 0: never.
+    #[serde(default)]
+    pub fresh_all_probability: f64,
 }
 
 fn default_fresh_probability() -> f64 {
@@ -602,6 +610,7 @@ impl TrainConfig {
                 "fresh_distractor_probability",
                 self.fresh_distractor_probability,
             ),
+            ("fresh_all_probability", self.fresh_all_probability),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(f, format!("{v} is not in [0, 1]"));

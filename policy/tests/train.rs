@@ -776,6 +776,58 @@ fn distractor_words_can_be_fresh_too() {
     assert!(e.contains("fresh_distractor_probability"), "{e}");
 }
 
+/// With `fresh_all_probability` 1 (and no word-by-word draw), every word the prompt names at
+/// the fresh features is fresh at once, the same vector in the prompt and on its objects; the
+/// words the prompt does not name and the other features stay. Out of [0, 1]: a named error.
+#[test]
+fn all_prompt_words_can_be_fresh_at_once() {
+    use astra_policy::augment::Augment;
+    use rand::SeedableRng;
+    let anchor = scene(&[20, 30, 9], &[(20, 30), (20, 31), (21, 30), (22, 35)], 3);
+    let data = [anchor.clone()];
+    let mut c = fresh_config(0.0, false);
+    c.train.fresh_all_probability = 1.0;
+    c.validate().expect("valid");
+    let vocab = c.model.vocab_size as u32;
+    let aug = Augment::new(&c.model, &c.train, data.iter());
+    assert!(aug.draws_fresh());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (out, fresh) = aug.apply_batch(&[&anchor], &c.model, &mut rng);
+    let t = &out[0];
+    // Kind 20 and colour 30: two words, two rows; word 9 is not at a fresh feature.
+    assert_eq!(fresh.len(), 2 * c.model.width);
+    assert!(t.prompt[0] >= vocab && t.prompt[1] >= vocab && t.prompt[0] != t.prompt[1]);
+    assert_eq!(t.prompt[2], 9);
+    for (s, so) in t.steps.iter().zip(&anchor.steps) {
+        for (x, y) in s.objects.iter().zip(&so.objects) {
+            for f in 0..2 {
+                let want = match y[f] as u32 {
+                    20 if f == 0 => t.prompt[0],
+                    30 if f == 1 => t.prompt[1],
+                    w => w,
+                };
+                assert_eq!(x[f] as u32, want, "{y:?} became {x:?}");
+            }
+            assert_eq!(x[2..], y[2..]);
+        }
+    }
+    // The target is still the only object with the prompt's kind and colour.
+    let named = t.steps[0]
+        .objects
+        .iter()
+        .filter(|x| x[0] as u32 == t.prompt[0] && x[1] as u32 == t.prompt[1])
+        .count();
+    assert_eq!(named, 1);
+    // 0 (the default) draws nothing.
+    let c0 = fresh_config(0.0, false);
+    assert_eq!(c0.train.fresh_all_probability, 0.0);
+    assert!(!Augment::new(&c0.model, &c0.train, data.iter()).draws_fresh());
+    let mut bad = fresh_config(0.0, false);
+    bad.train.fresh_all_probability = 1.5;
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("fresh_all_probability"), "{e}");
+}
+
 /// Colour `c` on the last object (a distractor) of every step of every trajectory, and in no
 /// prompt (`c` there becomes `c + 1`).
 fn distractor_only_colour(data: &mut [Trajectory], c: u32) {
