@@ -57,15 +57,16 @@
 #     for N epochs with R6_CONFIG (default policy/configs/astra-small-binned-fresh-distractors.toml:
 #     fresh words on the distractors too), kept when its validation (the evaluation suite at
 #     seed 11, 40 per split: never the evaluation seeds) is higher and its selection at most 3
-#     below (the shipped checkpoint: round 5 236/320 and 39/40, round 6 239/320 and 38/40;
+#     below (round 5 236/320 and 39/40, round 6 239/320 and 38/40;
 #     the same 4 epochs with R4_CONFIG, the control, 236/320 and 40/40).
 #  4f. Round 7 (R7_EPOCHS=N, default 6; 0 skips it): where round 6 was kept, DART (DART3,
 #     default 600, seed 8) and DAgger with round 6 acting (DAGGER3, default 600, seed 6, and
 #     DAGGER3_MISSES, default 300, seed 7, forced misses) on the training suite with its height
 #     jitter (`stretch`: boxes up to three times their narrower side, since ee8ef03); round 6
 #     continued for N epochs with R6_CONFIG on all the data, kept when its validation is at
-#     least 8 higher (about one binomial sd) and its selection at most 3 below.
-#     (work/astra-v11 on the machine that ran it: work/bin/r7.sh, the same commands.)
+#     least 8 higher (about one binomial sd) and its selection at most 3 below (the shipped
+#     checkpoint: round 6 239/320 and 35/40 on the stretched suite, round 7 267/320 and
+#     38/40; work/astra-v11 on the machine that ran it, work/bin/r7.sh, the same commands).
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Since ee8ef03 the training suite stretches boxes in height (`stretch`), so a run from scratch
 # draws every stage's data from the stretched suite; the shipped rounds 0-6 had none.
@@ -73,7 +74,7 @@
 # only runner since cf11865), on the training split whose distractors carry only the words its
 # tasks name (since 4b1cc61). The shipped checkpoint's data were generated open loop with the
 # old training split: `git checkout ec1c1d8` and this script (its RUNNER=open-loop default)
-# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its rounds 3 to 6 (stages 4b to 4e
+# reproduce them and its rounds 0-2 (WORK=work/astra-v7); its rounds 3 to 7 (stages 4b to 4f
 # here, which that commit lacks) then by hand, at HEAD (whose `generate --resume`
 # refuses open-loop data):
 #   astra train --config policy/configs/astra-small-binned.toml --data work/astra-v7/dart0 \
@@ -93,6 +94,13 @@
 #     --epochs 8
 #   astra train --config policy/configs/astra-small-binned-fresh-distractors.toml (the same
 #     --data) --init work/astra-v7/r5/best --out work/astra-v7/r6 --epochs 4
+#   (the dagger2 data come from the training suite before its height jitter: use
+#   `git show ee8ef03^:scenarios/suites/train.toml > /tmp/train-r5.toml` as --suite there)
+#   round 7: the three `generate` commands of stage 4f with --checkpoint <round 6's f16 export>
+#     into dart3, dagger3, dagger3-miss (at ee8ef03 or later), then
+#   astra train --config policy/configs/astra-small-binned-fresh-distractors.toml (round 6's
+#     --data, plus --data dart3 --data dagger3 --data dagger3-miss) --init work/astra-v7/r6/best \
+#     --out work/astra-v7/r7 --epochs 6
 # At HEAD from scratch the script gave a much weaker round 1 (6/40 on the selection seeds
 # against 20/40; BENCHMARKS.md "sixth round"): it is not yet the recipe of a checkpoint that
 # ships.
