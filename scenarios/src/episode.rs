@@ -2,7 +2,7 @@
 //! until the keypose is reached, fails or is preempted → next decision.
 //!
 //! A [`Policy`] sees [`Observation`]s and answers [`Keypose`]s: go to this TCP pose, then
-//! open or close the hand. The runner plans each motion with [`astra_control::Planner`] in the
+//! open or close the hand. The runner plans each motion with [`astra_control::planner::Planner`] in the
 //! scene as it is now (objects where the simulator has them; an object the hand holds is
 //! attached to the hand; objects the hand would touch at the goal, i.e. the one it is about
 //! to grasp, are left out of the goal's checks; a goal straight along the TCP's axis with the

@@ -167,7 +167,7 @@ impl std::fmt::Debug for Executor {
 
 impl Executor {
     /// An executor for `model` whose controller checks collisions with `checker` (the
-    /// planner's for the motion: [`astra_control::Planner::checker`]).
+    /// planner's for the motion: [`astra_control::planner::Planner::checker`]).
     pub fn new(
         model: &RobotModel,
         checker: CollisionChecker,
