@@ -400,15 +400,27 @@ fn run_with_a_trained_checkpoint() {
         let r: serde_json::Value = serde_json::from_slice(&replay.stdout).unwrap();
         assert_eq!(r["success"], false);
         assert_eq!(r["decision_steps"], f["decision_steps"], "{f}");
-        // `grasped_near`: per grasp closed, the nearest object as the replay observed it.
-        let closes: Vec<&serde_json::Value> = r["steps"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|s| s["action"]["gripper"] == "close" && s["outcome"] == "reached")
-            .collect();
+        // `grasped_near`: per grasp (a close reached after the hand was open; the record's
+        // own count of grasp attempts), the nearest object as the replay observed it.
+        let mut open = true;
+        let mut closes: Vec<&serde_json::Value> = Vec::new();
+        for s in r["steps"].as_array().unwrap() {
+            if s["outcome"] != "reached" {
+                continue;
+            }
+            let close = s["action"]["gripper"] == "close";
+            if close && open {
+                closes.push(s);
+            }
+            open = !close;
+        }
         let near = f["grasped_near"].as_array().unwrap();
         assert_eq!(near.len(), closes.len(), "{f}");
+        assert_eq!(
+            near.len() as u64,
+            r["grasp_attempts"].as_u64().unwrap(),
+            "{f}"
+        );
         for (n, s) in near.iter().zip(&closes) {
             let p = &s["action"]["tcp"]["position"];
             let d = |o: &serde_json::Value| {

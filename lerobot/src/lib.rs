@@ -7,7 +7,8 @@
 //! - `meta/info.json`: `codebase_version` "v3.0", `robot_type`, `fps`, totals, `splits`
 //!   (`train`: every episode), `data_path`, `features` (dtype, shape, names).
 //! - `meta/stats.json`: min, max, mean, std, count and the 1/10/50/90/99 % quantiles of every
-//!   numeric feature.
+//!   feature (`next.done` as 0/1); those of `observation.state` include the zero padding of
+//!   absent object slots (`observation.object_mask` says which).
 //! - `meta/tasks.parquet`: `task_index` and the prompt string `task`, with the pandas
 //!   metadata that makes `task` the index (as LeRobot reads it with `pd.read_parquet`).
 //! - `meta/episodes/chunk-000/file-000.parquet`: one row per episode (`episode_index`,
@@ -27,7 +28,8 @@
 //!     (bool: the last frame);
 //!   - `timestamp` (float32), `frame_index`, `episode_index`, `index`, `task_index` (int64).
 //!
-//! Episodes without a decision are left out (LeRobot's episodes have frames). The output is
+//! Episodes without a decision are left out (LeRobot's episodes have frames), and so are steps
+//! whose keypose has no bins (stored as `[]`), as the trainer leaves them out. The output is
 //! written to a temporary folder beside `OUT` and renamed into place, so `OUT` is either the
 //! whole export or absent; an existing `OUT` is refused, not overwritten.
 
@@ -132,6 +134,9 @@ pub struct ExportSummary {
     pub episodes: usize,
     /// Source episodes left out because they have no decision.
     pub empty_episodes: usize,
+    /// Steps left out because their keypose has no bins (stored as `[]`: outside the action
+    /// space), as the trainer leaves them out.
+    pub skipped_steps: usize,
     /// Frames written.
     pub frames: usize,
     /// Distinct task strings (prompts).
@@ -276,7 +281,7 @@ fn strip_bins(v: &Value) -> Value {
     v
 }
 
-type Parsed = (Episode, Vec<Vec<Vec<f64>>>, Vec<Vec<f64>>);
+type Parsed = (Episode, Vec<Vec<Vec<f64>>>, Vec<Vec<f64>>, usize);
 
 fn episode(
     path: &Path,
@@ -309,6 +314,7 @@ fn episode(
         .ok_or_else(|| bad(path, "`steps` is missing or not an array"))?;
     let mut frames = Vec::with_capacity(steps.len());
     let (mut all_objects, mut all_proprio) = (Vec::new(), Vec::new());
+    let mut skipped = 0;
     for (t, s) in steps.iter().enumerate() {
         let p = numbers(&s["proprio"], &format!("steps[{t}].proprio"), proprio, path)?;
         let objs = s["objects"]
@@ -318,6 +324,13 @@ fn episode(
             .enumerate()
             .map(|(k, o)| numbers(o, &format!("steps[{t}].objects[{k}]"), features, path))
             .collect::<Result<Vec<_>, _>>()?;
+        // A keypose the action space could not discretise is stored as `[]`; the trainer
+        // skips such steps (policy::data), and so does the export.
+        let empty = |v: Option<&Value>| v.and_then(Value::as_array).is_some_and(Vec::is_empty);
+        if empty(s.get("action")) || (labelled && empty(s.get("label"))) {
+            skipped += 1;
+            continue;
+        }
         let executed = bins_of(&s["action"], &format!("steps[{t}].action"), space, path)?;
         let target = match s.get("label") {
             Some(l) if labelled => bins_of(l, &format!("steps[{t}].label"), space, path)?,
@@ -353,6 +366,7 @@ fn episode(
         },
         all_objects,
         all_proprio,
+        skipped,
     ))
 }
 
@@ -430,10 +444,6 @@ fn write_parquet(
             source,
         })?;
     }
-    let file = fs::File::create(path).map_err(|source| ExportError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
     let props = WriterProperties::builder()
         .set_compression(Compression::SNAPPY)
         .set_key_value_metadata(pandas.map(|p| vec![KeyValue::new("pandas".into(), p)]))
@@ -442,10 +452,14 @@ fn write_parquet(
         path: path.to_path_buf(),
         source,
     };
-    let mut w = ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(pq)?;
+    // Into memory, then written whole and synced (the files are small: one chunk).
+    let mut w = ArrowWriter::try_new(Vec::new(), batch.schema(), Some(props)).map_err(pq)?;
     w.write(batch).map_err(pq)?;
-    w.close().map_err(pq)?;
-    Ok(())
+    let bytes = w.into_inner().map_err(pq)?;
+    astra_fs::write_atomic(path, &bytes).map_err(|source| ExportError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 fn feature(dtype: &str, names: Option<Vec<String>>, dim: usize) -> Value {
@@ -487,10 +501,11 @@ pub fn export(
     let (proprio_names, object_names, labelled, raw, space) = read(dataset)?;
     let (p, f) = (proprio_names.len(), object_names.len());
     let mut episodes = Vec::new();
-    let mut empty = 0;
+    let (mut empty, mut skipped_steps) = (0, 0);
     let mut parts = Vec::new();
     for (path, v) in &raw {
-        let (e, objects, proprio) = episode(path, v, p, f, labelled, &space)?;
+        let (e, objects, proprio, skipped) = episode(path, v, p, f, labelled, &space)?;
+        skipped_steps += skipped;
         if e.frames.is_empty() {
             empty += 1;
             continue;
@@ -563,10 +578,13 @@ pub fn export(
         options,
     )
     .and_then(|()| {
-        fs::rename(&tmp, out).map_err(|source| ExportError::Io {
-            path: out.to_path_buf(),
-            source,
-        })
+        fs::rename(&tmp, out)
+            // The rename itself survives a crash once the folder is synced.
+            .and_then(|()| fs::File::open(parent)?.sync_all())
+            .map_err(|source| ExportError::Io {
+                path: out.to_path_buf(),
+                source,
+            })
     });
     if result.is_err() {
         let _ = fs::remove_dir_all(&tmp);
@@ -575,6 +593,7 @@ pub fn export(
     Ok(ExportSummary {
         episodes: episodes.len(),
         empty_episodes: empty,
+        skipped_steps,
         frames,
         tasks: tasks.len(),
         object_slots: k,
@@ -640,6 +659,9 @@ fn write_all(
             rows.entry("next.reward")
                 .or_default()
                 .push(vec![f64::from(r)]);
+            rows.entry("next.done")
+                .or_default()
+                .push(vec![if last { 1.0 } else { 0.0 }]);
             rows.entry("timestamp")
                 .or_default()
                 .push(vec![f64::from(ts)]);

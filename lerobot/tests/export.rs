@@ -67,6 +67,15 @@ fn dataset(dir: &Path) -> Vec<Value> {
                 })
             })
             .collect();
+        // The last episode ends with a keypose outside the action space (`[]`), which the
+        // trainer and the export leave out.
+        let mut steps = steps;
+        if e == 3 {
+            let mut bad = steps[0].clone();
+            bad["action"] = json!([]);
+            bad["label"] = json!([]);
+            steps.push(bad);
+        }
         let ep = json!({
             "index": e, "task": "t", "split": "train", "seed": u64::MAX - e as u64,
             "prompt": prompt, "prompt_tokens": [1, 2], "success": e != 1,
@@ -150,6 +159,7 @@ fn every_frame_matches_its_source_and_follows_lerobots_rules() {
         (s.episodes, s.empty_episodes, s.frames, s.tasks),
         (3, 1, 9, 2)
     );
+    assert_eq!(s.skipped_steps, 1);
     assert_eq!((s.object_slots, s.state_dim), (3, PROPRIO + 3 * FEATURES));
     assert!(s.labelled);
 
@@ -250,7 +260,12 @@ fn every_frame_matches_its_source_and_follows_lerobots_rules() {
         .iter()
         .filter(|e| !e["steps"].as_array().unwrap().is_empty())
     {
-        for s in ep["steps"].as_array().unwrap() {
+        let kept = ep["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| !s["action"].as_array().unwrap().is_empty());
+        for s in kept {
             let p: Vec<f64> = serde_json::from_value(s["proprio"].clone()).unwrap();
             let o: Vec<Vec<f64>> = serde_json::from_value(s["objects"].clone()).unwrap();
             for (i, x) in p.iter().enumerate() {
@@ -348,6 +363,11 @@ fn every_frame_matches_its_source_and_follows_lerobots_rules() {
     assert!((a["mean"][0].as_f64().unwrap() - mean).abs() < 1e-9);
     assert!((a["std"][0].as_f64().unwrap() - std).abs() < 1e-9);
     assert_eq!(a["count"], json!([9]));
+    let done = &stats["next.done"];
+    assert!(
+        (done["mean"][0].as_f64().unwrap() - 3.0 / 9.0).abs() < 1e-12,
+        "{done}"
+    );
     let mut sorted = xs.clone();
     sorted.sort_by(f64::total_cmp);
     assert_eq!(a["min"][0].as_f64(), sorted.first().copied());

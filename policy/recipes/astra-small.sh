@@ -283,7 +283,7 @@ if [ "$R7_EPOCHS" -gt 0 ] && [ "$best" = r6 ]; then
   [ -f "$WORK/export-r6/model.safetensors" ] ||
     "$ASTRA" policy export --checkpoint "$WORK/r6/best" --out "$WORK/export-r6" --f16
   "$ASTRA" generate --suite "$SUITE" --episodes "$DART3" --out "$WORK/dart3" --seed 8 \
-    --label expert --resume
+    --label expert --grasp-noise "$NOISE" --resume
   "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER3" --out "$WORK/dagger3" --seed 6 \
     --policy astra --checkpoint "$WORK/export-r6" --label expert --beta "$BETA" --grasp-noise 0 \
     --resume

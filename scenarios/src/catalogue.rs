@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 pub const MAX_GRASP_WIDTH: f64 = 0.075;
 
 /// The tallest a height jitter ([`crate::suite::Split::stretch`]) makes an object: this many
-/// times its narrower horizontal extent (the bottle, 17 cm on a 5.6 cm footprint, is 3.0).
+/// times its narrower horizontal extent (the bottle, 17 cm on a 5.6 cm footprint, is 3.04).
 pub const MAX_ASPECT: f64 = 3.0;
 
 /// An object's size variant.

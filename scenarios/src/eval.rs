@@ -223,21 +223,28 @@ fn nearest_object<'a>(
         .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
-/// Where each grasp closed (each `Close` keypose reached, in order): the non-container object
-/// whose centre was horizontally nearest the keypose as observed then, and that distance (m).
-/// What a `wrong_object` failure went for.
+/// Where each grasp closed, in order (each `Close` keypose reached with the hand open before
+/// it, as the runner counts `grasp_attempts`; not the closed-hand moves that carry the object
+/// on): the non-container object whose centre was horizontally nearest the keypose as
+/// observed then, and that distance (m). What a `wrong_object` failure went for.
 pub fn grasp_objects(r: &EpisodeRecord) -> Vec<(String, f64)> {
     use crate::action::Gripper;
-    r.steps
-        .iter()
-        .filter(|s| {
-            s.action.gripper == Gripper::Close && s.outcome == crate::episode::Outcome::Reached
-        })
-        .filter_map(|s| {
-            nearest_object(&s.observation, &s.action.pose.translation.vector)
-                .map(|(n, d)| (n.to_string(), d))
-        })
-        .collect()
+    let mut closed = false;
+    let mut out = Vec::new();
+    for s in &r.steps {
+        if s.outcome != crate::episode::Outcome::Reached {
+            continue;
+        }
+        let close = s.action.gripper == Gripper::Close;
+        if close
+            && !closed
+            && let Some((n, d)) = nearest_object(&s.observation, &s.action.pose.translation.vector)
+        {
+            out.push((n.to_string(), d));
+        }
+        closed = close;
+    }
+    out
 }
 
 /// The cause of a failed episode (`None` for a success). Read from the record alone, in this

@@ -56,20 +56,23 @@ fn lerobot(args: LerobotArgs) -> anyhow::Result<()> {
         let v = json!({
             "out": args.out.display().to_string(),
             "codebase_version": astra_mpc::lerobot::CODEBASE_VERSION,
-            "episodes": s.episodes, "empty_episodes": s.empty_episodes, "frames": s.frames,
+            "episodes": s.episodes, "empty_episodes": s.empty_episodes,
+            "skipped_steps": s.skipped_steps, "frames": s.frames,
             "tasks": s.tasks, "object_slots": s.object_slots, "state_dim": s.state_dim,
             "action": if s.labelled { "label" } else { "executed" },
         });
         emit(&format!("{}\n", serde_json::to_string_pretty(&v)?))?;
     } else {
         emit(&format!(
-            "{}: LeRobot {} dataset, {} episodes ({} without a decision left out), {} frames, \
-             {} tasks; observation.state {} numbers ({} object slots); action = the {}\n",
+            "{}: LeRobot {} dataset, {} episodes ({} without a decision left out), {} frames \
+             ({} steps without bins left out), {} tasks; observation.state {} numbers ({} object \
+             slots); action = the {}\n",
             args.out.display(),
             astra_mpc::lerobot::CODEBASE_VERSION,
             s.episodes,
             s.empty_episodes,
             s.frames,
+            s.skipped_steps,
             s.tasks,
             s.state_dim,
             s.object_slots,
