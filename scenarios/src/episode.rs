@@ -93,6 +93,25 @@ pub struct ObjectObservation {
 }
 
 impl ObjectObservation {
+    /// The drawn body `label` observed at `pose`, moving at `velocity`.
+    pub fn of(
+        label: &crate::sample::BodyLabel,
+        pose: IsometryMatrix3<f64>,
+        velocity: Vector3<f64>,
+    ) -> Self {
+        Self {
+            name: label.name.clone(),
+            kind: label.kind.clone(),
+            color: label.color.clone(),
+            size: label.size,
+            scale: label.scale,
+            stretch: label.stretch,
+            is_container: label.is_container,
+            pose,
+            velocity,
+        }
+    }
+
     /// `small red apple`, `blue bin`.
     pub fn words(&self) -> String {
         let mut w = Vec::new();
@@ -578,17 +597,7 @@ pub fn run_episode(
                     None => continue,
                 }
             };
-            objects.push(ObjectObservation {
-                name: l.name.clone(),
-                kind: l.kind.clone(),
-                color: l.color.clone(),
-                size: l.size,
-                scale: l.scale,
-                stretch: l.stretch,
-                is_container: l.is_container,
-                pose,
-                velocity,
-            });
+            objects.push(ObjectObservation::of(l, pose, velocity));
         }
         let status = sim.gripper_status();
         Observation {

@@ -226,17 +226,7 @@ fn a_split_with_a_height_jitter_stretches_boxes_and_cylinders_only() {
                     tall += 1;
                 }
                 // The expert grasps the body as drawn: 2.5 cm under its top.
-                let o = ObjectObservation {
-                    name: l.name.clone(),
-                    kind: l.kind.clone(),
-                    color: l.color.clone(),
-                    size: l.size,
-                    scale: l.scale,
-                    stretch: l.stretch,
-                    is_container: false,
-                    pose: b.pose,
-                    velocity: nalgebra::Vector3::zeros(),
-                };
+                let o = ObjectObservation::of(l, b.pose, nalgebra::Vector3::zeros());
                 let hand = nalgebra::IsometryMatrix3::identity();
                 let [_, grasp_z, bottom_z] =
                     astra_scenarios::expert::grasp_features(&suite.catalogue, &o, &hand);
