@@ -1149,11 +1149,11 @@ impl Sim {
     }
 
     /// Renders an RGB-D frame by casting one ray per pixel through the current colliders.
-    pub fn render(&mut self, camera: &Camera) -> Frame {
-        if self.steps == 0 {
-            // The query structures are built by collision detection.
-            self.world.detect_collisions(&(), &());
-        }
+    /// Rendering changes nothing in the simulation: a frame before the first step casts
+    /// through every collider itself, since the broad phase is empty until then and filling
+    /// it (collision detection) would take the bodies' pending changes from the first step,
+    /// which then leaves every body where it is.
+    pub fn render(&self, camera: &Camera) -> Frame {
         let (w, h) = (camera.width, camera.height);
         let mut rgb = vec![0u8; 3 * (w * h) as usize];
         let mut depth = vec![f32::INFINITY; (w * h) as usize];
@@ -1173,7 +1173,21 @@ impl Sim {
                 let dw = r * dc;
                 let ray = Ray::new(vec3(&origin), vec3(&dw));
                 let i = (v * w + u) as usize;
-                let color = match query.cast_ray_and_get_normal(&ray, 20.0, true) {
+                let hit = if self.steps == 0 {
+                    self.world
+                        .colliders
+                        .iter()
+                        .filter(|(_, c)| c.is_enabled())
+                        .filter_map(|(handle, c)| {
+                            c.shape()
+                                .cast_ray_and_get_normal(c.position(), &ray, 20.0, true)
+                                .map(|hit| (handle, hit))
+                        })
+                        .min_by(|a, b| a.1.time_of_impact.total_cmp(&b.1.time_of_impact))
+                } else {
+                    query.cast_ray_and_get_normal(&ray, 20.0, true)
+                };
+                let color = match hit {
                     Some((handle, hit)) => {
                         let toi = hit.time_of_impact as f64;
                         depth[i] = (toi * dw.dot(&optical)) as f32;

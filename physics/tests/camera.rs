@@ -162,3 +162,59 @@ fn a_gif_of_frames_of_different_sizes_is_refused() {
     assert_eq!(&f.buffer[..4], &[128, 128, 128, 255]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A frame before the first step is the scene, and rendering it changes nothing: the arm and
+/// the objects then move exactly as in a simulation that was not rendered. (Rendering at step
+/// 0 once ran collision detection to fill the broad phase, which took the bodies' pending
+/// changes from the first step: nothing moved after it.)
+#[test]
+fn rendering_before_the_first_step_shows_the_scene_and_changes_nothing() {
+    let panda = astra_robots::panda();
+    let scene = tabletop();
+    let ready = panda.configuration("ready").unwrap().to_vec();
+    let mut rendered = Sim::new(&panda, &scene, &ready, &SimOptions::default()).unwrap();
+    let mut plain = Sim::new(&panda, &scene, &ready, &SimOptions::default()).unwrap();
+    let camera = Camera::tabletop(160, 120);
+    let frame = rendered.render(&camera);
+    let (u, v, z) = project(&camera, Point3::new(0.5, 0.1, 0.05));
+    let [r, g, b] = frame.pixel(u, v);
+    assert!(
+        r > 120 && r > 2 * g && r > 2 * b,
+        "red cube pixel {:?}",
+        [r, g, b]
+    );
+    assert!((f64::from(frame.depth[(v * 160 + u) as usize]) - z).abs() < 0.03);
+    let mut goal = ready.clone();
+    goal[0] += 0.3;
+    let zero = vec![0.0; goal.len()];
+    for sim in [&mut rendered, &mut plain] {
+        sim.command(&goal, &zero).unwrap();
+        for _ in 0..500 {
+            sim.step().unwrap();
+        }
+    }
+    let (q, q_plain) = (rendered.joint_positions(), plain.joint_positions());
+    assert_eq!(q, q_plain);
+    assert!(
+        q[0] - ready[0] > 0.1,
+        "the arm moved: q1 {} -> {}",
+        ready[0],
+        q[0]
+    );
+    for name in rendered.object_names() {
+        assert_eq!(
+            rendered.object_state(name),
+            plain.object_state(name),
+            "{name}"
+        );
+    }
+    // And the frame after the steps (through the broad phase) shows the arm where it went.
+    let after = rendered.render(&camera);
+    let changed = frame
+        .rgb
+        .chunks(3)
+        .zip(after.rgb.chunks(3))
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(changed > 100, "{changed} pixels changed");
+}

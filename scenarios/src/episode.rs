@@ -347,10 +347,7 @@ pub struct DisturbanceRecord {
 }
 
 /// Applies an episode's drawn disturbance (see [`crate::sample::DrawnDisturbance`]).
-struct Disturber<'a> {
-    model: &'a RobotModel,
-    hand: &'a Hand,
-    setup: &'a EpisodeSetup,
+struct Disturber {
     /// Since when the target has been held lifted (a grasp disturbance).
     lifted_since: Option<f64>,
     pending: Option<crate::sample::DrawnDisturbance>,
@@ -359,13 +356,10 @@ struct Disturber<'a> {
     error: Option<SimError>,
 }
 
-impl<'a> Disturber<'a> {
-    fn new(model: &'a RobotModel, hand: &'a Hand, setup: &'a EpisodeSetup) -> Self {
+impl Disturber {
+    fn new(setup: &EpisodeSetup) -> Self {
         use crate::sample::DrawnDisturbance;
         Self {
-            model,
-            hand,
-            setup,
             lifted_since: None,
             pending: setup.disturbance.clone(),
             record: setup.disturbance.as_ref().map(|d| DisturbanceRecord {
@@ -383,8 +377,13 @@ impl<'a> Disturber<'a> {
     }
 
     /// Fires when it is due, or now with `now` (the hand is about to close for the first
-    /// time).
-    fn step(&mut self, sim: &mut Sim, now: bool) -> Result<(), SimError> {
+    /// time), in the episode of `setup` with `model` and its `hand`.
+    fn step(
+        &mut self,
+        (model, hand, setup): (&RobotModel, &Hand, &EpisodeSetup),
+        sim: &mut Sim,
+        now: bool,
+    ) -> Result<(), SimError> {
         use crate::sample::DrawnDisturbance;
         match self.pending {
             None => Ok(()),
@@ -397,7 +396,7 @@ impl<'a> Disturber<'a> {
                     return Ok(());
                 }
                 self.pending = None;
-                let moved = self.move_target(sim, distance, direction)?;
+                let moved = Self::move_target(model, setup, sim, distance, direction)?;
                 if let Some(r) = &mut self.record
                     && moved > 0.0
                 {
@@ -419,7 +418,7 @@ impl<'a> Disturber<'a> {
                     return Ok(());
                 }
                 self.pending = None;
-                let hand = self.hand.link;
+                let hand = hand.link;
                 let push = Vector3::new(direction.cos(), direction.sin(), 0.0) * force;
                 sim.push_link(hand, push, crate::suite::ARM_PUSH_S)?;
                 if let Some(r) = &mut self.record {
@@ -432,13 +431,12 @@ impl<'a> Disturber<'a> {
                 speed,
                 direction,
             }) => {
-                let name = &self.setup.target;
-                let rest_z = self
-                    .setup
+                let name = &setup.target;
+                let rest_z = setup
                     .scene
                     .body(name)
                     .map_or(0.0, |b| b.pose.translation.vector.z);
-                let lifted = self.hand.holds(sim, name)
+                let lifted = hand.holds(sim, name)
                     && object_z(sim, name).is_some_and(|z| z >= rest_z + LIFTED_M);
                 if !lifted {
                     self.lifted_since = None;
@@ -449,12 +447,7 @@ impl<'a> Disturber<'a> {
                     return Ok(());
                 }
                 self.pending = None;
-                let mass = self
-                    .setup
-                    .scene
-                    .body(name)
-                    .and_then(|b| b.mass)
-                    .unwrap_or(0.0);
+                let mass = setup.scene.body(name).and_then(|b| b.mass).unwrap_or(0.0);
                 sim.gripper_move(OPEN_WIDTH_M, FINGER_SPEED)?;
                 let push = Vector3::new(direction.cos(), direction.sin(), 0.0) * (mass * speed);
                 sim.push_object(name, push)?;
@@ -469,16 +462,20 @@ impl<'a> Disturber<'a> {
     /// Moves the target `distance` along `direction`, turning 45° at a time to a free spot
     /// (1 cm from every other body and from the robot, on the table's placement region).
     /// The distance moved (0 when no spot is free).
-    fn move_target(&self, sim: &mut Sim, distance: f64, direction: f64) -> Result<f64, SimError> {
-        let name = &self.setup.target;
-        let (Some((x, _)), Some(body)) = (sim.object_state(name), self.setup.scene.body(name))
-        else {
+    fn move_target(
+        model: &RobotModel,
+        setup: &EpisodeSetup,
+        sim: &mut Sim,
+        distance: f64,
+        direction: f64,
+    ) -> Result<f64, SimError> {
+        let name = &setup.target;
+        let (Some((x, _)), Some(body)) = (sim.object_state(name), setup.scene.body(name)) else {
             return Ok(0.0);
         };
         let placement = crate::sample::Placement::default();
         let q = sim.joint_positions();
-        let others: Vec<(IsometryMatrix3<f64>, &astra_control::scene::SceneBody)> = self
-            .setup
+        let others: Vec<(IsometryMatrix3<f64>, &astra_control::scene::SceneBody)> = setup
             .scene
             .bodies()
             .filter(|b| b.name != *name && b.name != "table" && b.name != "floor")
@@ -521,7 +518,7 @@ impl<'a> Disturber<'a> {
                 objects: Vec::new(),
                 robot_start: None,
             };
-            let checker = astra_control::CollisionChecker::new(self.model, &scene);
+            let checker = astra_control::CollisionChecker::new(model, &scene);
             let mut data = checker.data();
             let mut prox = Vec::new();
             let clear_of_robot = checker
@@ -538,19 +535,19 @@ impl<'a> Disturber<'a> {
         Ok(0.0)
     }
 
-    /// Notes the first time after the disturbance that the hand holds the target.
-    fn observe(&mut self, obs: &Observation) {
+    /// Notes the first time after the disturbance that the hand holds the target (`target`).
+    fn observe(&mut self, obs: &Observation, target: &str) {
         if let Some(r) = &mut self.record
             && let Some(at) = r.at_s
             && r.recovered_s.is_none()
-            && obs.held.as_deref() == Some(self.setup.target.as_str())
+            && obs.held.as_deref() == Some(target)
         {
             r.recovered_s = Some(obs.time - at);
         }
     }
 }
 
-/// Why an episode could not run at all.
+/// Why an episode could not run at all, or a decision could not be carried out.
 #[derive(Debug, thiserror::Error)]
 pub enum EpisodeError {
     /// The simulation failed (diverged, bad input).
@@ -559,115 +556,191 @@ pub enum EpisodeError {
     /// The planner could not be built.
     #[error("planner: {0}")]
     Planner(String),
+    /// [`Episode::step`] after the episode ended: why it ended.
+    #[error("the episode is over: {0}")]
+    Over(String),
 }
 
-/// Runs the episode `setup` with `policy` under `params`; `on_step` is called after every
-/// simulation step (e.g. to render frames).
-pub fn run_episode(
-    model: &RobotModel,
-    setup: &EpisodeSetup,
+/// An episode run one decision at a time: [`run_episode`] with the decision loop in the
+/// caller's hands (a Gymnasium environment, a tool that steps by hand). [`Episode::step`]
+/// executes a keypose exactly as [`run_episode`] does (it is [`run_episode`]'s loop body), so
+/// the same keyposes give the same episode either way.
+///
+/// ```no_run
+/// use astra_scenarios::Suite;
+/// use astra_scenarios::episode::{Episode, EpisodeParams, Policy};
+/// use astra_scenarios::eval::setup_task;
+/// use astra_scenarios::expert::{Expert, ExpertOptions};
+/// let suite = Suite::builtin("eval")?;
+/// let (split, task) = suite.resolve(None, Some("seen_2_4"), 0)?;
+/// let (setup, interior) = setup_task(&suite, split, task, 0)?;
+/// let model = astra_robots::panda();
+/// let mut expert = Expert::new(suite.catalogue.clone(), ExpertOptions::default());
+/// let mut episode = Episode::new(&model, setup, interior, &EpisodeParams::of(&suite))?;
+/// expert.reset(&episode.setup().prompt, episode.observation());
+/// while !episode.is_over() {
+///     let keypose = expert.act(episode.steps(), episode.observation())?;
+///     episode.step(keypose, None, &mut |_| {})?;
+/// }
+/// assert!(episode.succeeded());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub struct Episode<'a> {
+    model: &'a RobotModel,
+    setup: EpisodeSetup,
     interior: Interior,
-    policy: &mut dyn Policy,
-    params: &EpisodeParams,
-    on_step: &mut dyn FnMut(&mut Sim),
-) -> Result<EpisodeRecord, EpisodeError> {
-    let EpisodeParams {
-        max_decision_steps,
-        time_limit_s,
-        ..
-    } = *params;
-    let wall = Instant::now();
-    let mut sim = Sim::new(model, &setup.scene, &setup.start, &SimOptions::default())?;
-    let tcp = model
-        .tcp()
-        .ok_or_else(|| EpisodeError::Planner("the model has no TCP".into()))?;
-    let observe = |sim: &Sim| -> Observation {
-        let mut objects = Vec::new();
-        for l in &setup.labels {
-            let (pose, velocity) = if l.is_container {
-                let b = setup
-                    .scene
-                    .body(&l.name)
-                    .map(|b| b.pose)
-                    .unwrap_or_else(IsometryMatrix3::identity);
-                (b, Vector3::zeros())
-            } else {
-                match sim.object_state(&l.name) {
-                    Some(s) => s,
-                    None => continue,
-                }
-            };
-            objects.push(ObjectObservation::of(l, pose, velocity));
-        }
-        let status = sim.gripper_status();
-        Observation {
-            time: sim.time(),
-            q: sim.joint_positions(),
-            tcp: sim.link_pose(tcp).unwrap_or_else(IsometryMatrix3::identity),
-            gripper_width: status.map_or(0.0, |s| s.width),
-            grasped: status.is_some_and(|s| s.is_grasped),
-            held: sim
-                .object_names()
-                .into_iter()
-                .find(|n| sim.object_held(n))
-                .map(str::to_string),
-            objects,
-        }
-    };
-    let container_pose = setup
-        .scene
-        .body(&setup.container)
-        .map(|b| b.pose)
-        .unwrap_or_else(IsometryMatrix3::identity);
-    let hand = Hand::new(model)?;
-    let success = |sim: &Sim| -> bool {
-        let Some((x, v)) = sim.object_state(&setup.target) else {
-            return false;
+    params: EpisodeParams,
+    sim: Sim,
+    /// The TCP link.
+    tcp: astra_robots::LinkId,
+    hand: Hand,
+    container_pose: IsometryMatrix3<f64>,
+    disturber: Disturber,
+    steps: Vec<StepRecord>,
+    observation: Observation,
+    grasp_attempts: usize,
+    planning_failures: usize,
+    /// Whether the last gripper command carried out was a close.
+    closed: bool,
+    /// Whether the hand ever closed.
+    ever_closed: bool,
+    succeeded: bool,
+    wall: Instant,
+}
+
+impl<'a> Episode<'a> {
+    /// The episode `setup` of `model` in its start state, the target to be placed in a
+    /// container of `interior`, bounded by `params`.
+    pub fn new(
+        model: &'a RobotModel,
+        setup: EpisodeSetup,
+        interior: Interior,
+        params: &EpisodeParams,
+    ) -> Result<Self, EpisodeError> {
+        let wall = Instant::now();
+        let sim = Sim::new(model, &setup.scene, &setup.start, &SimOptions::default())?;
+        let tcp = model
+            .tcp()
+            .ok_or_else(|| EpisodeError::Planner("the model has no TCP".into()))?;
+        let container_pose = setup
+            .scene
+            .body(&setup.container)
+            .map(|b| b.pose)
+            .unwrap_or_else(IsometryMatrix3::identity);
+        let hand = Hand::new(model)?;
+        let observation = observe(tcp, &setup, &sim);
+        let disturber = Disturber::new(&setup);
+        let mut episode = Self {
+            model,
+            setup,
+            interior,
+            params: params.clone(),
+            sim,
+            tcp,
+            hand,
+            container_pose,
+            disturber,
+            steps: Vec::new(),
+            observation,
+            grasp_attempts: 0,
+            planning_failures: 0,
+            closed: false,
+            ever_closed: false,
+            succeeded: false,
+            wall,
         };
-        let p = container_pose.inverse_transform_point(&Point3::from(x.translation.vector));
-        interior.contains(&p, IN_CONTAINER_M)
-            && v.norm() < AT_REST_M_S
-            && !hand.touches(sim, &setup.target)
-    };
-    let mut obs = observe(&sim);
-    policy.reset(&setup.prompt, &obs);
-    let disturber = std::cell::RefCell::new(Disturber::new(model, &hand, setup));
-    // Every step: the disturbance when it is due, then the caller's hook.
-    let mut on_step = |sim: &mut Sim| {
-        let mut d = disturber.borrow_mut();
-        if let Err(e) = d.step(sim, false) {
-            d.error.get_or_insert(e);
+        episode.succeeded = episode.success();
+        Ok(episode)
+    }
+
+    /// What the episode is (task, prompt, scene, labels).
+    pub fn setup(&self) -> &EpisodeSetup {
+        &self.setup
+    }
+
+    /// What a policy sees now.
+    pub fn observation(&self) -> &Observation {
+        &self.observation
+    }
+
+    /// Every decision so far.
+    pub fn steps(&self) -> &[StepRecord] {
+        &self.steps
+    }
+
+    /// The simulator (to render it, or read what the observation leaves out).
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    /// The simulator, mutably: for rendering ([`Sim::render`]). Stepping or changing it
+    /// outside [`Episode::step`] makes the episode one that [`run_episode`] would not give.
+    pub fn sim_mut(&mut self) -> &mut Sim {
+        &mut self.sim
+    }
+
+    /// Whether the target rests in the container (the episode's success).
+    pub fn succeeded(&self) -> bool {
+        self.succeeded
+    }
+
+    /// Why no further decision may be taken without success: the decision budget or the
+    /// time limit spent. `None` while one may (or after success).
+    pub fn limit(&self) -> Option<String> {
+        if self.succeeded {
+            None
+        } else if self.steps.len() >= self.params.max_decision_steps {
+            Some(format!(
+                "no success after {} decisions",
+                self.params.max_decision_steps
+            ))
+        } else if self.sim.time() >= self.params.time_limit_s {
+            Some(format!("time limit of {} s", self.params.time_limit_s))
+        } else {
+            None
         }
-        drop(d);
-        on_step(sim);
-    };
-    let mut steps: Vec<StepRecord> = Vec::new();
-    let (mut grasp_attempts, mut planning_failures) = (0, 0);
-    // Whether the last gripper command carried out was a close.
-    let mut closed = false;
-    let mut ever_closed = false;
-    let mut failure = None;
-    let mut succeeded = success(&sim);
-    while !succeeded {
-        if steps.len() >= max_decision_steps {
-            failure = Some(format!("no success after {max_decision_steps} decisions"));
-            break;
+    }
+
+    /// Whether the episode has ended: success, or a [`Episode::limit`] reached.
+    pub fn is_over(&self) -> bool {
+        self.succeeded || self.limit().is_some()
+    }
+
+    /// Grasps tried so far (`Close` commands carried out with the hand open before).
+    pub fn grasp_attempts(&self) -> usize {
+        self.grasp_attempts
+    }
+
+    /// Executes one decision: plans and runs `action` (see the module's overview), then
+    /// observes; `label` is the expert's label of the decision, stored in its record.
+    /// `on_step` is called after every simulation step. The decision's record.
+    /// [`EpisodeError::Over`] once [`Episode::is_over`].
+    pub fn step(
+        &mut self,
+        action: Keypose,
+        label: Option<Label>,
+        on_step: &mut dyn FnMut(&mut Sim),
+    ) -> Result<&StepRecord, EpisodeError> {
+        if self.succeeded {
+            return Err(EpisodeError::Over("it succeeded".into()));
         }
-        if sim.time() >= time_limit_s {
-            failure = Some(format!("time limit of {time_limit_s} s"));
-            break;
+        if let Some(why) = self.limit() {
+            return Err(EpisodeError::Over(why));
         }
-        let action = match policy.act(&steps, &obs) {
-            Ok(a) => a,
-            Err(e) => {
-                failure = Some(format!("the policy gave up: {e}"));
-                break;
-            }
-        };
-        let label = policy.take_label();
-        if action.gripper == Gripper::Close && !ever_closed {
+        let Self {
+            model,
+            setup,
+            params,
+            sim,
+            hand,
+            disturber,
+            steps,
+            ..
+        } = self;
+        let world = (*model, &*hand, &*setup);
+        if action.gripper == Gripper::Close && !self.ever_closed {
             // A disturbance of the approach comes before the hand first closes.
-            disturber.borrow_mut().step(&mut sim, true)?;
+            disturber.step(world, sim, true)?;
         }
         // A decision that keeps the goal of the motion just interrupted (its TCP position
         // within `redecide_m` of it): the policy saw the object move and kept its goal, so
@@ -678,60 +751,145 @@ pub fn run_episode(
             matches!(s.outcome, Outcome::Interrupted(_))
                 && same_place(&s.action, &action, params.redecide_m)
         });
-        let outcome = execute(
-            model,
-            &hand,
-            setup,
-            &mut sim,
-            &action,
-            params,
-            watch,
-            &mut on_step,
-        )?;
-        if let Some(e) = disturber.borrow_mut().error.take() {
+        // Every step: the disturbance when it is due, then the caller's hook.
+        let mut hook = |sim: &mut Sim| {
+            if let Err(e) = disturber.step(world, sim, false) {
+                disturber.error.get_or_insert(e);
+            }
+            on_step(sim);
+        };
+        let outcome = execute(model, hand, setup, sim, &action, params, watch, &mut hook)?;
+        if let Some(e) = self.disturber.error.take() {
             return Err(e.into());
         }
         if matches!(outcome, Outcome::PlanningFailed(_)) {
-            planning_failures += 1;
+            self.planning_failures += 1;
         }
         if outcome == Outcome::Reached {
-            if action.gripper == Gripper::Close && !closed {
-                grasp_attempts += 1;
+            if action.gripper == Gripper::Close && !self.closed {
+                self.grasp_attempts += 1;
             }
-            closed = action.gripper == Gripper::Close;
-            ever_closed |= closed;
+            self.closed = action.gripper == Gripper::Close;
+            self.ever_closed |= self.closed;
         }
-        steps.push(StepRecord {
-            observation: obs,
+        let observation = observe(self.tcp, &self.setup, &self.sim);
+        self.steps.push(StepRecord {
+            observation: std::mem::replace(&mut self.observation, observation),
             action,
             outcome,
             actor: label.as_ref().map(|l| l.actor),
             label: label.map(|l| l.keypose),
         });
-        obs = observe(&sim);
-        disturber.borrow_mut().observe(&obs);
-        // Let things settle a moment before judging success after a release.
-        succeeded = success(&sim);
+        self.disturber
+            .observe(&self.observation, &self.setup.target);
+        self.succeeded = self.success();
+        let last = self.steps.len() - 1;
+        Ok(&self.steps[last])
     }
-    Ok(EpisodeRecord {
-        task: setup.task.name.clone(),
-        split: setup.split.clone(),
-        seed: setup.seed,
-        prompt: setup.prompt.clone(),
-        target: setup.target.clone(),
-        container: setup.container.clone(),
-        success: succeeded,
-        decision_steps: steps.len(),
-        grasp_attempts,
-        regrasps: grasp_attempts.saturating_sub(1),
-        planning_failures,
-        sim_time_s: sim.time(),
-        wall_time_s: wall.elapsed().as_secs_f64(),
-        failure: if succeeded { None } else { failure },
-        steps,
-        final_observation: obs,
-        disturbance: disturber.into_inner().record,
-    })
+
+    /// Success: the target inside the container, at rest, touched by no finger.
+    fn success(&self) -> bool {
+        let Some((x, v)) = self.sim.object_state(&self.setup.target) else {
+            return false;
+        };
+        let p = self
+            .container_pose
+            .inverse_transform_point(&Point3::from(x.translation.vector));
+        self.interior.contains(&p, IN_CONTAINER_M)
+            && v.norm() < AT_REST_M_S
+            && !self.hand.touches(&self.sim, &self.setup.target)
+    }
+
+    /// The episode's record; `failure` says why it ended without success (kept only then;
+    /// [`Episode::limit`] when `None` and a limit was reached).
+    pub fn finish(self, failure: Option<String>) -> EpisodeRecord {
+        let failure = if self.succeeded {
+            None
+        } else {
+            failure.or_else(|| self.limit())
+        };
+        EpisodeRecord {
+            task: self.setup.task.name.clone(),
+            split: self.setup.split.clone(),
+            seed: self.setup.seed,
+            prompt: self.setup.prompt.clone(),
+            target: self.setup.target.clone(),
+            container: self.setup.container.clone(),
+            success: self.succeeded,
+            decision_steps: self.steps.len(),
+            grasp_attempts: self.grasp_attempts,
+            regrasps: self.grasp_attempts.saturating_sub(1),
+            planning_failures: self.planning_failures,
+            sim_time_s: self.sim.time(),
+            wall_time_s: self.wall.elapsed().as_secs_f64(),
+            failure,
+            steps: self.steps,
+            final_observation: self.observation,
+            disturbance: self.disturber.record,
+        }
+    }
+}
+
+/// What a policy sees of the episode `setup` in `sim` (`tcp`: the model's TCP link).
+fn observe(tcp: astra_robots::LinkId, setup: &EpisodeSetup, sim: &Sim) -> Observation {
+    let mut objects = Vec::new();
+    for l in &setup.labels {
+        let (pose, velocity) = if l.is_container {
+            let b = setup
+                .scene
+                .body(&l.name)
+                .map(|b| b.pose)
+                .unwrap_or_else(IsometryMatrix3::identity);
+            (b, Vector3::zeros())
+        } else {
+            match sim.object_state(&l.name) {
+                Some(s) => s,
+                None => continue,
+            }
+        };
+        objects.push(ObjectObservation::of(l, pose, velocity));
+    }
+    let status = sim.gripper_status();
+    Observation {
+        time: sim.time(),
+        q: sim.joint_positions(),
+        tcp: sim.link_pose(tcp).unwrap_or_else(IsometryMatrix3::identity),
+        gripper_width: status.map_or(0.0, |s| s.width),
+        grasped: status.is_some_and(|s| s.is_grasped),
+        held: sim
+            .object_names()
+            .into_iter()
+            .find(|n| sim.object_held(n))
+            .map(str::to_string),
+        objects,
+    }
+}
+
+/// Runs the episode `setup` with `policy` under `params`; `on_step` is called after every
+/// simulation step (e.g. to render frames). The loop over [`Episode::step`].
+pub fn run_episode(
+    model: &RobotModel,
+    setup: &EpisodeSetup,
+    interior: Interior,
+    policy: &mut dyn Policy,
+    params: &EpisodeParams,
+    on_step: &mut dyn FnMut(&mut Sim),
+) -> Result<EpisodeRecord, EpisodeError> {
+    let mut episode = Episode::new(model, setup.clone(), interior, params)?;
+    policy.reset(&setup.prompt, episode.observation());
+    let mut failure = None;
+    while !episode.is_over() {
+        let action = match policy.act(episode.steps(), episode.observation()) {
+            Ok(a) => a,
+            Err(e) => {
+                failure = Some(format!("the policy gave up: {e}"));
+                break;
+            }
+        };
+        let label = policy.take_label();
+        episode.step(action, label, on_step)?;
+    }
+    Ok(episode.finish(failure))
 }
 
 /// The measured configuration, clamped to the position limits (a joint pressed against its

@@ -68,6 +68,27 @@ pub fn wilson(k: usize, n: usize) -> (f64, f64) {
     ((c - h).max(0.0), (c + h).min(1.0))
 }
 
+/// The episode of `task` in `split` drawn from `seed`, and the interior of its container:
+/// what [`run_task`] runs, and what an [`crate::episode::Episode`] stepped by hand starts
+/// from.
+pub fn setup_task(
+    suite: &Suite,
+    split: &Split,
+    task: &crate::suite::Task,
+    seed: u64,
+) -> Result<(crate::sample::EpisodeSetup, crate::catalogue::Interior), SampleError> {
+    let setup = draw(suite, split, task, seed, &Placement::default())?;
+    let interior = suite
+        .catalogue
+        .container(&task.container.object)
+        .map(|c| c.interior())
+        .ok_or_else(|| SampleError::Build {
+            task: task.name.clone(),
+            message: "unknown container".into(),
+        })?;
+    Ok((setup, interior))
+}
+
 /// Draws the episode of `task` in `split` from `seed` and runs it with `policy` under the
 /// suite's limits: what `astra run`, `astra eval` and
 /// `astra generate` each do per episode.
@@ -81,15 +102,7 @@ pub fn run_task(
     policy: &mut dyn Policy,
     on_step: &mut dyn FnMut(&mut astra_physics::Sim),
 ) -> Result<EpisodeRecord, EvalError> {
-    let setup = draw(suite, split, task, seed, &Placement::default())?;
-    let interior = suite
-        .catalogue
-        .container(&task.container.object)
-        .map(|c| c.interior())
-        .ok_or_else(|| SampleError::Build {
-            task: task.name.clone(),
-            message: "unknown container".into(),
-        })?;
+    let (setup, interior) = setup_task(suite, split, task, seed)?;
     run_episode(
         model,
         &setup,

@@ -328,6 +328,30 @@ fn default_time() -> f64 {
     60.0
 }
 
+/// The suites of `scenarios/suites/`, embedded in the program: (file name, text). Their
+/// includes name each other.
+pub const BUILTIN_SUITES: [(&str, &str); 4] = [
+    ("train.toml", include_str!("../suites/train.toml")),
+    ("eval.toml", include_str!("../suites/eval.toml")),
+    ("disturbed.toml", include_str!("../suites/disturbed.toml")),
+    (
+        "shape-scale.toml",
+        include_str!("../suites/shape-scale.toml"),
+    ),
+];
+
+/// The folder a built-in suite's includes resolve against (no real folder: a name for the
+/// embedded files).
+const BUILTIN_DIR: &str = "<built-in>";
+
+/// The embedded text of the built-in suite file `file` (`eval.toml`).
+fn builtin_text(file: &str) -> Option<&'static str> {
+    BUILTIN_SUITES
+        .iter()
+        .find(|(f, _)| *f == file)
+        .map(|(_, t)| *t)
+}
+
 impl Suite {
     /// Reads a suite file (and the files it includes, relative to it).
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, CatalogueError> {
@@ -337,6 +361,42 @@ impl Suite {
             reason,
         })?;
         Self::parse(&text, &path.display().to_string(), path.parent(), 0)
+    }
+
+    /// A suite shipped in `scenarios/suites/` ([`BUILTIN_SUITES`]), by its name (`eval`,
+    /// `train`, `disturbed`, `shape-scale`, with or without `.toml`), from the text embedded
+    /// in the program: it needs no file, and its includes are the embedded suites too.
+    ///
+    /// ```
+    /// let eval = astra_scenarios::Suite::builtin("eval")?;
+    /// assert_eq!(eval.splits.len(), 8);
+    /// assert!(astra_scenarios::Suite::builtin("evaluation").is_err());
+    /// # Ok::<(), astra_scenarios::CatalogueError>(())
+    /// ```
+    pub fn builtin(name: &str) -> Result<Self, CatalogueError> {
+        let file = if name.ends_with(".toml") {
+            name.to_string()
+        } else {
+            format!("{name}.toml")
+        };
+        let text = builtin_text(&file).ok_or_else(|| CatalogueError::Invalid {
+            source_name: "built-in suites".into(),
+            entry: format!("\"{name}\""),
+            message: format!(
+                "no such built-in suite; there are {}",
+                BUILTIN_SUITES
+                    .iter()
+                    .map(|(f, _)| f.trim_end_matches(".toml"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        })?;
+        Self::parse(
+            text,
+            &format!("built-in {file}"),
+            Some(Path::new(BUILTIN_DIR)),
+            0,
+        )
     }
 
     /// The shipped training suite (`scenarios/suites/train.toml`).
@@ -406,13 +466,22 @@ impl Suite {
                 ));
             }
             let p = resolve(inc);
-            let text = std::fs::read_to_string(&p).map_err(|reason| {
-                invalid(
-                    "suite".into(),
-                    format!("`include` {}: cannot read it: {reason}", p.display()),
-                )
-            })?;
-            let sub = Self::parse(&text, &p.display().to_string(), p.parent(), depth + 1)?;
+            let sub = if let Some(text) = p
+                .strip_prefix(BUILTIN_DIR)
+                .ok()
+                .and_then(|f| builtin_text(&f.to_string_lossy()))
+            {
+                let name = format!("built-in {}", p.display());
+                Self::parse(text, &name, p.parent(), depth + 1)?
+            } else {
+                let text = std::fs::read_to_string(&p).map_err(|reason| {
+                    invalid(
+                        "suite".into(),
+                        format!("`include` {}: cannot read it: {reason}", p.display()),
+                    )
+                })?;
+                Self::parse(&text, &p.display().to_string(), p.parent(), depth + 1)?
+            };
             tasks.extend(sub.tasks);
         }
         let mut names: HashSet<String> = tasks.iter().map(|t| t.name.clone()).collect();

@@ -116,6 +116,87 @@ fn the_same_seed_gives_the_same_episode() {
     );
 }
 
+/// An episode stepped by hand ([`Episode`]) with the expert's keyposes is the episode
+/// [`run_episode`] runs (bit for bit), and a step after its end is refused with the reason.
+#[test]
+fn an_episode_stepped_by_hand_is_the_run_episode_and_ends_there() {
+    use astra_scenarios::episode::{Episode, EpisodeError, EpisodeParams};
+    let suite = suite();
+    let setup = setup(&suite, "seen_2_4", "red_apple_into_blue_bin", 3);
+    let whole = run(
+        &suite,
+        &setup,
+        &mut expert(&suite, ExpertOptions::default()),
+    );
+    assert!(whole.success);
+    let interior = suite
+        .catalogue
+        .container(&setup.task.container.object)
+        .unwrap()
+        .interior();
+    let model = astra_robots::panda();
+    let mut episode =
+        Episode::new(&model, setup.clone(), interior, &EpisodeParams::of(&suite)).unwrap();
+    let mut policy = expert(&suite, ExpertOptions::default());
+    policy.reset(&setup.prompt, episode.observation());
+    let mut on_step_calls = 0;
+    while !episode.is_over() {
+        let k = policy.act(episode.steps(), episode.observation()).unwrap();
+        let before = episode.observation().time;
+        let record = episode
+            .step(k.clone(), None, &mut |_| on_step_calls += 1)
+            .unwrap();
+        assert_eq!(record.action, k);
+        assert!(episode.observation().time > before);
+    }
+    assert!(episode.succeeded() && episode.limit().is_none());
+    let k = policy.act(episode.steps(), episode.observation()).unwrap();
+    match episode.step(k, None, &mut |_| {}) {
+        Err(EpisodeError::Over(why)) => assert_eq!(why, "it succeeded"),
+        other => panic!(
+            "a step after success: {:?}",
+            other.map(|r| r.outcome.clone())
+        ),
+    }
+    let stepped = episode.finish(None);
+    assert_eq!(stepped.decision_steps, whole.decision_steps);
+    assert_eq!(stepped.grasp_attempts, whole.grasp_attempts);
+    assert_eq!(stepped.sim_time_s.to_bits(), whole.sim_time_s.to_bits());
+    assert!(
+        (on_step_calls as f64 * 0.001 - stepped.sim_time_s).abs() < 1e-6,
+        "on_step runs once per 1 ms step: {on_step_calls} calls, {} s",
+        stepped.sim_time_s
+    );
+    for (a, b) in stepped.steps.iter().zip(&whole.steps) {
+        assert_eq!((&a.action, &a.outcome), (&b.action, &b.outcome));
+        assert_eq!(a.observation, b.observation);
+    }
+    assert_eq!(stepped.final_observation, whole.final_observation);
+    // The decision budget: an episode that runs out of decisions says so.
+    let mut short = Episode::new(
+        &model,
+        setup.clone(),
+        interior,
+        &EpisodeParams {
+            max_decision_steps: 2,
+            ..EpisodeParams::of(&suite)
+        },
+    )
+    .unwrap();
+    let mut policy = expert(&suite, ExpertOptions::default());
+    policy.reset(&setup.prompt, short.observation());
+    for _ in 0..2 {
+        let k = policy.act(short.steps(), short.observation()).unwrap();
+        short.step(k, None, &mut |_| {}).unwrap();
+    }
+    assert!(short.is_over() && !short.succeeded());
+    let why = "no success after 2 decisions";
+    assert_eq!(short.limit().as_deref(), Some(why));
+    let k = policy.act(short.steps(), short.observation()).unwrap();
+    assert!(matches!(short.step(k, None, &mut |_| {}), Err(EpisodeError::Over(w)) if w == why));
+    assert_eq!(short.finish(None).failure.as_deref(), Some(why));
+}
+
 /// A policy that never acts.
 struct Idle;
 

@@ -35,6 +35,44 @@ fn every_suite_file_validates() {
     assert!(n >= 2);
 }
 
+/// The built-in suites (embedded in the program) are the files of `suites/`, includes and all,
+/// and an unknown name lists the ones there are.
+#[test]
+fn the_built_in_suites_are_the_suite_files() {
+    for (file, _) in astra_scenarios::suite::BUILTIN_SUITES {
+        let name = file.trim_end_matches(".toml");
+        let built_in = Suite::builtin(name).unwrap_or_else(|e| panic!("{e}"));
+        let read = Suite::from_file(dir().join("suites").join(file)).unwrap();
+        assert_eq!(built_in.name, read.name);
+        assert_eq!(built_in.splits, read.splits, "{file}");
+        assert_eq!(built_in.tasks, read.tasks, "{file}");
+        assert_eq!(built_in.max_decision_steps, read.max_decision_steps);
+        assert_eq!(Suite::builtin(file).unwrap().tasks, read.tasks);
+        assert!(
+            built_in.source.starts_with("built-in"),
+            "{}",
+            built_in.source
+        );
+    }
+    let files = std::fs::read_dir(dir().join("suites"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "toml"))
+        })
+        .count();
+    assert_eq!(
+        files,
+        astra_scenarios::suite::BUILTIN_SUITES.len(),
+        "a suite file is not built in"
+    );
+    let e = Suite::builtin("evaluation").unwrap_err().to_string();
+    assert!(
+        e.contains("\"evaluation\"") && e.contains("train, eval, disturbed"),
+        "{e}"
+    );
+}
+
 #[test]
 fn the_suites_follow_the_papers_protocol() {
     let (train, eval) = suites();
