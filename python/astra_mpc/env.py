@@ -41,22 +41,24 @@ class AstraPickPlace(gym.Env):
         split: draw only this split's tasks (as ``astra run --split``).
         task: always this task (as ``astra run --task``).
         render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns the camera image).
-        action_space: ``"discrete"`` (``MultiDiscrete``: one bin per dimension, each at its
-            bin's centre) or ``"continuous"`` (``Box``: x, y, z in m in the robot's base frame,
-            roll, pitch, yaw in rad, ``R = Rz(yaw)·Ry(pitch)·Rx(roll)``, gripper below 0.5
-            closes, else opens).
+        action_space: ``"discrete"`` (``MultiDiscrete``: one bin per dimension over the
+            workspace box, each at its bin's centre) or ``"continuous"`` (``Box``: x, y, z in m
+            in the robot's base frame, bounded by the arm's reach, roll, pitch, yaw in rad,
+            ``R = Rz(yaw)·Ry(pitch)·Rx(roll)``, gripper below 0.5 closes, else opens).
         width, height: the camera image's size (px).
 
     Observation (a dict):
         ``proprio`` (17,) float32: joint positions, finger, gripper width, grasp status, TCP
         pose (``Core.proprio_features()``); ``objects`` (max_objects, 14) float32: one token per
-        object (``Core.object_features()``), zero-padded; ``object_mask`` (max_objects,): 1 for
-        a real object; ``prompt_tokens`` (max_prompt,) int64: the prompt's word ids
-        (``vocabulary``), padded with 0; ``prompt``: the prompt's text.
+        object (``Core.object_features()``), in an order drawn per episode from its seed (the
+        target is not first: the prompt says which it is), zero-padded; ``object_mask``
+        (max_objects,): 1 for an object in the scene; ``prompt_tokens`` (max_prompt,) int64:
+        the prompt's word ids (``vocabulary``), padded with 0; ``prompt``: the prompt's text.
 
     Reward 1 on success (the target at rest in the container, the hand off it), else 0.
     ``terminated`` on success; ``truncated`` when the suite's decision budget or time limit is
-    spent. ``info``: task, split, seed, target, container, objects (their words), decisions,
+    spent. ``info``: task, split, seed, target, container, objects (the words of each slot of
+    ``objects``), target_index and container_index (their slots), decisions,
     grasp_attempts, grasped, held, success, sim_time_s, outcome (of the last decision:
     reached, planning_failed, preempted, timed_out, stopped, interrupted), outcome_detail,
     planning_failure, failure (why it ended without success). ``core.last_step_wall_s``: the
@@ -161,6 +163,10 @@ class AstraPickPlace(gym.Env):
                     raise ValueError(
                         f"action {a.tolist()}: bins must be integers (dtype {a.dtype})"
                     )
+            names = Core.action_names()
+            for d, (b, n) in enumerate(zip(a.tolist(), self.action_space.nvec.tolist())):
+                if not 0 <= b < n:
+                    raise ValueError(f"action {names[d]} = {b}: bins run from 0 to {n - 1}")
         elif a.dtype.kind not in "iuf":
             raise ValueError(f"action {a.tolist()}: must be numbers (dtype {a.dtype})")
         return a

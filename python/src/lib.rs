@@ -19,8 +19,7 @@ use astra_scenarios::episode::{Episode, EpisodeParams, Outcome};
 use astra_scenarios::eval::setup_task;
 use astra_scenarios::expert::{Expert, ExpertOptions};
 use astra_scenarios::language::{self, PAD, Tokenizer};
-use astra_scenarios::{ACTION_DIMS, ACTION_NAMES, ActionSpace, Bins, Gripper, Keypose, Suite};
-use nalgebra::{IsometryMatrix3, Rotation3, Translation3, Vector3};
+use astra_scenarios::{ACTION_DIMS, ACTION_NAMES, ActionSpace, Bins, Keypose, Suite};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -33,13 +32,19 @@ fn model() -> &'static RobotModel {
 
 /// A suite by file path, or by built-in name when no such file exists.
 fn load_suite(suite: &str) -> PyResult<Suite> {
-    let loaded = if Path::new(suite).is_file() {
-        Suite::from_file(suite)
-    } else {
-        Suite::builtin(suite)
-    };
-    loaded.map_err(|e| PyValueError::new_err(e.to_string()))
+    if Path::new(suite).is_file() {
+        return Suite::from_file(suite).map_err(|e| PyValueError::new_err(e.to_string()));
+    }
+    Suite::builtin(suite)
+        .map_err(|e| PyValueError::new_err(format!("suite {suite:?}: no such file, and {e}")))
 }
+
+/// The continuous action's position bounds (m, base frame): the Panda's reach with room to
+/// spare (its TCP reaches about 0.86 m from the shoulder, 0.33 m over the base), so that any
+/// keypose the expert gives, a retreat over a tall object or a regrasp where a knocked target
+/// lies, is inside; what is out of reach fails to plan (`planning_failed`).
+const REACH_LO: [f64; 3] = [-1.0, -1.0, -0.3];
+const REACH_HI: [f64; 3] = [1.0, 1.0, 1.3];
 
 /// An episode in progress.
 struct Running {
@@ -51,6 +56,10 @@ struct Running {
     scripted: bool,
     /// The expert's proposal for the current decision, once asked.
     proposal: Option<Keypose>,
+    /// The objects' body names in observation order: a permutation of the drawn objects fixed
+    /// at reset (the draw lists the target first; a policy must find it from the prompt). An
+    /// object gone from the simulation keeps its slot, masked.
+    slots: Vec<String>,
 }
 
 /// The suite's episodes for Python: `reset(seed)` draws one, `step_*` carries out a decision.
@@ -75,40 +84,17 @@ fn not_reset() -> PyErr {
     PyRuntimeError::new_err("no episode: call reset() first")
 }
 
-/// `(kind, detail)` of a decision's outcome.
-fn outcome_parts(o: &Outcome) -> (&'static str, Option<&str>) {
-    match o {
-        Outcome::Reached => ("reached", None),
-        Outcome::PlanningFailed(m) => ("planning_failed", Some(m)),
-        Outcome::Preempted => ("preempted", None),
-        Outcome::TimedOut => ("timed_out", None),
-        Outcome::Stopped(m) => ("stopped", Some(m)),
-        Outcome::Interrupted(m) => ("interrupted", Some(m)),
-    }
-}
-
-/// The continuous action of a keypose: x, y, z, roll, pitch, yaw, gripper (0 close, 1 open).
-fn keypose_values(k: &Keypose) -> [f64; ACTION_DIMS] {
-    let t = k.pose.translation.vector;
-    let (roll, pitch, yaw) = k.pose.rotation.euler_angles();
-    let g = match k.gripper {
-        Gripper::Close => 0.0,
-        Gripper::Open => 1.0,
-    };
-    [t.x, t.y, t.z, roll, pitch, yaw, g]
-}
-
 impl Core {
     fn running(&self) -> PyResult<&Running> {
         self.running.as_ref().ok_or_else(not_reset)
     }
 
-    /// The continuous action's bounds: the action space's workspace box, `[-π, π]` for the
-    /// angles, `[0, 1]` for the gripper.
+    /// The continuous action's bounds: the arm's reach ([`REACH_LO`], [`REACH_HI`]),
+    /// `[-π, π]` for the angles, `[0, 1]` for the gripper.
     fn bounds(&self) -> ([f64; ACTION_DIMS], [f64; ACTION_DIMS]) {
         let pi = std::f64::consts::PI;
-        let [x0, y0, z0] = self.space.lo;
-        let [x1, y1, z1] = self.space.hi;
+        let [x0, y0, z0] = REACH_LO;
+        let [x1, y1, z1] = REACH_HI;
         (
             [x0, y0, z0, -pi, -pi, -pi, 0.0],
             [x1, y1, z1, pi, pi, pi, 1.0],
@@ -146,9 +132,13 @@ impl Core {
         let features = OBJECT_FEATURES.len();
         let mut objects = vec![0.0; self.max_objects * features];
         let mut mask = vec![0_i64; self.max_objects];
-        for (i, t) in tokens.iter().take(self.max_objects).enumerate() {
-            objects[i * features..(i + 1) * features].copy_from_slice(t);
-            mask[i] = 1;
+        for (o, t) in obs.objects.iter().zip(&tokens) {
+            if let Some(i) = r.slots.iter().position(|n| *n == o.name)
+                && i < self.max_objects
+            {
+                objects[i * features..(i + 1) * features].copy_from_slice(t);
+                mask[i] = 1;
+            }
         }
         d.set_item("objects", objects)?;
         d.set_item("object_mask", mask)?;
@@ -171,9 +161,27 @@ impl Core {
         d.set_item("seed", setup.seed)?;
         d.set_item("target", &setup.target)?;
         d.set_item("container", &setup.container)?;
+        // The slots' words (the drawn labels', so an object gone from the view keeps them).
+        let words: Vec<String> = r
+            .slots
+            .iter()
+            .map(|n| {
+                setup
+                    .labels
+                    .iter()
+                    .find(|l| l.name == *n)
+                    .map(|l| l.words())
+                    .unwrap_or_default()
+            })
+            .collect();
+        d.set_item("objects", words)?;
         d.set_item(
-            "objects",
-            obs.objects.iter().map(|o| o.words()).collect::<Vec<_>>(),
+            "target_index",
+            r.slots.iter().position(|n| *n == setup.target),
+        )?;
+        d.set_item(
+            "container_index",
+            r.slots.iter().position(|n| *n == setup.container),
         )?;
         d.set_item("decisions", e.steps().len())?;
         d.set_item("grasp_attempts", e.grasp_attempts())?;
@@ -181,12 +189,15 @@ impl Core {
         d.set_item("held", obs.held.clone())?;
         d.set_item("success", e.succeeded())?;
         d.set_item("sim_time_s", obs.time)?;
-        let last = e.steps().last().map(|s| outcome_parts(&s.outcome));
-        d.set_item("outcome", last.map(|(k, _)| k))?;
-        d.set_item("outcome_detail", last.and_then(|(_, m)| m))?;
+        let last = e.steps().last().map(|s| &s.outcome);
+        d.set_item("outcome", last.map(Outcome::kind))?;
+        d.set_item("outcome_detail", last.and_then(Outcome::detail))?;
         d.set_item(
             "planning_failure",
-            last.and_then(|(k, m)| (k == "planning_failed").then_some(m).flatten()),
+            last.and_then(|o| match o {
+                Outcome::PlanningFailed(m) => Some(m.as_str()),
+                _ => None,
+            }),
         )?;
         d.set_item("failure", if e.succeeded() { None } else { e.limit() })?;
         Ok(d)
@@ -209,9 +220,13 @@ impl Core {
         r.scripted &= proposed;
         r.proposal = None;
         let wall = Instant::now();
-        r.episode
-            .step(keypose, None, &mut |_: &mut Sim| {})
-            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        if let Err(e) = r.episode.step(keypose, None, &mut |_: &mut Sim| {}) {
+            // The simulation may have moved on without the record: the episode cannot go on.
+            self.running = None;
+            return Err(PyRuntimeError::new_err(format!(
+                "{e}; the episode is abandoned: call reset()"
+            )));
+        }
         self.last_step_wall_s = wall.elapsed().as_secs_f64();
         let r = self.running.as_ref().ok_or_else(not_reset)?;
         let terminated = r.episode.succeeded();
@@ -312,18 +327,34 @@ impl Core {
             },
         );
         expert.reset(&episode.setup().prompt, episode.observation());
+        let mut slots: Vec<String> = episode
+            .setup()
+            .labels
+            .iter()
+            .map(|l| l.name.clone())
+            .collect();
+        {
+            use rand::SeedableRng;
+            use rand::seq::SliceRandom;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+                astra_scenarios::eval::episode_seed(seed, "object order", 0),
+            );
+            slots.shuffle(&mut rng);
+        }
         self.running = Some(Running {
             episode,
             expert,
             scripted: true,
             proposal: None,
+            slots,
         });
         Ok((self.observation(py)?, self.info(py)?))
     }
 
     /// Carries out the continuous keypose `action` (x, y, z in m in the robot's base frame,
     /// roll, pitch, yaw in rad with `R = Rz(yaw)·Ry(pitch)·Rx(roll)`, gripper: below 0.5
-    /// closes, else opens). Values outside the bounds (`action_bounds()`) are an error.
+    /// closes, else opens). Values outside the bounds (`action_bounds()`: the arm's reach,
+    /// the angles' range) are an error.
     fn step_continuous<'py>(
         &mut self,
         py: Python<'py>,
@@ -354,21 +385,12 @@ impl Core {
         // The expert's own proposal runs bit for bit (its values went through Euler angles).
         let proposal = self.running()?.proposal.clone();
         let (keypose, proposed) = match proposal {
-            Some(p) if keypose_values(&p)[..] == action[..] => (p, true),
-            _ => (
-                Keypose {
-                    pose: IsometryMatrix3::from_parts(
-                        Translation3::from(Vector3::new(action[0], action[1], action[2])),
-                        Rotation3::from_euler_angles(action[3], action[4], action[5]),
-                    ),
-                    gripper: if action[6] < 0.5 {
-                        Gripper::Close
-                    } else {
-                        Gripper::Open
-                    },
-                },
-                false,
-            ),
+            Some(p) if p.values()[..] == action[..] => (p, true),
+            _ => {
+                let mut v = [0.0; ACTION_DIMS];
+                v.copy_from_slice(&action);
+                (Keypose::from_values(&v), false)
+            }
         };
         self.execute(py, keypose, proposed)
     }
@@ -410,14 +432,17 @@ impl Core {
     }
 
     /// The scripted expert's keypose for the current decision, continuous (see
-    /// `step_continuous`). While every executed keypose was the expert's own, it is what
-    /// `astra run` would do next; after another actor's keypose, the expert's label of the
-    /// observation (what DAgger trains on). Asking twice gives the same answer.
+    /// `step_continuous`). While every executed keypose was the expert's own, its script's
+    /// next keypose (stepping these gives `astra run --policy expert`'s episode); after another
+    /// actor's keypose, the expert's label of the observation (what DAgger trains on). Asking
+    /// twice gives the same answer.
     fn expert_continuous(&mut self) -> PyResult<Vec<f64>> {
-        Ok(keypose_values(&self.proposal()?).to_vec())
+        Ok(self.proposal()?.values().to_vec())
     }
 
-    /// The same as bins (`step_bins`).
+    /// The same as bins (`step_bins`; a position outside the bins' workspace box goes to the
+    /// nearest bin, and the bin's centre is what executes, so the episode is near, not equal
+    /// to, `astra run`'s).
     fn expert_bins(&mut self) -> PyResult<Vec<usize>> {
         let k = self.proposal()?;
         let bins = self
@@ -429,9 +454,8 @@ impl Core {
 
     /// The camera image now: `(rgb bytes, height, width)`, row-major RGB.
     fn render<'py>(&mut self, py: Python<'py>) -> PyResult<(Bound<'py, PyBytes>, u32, u32)> {
-        let camera = self.camera.clone();
-        let r = self.running.as_mut().ok_or_else(not_reset)?;
-        let frame = r.episode.sim_mut().render(&camera);
+        let r = self.running.as_ref().ok_or_else(not_reset)?;
+        let frame = r.episode.sim().render(&self.camera);
         Ok((PyBytes::new(py, &frame.rgb), frame.height, frame.width))
     }
 

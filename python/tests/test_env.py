@@ -47,21 +47,58 @@ def test_registered_ids_make_their_split():
 
 def test_observation_layout():
     env = make()
-    obs, info = env.reset(seed=1)
-    assert obs in env.observation_space
-    n = int(obs["object_mask"].sum())
-    assert n == len(info["objects"]) and 3 <= n <= 6  # target, container, 2-4 distractors
-    assert not obs["objects"][n:].any()
-    # The prompt's tokens are its words' ids, padded with 0.
-    words = [env.vocabulary[i] for i in obs["prompt_tokens"] if i != 0]
-    assert " ".join(words) == obs["prompt"]
-    # proprio: q1..q7 equal the measured joints, the TCP inside the workspace.
-    names = Core.proprio_features()
-    tcp = obs["proprio"][names.index("tcp_x") : names.index("tcp_z") + 1]
-    assert 0.2 < tcp[0] < 0.8 and abs(tcp[1]) < 0.5 and 0 < tcp[2] < 0.8
-    # the target's token sits where info says the target is named.
     features = Core.object_features()
-    assert obs["objects"][0][features.index("is_container")] in (0.0, 1.0)
+    vocab = {w: i for i, w in enumerate(env.vocabulary)}
+    target_slots = set()
+    for seed in range(8):
+        obs, info = env.reset(seed=seed)
+        assert obs in env.observation_space
+        n = int(obs["object_mask"].sum())
+        # target, container and 2-4 distractors, in the first n slots
+        assert n == len(info["objects"]) and 4 <= n <= 6
+        assert obs["object_mask"][:n].all() and not obs["objects"][n:].any()
+        # Each slot's token is the object its words name: size, colour and kind ids.
+        for slot, text in enumerate(info["objects"]):
+            words = text.split()
+            size = words.pop(0) if words[0] in ("small", "large") else None
+            token = obs["objects"][slot]
+            assert token[features.index("color_id")] == vocab[words[0]], text
+            assert token[features.index("kind_id")] == vocab[words[1]], text
+            assert token[features.index("size_id")] == (vocab[size] if size else 0), text
+            is_container = slot == info["container_index"]
+            assert token[features.index("is_container")] == is_container, text
+        assert info["objects"][info["target_index"]] in obs["prompt"]
+        target_slots.add(info["target_index"])
+        # The prompt's tokens are its words' ids, padded with 0.
+        words = [env.vocabulary[i] for i in obs["prompt_tokens"] if i != 0]
+        assert " ".join(words) == obs["prompt"]
+        # proprio: the TCP at the start, over the table in front of the robot.
+        names = Core.proprio_features()
+        tcp = obs["proprio"][names.index("tcp_x") : names.index("tcp_z") + 1]
+        assert 0.2 < tcp[0] < 0.8 and abs(tcp[1]) < 0.5 and 0 < tcp[2] < 0.8
+    # The order is drawn per episode: the target is not always in the same slot.
+    assert len(target_slots) >= 3, target_slots
+
+
+def test_reset_without_a_seed_follows_the_seeded_generator():
+    env = make()
+    env.reset(seed=5)
+    _, a = env.reset()
+    env.reset(seed=5)
+    _, b = env.reset()
+    _, c = env.reset()
+    assert a == b and a["seed"] != c["seed"] and a["seed"] != 5
+
+
+def test_the_experts_actions_are_in_the_action_space():
+    # Tall stretched objects (train) and knocked, pushed targets (disturbed) included.
+    for suite, splits in (("train", ["train"]), ("disturbed", ["disturbed_target", "disturbed_grasp"])):
+        for split in splits:
+            for kind in ("continuous", "discrete"):
+                env = AstraPickPlace(suite=suite, split=split, action_space=kind)
+                for seed in range(2):
+                    for a in run_expert(env, seed)[0]:
+                        assert a in env.action_space, (suite, split, seed, a)
 
 
 def test_same_seed_same_episode():
@@ -80,6 +117,25 @@ def test_same_seed_same_episode():
     assert not np.array_equal(obs_c[0]["objects"], obs_a[0]["objects"])
 
 
+def rotation(roll, pitch, yaw):
+    """Rz(yaw)·Ry(pitch)·Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def quaternion_matrix(q):
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
 @pytest.mark.parametrize("split,seeds", [("seen_2_4", range(0, 4)), ("unseen_shape", range(0, 2))])
 def test_expert_through_python_is_the_cli_episode(astra_bin, split, seeds):
     env = make(split=split, action_space="continuous")
@@ -95,9 +151,16 @@ def test_expert_through_python_is_the_cli_episode(astra_bin, split, seeds):
         assert (last["task"], last["success"]) == (cli["task"], cli["success"]), seed
         assert len(actions) == cli["decision_steps"] == last["decisions"]
         assert reward == (1.0 if cli["success"] else 0.0)
-        for a, step in zip(actions, cli["steps"]):
+        for a, step, info in zip(actions, cli["steps"], infos[1:]):
             np.testing.assert_allclose(a[:3], step["action"]["tcp"]["position"], atol=1e-12)
+            np.testing.assert_allclose(
+                rotation(*a[3:6]), quaternion_matrix(step["action"]["tcp"]["quaternion_xyzw"]),
+                atol=1e-9,
+            )
             assert (a[6] == 1.0) == (step["action"]["gripper"] == "open")
+            outcome = step["outcome"]
+            kind = outcome if isinstance(outcome, str) else next(iter(outcome))
+            assert info["outcome"] == kind
         np.testing.assert_allclose(
             observations[-1]["proprio"][:7], cli["final_observation"]["q"][:7], atol=1e-5
         )
@@ -166,11 +229,13 @@ def test_bad_actions_raise_with_a_message():
         env.step(np.array([50.5, 50, 10, 0, 0, 0, 1]))
     with pytest.raises(ValueError, match="integers"):
         env.step(np.array(["a"] * 7))
+    with pytest.raises(ValueError, match="x = 18446744073709551615: bins run from 0 to 99"):
+        env.step(np.array([2**64 - 1, 50, 10, 0, 0, 0, 1], dtype=np.uint64))
     cont = make(action_space="continuous")
     cont.reset(seed=0)
     with pytest.raises(ValueError, match="z = NaN is not finite"):
         cont.step(np.array([0.5, 0.0, np.nan, 0, 0, 0, 1]))
-    with pytest.raises(ValueError, match=r"x = 2 is outside \[0.2, 0.8\]"):
+    with pytest.raises(ValueError, match=r"x = 2 is outside \[-1, 1\]"):
         cont.step(np.array([2.0, 0.0, 0.2, 0, 0, 0, 1]))
     with pytest.raises(ValueError, match="2 values; a keypose has 7"):
         cont.core.step_continuous([0.5, 0.0])
@@ -182,7 +247,7 @@ def test_bad_actions_raise_with_a_message():
 def test_bad_arguments_raise_with_a_message(tmp_path):
     with pytest.raises(ValueError, match='no split "seen_9"'):
         AstraPickPlace(split="seen_9")
-    with pytest.raises(ValueError, match="no such built-in suite"):
+    with pytest.raises(ValueError, match='suite "evaluation": no such file, and .*no such built-in suite'):
         AstraPickPlace(suite="evaluation")
     bad = tmp_path / "bad.toml"
     bad.write_text("[suite]\nname = 1\n")

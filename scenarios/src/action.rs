@@ -41,6 +41,36 @@ pub struct Keypose {
     pub gripper: Gripper,
 }
 
+impl Keypose {
+    /// The keypose of the values x, y, z (m), roll, pitch, yaw (rad, `R = Rz(yaw)·Ry(pitch)·
+    /// Rx(roll)`) and the gripper (below 0.5 closes, else opens), in [`ACTION_NAMES`] order.
+    pub fn from_values(v: &[f64; ACTION_DIMS]) -> Self {
+        Keypose {
+            pose: IsometryMatrix3::from_parts(
+                Translation3::from(Vector3::new(v[0], v[1], v[2])),
+                Rotation3::from_euler_angles(v[3], v[4], v[5]),
+            ),
+            gripper: if v[6] < 0.5 {
+                Gripper::Close
+            } else {
+                Gripper::Open
+            },
+        }
+    }
+
+    /// Its values in [`ACTION_NAMES`] order (the gripper 0 close, 1 open):
+    /// [`Keypose::from_values`]'s inverse, the rotation as its roll, pitch and yaw.
+    pub fn values(&self) -> [f64; ACTION_DIMS] {
+        let t = self.pose.translation.vector;
+        let (roll, pitch, yaw) = self.pose.rotation.euler_angles();
+        let g = match self.gripper {
+            Gripper::Close => 0.0,
+            Gripper::Open => 1.0,
+        };
+        [t.x, t.y, t.z, roll, pitch, yaw, g]
+    }
+}
+
 /// A discrete keypose: one bin index per dimension.
 pub type Bins = [usize; ACTION_DIMS];
 
@@ -217,18 +247,7 @@ impl ActionSpace {
 
     /// The keypose a set of bins stands for (every bin at its centre).
     pub fn continuous(&self, bins: &Bins) -> Result<Keypose, ActionError> {
-        let v = self.values(bins)?;
-        Ok(Keypose {
-            pose: IsometryMatrix3::from_parts(
-                Translation3::from(Vector3::new(v[0], v[1], v[2])),
-                Rotation3::from_euler_angles(v[3], v[4], v[5]),
-            ),
-            gripper: if bins[6] == 0 {
-                Gripper::Close
-            } else {
-                Gripper::Open
-            },
-        })
+        Ok(Keypose::from_values(&self.values(bins)?))
     }
 }
 

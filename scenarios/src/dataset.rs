@@ -35,7 +35,7 @@ use serde_json::{Value, json};
 
 use crate::action::ActionSpace;
 use crate::catalogue::{Catalogue, Size};
-use crate::episode::{EpisodeRecord, Observation, Outcome};
+use crate::episode::{EpisodeRecord, Observation};
 use crate::language::Tokenizer;
 
 /// Names of the object-token features.
@@ -169,14 +169,7 @@ pub fn episode_json(
                 "objects": object_tokens(&s.observation, vocab, catalogue),
                 "proprio": proprio(&s.observation),
                 "action": space.discretise(&s.action).map(|b| b.to_vec()).unwrap_or_default(),
-                "outcome": match &s.outcome {
-                    Outcome::Reached => "reached",
-                    Outcome::Preempted => "preempted",
-                    Outcome::TimedOut => "timed_out",
-                    Outcome::PlanningFailed(_) => "planning_failed",
-                    Outcome::Stopped(_) => "stopped",
-                    Outcome::Interrupted(_) => "interrupted",
-                },
+                "outcome": s.outcome.kind(),
             });
             if let Some(l) = &s.label {
                 step["label"] =

@@ -114,14 +114,19 @@ impl ObjectObservation {
 
     /// `small red apple`, `blue bin`.
     pub fn words(&self) -> String {
-        let mut w = Vec::new();
-        if let Some(s) = self.size.word() {
-            w.push(s.to_string());
-        }
-        w.push(self.color.clone());
-        w.push(self.kind.replace('_', " "));
-        w.join(" ")
+        object_words(self.size, &self.color, &self.kind)
     }
+}
+
+/// An object's words: its size word (if not regular), colour and kind (`small red apple`).
+pub(crate) fn object_words(size: Size, color: &str, kind: &str) -> String {
+    let mut w = Vec::new();
+    if let Some(s) = size.word() {
+        w.push(s.to_string());
+    }
+    w.push(color.to_string());
+    w.push(kind.replace('_', " "));
+    w.join(" ")
 }
 
 /// What the policy sees before a decision.
@@ -171,6 +176,29 @@ pub enum Outcome {
     /// re-plans from the measured state every tick); where no motion is planned from there,
     /// the arm brakes to rest and plans again. What moved and how far.
     Interrupted(String),
+}
+
+impl Outcome {
+    /// Its name in records and datasets: `reached`, `planning_failed`, `preempted`,
+    /// `timed_out`, `stopped`, `interrupted`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Outcome::Reached => "reached",
+            Outcome::PlanningFailed(_) => "planning_failed",
+            Outcome::Preempted => "preempted",
+            Outcome::TimedOut => "timed_out",
+            Outcome::Stopped(_) => "stopped",
+            Outcome::Interrupted(_) => "interrupted",
+        }
+    }
+
+    /// What it says beyond its kind (the planner's reason, the failed check, what moved).
+    pub fn detail(&self) -> Option<&str> {
+        match self {
+            Outcome::PlanningFailed(m) | Outcome::Stopped(m) | Outcome::Interrupted(m) => Some(m),
+            Outcome::Reached | Outcome::Preempted | Outcome::TimedOut => None,
+        }
+    }
 }
 
 /// How an episode's motions run, as episode records, eval results and datasets name it: every
@@ -671,12 +699,6 @@ impl<'a> Episode<'a> {
     /// The simulator (to render it, or read what the observation leaves out).
     pub fn sim(&self) -> &Sim {
         &self.sim
-    }
-
-    /// The simulator, mutably: for rendering ([`Sim::render`]). Stepping or changing it
-    /// outside [`Episode::step`] makes the episode one that [`run_episode`] would not give.
-    pub fn sim_mut(&mut self) -> &mut Sim {
-        &mut self.sim
     }
 
     /// Whether the target rests in the container (the episode's success).

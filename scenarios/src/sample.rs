@@ -72,6 +72,13 @@ pub struct BodyLabel {
     pub is_container: bool,
 }
 
+impl BodyLabel {
+    /// `small red apple`, `blue bin`: its size word (if not regular), colour and kind.
+    pub fn words(&self) -> String {
+        crate::episode::object_words(self.size, &self.color, &self.kind)
+    }
+}
+
 /// One drawn episode.
 #[derive(Debug, Clone)]
 pub struct EpisodeSetup {

@@ -401,8 +401,7 @@ impl Suite {
 
     /// The shipped training suite (`scenarios/suites/train.toml`).
     pub fn builtin_train() -> Self {
-        Self::from_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("suites/train.toml"))
-            .expect("the built-in train suite is valid (tested)")
+        Self::builtin("train").expect("the built-in train suite is valid (tested)")
     }
 
     /// Parses suite TOML; includes resolve against `base_dir`.

@@ -300,13 +300,9 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
                 "gripper": format!("{:?}", s.action.gripper).to_lowercase(),
                 "bins": space.discretise(&s.action).ok(),
             },
-            "outcome": match &s.outcome {
-                Outcome::Reached => json!("reached"),
-                Outcome::Preempted => json!("preempted"),
-                Outcome::TimedOut => json!("timed_out"),
-                Outcome::PlanningFailed(m) => json!({"planning_failed": m}),
-                Outcome::Stopped(m) => json!({"stopped": m}),
-                Outcome::Interrupted(m) => json!({"interrupted": m}),
+            "outcome": match s.outcome.detail() {
+                None => json!(s.outcome.kind()),
+                Some(m) => json!({ s.outcome.kind(): m }),
             },
         })).collect::<Vec<_>>(),
         "final_observation": observation_json(&r.final_observation),
