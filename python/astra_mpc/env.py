@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import gymnasium as gym
@@ -189,6 +190,11 @@ class AstraPickPlace(gym.Env):
         if self.action_kind == "discrete":
             return np.asarray(self.core.expert_bins(), dtype=np.int64)
         return np.asarray(self.core.expert_continuous(), dtype=np.float64)
+
+    def record(self) -> dict[str, Any]:
+        """The episode's record so far, as ``astra run --json`` prints it (every decision's
+        observation, keypose and outcome; the failure cause)."""
+        return json.loads(self.core.record())
 
     def render(self) -> np.ndarray | None:
         """The camera image (height, width, 3) uint8 with ``render_mode="rgb_array"``."""

@@ -440,6 +440,15 @@ impl Core {
         Ok(self.proposal()?.values().to_vec())
     }
 
+    /// The episode's record so far as JSON text, the schema `astra run --json` prints (its
+    /// `policy`: `expert` while every executed keypose was the expert's own, else `python`).
+    fn record(&self) -> PyResult<String> {
+        let r = self.running()?;
+        let policy = if r.scripted { "expert" } else { "python" };
+        let json = astra_scenarios::results::record_json(&r.episode.record(None), policy);
+        Ok(json.to_string())
+    }
+
     /// The same as bins (`step_bins`; a position outside the bins' workspace box goes to the
     /// nearest bin, and the bin's centre is what executes, so the episode is near, not equal
     /// to, `astra run`'s).

@@ -166,6 +166,11 @@ def test_expert_through_python_is_the_cli_episode(astra_bin, split, seeds):
         )
         assert last["sim_time_s"] == pytest.approx(cli["sim_time_s"], abs=1e-9)
         assert last["grasp_attempts"] == cli["grasp_attempts"]
+        # The whole record, every observation of every decision, is the CLI's.
+        mine = env.unwrapped.record()
+        for r in (mine, cli):
+            r.pop("wall_time_s")
+        assert mine == cli
 
 
 def test_binned_expert_succeeds():

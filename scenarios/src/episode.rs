@@ -822,9 +822,9 @@ impl<'a> Episode<'a> {
             && !self.hand.touches(&self.sim, &self.setup.target)
     }
 
-    /// The episode's record; `failure` says why it ended without success (kept only then;
-    /// [`Episode::limit`] when `None` and a limit was reached).
-    pub fn finish(self, failure: Option<String>) -> EpisodeRecord {
+    /// The episode's record so far; `failure` says why it ended without success (kept only
+    /// then; [`Episode::limit`] when `None` and a limit was reached).
+    pub fn record(&self, failure: Option<String>) -> EpisodeRecord {
         let failure = if self.succeeded {
             None
         } else {
@@ -845,9 +845,9 @@ impl<'a> Episode<'a> {
             sim_time_s: self.sim.time(),
             wall_time_s: self.wall.elapsed().as_secs_f64(),
             failure,
-            steps: self.steps,
-            final_observation: self.observation,
-            disturbance: self.disturber.record,
+            steps: self.steps.clone(),
+            final_observation: self.observation.clone(),
+            disturbance: self.disturber.record.clone(),
         }
     }
 }
@@ -911,7 +911,7 @@ pub fn run_episode(
         let label = policy.take_label();
         episode.step(action, label, on_step)?;
     }
-    Ok(episode.finish(failure))
+    Ok(episode.record(failure))
 }
 
 /// The measured configuration, clamped to the position limits (a joint pressed against its

@@ -1,5 +1,6 @@
 //! The result files of `astra eval --json`: a [`Tally`] as JSON and back, and the merge of
-//! shards' results into one.
+//! shards' results into one; and the episode record as `astra run --json` prints it
+//! ([`record_json`]).
 //!
 //! A result file is `{"policy", "checkpoint", "miss_first", "runner", "split_filter", "suite",
 //! "suite_hash", "seed", "episodes_per_split", "shard": [I, N] | null, "split_order": [..],
@@ -11,10 +12,13 @@
 
 use std::collections::BTreeMap;
 
+use nalgebra::{IsometryMatrix3, UnitQuaternion};
 use serde_json::{Map, Value, json};
 
+use crate::ActionSpace;
 use crate::catalogue::Difficulty;
-use crate::eval::{FailureCause, Tally};
+use crate::episode::{EpisodeRecord, Observation};
+use crate::eval::{FailureCause, Tally, classify, first_grasp_error};
 
 /// The largest count a result file may hold (2^40 episodes): far above any real run, and low
 /// enough that no merge of result files can overflow.
@@ -28,6 +32,78 @@ pub struct ResultsError {
     pub source_name: String,
     /// What is wrong, with the field where there is one.
     pub reason: String,
+}
+
+/// A pose as records write it: position (m) and quaternion (x, y, z, w).
+pub fn pose_json(x: &IsometryMatrix3<f64>) -> Value {
+    let q = UnitQuaternion::from_rotation_matrix(&x.rotation);
+    let t = x.translation.vector;
+    json!({"position": [t.x, t.y, t.z], "quaternion_xyzw": [q.i, q.j, q.k, q.w]})
+}
+
+/// An observation as records write it.
+pub fn observation_json(o: &Observation) -> Value {
+    json!({
+        "time": o.time,
+        "q": o.q,
+        "tcp": pose_json(&o.tcp),
+        "gripper_width": o.gripper_width,
+        "grasped": o.grasped,
+        "held": o.held,
+        "objects": o.objects.iter().map(|b| {
+            let mut v = pose_json(&b.pose);
+            v["name"] = json!(b.name);
+            v["kind"] = json!(b.kind);
+            v["color"] = json!(b.color);
+            v["size"] = json!(format!("{:?}", b.size).to_lowercase());
+            v["scale"] = json!(b.scale);
+            v["stretch"] = json!(b.stretch);
+            v["container"] = json!(b.is_container);
+            v
+        }).collect::<Vec<_>>(),
+    })
+}
+
+/// The episode record as JSON (the schema `astra run --json` prints); `policy` names who
+/// acted.
+pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
+    let space = ActionSpace::default();
+    json!({
+        "policy": policy,
+        "task": r.task,
+        "split": r.split,
+        "seed": r.seed,
+        "prompt": r.prompt,
+        "success": r.success,
+        "decision_steps": r.decision_steps,
+        "grasp_attempts": r.grasp_attempts,
+        "regrasps": r.regrasps,
+        "planning_failures": r.planning_failures,
+        "sim_time_s": r.sim_time_s,
+        "wall_time_s": r.wall_time_s,
+        "failure": r.failure,
+        "cause": classify(r).map(FailureCause::name),
+        "first_grasp_error_m": first_grasp_error(r),
+        "disturbance": r.disturbance.as_ref().map(|d| json!({
+            "kind": d.kind,
+            "at_s": d.at_s,
+            "moved_m": d.moved_m,
+            "recovered_s": d.recovered_s,
+        })),
+        "steps": r.steps.iter().map(|s| json!({
+            "observation": observation_json(&s.observation),
+            "action": {
+                "tcp": pose_json(&s.action.pose),
+                "gripper": format!("{:?}", s.action.gripper).to_lowercase(),
+                "bins": space.discretise(&s.action).ok(),
+            },
+            "outcome": match s.outcome.detail() {
+                None => json!(s.outcome.kind()),
+                Some(m) => json!({ s.outcome.kind(): m }),
+            },
+        })).collect::<Vec<_>>(),
+        "final_observation": observation_json(&r.final_observation),
+    })
 }
 
 /// A tally as result files hold it.

@@ -158,7 +158,7 @@ fn an_episode_stepped_by_hand_is_the_run_episode_and_ends_there() {
             other.map(|r| r.outcome.clone())
         ),
     }
-    let stepped = episode.finish(None);
+    let stepped = episode.record(None);
     assert_eq!(stepped.decision_steps, whole.decision_steps);
     assert_eq!(stepped.grasp_attempts, whole.grasp_attempts);
     assert_eq!(stepped.sim_time_s.to_bits(), whole.sim_time_s.to_bits());
@@ -194,7 +194,7 @@ fn an_episode_stepped_by_hand_is_the_run_episode_and_ends_there() {
     assert_eq!(short.limit().as_deref(), Some(why));
     let k = policy.act(short.steps(), short.observation()).unwrap();
     assert!(matches!(short.step(k, None, &mut |_| {}), Err(EpisodeError::Over(w)) if w == why));
-    assert_eq!(short.finish(None).failure.as_deref(), Some(why));
+    assert_eq!(short.record(None).failure.as_deref(), Some(why));
 }
 
 /// A policy that never acts.

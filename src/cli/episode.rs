@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, save_gif};
 use astra_mpc::scenarios::catalogue::Difficulty;
-use astra_mpc::scenarios::episode::{EpisodeRecord, Observation, Outcome, Policy};
+use astra_mpc::scenarios::episode::{EpisodeRecord, Outcome, Policy};
 use astra_mpc::scenarios::eval::{
     FailureCause, Tally, classify, evaluate_split, first_grasp_error, first_grasp_errors, run_task,
     wilson,
@@ -19,7 +19,6 @@ use astra_mpc::scenarios::learned::AstraPolicy;
 use astra_mpc::scenarios::results;
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::{Args, ValueEnum};
-use nalgebra::{IsometryMatrix3, UnitQuaternion};
 use serde_json::{Value, json};
 
 use super::emit;
@@ -240,75 +239,6 @@ fn load_suite(path: &Path) -> anyhow::Result<Suite> {
     Ok(Suite::from_file(path)?)
 }
 
-fn pose_json(x: &IsometryMatrix3<f64>) -> Value {
-    let q = UnitQuaternion::from_rotation_matrix(&x.rotation);
-    let t = x.translation.vector;
-    json!({"position": [t.x, t.y, t.z], "quaternion_xyzw": [q.i, q.j, q.k, q.w]})
-}
-
-fn observation_json(o: &Observation) -> Value {
-    json!({
-        "time": o.time,
-        "q": o.q,
-        "tcp": pose_json(&o.tcp),
-        "gripper_width": o.gripper_width,
-        "grasped": o.grasped,
-        "held": o.held,
-        "objects": o.objects.iter().map(|b| {
-            let mut v = pose_json(&b.pose);
-            v["name"] = json!(b.name);
-            v["kind"] = json!(b.kind);
-            v["color"] = json!(b.color);
-            v["size"] = json!(format!("{:?}", b.size).to_lowercase());
-            v["scale"] = json!(b.scale);
-            v["stretch"] = json!(b.stretch);
-            v["container"] = json!(b.is_container);
-            v
-        }).collect::<Vec<_>>(),
-    })
-}
-
-/// The episode record as JSON (the schema `astra run --json` prints).
-pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
-    let space = ActionSpace::default();
-    json!({
-        "policy": policy,
-        "task": r.task,
-        "split": r.split,
-        "seed": r.seed,
-        "prompt": r.prompt,
-        "success": r.success,
-        "decision_steps": r.decision_steps,
-        "grasp_attempts": r.grasp_attempts,
-        "regrasps": r.regrasps,
-        "planning_failures": r.planning_failures,
-        "sim_time_s": r.sim_time_s,
-        "wall_time_s": r.wall_time_s,
-        "failure": r.failure,
-        "cause": classify(r).map(FailureCause::name),
-        "first_grasp_error_m": first_grasp_error(r),
-        "disturbance": r.disturbance.as_ref().map(|d| json!({
-            "kind": d.kind,
-            "at_s": d.at_s,
-            "moved_m": d.moved_m,
-            "recovered_s": d.recovered_s,
-        })),
-        "steps": r.steps.iter().map(|s| json!({
-            "observation": observation_json(&s.observation),
-            "action": {
-                "tcp": pose_json(&s.action.pose),
-                "gripper": format!("{:?}", s.action.gripper).to_lowercase(),
-                "bins": space.discretise(&s.action).ok(),
-            },
-            "outcome": match s.outcome.detail() {
-                None => json!(s.outcome.kind()),
-                Some(m) => json!({ s.outcome.kind(): m }),
-            },
-        })).collect::<Vec<_>>(),
-        "final_observation": observation_json(&r.final_observation),
-    })
-}
-
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let suite = load_suite(&args.file)?;
     let (split, task) = suite.resolve(args.task.as_deref(), args.split.as_deref(), args.seed)?;
@@ -346,7 +276,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if args.json {
         return Ok(emit(&format!(
             "{}\n",
-            record_json(&record, args.policy.name())
+            results::record_json(&record, args.policy.name())
         ))?);
     }
     let mut text = format!(
