@@ -17,7 +17,6 @@ use astra_robots::geometry::{read_mesh_vertices, to_parry_pose};
 use astra_robots::{Geometry, KinematicsData, forward_kinematics};
 use nalgebra::{Point3, Vector3};
 use parry3d::math::{Pose, Vector};
-use parry3d::query::PointQuery;
 use parry3d::shape::SharedShape;
 use rand::{Rng, SeedableRng};
 
