@@ -12,16 +12,7 @@ from gymnasium import spaces
 from ._core import Core
 
 #: The splits of the built-in evaluation suite (``scenarios/suites/eval.toml``).
-EVAL_SPLITS = (
-    "seen_0",
-    "seen_2_4",
-    "seen_6_8",
-    "unseen_color",
-    "unseen_size",
-    "unseen_shape",
-    "unseen_container",
-    "unseen_all",
-)
+EVAL_SPLITS = tuple(Core("eval").splits())
 
 
 #: The bound of the observation's lengths (m) and angles (rad): the robot reaches about a

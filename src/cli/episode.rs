@@ -5,6 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use astra_mpc::physics::{Camera, save_gif};
+#[cfg(feature = "policy")]
+use astra_mpc::scenarios::ActionSpace;
+use astra_mpc::scenarios::Suite;
 use astra_mpc::scenarios::catalogue::Difficulty;
 use astra_mpc::scenarios::episode::{EpisodeRecord, Outcome, Policy};
 use astra_mpc::scenarios::eval::{
@@ -17,7 +20,6 @@ use astra_mpc::scenarios::expert::{Expert, ExpertOptions};
 #[cfg(feature = "policy")]
 use astra_mpc::scenarios::learned::AstraPolicy;
 use astra_mpc::scenarios::results;
-use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::{Args, ValueEnum};
 use serde_json::{Value, json};
 
