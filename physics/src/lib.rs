@@ -1288,6 +1288,18 @@ impl Sim {
         Some(from_pose(p) * x_bl)
     }
 
+    /// The body of object `name`; a named error when there is none.
+    fn object_handle(&self, name: &str) -> Result<RigidBodyHandle, SimError> {
+        self.objects
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, h)| *h)
+            .ok_or_else(|| SimError::BadInput {
+                what: "object",
+                reason: format!("no object `{name}`"),
+            })
+    }
+
     /// Gives object `name` an impulse (N·s) at its centre of mass, e.g. a push.
     pub fn push_object(&mut self, name: &str, impulse: Vector3<f64>) -> Result<(), SimError> {
         if !impulse.iter().all(|v| v.is_finite()) {
@@ -1296,15 +1308,7 @@ impl Sim {
                 reason: "not finite".into(),
             });
         }
-        let h = self
-            .objects
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, h)| *h)
-            .ok_or_else(|| SimError::BadInput {
-                what: "object",
-                reason: format!("no object `{name}`"),
-            })?;
+        let h = self.object_handle(name)?;
         if let Some(rb) = self.world.bodies.get_mut(h) {
             rb.apply_impulse(vec3(&impulse), true);
         }
@@ -1355,15 +1359,7 @@ impl Sim {
                 reason: "not finite".into(),
             });
         }
-        let h = self
-            .objects
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, h)| *h)
-            .ok_or_else(|| SimError::BadInput {
-                what: "object",
-                reason: format!("no object `{name}`"),
-            })?;
+        let h = self.object_handle(name)?;
         if let Some(rb) = self.world.bodies.get_mut(h) {
             rb.set_position(iso(pose), true);
             rb.set_linvel(vec3(&Vector3::zeros()), true);

@@ -160,13 +160,26 @@ train() { # OUT EPOCHS INIT|- DATA...
 }
 
 select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
-  local f="$WORK/select-$1.json"
+  # Cached by the suite file's and the weights' content: a changed suite or a retrained round
+  # is evaluated again.
+  local key f
+  key=$(cat "$SUITE" "$WORK/$1/best/model.safetensors" | sha256sum | cut -c1-12)
+  f="$WORK/select-$1-$key.json"
   if [ ! -f "$f" ]; then
     "$ASTRA" eval "$SUITE" --checkpoint "$WORK/$1/best" --episodes "$SELECT" --seed 1000 \
       --json > "$f.tmp"
     mv "$f.tmp" "$f"
   fi
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['success_rate'])" "$f"
+}
+
+keep_if_better() { # OLD NEW: NEW becomes $best when its selection rate beats OLD's
+  local a b
+  a=$(select_rate "$1"); b=$(select_rate "$2")
+  echo "selection (train suite, seed 1000, $SELECT episodes): $1 $a, $2 $b" >&2
+  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$b" "$a"; then
+    best=$2
+  fi
 }
 
 validate() { # ROUND: validation successes (evaluation suite, seed 11, 40 per split; never the
@@ -203,11 +216,7 @@ if [ "$DAGGER" -gt 0 ]; then
     dagger+=("$WORK/dagger1-miss")
   fi
   train "$WORK/r1" "$R1_EPOCHS" "$WORK/r0/best" "$WORK/dart0" "$WORK/miss0" "${dagger[@]}"
-  r0=$(select_rate r0); r1=$(select_rate r1)
-  echo "selection (train suite, seed 1000, $SELECT episodes): r0 $r0, r1 $r1" >&2
-  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r1" "$r0"; then
-    best=r1
-  fi
+  keep_if_better r0 r1
 fi
 
 if [ "$R2_EPOCHS" -gt 0 ]; then
@@ -216,22 +225,14 @@ if [ "$R2_EPOCHS" -gt 0 ]; then
   [ "$DAGGER" -gt 0 ] && data+=("${dagger[@]}")
   stage "4. round 2: $best continued for $R2_EPOCHS epochs (a fresh learning-rate schedule)"
   train "$WORK/r2" "$R2_EPOCHS" "$WORK/$best/best" "${data[@]}"
-  rb=$(select_rate "$best"); r2=$(select_rate r2)
-  echo "selection (train suite, seed 1000, $SELECT episodes): $best $rb, r2 $r2" >&2
-  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r2" "$rb"; then
-    best=r2
-  fi
+  keep_if_better "$best" r2
 fi
 
 if [ "$R3_EPOCHS" -gt 0 ] && [ "$best" = r2 ]; then
   # The model is still underfit after round 2: one more fresh schedule on the same data.
   stage "4b. round 3: r2 continued for $R3_EPOCHS epochs (a fresh learning-rate schedule)"
   train "$WORK/r3" "$R3_EPOCHS" "$WORK/r2/best" "${data[@]}"
-  r2=$(select_rate r2); r3=$(select_rate r3)
-  echo "selection (train suite, seed 1000, $SELECT episodes): r2 $r2, r3 $r3" >&2
-  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r3" "$r2"; then
-    best=r3
-  fi
+  keep_if_better r2 r3
 fi
 
 if [ "$R4_EPOCHS" -gt 0 ] && [ "$best" = r3 ]; then
@@ -239,11 +240,7 @@ if [ "$R4_EPOCHS" -gt 0 ] && [ "$best" = r3 ]; then
   # (R4_CONFIG; its warm start redraws the rows of the words no training prompt names).
   stage "4c. round 4: r3 continued for $R4_EPOCHS epochs with $R4_CONFIG"
   CONFIG="$R4_CONFIG" train "$WORK/r4" "$R4_EPOCHS" "$WORK/r3/best" "${data[@]}"
-  r3=$(select_rate r3); r4=$(select_rate r4)
-  echo "selection (train suite, seed 1000, $SELECT episodes): r3 $r3, r4 $r4" >&2
-  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r4" "$r3"; then
-    best=r4
-  fi
+  keep_if_better r3 r4
 fi
 
 if [ "$R5_EPOCHS" -gt 0 ] && [ "$best" = r4 ]; then
@@ -259,11 +256,7 @@ if [ "$R5_EPOCHS" -gt 0 ] && [ "$best" = r4 ]; then
     --grasp-noise 0 --miss-first 1 --resume
   data+=("$WORK/dagger2" "$WORK/dagger2-miss")
   CONFIG="$R4_CONFIG" train "$WORK/r5" "$R5_EPOCHS" "$WORK/r4/best" "${data[@]}"
-  r4=$(select_rate r4); r5=$(select_rate r5)
-  echo "selection (train suite, seed 1000, $SELECT episodes): r4 $r4, r5 $r5" >&2
-  if python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) > float(sys.argv[2]) else 1)" "$r5" "$r4"; then
-    best=r5
-  fi
+  keep_if_better r4 r5
 fi
 
 if [ "$R6_EPOCHS" -gt 0 ] && [ "$best" = r5 ]; then
