@@ -20,6 +20,17 @@
 //! - [`controller`]: the 1 kHz tracking controller: re-plans from the measured state every
 //!   tick, checks every command, stops safely.
 //!
+//! **Joint states.** Four types hold positions, velocities and accelerations of every joint
+//! (full configuration length), each for a job the others cannot do without extra fields:
+//! [`trajectory::JointState`] is a state and nothing else (a motion's start and goal, the
+//! measured state the controller re-plans from); [`trajectory::TrajectoryPoint`] is a point of
+//! a trajectory evaluated at a time, so it has `t` and the jerk, and it is a buffer that
+//! `JointTrajectory::sample_into` fills without allocating; [`controller::Command`] is what the
+//! controller sends for the next tick, so it carries the controller's status with it, also a
+//! reused buffer; [`sampled::Sample`] is a trajectory file's record (serde, no jerk: files do
+//! not carry it). The simulator's drive takes plain slices (`Sim::command_with_acceleration`),
+//! so it needs none of them.
+//!
 //! Planning to a learned goal pose and tracking it:
 //!
 //! ```
