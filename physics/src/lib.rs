@@ -220,6 +220,17 @@ struct Mimic {
     offset: f64,
 }
 
+/// An external force on a robot link for some steps ([`Sim::push_link`]).
+#[derive(Debug, Clone, Copy)]
+struct LinkPush {
+    /// The link's body.
+    body: RigidBodyHandle,
+    /// The force (N, world frame, at the body's centre of mass).
+    force: Vector3<f64>,
+    /// Steps it still lasts.
+    steps_left: usize,
+}
+
 /// A simulated robot in a scene.
 pub struct Sim {
     world: PhysicsWorld,
@@ -249,9 +260,8 @@ pub struct Sim {
     object_colliders: Vec<Vec<ColliderHandle>>,
     /// Objects that fell out of the world, in the order they did.
     lost: Vec<String>,
-    /// External forces on robot links still being applied ([`Sim::push_link`]): the body,
-    /// the force (N) and the steps left.
-    link_pushes: Vec<(RigidBodyHandle, Vector3<f64>, usize)>,
+    /// External forces on robot links still being applied ([`Sim::push_link`]).
+    link_pushes: Vec<LinkPush>,
     gripper: Option<Gripper>,
     finger_contacts: FingerContacts,
     /// Colour of every collider, for cameras.
@@ -1096,21 +1106,21 @@ impl Sim {
             self.apply_targets()?;
         }
         self.apply_gripper();
-        for (h, f, _) in &self.link_pushes {
-            if let Some(rb) = self.world.bodies.get_mut(*h) {
-                rb.add_force(vec3(f), true);
+        for p in &self.link_pushes {
+            if let Some(rb) = self.world.bodies.get_mut(p.body) {
+                rb.add_force(vec3(&p.force), true);
             }
         }
         self.world.step_with_events(&self.finger_contacts, &());
         // Pushes last the steps they were given; the bodies' accumulated forces are cleared
         // after each step (nothing else applies forces to the links).
-        for (h, _, left) in &mut self.link_pushes {
-            if let Some(rb) = self.world.bodies.get_mut(*h) {
+        for p in &mut self.link_pushes {
+            if let Some(rb) = self.world.bodies.get_mut(p.body) {
                 rb.reset_forces(false);
             }
-            *left = left.saturating_sub(1);
+            p.steps_left = p.steps_left.saturating_sub(1);
         }
-        self.link_pushes.retain(|(_, _, left)| *left > 0);
+        self.link_pushes.retain(|p| p.steps_left > 0);
         self.time += self.dt;
         self.steps += 1;
         // Objects that fell out of the world (off the table, past any floor) leave the
@@ -1338,7 +1348,11 @@ impl Sim {
                 reason: format!("no link {}", link.0),
             })?;
         let steps = ((duration_s / self.dt).round() as usize).max(1);
-        self.link_pushes.push((h, force, steps));
+        self.link_pushes.push(LinkPush {
+            body: h,
+            force,
+            steps_left: steps,
+        });
         Ok(())
     }
 
