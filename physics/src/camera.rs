@@ -9,6 +9,10 @@
 use std::path::Path;
 
 use nalgebra::{IsometryMatrix3, Point3, Rotation3, Translation3, Vector3};
+use rapier3d::prelude::Ray;
+
+use crate::Sim;
+use crate::convert::vec3;
 
 /// A pinhole camera.
 #[derive(Debug, Clone, PartialEq)]
@@ -292,4 +296,78 @@ fn nearest(palette: &[[u8; 3]], c: [u8; 3]) -> u8 {
         .enumerate()
         .min_by_key(|(_, p)| d(p))
         .map_or(0, |(i, _)| i as u8)
+}
+
+impl Sim {
+    /// Renders an RGB-D frame by casting one ray per pixel through the current colliders.
+    /// Rendering changes nothing in the simulation: a frame before the first step casts
+    /// through every collider itself, since the broad phase is empty until then and filling
+    /// it (collision detection) would take the bodies' pending changes from the first step,
+    /// which then leaves every body where it is.
+    pub fn render(&self, camera: &Camera) -> Frame {
+        let (w, h) = (camera.width, camera.height);
+        let mut rgb = vec![0u8; 3 * (w * h) as usize];
+        let mut depth = vec![f32::INFINITY; (w * h) as usize];
+        let r = camera.pose.rotation;
+        let origin = camera.pose.translation.vector;
+        let light = Vector3::new(0.4, -0.3, 1.0).normalize();
+        let optical = r * Vector3::z();
+        let query = self.world.query_pipeline();
+        for v in 0..h {
+            for u in 0..w {
+                let dc = Vector3::new(
+                    (u as f64 + 0.5 - camera.cx) / camera.fx,
+                    (v as f64 + 0.5 - camera.cy) / camera.fy,
+                    1.0,
+                )
+                .normalize();
+                let dw = r * dc;
+                let ray = Ray::new(vec3(&origin), vec3(&dw));
+                let i = (v * w + u) as usize;
+                let hit = if self.steps == 0 {
+                    self.world
+                        .colliders
+                        .iter()
+                        .filter(|(_, c)| c.is_enabled())
+                        .filter_map(|(handle, c)| {
+                            c.shape()
+                                .cast_ray_and_get_normal(c.position(), &ray, 20.0, true)
+                                .map(|hit| (handle, hit))
+                        })
+                        .min_by(|a, b| a.1.time_of_impact.total_cmp(&b.1.time_of_impact))
+                } else {
+                    query.cast_ray_and_get_normal(&ray, 20.0, true)
+                };
+                let color = match hit {
+                    Some((handle, hit)) => {
+                        let toi = hit.time_of_impact as f64;
+                        depth[i] = (toi * dw.dot(&optical)) as f32;
+                        let n = Vector3::new(
+                            hit.normal.x as f64,
+                            hit.normal.y as f64,
+                            hit.normal.z as f64,
+                        );
+                        let lambert = n.dot(&light).abs();
+                        let base = self.colors.get(&handle).copied().unwrap_or([0.7, 0.7, 0.7]);
+                        let k = 0.35 + 0.65 * lambert;
+                        [base[0] as f64 * k, base[1] as f64 * k, base[2] as f64 * k]
+                    }
+                    None => {
+                        // Sky: lighter towards the top.
+                        let t = 0.5 + 0.5 * dw.z;
+                        [0.75 + 0.2 * t, 0.82 + 0.15 * t, 0.9 + 0.1 * t]
+                    }
+                };
+                for c in 0..3 {
+                    rgb[3 * i + c] = (color[c].clamp(0.0, 1.0) * 255.0).round() as u8;
+                }
+            }
+        }
+        Frame {
+            width: w,
+            height: h,
+            rgb,
+            depth,
+        }
+    }
 }

@@ -1,0 +1,139 @@
+//! The simulation's options and the default joint gains.
+
+use astra_robots::{JointKind, RobotModel};
+
+use crate::SimError;
+
+/// Options of a [`Sim`](crate::Sim).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimOptions {
+    /// Fixed step (s).
+    pub dt: f64,
+    /// Solver substeps per step (rapier's `num_solver_iterations`; each recomputes the
+    /// multibody's mass matrix, which dominates the step time).
+    pub solver_iterations: usize,
+    /// PGS iterations inside each substep (cheap: contacts and joints only).
+    pub pgs_iterations: usize,
+    /// Solve friction in the stabilisation pass too: without it a grasped cube creeps out of
+    /// the fingers, several times as far over the carry test (`tests/grasp.rs` guards it;
+    /// `tests/report.rs` measures it, BENCHMARKS.md "Physics accuracy" has the numbers).
+    pub friction_in_bias_pass: bool,
+    /// Motor stiffness per configuration index (N·m/rad or N/m); `None`: [`default_gains`].
+    pub stiffness: Option<Vec<f64>>,
+    /// Motor damping per configuration index; `None`: [`default_gains`].
+    pub damping: Option<Vec<f64>>,
+    /// Add the gravity torque to the motors.
+    pub gravity_compensation: bool,
+    /// Add the inertial torque of the commanded acceleration, `M(q) q̈*` (velocity-product
+    /// terms left to the feedback), when commands carry accelerations.
+    pub inertia_feedforward: bool,
+    /// Friction of the robot's colliders (the fingers' matters most).
+    pub robot_friction: f64,
+    /// Let objects at rest sleep (rapier skips them until something touches them). Off, every
+    /// object is integrated every step: the worst case, which the step bench also reports.
+    pub objects_can_sleep: bool,
+    /// Distance (m) within which rapier creates speculative contacts (its default is 2 cm).
+    /// Every convex part that close to another body costs a contact constraint per step, so
+    /// the bowls, plates and mugs of a tabletop (16 wall slabs each, all within 2 cm of the
+    /// table) make rapier's default expensive; objects also have CCD.
+    pub prediction_distance: f64,
+    /// Stiffness of the contacts of the gripper's fingers (with the objects they squeeze and
+    /// anything else they touch), as a multiple of rapier's. Rapier's soft contacts scale with
+    /// the bodies' masses, so at 20 N its own stiffness lets the 15 g fingers sink millimetres
+    /// into a light object, and a thin or long one then turns out of the hand as it is
+    /// carried. Values above 1 scale the penetration the solver sees in those contacts (a
+    /// contact-modification hook), so it pushes back that much harder at the same depth; 1
+    /// leaves rapier's contacts as they are. The default, 4, keeps a 40 mm, 50 g bar in the
+    /// hand with the pads close to its faces (`tests/grasp.rs` guards it; the widths per
+    /// stiffness are in BENCHMARKS.md "Physics accuracy", from `tests/report.rs`).
+    pub finger_contact_stiffness: f64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            dt: 0.001,
+            solver_iterations: 2,
+            pgs_iterations: 8,
+            friction_in_bias_pass: true,
+            stiffness: None,
+            damping: None,
+            gravity_compensation: true,
+            inertia_feedforward: true,
+            robot_friction: 1.0,
+            objects_can_sleep: true,
+            prediction_distance: 0.004,
+            finger_contact_stiffness: 4.0,
+        }
+    }
+}
+
+impl SimOptions {
+    /// Checks the options that do not depend on the model: the step, the iteration counts and
+    /// the finger contacts' stiffness.
+    pub(crate) fn validate(&self) -> Result<(), SimError> {
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.01) {
+            return Err(SimError::Options(format!(
+                "dt must be in (0, 0.01] s, got {}",
+                self.dt
+            )));
+        }
+        if self.solver_iterations == 0 || self.pgs_iterations == 0 {
+            return Err(SimError::Options(
+                "solver_iterations and pgs_iterations must be ≥ 1".into(),
+            ));
+        }
+        if !(self.finger_contact_stiffness.is_finite() && self.finger_contact_stiffness >= 1.0) {
+            return Err(SimError::Options(format!(
+                "finger_contact_stiffness must be ≥ 1, got {}",
+                self.finger_contact_stiffness
+            )));
+        }
+        Ok(())
+    }
+
+    /// The motors' stiffness and damping for `model`: the options' or [`default_gains`],
+    /// checked (one finite, non-negative value per configuration index).
+    pub(crate) fn gains(&self, model: &RobotModel) -> Result<(Vec<f64>, Vec<f64>), SimError> {
+        let nq = model.nq();
+        let (k_default, d_default) = default_gains(model);
+        let stiffness = self.stiffness.clone().unwrap_or(k_default);
+        let damping = self.damping.clone().unwrap_or(d_default);
+        if stiffness.len() != nq || damping.len() != nq {
+            return Err(SimError::Options(format!(
+                "stiffness and damping need {nq} values"
+            )));
+        }
+        if stiffness
+            .iter()
+            .chain(&damping)
+            .any(|v| !v.is_finite() || *v < 0.0)
+        {
+            return Err(SimError::Options(
+                "stiffness and damping must be finite and non-negative".into(),
+            ));
+        }
+        Ok((stiffness, damping))
+    }
+}
+
+/// Stiffness and damping for a model: stiff on the big joints, softer on the wrist and
+/// fingers (per unit of the effort limit, critically damped for about 1 kg·m² on the arm).
+pub fn default_gains(model: &RobotModel) -> (Vec<f64>, Vec<f64>) {
+    let mut k = Vec::new();
+    let mut d = Vec::new();
+    for i in 0..model.nq() {
+        let l = model.dof_limits(i);
+        let prismatic = model.joint(model.dof_joints()[i]).kind == JointKind::Prismatic;
+        if prismatic {
+            k.push(2000.0);
+            d.push(60.0);
+        } else {
+            // Stiffness in proportion to the effort limit: 87 N·m joints get 3000 N·m/rad.
+            let ki = 3000.0 * l.effort / 87.0;
+            k.push(ki);
+            d.push(2.0 * ki.sqrt());
+        }
+    }
+    (k, d)
+}
