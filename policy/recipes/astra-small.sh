@@ -64,9 +64,19 @@
 #     DAGGER3_MISSES, default 300, seed 7, forced misses) on the training suite with its height
 #     jitter (`stretch`: boxes up to three times their narrower side, since ee8ef03); round 6
 #     continued for N epochs with R6_CONFIG on all the data, kept when its validation is at
-#     least 8 higher (about one binomial sd) and its selection at most 3 below (the shipped
-#     checkpoint: round 6 239/320 and 35/40 on the stretched suite, round 7 267/320 and
+#     least 8 higher (about one binomial sd) and its selection at most 3 below (round 6
+#     239/320 and 35/40 on the stretched suite, round 7, shipped until round 10, 267/320 and
 #     38/40; work/astra-v11 on the machine that ran it, work/bin/r7.sh, the same commands).
+#  4g. Round 10 (R10_EPOCHS=N, default 4; 0 skips it): where round 7 was kept, DART (DART4,
+#     default 1200, seed 20) beside DAgger with round 7 acting (DAGGER4, default 800, seed 21,
+#     and DAGGER4_MISSES, default 400, seed 22, forced misses) on the stretched training suite;
+#     round 7 continued for N epochs with R10_CONFIG (default
+#     policy/configs/astra-small-binned-fresh-all.toml: whole prompts of fresh words in a share
+#     0.2 of the trajectories) on the new data only, kept when its validation is at least 8
+#     higher and its selection at least 36/40 (the shipped checkpoint: round 7 267/320 and
+#     38/40, round 10 276/320 and 38/40). Rounds 8 and 9 were fresh_all on the old data only
+#     (validation 272/320, not kept; BENCHMARKS.md). policy/recipes/astra-small-round10.sh runs
+#     this stage from the shipped round 7's weights, which is how the shipped round 10 was made.
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Since ee8ef03 the training suite stretches boxes in height (`stretch`), so a run from scratch
 # draws every stage's data from the stretched suite; the shipped rounds 0-6 had none.
@@ -128,6 +138,11 @@ DAGGER2_MISSES=${DAGGER2_MISSES:-300}
 R6_EPOCHS=${R6_EPOCHS:-4}
 R6_CONFIG=${R6_CONFIG:-policy/configs/astra-small-binned-fresh-distractors.toml}
 R7_EPOCHS=${R7_EPOCHS:-6}
+R10_EPOCHS=${R10_EPOCHS:-4}
+R10_CONFIG=${R10_CONFIG:-policy/configs/astra-small-binned-fresh-all.toml}
+DART4=${DART4:-1200}
+DAGGER4=${DAGGER4:-800}
+DAGGER4_MISSES=${DAGGER4_MISSES:-400}
 DART3=${DART3:-600}
 DAGGER3=${DAGGER3:-600}
 DAGGER3_MISSES=${DAGGER3_MISSES:-300}
@@ -290,6 +305,29 @@ if [ "$R7_EPOCHS" -gt 0 ] && [ "$best" = r6 ]; then
   # Kept only with a margin: 8 more validation successes (about one binomial sd).
   if python3 -c "import sys; s6, s7, v6, v7 = map(float, sys.argv[1:]); sys.exit(0 if v7 >= v6 + 8 and s7 >= s6 - 3 / $SELECT else 1)" "$r6" "$r7" "$v6" "$v7"; then
     best=r7
+  fi
+fi
+
+if [ "$R10_EPOCHS" -gt 0 ] && [ "$best" = r7 ]; then
+  # Round 7's own states: DAgger with it acting (and its forced misses) beside fresh DART, on
+  # the stretched suite; round 7 continued on the new data with whole prompts of fresh words.
+  stage "4g. round 10: DART ($DART4) and DAgger with r7 ($DAGGER4 + $DAGGER4_MISSES), r7 continued for $R10_EPOCHS epochs with $R10_CONFIG on them"
+  [ -f "$WORK/export-r7/model.safetensors" ] ||
+    "$ASTRA" policy export --checkpoint "$WORK/r7/best" --out "$WORK/export-r7" --f16
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DART4" --out "$WORK/dart4" --seed 20 \
+    --label expert --grasp-noise "$NOISE" --resume
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER4" --out "$WORK/dagger4" --seed 21 \
+    --policy astra --checkpoint "$WORK/export-r7" --label expert --beta "$BETA" --grasp-noise 0 \
+    --resume
+  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER4_MISSES" --out "$WORK/dagger4-miss" \
+    --seed 22 --policy astra --checkpoint "$WORK/export-r7" --label expert --beta "$BETA" \
+    --grasp-noise 0 --miss-first 1 --resume
+  CONFIG="$R10_CONFIG" train "$WORK/r10" "$R10_EPOCHS" "$WORK/r7/best" \
+    "$WORK/dart4" "$WORK/dagger4" "$WORK/dagger4-miss"
+  r7=$(select_rate r7); r10=$(select_rate r10); v7=$(validate r7); v10=$(validate r10)
+  echo "selection: r7 $r7, r10 $r10; validation (eval suite, seed 11): r7 $v7, r10 $v10" >&2
+  if python3 -c "import sys; s10, v7, v10 = map(float, sys.argv[1:]); sys.exit(0 if v10 >= v7 + 8 and s10 >= 36 / $SELECT else 1)" "$r10" "$v7" "$v10"; then
+    best=r10
   fi
 fi
 
