@@ -208,6 +208,27 @@ validate() { # ROUND: validation successes (evaluation suite, seed 11, 40 per sp
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$f"
 }
 
+keep_if_validated() { # OLD NEW MARGIN FLOOR: NEW becomes $best when its validation is at least
+  # OLD's + MARGIN and its selection rate at least FLOOR (-3: OLD's less 3 episodes)
+  local so sn vo vn floor
+  so=$(select_rate "$1"); sn=$(select_rate "$2"); vo=$(validate "$1"); vn=$(validate "$2")
+  echo "selection: $1 $so, $2 $sn; validation (eval suite, seed 11): $1 $vo, $2 $vn" >&2
+  floor=$4
+  [ "$floor" = -3 ] && floor=$(python3 -c "import sys; print(float(sys.argv[1]) - 3 / $SELECT)" "$so")
+  if python3 -c "import sys; vo, vn, sn, f, m = map(float, sys.argv[1:]); sys.exit(0 if vn >= vo + m and sn >= f else 1)" "$vo" "$vn" "$sn" "$floor" "$3"; then
+    best=$2
+  fi
+}
+
+dagger() { # ROUND OUT EPISODES SEED [MISS_FIRST]: DAgger data with ROUND's f16 export acting (as
+  # it ships), the expert's label executed in a share BETA of the decisions, expert labels
+  [ -f "$WORK/export-$1/model.safetensors" ] ||
+    "$ASTRA" policy export --checkpoint "$WORK/$1/best" --out "$WORK/export-$1" --f16
+  "$ASTRA" generate --suite "$SUITE" --episodes "$3" --out "$WORK/$2" --seed "$4" \
+    --policy astra --checkpoint "$WORK/export-$1" --label expert --beta "$BETA" --grasp-noise 0 \
+    --miss-first "${5:-0}" --resume
+}
+
 stage "1. DART demonstrations ($DEMOS episodes, $NOISE m grasp noise) and $MISSES with a forced first miss"
 "$ASTRA" generate --suite "$SUITE" --episodes "$DEMOS" --out "$WORK/dart0" --seed 0 \
   --label expert --grasp-noise "$NOISE" --resume
@@ -261,14 +282,8 @@ fi
 if [ "$R5_EPOCHS" -gt 0 ] && [ "$best" = r4 ]; then
   # DAgger again, now with the learner that matches words: its own states and recoveries.
   stage "4d. round 5: DAgger with r4 ($DAGGER2 + $DAGGER2_MISSES forced misses), r4 continued for $R5_EPOCHS epochs"
-  [ -f "$WORK/export-r4/model.safetensors" ] ||
-    "$ASTRA" policy export --checkpoint "$WORK/r4/best" --out "$WORK/export-r4" --f16
-  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER2" --out "$WORK/dagger2" --seed 4 \
-    --policy astra --checkpoint "$WORK/export-r4" --label expert --beta "$BETA" --grasp-noise 0 \
-    --resume
-  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER2_MISSES" --out "$WORK/dagger2-miss" \
-    --seed 5 --policy astra --checkpoint "$WORK/export-r4" --label expert --beta "$BETA" \
-    --grasp-noise 0 --miss-first 1 --resume
+  dagger r4 dagger2 "$DAGGER2" 4
+  dagger r4 dagger2-miss "$DAGGER2_MISSES" 5 1
   data+=("$WORK/dagger2" "$WORK/dagger2-miss")
   CONFIG="$R4_CONFIG" train "$WORK/r5" "$R5_EPOCHS" "$WORK/r4/best" "${data[@]}"
   keep_if_better r4 r5
@@ -277,58 +292,34 @@ fi
 if [ "$R6_EPOCHS" -gt 0 ] && [ "$best" = r5 ]; then
   stage "4e. round 6: r5 continued for $R6_EPOCHS epochs with $R6_CONFIG"
   CONFIG="$R6_CONFIG" train "$WORK/r6" "$R6_EPOCHS" "$WORK/r5/best" "${data[@]}"
-  r5=$(select_rate r5); r6=$(select_rate r6); v5=$(validate r5); v6=$(validate r6)
-  echo "selection: r5 $r5, r6 $r6; validation (eval suite, seed 11): r5 $v5, r6 $v6" >&2
-  if python3 -c "import sys; s5, s6, v5, v6 = map(float, sys.argv[1:]); sys.exit(0 if v6 > v5 and s6 >= s5 - 3 / $SELECT else 1)" "$r5" "$r6" "$v5" "$v6"; then
-    best=r6
-  fi
+  keep_if_validated r5 r6 1 -3
 fi
 
 if [ "$R7_EPOCHS" -gt 0 ] && [ "$best" = r6 ]; then
   # Taller objects: train.toml's height jitter (`stretch`) puts boxes up to 3x their narrower
   # side in the data, DART and DAgger with round 6 acting on it; round 6 continued on all.
   stage "4f. round 7: DART ($DART3) and DAgger with r6 ($DAGGER3 + $DAGGER3_MISSES) on the stretched suite, r6 continued for $R7_EPOCHS epochs"
-  [ -f "$WORK/export-r6/model.safetensors" ] ||
-    "$ASTRA" policy export --checkpoint "$WORK/r6/best" --out "$WORK/export-r6" --f16
   "$ASTRA" generate --suite "$SUITE" --episodes "$DART3" --out "$WORK/dart3" --seed 8 \
     --label expert --grasp-noise "$NOISE" --resume
-  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER3" --out "$WORK/dagger3" --seed 6 \
-    --policy astra --checkpoint "$WORK/export-r6" --label expert --beta "$BETA" --grasp-noise 0 \
-    --resume
-  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER3_MISSES" --out "$WORK/dagger3-miss" \
-    --seed 7 --policy astra --checkpoint "$WORK/export-r6" --label expert --beta "$BETA" \
-    --grasp-noise 0 --miss-first 1 --resume
+  dagger r6 dagger3 "$DAGGER3" 6
+  dagger r6 dagger3-miss "$DAGGER3_MISSES" 7 1
   data+=("$WORK/dart3" "$WORK/dagger3" "$WORK/dagger3-miss")
   CONFIG="$R6_CONFIG" train "$WORK/r7" "$R7_EPOCHS" "$WORK/r6/best" "${data[@]}"
-  r6=$(select_rate r6); r7=$(select_rate r7); v6=$(validate r6); v7=$(validate r7)
-  echo "selection: r6 $r6, r7 $r7; validation (eval suite, seed 11): r6 $v6, r7 $v7" >&2
   # Kept only with a margin: 8 more validation successes (about one binomial sd).
-  if python3 -c "import sys; s6, s7, v6, v7 = map(float, sys.argv[1:]); sys.exit(0 if v7 >= v6 + 8 and s7 >= s6 - 3 / $SELECT else 1)" "$r6" "$r7" "$v6" "$v7"; then
-    best=r7
-  fi
+  keep_if_validated r6 r7 8 -3
 fi
 
 if [ "$R10_EPOCHS" -gt 0 ] && [ "$best" = r7 ]; then
   # Round 7's own states: DAgger with it acting (and its forced misses) beside fresh DART, on
   # the stretched suite; round 7 continued on the new data with whole prompts of fresh words.
   stage "4g. round 10: DART ($DART4) and DAgger with r7 ($DAGGER4 + $DAGGER4_MISSES), r7 continued for $R10_EPOCHS epochs with $R10_CONFIG on them"
-  [ -f "$WORK/export-r7/model.safetensors" ] ||
-    "$ASTRA" policy export --checkpoint "$WORK/r7/best" --out "$WORK/export-r7" --f16
   "$ASTRA" generate --suite "$SUITE" --episodes "$DART4" --out "$WORK/dart4" --seed 20 \
     --label expert --grasp-noise "$NOISE" --resume
-  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER4" --out "$WORK/dagger4" --seed 21 \
-    --policy astra --checkpoint "$WORK/export-r7" --label expert --beta "$BETA" --grasp-noise 0 \
-    --resume
-  "$ASTRA" generate --suite "$SUITE" --episodes "$DAGGER4_MISSES" --out "$WORK/dagger4-miss" \
-    --seed 22 --policy astra --checkpoint "$WORK/export-r7" --label expert --beta "$BETA" \
-    --grasp-noise 0 --miss-first 1 --resume
+  dagger r7 dagger4 "$DAGGER4" 21
+  dagger r7 dagger4-miss "$DAGGER4_MISSES" 22 1
   CONFIG="$R10_CONFIG" train "$WORK/r10" "$R10_EPOCHS" "$WORK/r7/best" \
     "$WORK/dart4" "$WORK/dagger4" "$WORK/dagger4-miss"
-  r7=$(select_rate r7); r10=$(select_rate r10); v7=$(validate r7); v10=$(validate r10)
-  echo "selection: r7 $r7, r10 $r10; validation (eval suite, seed 11): r7 $v7, r10 $v10" >&2
-  if python3 -c "import sys; s10, v7, v10 = map(float, sys.argv[1:]); sys.exit(0 if v10 >= v7 + 8 and s10 >= 36 / $SELECT else 1)" "$r10" "$v7" "$v10"; then
-    best=r10
-  fi
+  keep_if_validated r7 r10 8 0.9
 fi
 
 stage "5. export $best to $OUT (f16)"
