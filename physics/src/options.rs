@@ -24,8 +24,9 @@ pub struct SimOptions {
     pub damping: Option<Vec<f64>>,
     /// Add the gravity torque to the motors.
     pub gravity_compensation: bool,
-    /// Add the inertial torque of the commanded acceleration, `M(q) q̈*` (velocity-product
-    /// terms left to the feedback), when commands carry accelerations.
+    /// Add the inertial torque of the reference motion, `M(q) q̈* + C(q, q̇*) q̇*` (the
+    /// commanded velocities' terms whenever they are not zero, the accelerations' when
+    /// commands carry them).
     pub inertia_feedforward: bool,
     /// Friction of the robot's colliders (the fingers' matters most).
     pub robot_friction: f64,

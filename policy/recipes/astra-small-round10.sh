@@ -54,12 +54,15 @@ stage "2. DART (1200, seed 20) beside DAgger with round 7 acting (800, seed 21; 
 "$ASTRA" generate --suite "$SUITE" --episodes 1200 --out "$WORK/dart4" --seed 20 \
   --label expert --grasp-noise 0.01 --resume > "$WORK/dart4.log" 2>&1 &
 dart=$!
+# The DART generation must not outlive a failure of the DAgger ones.
+trap 'kill "$dart" 2> /dev/null || true' EXIT
 "$ASTRA" generate --suite "$SUITE" --episodes 800 --out "$WORK/dagger4" --seed 21 \
   --policy astra --checkpoint "$ROUND7" --label expert --beta 0.2 --grasp-noise 0 --resume
 "$ASTRA" generate --suite "$SUITE" --episodes 400 --out "$WORK/dagger4-miss" --seed 22 \
   --policy astra --checkpoint "$ROUND7" --label expert --beta 0.2 --grasp-noise 0 \
   --miss-first 1 --resume
 wait "$dart" || { echo "the DART generation failed: $WORK/dart4.log" >&2; exit 1; }
+trap - EXIT
 
 stage "3. round 7 continued 4 epochs with fresh_all on the new data"
 if [ ! -f "$WORK/r10.json" ]; then
@@ -73,17 +76,22 @@ fi
   "$ASTRA" policy export --checkpoint "$WORK/r10/best" --out "$WORK/export-r10" --f16
 
 stage "4. validation (eval suite, seed 11) and selection (train suite, seed 1000)"
-eval_once() { # OUT ARGS...: astra eval ARGS --json into OUT unless it is there
-  local f=$1; shift
-  [ -f "$f" ] || { "$ASTRA" eval "$@" --json > "$f.tmp" && mv "$f.tmp" "$f"; }
+eval_once() { # NAME ARGS...: astra eval ARGS --json into WORK/NAME-KEY.json (KEY: the round's
+  # weights, so a retrained round is evaluated again); prints the file
+  local key f
+  key=$(sha256sum < "$WORK/export-r10/model.safetensors" | cut -c1-12) || return 1
+  f="$WORK/$1-$key.json"; shift
+  if [ ! -f "$f" ]; then
+    "$ASTRA" eval "$@" --json > "$f.tmp" && mv "$f.tmp" "$f" || { rm -f "$f.tmp"; return 1; }
+  fi
+  echo "$f"
 }
-eval_once "$WORK/val11-r10.json" scenarios/suites/eval.toml --checkpoint "$WORK/export-r10" \
-  --episodes 40 --seed 11
-eval_once "$WORK/select-r10.json" "$SUITE" --checkpoint "$WORK/export-r10" --episodes 40 \
-  --seed 1000
+val=$(eval_once val11-r10 scenarios/suites/eval.toml --checkpoint "$WORK/export-r10" \
+  --episodes 40 --seed 11)
+sel=$(eval_once select-r10 "$SUITE" --checkpoint "$WORK/export-r10" --episodes 40 --seed 1000)
 successes() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$1"; }
-v=$(successes "$WORK/val11-r10.json")
-s=$(successes "$WORK/select-r10.json")
+v=$(successes "$val")
+s=$(successes "$sel")
 stage "round 10: validation $v/320 (rule >= 275), selection $s/40 (rule >= 36)"
 if [ "$v" -ge 275 ] && [ "$s" -ge 36 ]; then
   "$ASTRA" policy export --checkpoint "$WORK/r10/best" --out "$OUT" --f16 --name astra-small \

@@ -73,7 +73,7 @@
 #     round 7 continued for N epochs with R10_CONFIG (default
 #     policy/configs/astra-small-binned-fresh-all.toml: whole prompts of fresh words in a share
 #     0.2 of the trajectories) on the new data only, kept when its validation is at least 8
-#     higher and its selection at least 36/40 (the shipped checkpoint: round 7 267/320 and
+#     higher and its selection rate at least 0.9 (36/40 at the default SELECT) (the shipped checkpoint: round 7 267/320 and
 #     38/40, round 10 276/320 and 38/40). Rounds 8 and 9 were fresh_all on the old data only
 #     (validation 272/320, not kept; BENCHMARKS.md). policy/recipes/astra-small-round10.sh runs
 #     this stage from the shipped round 7's weights, which is how the shipped round 10 was made.
@@ -176,14 +176,14 @@ train() { # OUT EPOCHS INIT|- DATA...
 
 select_rate() { # ROUND: success rate of ROUND/best on the selection seeds
   # Cached by the suite file's and the weights' content: a changed suite or a retrained round
-  # is evaluated again.
+  # is evaluated again. (Inside $(...) errexit does not hold: every step checks itself, so a
+  # failed evaluation leaves no cache file behind.)
   local key f
-  key=$(cat "$SUITE" "$WORK/$1/best/model.safetensors" | sha256sum | cut -c1-12)
+  key=$(cat "$SUITE" "$WORK/$1/best/model.safetensors" | sha256sum | cut -c1-12) || return 1
   f="$WORK/select-$1-$key.json"
   if [ ! -f "$f" ]; then
     "$ASTRA" eval "$SUITE" --checkpoint "$WORK/$1/best" --episodes "$SELECT" --seed 1000 \
-      --json > "$f.tmp"
-    mv "$f.tmp" "$f"
+      --json > "$f.tmp" && mv "$f.tmp" "$f" || { rm -f "$f.tmp"; return 1; }
   fi
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['success_rate'])" "$f"
 }
@@ -198,18 +198,21 @@ keep_if_better() { # OLD NEW: NEW becomes $best when its selection rate beats OL
 }
 
 validate() { # ROUND: validation successes (evaluation suite, seed 11, 40 per split; never the
-  # evaluation seeds)
-  local f="$WORK/val11-$1.json"
+  # evaluation seeds), cached like select_rate's
+  local key f
+  key=$(cat scenarios/suites/eval.toml "$WORK/$1/best/model.safetensors" | sha256sum | cut -c1-12) ||
+    return 1
+  f="$WORK/val11-$1-$key.json"
   if [ ! -f "$f" ]; then
     "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$WORK/$1/best" --episodes 40 \
-      --seed 11 --json > "$f.tmp"
-    mv "$f.tmp" "$f"
+      --seed 11 --json > "$f.tmp" && mv "$f.tmp" "$f" || { rm -f "$f.tmp"; return 1; }
   fi
   python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$f"
 }
 
 keep_if_validated() { # OLD NEW MARGIN FLOOR: NEW becomes $best when its validation is at least
-  # OLD's + MARGIN and its selection rate at least FLOOR (-3: OLD's less 3 episodes)
+  # OLD's + MARGIN and its selection rate at least FLOOR (a rate, e.g. 0.9 = 36/40; -3: OLD's
+  # rate less 3 episodes' worth)
   local so sn vo vn floor
   so=$(select_rate "$1"); sn=$(select_rate "$2"); vo=$(validate "$1"); vn=$(validate "$2")
   echo "selection: $1 $so, $2 $sn; validation (eval suite, seed 11): $1 $vo, $2 $vn" >&2
