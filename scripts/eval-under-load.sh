@@ -44,19 +44,26 @@ run shard0 --shard 0/2
 run shard1 --shard 1/2
 "$astra" eval --merge "$out/shard0.json" "$out/shard1.json" --json > "$out/merged.json"
 python3 - "$out/whole.json" "$out/merged.json" <<'EOF'
-import json, sys
-def strip(v):
-    # What may differ: wall times, and the fields that say how a result was made.
-    if isinstance(v, dict):
-        return {k: strip(x) for k, x in v.items()
-                if k not in ("wall_time_s", "shard", "merged_shards")}
-    return v
-a, b = (strip(json.load(open(f))) for f in sys.argv[1:3])
-same = a == b
-print("merged shards equal the whole run:", same)
-if not same:
-    for k in sorted(set(a) | set(b)):
-        if a.get(k) != b.get(k):
-            print("  differs:", k)
-    sys.exit(1)
+import json, math, sys
+SKIP = ("wall_time_s", "shard", "merged_shards")  # how a result was made, not what it says
+def diffs(a, b, path=""):
+    # Counts and names exactly; sums of floats (error sums, simulated time) to 1e-9 relative:
+    # the shards add the same episodes' terms in another order.
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            if k not in SKIP:
+                out += diffs(a.get(k), b.get(k), f"{path}.{k}")
+        return out
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in diffs(x, y, f"{path}[{i}]")]
+    if isinstance(a, float) and isinstance(b, float):
+        return [] if math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12) else [f"{path}: {a} vs {b}"]
+    return [] if a == b else [f"{path}: {a} vs {b}"]
+a, b = (json.load(open(f)) for f in sys.argv[1:3])
+d = diffs(a, b)
+print("merged shards equal the whole run (floats to 1e-9):", not d)
+for line in d[:20]:
+    print("  differs:", line)
+sys.exit(1 if d else 0)
 EOF
