@@ -71,16 +71,19 @@ struct Feedforward {
     tau: Vec<f64>,
 }
 
+/// The position of `dj`'s joint in `world` (0 where the multibody has none).
+fn position_of(dj: &DofJoint, world: &PhysicsWorld) -> f64 {
+    world
+        .multibody_joints
+        .get(dj.handle)
+        .and_then(|(mb, link)| mb.link(link))
+        .map_or(0.0, |l| l.joint.coords()[dj.coord] as f64)
+}
+
 /// The joint positions of `dofs` in `world` into `out` (cleared first).
 fn read_positions(dofs: &[DofJoint], world: &PhysicsWorld, out: &mut Vec<f64>) {
     out.clear();
-    out.extend(dofs.iter().map(|dj| {
-        world
-            .multibody_joints
-            .get(dj.handle)
-            .and_then(|(mb, link)| mb.link(link))
-            .map_or(0.0, |l| l.joint.coords()[dj.coord] as f64)
-    }));
+    out.extend(dofs.iter().map(|dj| position_of(dj, world)));
 }
 
 impl Arm {
@@ -123,12 +126,7 @@ impl Arm {
 
     /// The position of configuration index `d` (0 where the multibody has none).
     pub(crate) fn joint_position(&self, world: &PhysicsWorld, d: usize) -> f64 {
-        let dj = &self.dofs[d];
-        world
-            .multibody_joints
-            .get(dj.handle)
-            .and_then(|(mb, link)| mb.link(link))
-            .map_or(0.0, |l| l.joint.coords()[dj.coord] as f64)
+        position_of(&self.dofs[d], world)
     }
 
     /// Puts the multibody at `q` (at rest), e.g. for the start.

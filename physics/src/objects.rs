@@ -30,10 +30,8 @@ impl Objects {
 
     /// The body of object `name`; a named error when there is none.
     pub(crate) fn handle(&self, name: &str) -> Result<RigidBodyHandle, SimError> {
-        self.bodies
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, h)| *h)
+        self.index(name)
+            .map(|o| self.bodies[o].1)
             .ok_or_else(|| SimError::BadInput {
                 what: "object",
                 reason: format!("no object `{name}`"),
