@@ -631,7 +631,7 @@ fn targets(dir: &Path) -> Vec<Target> {
             let Some(t) = text(bytes) else {
                 return Ok(()); // the CLI's read_to_string refuses it, naming the file
             };
-            results::merge(&[("fuzz-input.json".into(), t.to_string())], RUNNER)
+            results::EvalReport::merge(&[("fuzz-input.json".into(), t.to_string())], RUNNER)
                 .map(drop)
                 .map_err(|x| e(&x))
         }),

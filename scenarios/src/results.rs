@@ -1,18 +1,21 @@
-//! The result files of `astra eval --json`: a [`Tally`] as JSON and back, and the merge of
-//! shards' results into one; and the episode record as `astra run --json` prints it
-//! ([`record_json`]).
+//! The result files of `astra eval --json` ([`EvalReport`]: the run, a [`Tally`] per split) as
+//! JSON and back, the merge of shards' results into one, the lines of `astra eval --failures`
+//! ([`FailureLine`]) and the journal of an evaluation ([`Journal`]); and the episode record as
+//! `astra run --json` prints it ([`record_json`]).
 //!
 //! A result file is `{"policy", "checkpoint", "miss_first", "runner", "split_filter", "suite",
 //! "suite_hash", "seed", "episodes_per_split", "shard": [I, N] | null, "split_order": [..],
-//! "splits": {NAME: TALLY}, "overall": TALLY}` with each TALLY as [`tally_json`] writes it.
-//! [`merge`] reads such files, refuses what it cannot add up honestly (other policy,
-//! checkpoint, suite, seed, runner, injected failures, episodes per split or split filter; a
-//! shard given twice; a count that is not a count) with
-//! an error naming the file and the field, and returns the merged result.
+//! "splits": {NAME: TALLY}, "overall": TALLY}` ([`EvalRun`]'s fields, then the tallies) with
+//! each TALLY as [`tally_json`] writes it; a merge has `"merged_shards": N` in place of
+//! `shard`. [`EvalReport::merge`] reads such files, refuses what it cannot add up honestly
+//! (another run: policy, checkpoint, suite, seed, runner, injected failures, episodes per split
+//! or split filter; a shard given twice; a count that is not a count) with an error naming the
+//! file and the field, and returns the merged report.
 
 use std::collections::BTreeMap;
 
 use nalgebra::{IsometryMatrix3, UnitQuaternion};
+use serde::Serialize;
 use serde_json::{Map, Value, json};
 
 use crate::ActionSpace;
@@ -255,17 +258,135 @@ pub fn tally_from_json(v: &Value) -> Result<Tally, String> {
     Ok(t)
 }
 
-/// Merges the results of shards (`(file name, text)` each, as `astra eval --json` wrote
-/// them): the splits' tallies added, in the first file's split order. `runner` is the runner
-/// this version has ([`crate::episode::RUNNER`]): results of another are refused.
-pub fn merge(files: &[(String, String)], runner: &str) -> Result<Value, ResultsError> {
-    let mut splits: Vec<(String, Tally)> = Vec::new();
-    let mut header: Option<(String, [Value; 9])> = None;
-    let mut shards: Vec<(u64, u64)> = Vec::new();
-    let mut order: Vec<String> = Vec::new();
-    for (name, text) in files {
+/// What an evaluation ran: the head of its result file. Written with serde; read field by
+/// field ([`EvalRun::from_json`]) so an error names the field, and so that files from before a
+/// field existed still read (their defaults are what those runs did).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalRun {
+    /// Who acted (`expert` or `astra`).
+    pub policy: String,
+    /// The checkpoint folder, or how the built-in checkpoint is named (`None`: the expert).
+    pub checkpoint: Option<String>,
+    /// The actor's first grasps forced beside the object (`--miss-first`; absent: 0).
+    pub miss_first: usize,
+    /// The episode runner ([`crate::episode::RUNNER`]; absent in files from before it was
+    /// named: `open-loop`).
+    pub runner: String,
+    /// The splits asked for (`--split`; empty: every split of the suite).
+    pub split_filter: Vec<String>,
+    /// The suite file as given.
+    pub suite: String,
+    /// The suite's content ([`crate::report::suite_hash`]; absent in older files).
+    pub suite_hash: Option<String>,
+    /// The evaluation seed.
+    pub seed: u64,
+    /// Episodes per split of the whole run.
+    pub episodes_per_split: usize,
+}
+
+/// The runner of result files from before they named one.
+const OPEN_LOOP: &str = "open-loop";
+
+impl EvalRun {
+    /// Reads the head of a result file (errors name the field).
+    pub fn from_json(v: &Value) -> Result<Self, String> {
+        Ok(Self {
+            policy: field(v, "policy", None)?,
+            checkpoint: field(v, "checkpoint", Some(None))?,
+            miss_first: field(v, "miss_first", Some(0))?,
+            runner: field(v, "runner", Some(OPEN_LOOP.to_string()))?,
+            split_filter: field(v, "split_filter", Some(Vec::new()))?,
+            suite: field(v, "suite", None)?,
+            suite_hash: field(v, "suite_hash", Some(None))?,
+            seed: field(v, "seed", None)?,
+            episodes_per_split: field(v, "episodes_per_split", None)?,
+        })
+    }
+
+    /// The fields in which `other` differs from this run, named as files write them.
+    pub fn differences(&self, other: &Self) -> Vec<String> {
+        let (a, b) = (json!(self), json!(other));
+        let keys = a.as_object().map(|m| m.keys().cloned().collect::<Vec<_>>());
+        keys.unwrap_or_default()
+            .into_iter()
+            .filter(|k| a[k.as_str()] != b[k.as_str()])
+            .map(|k| format!("{k}: {} vs {}", b[&k], a[&k]))
+            .collect()
+    }
+}
+
+/// The value of `v[key]` as a `T` (absent or null: `default`, when given).
+fn field<T: serde::de::DeserializeOwned>(
+    v: &Value,
+    key: &str,
+    default: Option<T>,
+) -> Result<T, String> {
+    match (&v[key], default) {
+        (Value::Null, Some(d)) => Ok(d),
+        (Value::Null, None) => Err(format!("`{key}` is missing")),
+        (x, _) => serde_json::from_value(x.clone()).map_err(|e| format!("`{key}` = {x}: {e}")),
+    }
+}
+
+/// A result file of `astra eval --json`, whole: the run, its tallies by split (in the run's
+/// order) and which episodes they cover (a shard of the run, or the merge of several result
+/// files). [`EvalReport::to_json`] writes the format the module's head describes and
+/// [`EvalReport::from_json`] reads it back, with every count checked; [`EvalReport::merge`]
+/// adds up shards.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalReport {
+    /// What ran.
+    pub run: EvalRun,
+    /// Shard `(I, N)` of the run (episodes with index ≡ I mod N); `None`: every episode.
+    pub shard: Option<(u64, u64)>,
+    /// How many result files were merged into this one (`None`: one run, not a merge).
+    pub merged_shards: Option<usize>,
+    /// The tallies by split, in the run's order.
+    pub splits: Vec<(String, Tally)>,
+}
+
+impl EvalReport {
+    /// Every split's tally added up.
+    pub fn overall(&self) -> Tally {
+        let mut t = Tally::default();
+        for (_, s) in &self.splits {
+            t.merge(s);
+        }
+        t
+    }
+
+    /// The report as result files hold it: the run's fields, then `shard` (a run) or
+    /// `merged_shards` (a merge), `split_order`, `splits` and `overall`.
+    pub fn to_json(&self) -> Value {
+        let mut v = json!(self.run);
+        let m = v.as_object_mut().expect("a struct serialises to an object");
+        match self.merged_shards {
+            Some(n) => m.insert("merged_shards".into(), json!(n)),
+            None => m.insert("shard".into(), json!(self.shard.map(|(i, n)| [i, n]))),
+        };
+        m.insert(
+            "split_order".into(),
+            json!(self.splits.iter().map(|(n, _)| n).collect::<Vec<_>>()),
+        );
+        m.insert(
+            "splits".into(),
+            Value::Object(
+                self.splits
+                    .iter()
+                    .map(|(n, t)| (n.clone(), tally_json(t)))
+                    .collect(),
+            ),
+        );
+        m.insert("overall".into(), tally_json(&self.overall()));
+        v
+    }
+
+    /// Reads a result file (`name` names it in errors): the run, the shard and every split's
+    /// tally, checked ([`tally_from_json`]); splits in the file's `split_order` (those it does
+    /// not list after them, by name).
+    pub fn from_json(name: &str, text: &str) -> Result<Self, ResultsError> {
         let bad = |reason: String| ResultsError {
-            source_name: name.clone(),
+            source_name: name.to_string(),
             reason,
         };
         let v: Value = serde_json::from_str(text.trim())
@@ -273,55 +394,9 @@ pub fn merge(files: &[(String, String)], runner: &str) -> Result<Value, ResultsE
         if !v.is_object() {
             return Err(bad("not the JSON object `astra eval --json` writes".into()));
         }
-        // Results from before eval files named their runner ran open loop, a runner this
-        // version no longer has: a merge of them would name the wrong one.
-        let file_runner = match &v["runner"] {
-            Value::Null => Value::from("open-loop"),
-            r => r.clone(),
-        };
-        if file_runner != runner {
-            return Err(bad(format!(
-                "measured with the {} runner; this version runs every motion through the \
-                 Controller (commit 034f5f4 has the open-loop runner): merge results of one \
-                 runner",
-                file_runner.as_str().unwrap_or("?")
-            )));
-        }
-        let h = [
-            v["policy"].clone(),
-            v["suite"].clone(),
-            v["seed"].clone(),
-            file_runner,
-            v["miss_first"].clone(),
-            v["suite_hash"].clone(),
-            v["checkpoint"].clone(),
-            v["episodes_per_split"].clone(),
-            v["split_filter"].clone(),
-        ];
-        if order.is_empty() {
-            order = crate::report::split_order(&v);
-        }
-        match &header {
-            None => header = Some((name.clone(), h)),
-            Some((first_name, first)) if *first != h => {
-                return Err(bad(format!(
-                    "policy, suite, seed, runner, miss_first, suite_hash, checkpoint, \
-                     episodes_per_split or split_filter differ from {first_name} ({h:?} vs \
-                     {first:?})"
-                )));
-            }
-            _ => {}
-        }
-        match &v["shard"] {
-            // A whole run is shard 0 of 1: it overlaps every other file.
-            Value::Null => {
-                if shards.iter().any(|&(_, n)| n != 1) || shards.contains(&(0, 1)) {
-                    return Err(bad("a whole run cannot be merged with shards or another \
-                         whole run (its episodes would count twice)"
-                        .into()));
-                }
-                shards.push((0, 1));
-            }
+        let run = EvalRun::from_json(&v).map_err(bad)?;
+        let shard = match &v["shard"] {
+            Value::Null => None,
             Value::Array(s) => {
                 let (Some(i), Some(n), 2) = (
                     s.first().and_then(Value::as_u64),
@@ -333,72 +408,195 @@ pub fn merge(files: &[(String, String)], runner: &str) -> Result<Value, ResultsE
                 if n == 0 || i >= n {
                     return Err(bad(format!("`shard` = [{i}, {n}] is not a shard I of N")));
                 }
-                if shards.contains(&(i, n)) {
-                    return Err(bad(format!("shard {i}/{n} is given twice")));
-                }
-                if let Some(&(j, m)) = shards.iter().find(|&&(_, m)| m != n) {
-                    return Err(bad(format!(
-                        "shard {i}/{n} against {j}/{m}: shards of one run share their N \
-                         (others overlap)"
-                    )));
-                }
-                shards.push((i, n));
+                Some((i, n))
             }
             x => return Err(bad(format!("`shard` = {x} is not [I, N]"))),
-        }
+        };
+        let merged_shards = field(&v, "merged_shards", Some(None)).map_err(bad)?;
         let map = v["splits"]
             .as_object()
             .ok_or_else(|| bad("no `splits` object".into()))?;
-        for (split, t) in map {
-            let t = tally_from_json(t).map_err(|e| bad(format!("split {split}: {e}")))?;
-            match splits.iter_mut().find(|(n, _)| n == split) {
-                Some((_, acc)) => acc.merge(&t),
-                None => splits.push((split.clone(), t)),
+        let mut splits = map
+            .iter()
+            .map(|(split, t)| {
+                tally_from_json(t)
+                    .map(|t| (split.clone(), t))
+                    .map_err(|e| bad(format!("split {split}: {e}")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let order = crate::report::split_order(&v);
+        splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
+        Ok(Self {
+            run,
+            shard,
+            merged_shards,
+            splits,
+        })
+    }
+
+    /// Merges the results of shards (`(file name, text)` each, as `astra eval --json` wrote
+    /// them): the splits' tallies added, in the first file's split order. `runner` is the
+    /// runner this version has ([`crate::episode::RUNNER`]): results of another are refused,
+    /// and so are files of another run (policy, checkpoint, suite, seed, ...: any field of
+    /// [`EvalRun`]), a shard given twice and shards that overlap.
+    pub fn merge(files: &[(String, String)], runner: &str) -> Result<Self, ResultsError> {
+        let mut merged: Option<(String, Self)> = None;
+        let mut shards: Vec<(u64, u64)> = Vec::new();
+        for (name, text) in files {
+            let bad = |reason: String| ResultsError {
+                source_name: name.clone(),
+                reason,
+            };
+            let r = Self::from_json(name, text)?;
+            // Results from before eval files named their runner ran open loop, a runner this
+            // version no longer has: a merge of them would name the wrong one.
+            if r.run.runner != runner {
+                return Err(bad(format!(
+                    "measured with the {} runner; this version runs every motion through the \
+                     Controller (commit 034f5f4 has the open-loop runner): merge results of one \
+                     runner",
+                    r.run.runner
+                )));
+            }
+            // A whole run (or a merge: its shards are not known) is shard 0 of 1: it overlaps
+            // every other file.
+            let (i, n) = r.shard.unwrap_or((0, 1));
+            if shards.contains(&(i, n)) {
+                return Err(bad(if n == 1 {
+                    "a whole run cannot be merged with another whole run (its episodes would \
+                     count twice)"
+                        .into()
+                } else {
+                    format!("shard {i}/{n} is given twice")
+                }));
+            }
+            if let Some(&(j, m)) = shards.iter().find(|&&(_, m)| m != n) {
+                return Err(bad(if m == 1 || n == 1 {
+                    "a whole run cannot be merged with shards (its episodes would count twice)"
+                        .into()
+                } else {
+                    format!(
+                        "shard {i}/{n} against {j}/{m}: shards of one run share their N \
+                         (others overlap)"
+                    )
+                }));
+            }
+            shards.push((i, n));
+            match &mut merged {
+                None => merged = Some((name.clone(), r)),
+                Some((first_name, m)) => {
+                    let differ = m.run.differences(&r.run);
+                    if !differ.is_empty() {
+                        return Err(bad(format!(
+                            "another run than {first_name}: {}",
+                            differ.join(", ")
+                        )));
+                    }
+                    for (split, t) in r.splits {
+                        match m.splits.iter_mut().find(|(n, _)| *n == split) {
+                            Some((_, acc)) => acc.merge(&t),
+                            None => m.splits.push((split, t)),
+                        }
+                    }
+                }
             }
         }
+        let Some((_, mut m)) = merged else {
+            return Err(ResultsError {
+                source_name: "--merge".into(),
+                reason: "no files to merge".into(),
+            });
+        };
+        m.shard = None;
+        m.merged_shards = Some(shards.len());
+        Ok(m)
     }
-    let Some((
-        _,
-        [
-            policy,
-            suite,
-            seed,
-            runner,
-            miss_first,
-            suite_hash,
-            checkpoint,
-            episodes_per_split,
-            split_filter,
-        ],
-    )) = header
-    else {
-        return Err(ResultsError {
-            source_name: "--merge".into(),
-            reason: "no files to merge".into(),
-        });
-    };
-    splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
-    let mut overall = Tally::default();
-    let mut per_split = Map::new();
-    for (name, t) in &splits {
-        overall.merge(t);
-        per_split.insert(name.clone(), tally_json(t));
+}
+
+/// The line of an episode that failed in `astra eval --failures`: what the episode was and
+/// where it went wrong.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FailureLine {
+    /// The split.
+    pub split: String,
+    /// The episode's index in its split.
+    pub index: usize,
+    /// The task.
+    pub task: String,
+    /// The episode's seed.
+    pub seed: u64,
+    /// The runner's reason ([`EpisodeRecord::failure`]).
+    pub failure: Option<String>,
+    /// The cause ([`classify`], [`FailureCause::name`]).
+    pub cause: Option<&'static str>,
+    /// The first grasp's horizontal distance to the target's centre (m; [`first_grasp_error`]).
+    pub first_grasp_error_m: Option<f64>,
+    /// The first grasp against the clean grasp ([`crate::eval::first_grasp_errors`]).
+    pub first_grasp: Option<FirstGrasp>,
+    /// Each grasp's nearest object and its distance ([`crate::eval::grasp_objects`]).
+    pub grasped_near: Vec<GraspedNear>,
+    /// Decisions taken.
+    pub decision_steps: usize,
+    /// Grasps tried.
+    pub grasp_attempts: usize,
+    /// Regrasps.
+    pub regrasps: usize,
+    /// Motions that could not be planned.
+    pub planning_failures: usize,
+}
+
+/// A first grasp against the clean grasp ([`crate::eval::GraspError`], in files' units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FirstGrasp {
+    /// Horizontal distance (m).
+    pub lateral_m: f64,
+    /// Height above the clean grasp's (m).
+    pub height_m: f64,
+    /// Yaw from the clean grasp's (degrees).
+    pub yaw_deg: f64,
+}
+
+/// The object nearest a grasp.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GraspedNear {
+    /// The object's scene name.
+    pub object: String,
+    /// Its distance from the grasp (m).
+    pub distance_m: f64,
+}
+
+impl FailureLine {
+    /// The line of episode `index` of its split, `None` when it succeeded (`catalogue`: the
+    /// suite's, for the clean grasp).
+    pub fn of(r: &EpisodeRecord, index: usize, catalogue: &crate::Catalogue) -> Option<Self> {
+        (!r.success).then(|| Self {
+            split: r.split.clone(),
+            index,
+            task: r.task.clone(),
+            seed: r.seed,
+            failure: r.failure.clone(),
+            cause: classify(r).map(FailureCause::name),
+            first_grasp_error_m: first_grasp_error(r),
+            first_grasp: crate::eval::first_grasp_errors(r, catalogue).map(|e| FirstGrasp {
+                lateral_m: e.lateral,
+                height_m: e.height,
+                yaw_deg: e.yaw.to_degrees(),
+            }),
+            grasped_near: crate::eval::grasp_objects(r)
+                .into_iter()
+                .map(|(object, distance_m)| GraspedNear { object, distance_m })
+                .collect(),
+            decision_steps: r.decision_steps,
+            grasp_attempts: r.grasp_attempts,
+            regrasps: r.regrasps,
+            planning_failures: r.planning_failures,
+        })
     }
-    Ok(json!({
-        "policy": policy,
-        "checkpoint": checkpoint,
-        "episodes_per_split": episodes_per_split,
-        "split_filter": split_filter,
-        "suite": suite,
-        "suite_hash": suite_hash,
-        "seed": seed,
-        "runner": runner,
-        "miss_first": miss_first,
-        "merged_shards": shards.len(),
-        "split_order": splits.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(),
-        "splits": per_split,
-        "overall": tally_json(&overall),
-    }))
+
+    /// The line as JSON (keys in name order, as the journal stores it).
+    pub fn to_json(&self) -> Value {
+        json!(self)
+    }
 }
 
 /// The format name on a journal's first line.
@@ -614,6 +812,7 @@ mod tests {
     fn file(shard: Value, t: &Tally) -> String {
         json!({"policy": "expert", "suite": "s.toml", "suite_hash": "h", "seed": 3,
             "runner": crate::episode::RUNNER, "miss_first": 0, "shard": shard,
+            "episodes_per_split": 20,
             "split_order": ["b", "a"],
             "splits": {"a": tally_json(t), "b": tally_json(t)}, "overall": tally_json(t)})
         .to_string()
@@ -632,7 +831,9 @@ mod tests {
             ("0.json".to_string(), file(json!([0, 2]), &t)),
             ("1.json".to_string(), file(json!([1, 2]), &t)),
         ];
-        let v = merge(&files, crate::episode::RUNNER).expect("merges");
+        let v = EvalReport::merge(&files, crate::episode::RUNNER)
+            .expect("merges")
+            .to_json();
         let mut twice = t.clone();
         twice.merge(&t);
         assert_eq!(tally_from_json(&v["splits"]["a"]), Ok(twice.clone()));
@@ -643,11 +844,102 @@ mod tests {
         assert_eq!(tally_from_json(&v["overall"]), Ok(four));
     }
 
+    #[test]
+    fn a_report_reads_back_as_written_and_old_files_read_with_their_defaults() {
+        let t = tally();
+        let mut other = t.clone();
+        other.successes = 2;
+        let r = EvalReport {
+            run: EvalRun {
+                policy: "astra".into(),
+                checkpoint: Some("work/x".into()),
+                miss_first: 1,
+                runner: crate::episode::RUNNER.into(),
+                split_filter: vec!["b".into()],
+                suite: "s.toml".into(),
+                suite_hash: Some("h".into()),
+                seed: 7,
+                episodes_per_split: 20,
+            },
+            shard: Some((1, 3)),
+            merged_shards: None,
+            splits: vec![("b".into(), t.clone()), ("a".into(), other.clone())],
+        };
+        let v = r.to_json();
+        assert_eq!(v["shard"], json!([1, 3]));
+        assert!(v.get("merged_shards").is_none(), "{v}");
+        assert_eq!(v["split_order"], json!(["b", "a"]));
+        let mut sum = t.clone();
+        sum.merge(&other);
+        assert_eq!(tally_from_json(&v["overall"]), Ok(sum));
+        assert_eq!(
+            EvalReport::from_json("r.json", &v.to_string()),
+            Ok(r.clone())
+        );
+        // A file from before the runner, the suite's hash, forced misses and the split filter
+        // were written: the open-loop runner, no hash, none, every split.
+        let mut old = v.clone();
+        for k in [
+            "runner",
+            "suite_hash",
+            "miss_first",
+            "split_filter",
+            "checkpoint",
+        ] {
+            old.as_object_mut().expect("object").remove(k);
+        }
+        let o = EvalReport::from_json("old.json", &old.to_string()).expect("reads");
+        assert_eq!(o.run.runner, "open-loop");
+        assert_eq!((o.run.suite_hash, o.run.miss_first), (None, 0));
+        assert!(o.run.split_filter.is_empty() && o.run.checkpoint.is_none());
+        // A field of the wrong type or missing is named.
+        let mut bad = v.clone();
+        bad["seed"] = json!("seven");
+        let e = EvalReport::from_json("r.json", &bad.to_string()).expect_err("a string seed");
+        assert!(e.reason.starts_with("`seed` = \"seven\""), "{e}");
+        bad.as_object_mut()
+            .expect("object")
+            .remove("episodes_per_split");
+        bad["seed"] = json!(7);
+        let e = EvalReport::from_json("r.json", &bad.to_string()).expect_err("missing");
+        assert_eq!(e.reason, "`episodes_per_split` is missing");
+        // Shards of two runs: the merge names every field that differs.
+        let mut s0 = r.clone();
+        s0.shard = Some((0, 3));
+        s0.run.seed = 8;
+        s0.run.checkpoint = Some("work/y".into());
+        let files = [
+            ("1.json".to_string(), v.to_string()),
+            ("0.json".to_string(), s0.to_json().to_string()),
+        ];
+        let e = EvalReport::merge(&files, crate::episode::RUNNER).expect_err("two runs");
+        assert_eq!(e.source_name, "0.json");
+        assert_eq!(
+            e.reason,
+            "another run than 1.json: checkpoint: \"work/y\" vs \"work/x\", seed: 8 vs 7"
+        );
+        // A merged report writes its count of files and no shard.
+        s0.run = r.run.clone();
+        let files = [
+            ("1.json".to_string(), v.to_string()),
+            ("0.json".to_string(), s0.to_json().to_string()),
+        ];
+        let m = EvalReport::merge(&files, crate::episode::RUNNER).expect("merges");
+        assert_eq!((m.shard, m.merged_shards), (None, Some(2)));
+        let mv = m.to_json();
+        assert!(
+            mv.get("shard").is_none() && mv["merged_shards"] == 2,
+            "{mv}"
+        );
+        assert_eq!(EvalReport::from_json("m.json", &mv.to_string()), Ok(m));
+    }
+
     /// Each bad file is an error naming the file and what is wrong, never a panic.
     #[test]
     fn bad_result_files_are_named_errors() {
         let t = tally();
-        let one = |text: String| merge(&[("r.json".into(), text)], crate::episode::RUNNER);
+        let one =
+            |text: String| EvalReport::merge(&[("r.json".into(), text)], crate::episode::RUNNER);
         let err = |text: String| one(text).expect_err("refused");
         for (shard, says) in [
             (json!([]), "is not [I, N]"),
@@ -664,7 +956,7 @@ mod tests {
             ("a.json".to_string(), file(json!([0, 2]), &t)),
             ("b.json".to_string(), file(json!([0, 2]), &t)),
         ];
-        let e = merge(&two, crate::episode::RUNNER).expect_err("twice");
+        let e = EvalReport::merge(&two, crate::episode::RUNNER).expect_err("twice");
         assert!(
             e.to_string()
                 .starts_with("b.json: shard 0/2 is given twice"),
@@ -710,7 +1002,7 @@ mod tests {
         let mut old = v.clone();
         old["runner"] = Value::Null;
         assert!(err(old.to_string()).reason.contains("open-loop runner"));
-        let e = merge(&[], crate::episode::RUNNER).expect_err("none");
+        let e = EvalReport::merge(&[], crate::episode::RUNNER).expect_err("none");
         assert!(e.reason.contains("no files"), "{e}");
         // Files whose episodes overlap: a whole run with a shard or with another whole run,
         // shards of different N.
@@ -724,7 +1016,7 @@ mod tests {
                 ("a.json".to_string(), file(a.clone(), &t)),
                 ("b.json".to_string(), file(b.clone(), &t)),
             ];
-            let e = merge(&files, crate::episode::RUNNER).expect_err("overlap");
+            let e = EvalReport::merge(&files, crate::episode::RUNNER).expect_err("overlap");
             assert!(e.source_name == "b.json", "{a} + {b}: {e}");
         }
     }

@@ -355,49 +355,43 @@ fn percent(count: u64, of: u64) -> String {
     }
 }
 
-fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
+/// The percentages of the tables take counts.
+fn pc(count: usize, of: usize) -> String {
+    percent(count as u64, of as u64)
+}
+
+fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()> {
     if as_json {
-        return Ok(emit(&format!("{v}\n"))?);
+        return Ok(emit(&format!("{}\n", report.to_json()))?);
     }
-    let mut rows = Vec::new();
-    let row = |name: &str, t: &Value| -> Vec<String> {
-        let n = t["episodes"].as_u64().unwrap_or(0);
-        let ci = &t["ci95"];
-        vec![
-            name.to_string(),
-            n.to_string(),
-            t["successes"].as_u64().unwrap_or(0).to_string(),
-            format!("{:.1}", 100.0 * t["success_rate"].as_f64().unwrap_or(0.0)),
-            format!(
-                "{:.1}-{:.1}",
-                100.0 * ci[0].as_f64().unwrap_or(0.0),
-                100.0 * ci[1].as_f64().unwrap_or(0.0)
-            ),
-            format!(
-                "{:.2}",
-                t["regrasps"].as_u64().unwrap_or(0) as f64 / n.max(1) as f64
-            ),
-            format!(
-                "{:.1}",
-                t["sim_time_s"].as_f64().unwrap_or(0.0)
-                    / t["wall_time_s"].as_f64().unwrap_or(1.0).max(1e-9)
-            ),
-        ]
-    };
-    // In the suite's order (JSON objects are sorted by name).
-    if let Some(order) = v["split_order"].as_array() {
-        for name in order.iter().filter_map(|n| n.as_str()) {
-            rows.push(row(name, &v["splits"][name]));
-        }
-    }
-    rows.push(row("overall", &v["overall"]));
+    let overall = report.overall();
+    // The splits in the run's order, then every split together.
+    let mut tallies: Vec<(&str, &Tally)> =
+        report.splits.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    tallies.push(("overall", &overall));
+    let rows: Vec<Vec<String>> = tallies
+        .iter()
+        .map(|(name, t)| {
+            let (lo, hi) = t.ci95();
+            vec![
+                name.to_string(),
+                t.episodes.to_string(),
+                t.successes.to_string(),
+                format!("{:.1}", 100.0 * t.rate()),
+                format!("{:.1}-{:.1}", 100.0 * lo, 100.0 * hi),
+                format!("{:.2}", t.regrasps as f64 / t.episodes.max(1) as f64),
+                format!("{:.1}", t.sim_time_s / t.wall_time_s.max(1e-9)),
+            ]
+        })
+        .collect();
+    let run = &report.run;
     let mut text = format!(
         "{} on {} (seed {}){}\n",
-        v["policy"].as_str().unwrap_or("?"),
-        v["suite"].as_str().unwrap_or("?"),
-        v["seed"],
-        match v["shard"].as_array() {
-            Some(s) => format!(", shard {}/{}", s[0], s[1]),
+        run.policy,
+        run.suite,
+        run.seed,
+        match report.shard {
+            Some((i, n)) => format!(", shard {i}/{n}"),
             None => String::new(),
         }
     );
@@ -414,44 +408,31 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
         &rows,
     ));
     // The failure taxonomy: failed episodes by cause, and how close the first grasps came.
-    let mut names: Vec<Value> = v["split_order"].as_array().cloned().unwrap_or_default();
-    names.push(json!("overall"));
-    let split = |n: &Value| -> Value {
-        match n.as_str() {
-            Some("overall") => v["overall"].clone(),
-            Some(name) => v["splits"][name].clone(),
-            None => Value::Null,
-        }
-    };
     let used: Vec<FailureCause> = FailureCause::ALL
         .into_iter()
-        .filter(|c| v["overall"]["failures"][c.name()].as_u64().unwrap_or(0) > 0)
+        .filter(|c| overall.causes.get(c).copied().unwrap_or(0) > 0)
         .collect();
-    let mut rows = Vec::new();
-    for n in &names {
-        let t = split(n);
-        let fg = &t["first_grasp"];
-        let k = fg["episodes"].as_u64().unwrap_or(0);
-        let pct = |key: &str| percent(fg[key].as_u64().unwrap_or(0), k);
-        let mut r = vec![n.as_str().unwrap_or("?").to_string()];
-        r.extend(
-            used.iter()
-                .map(|c| t["failures"][c.name()].as_u64().unwrap_or(0).to_string()),
-        );
-        r.push(match fg["mean_error_m"].as_f64() {
-            Some(e) => format!("{:.1}", 1000.0 * e),
-            None => "-".into(),
-        });
-        r.push(pct("within_1cm"));
-        r.push(pct("within_2cm"));
-        // Over the grasps measured against the clean grasp ("-" for results written before
-        // these columns existed).
-        let posed = results::posed_count(fg);
-        let pct_posed = |key: &str| percent(fg[key].as_u64().unwrap_or(0), posed);
-        r.push(pct_posed("height_within_1cm"));
-        r.push(pct_posed("yaw_within_10deg"));
-        rows.push(r);
-    }
+    let rows: Vec<Vec<String>> = tallies
+        .iter()
+        .map(|(name, t)| {
+            let mut r = vec![name.to_string()];
+            r.extend(
+                used.iter()
+                    .map(|c| t.causes.get(c).copied().unwrap_or(0).to_string()),
+            );
+            r.push(match t.mean_first_grasp_error() {
+                Some(e) => format!("{:.1}", 1000.0 * e),
+                None => "-".into(),
+            });
+            r.push(pc(t.first_grasps_within_1cm, t.first_grasps));
+            r.push(pc(t.first_grasps_within_2cm, t.first_grasps));
+            // Over the grasps measured against the clean grasp ("-" for results written before
+            // these columns existed).
+            r.push(pc(t.first_grasps_height_within_1cm, t.first_grasps_posed));
+            r.push(pc(t.first_grasps_yaw_within_10deg, t.first_grasps_posed));
+            r
+        })
+        .collect();
     let mut header: Vec<&str> = vec!["split"];
     header.extend(used.iter().map(|c| c.name()));
     header.extend([
@@ -468,30 +449,23 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
     text.push_str(&render(&header, &rows));
     // Disturbed splits: how many were disturbed, recovered (held the target again), and how
     // fast.
-    let disturbed: Vec<&Value> = names
+    let rows: Vec<Vec<String>> = report
+        .splits
         .iter()
-        .filter(|n| {
-            n.as_str() != Some("overall")
-                && split(n)["disturbance"]["episodes"].as_u64().unwrap_or(0) > 0
+        .filter(|(_, t)| t.disturbed > 0)
+        .map(|(name, t)| {
+            vec![
+                name.clone(),
+                t.disturbed.to_string(),
+                pc(t.recovered, t.disturbed),
+                match t.mean_recovery_s() {
+                    Some(s) => format!("{s:.1}"),
+                    None => "-".into(),
+                },
+            ]
         })
         .collect();
-    if !disturbed.is_empty() {
-        let rows: Vec<Vec<String>> = disturbed
-            .iter()
-            .map(|n| {
-                let d = &split(n)["disturbance"];
-                let k = d["episodes"].as_u64().unwrap_or(0);
-                vec![
-                    n.as_str().unwrap_or("?").to_string(),
-                    k.to_string(),
-                    percent(d["recovered"].as_u64().unwrap_or(0), k),
-                    match d["mean_recovery_s"].as_f64() {
-                        Some(t) => format!("{t:.1}"),
-                        None => "-".into(),
-                    },
-                ]
-            })
-            .collect();
+    if !rows.is_empty() {
         text.push_str(
             "\ndisturbances: episodes disturbed, share that held the target again, mean time \
              from the disturbance to holding it\n",
@@ -503,28 +477,22 @@ fn print_eval(v: &Value, as_json: bool) -> anyhow::Result<()> {
     }
     // The same episodes by the paper's difficulty of their target (the ablation table's
     // grouping); results written before it was counted have none.
-    let levels = &v["overall"]["difficulty"];
-    if levels.as_object().is_some_and(|m| !m.is_empty()) {
+    if !overall.by_difficulty.is_empty() {
         let rows: Vec<Vec<String>> = Difficulty::ALL
             .iter()
             .filter_map(|d| {
-                let c = levels.get(d.name())?;
-                let (n, k) = (c["episodes"].as_u64()?, c["successes"].as_u64()?);
-                let (lo, hi) = wilson(k as usize, n as usize);
+                let &(n, k) = overall.by_difficulty.get(d)?;
+                let (lo, hi) = wilson(k, n);
                 Some(vec![
                     d.name().to_string(),
                     n.to_string(),
                     k.to_string(),
-                    percent_1(k, n),
+                    percent_1(k as u64, n as u64),
                     format!("{:.1}-{:.1}", 100.0 * lo, 100.0 * hi),
                 ])
             })
             .collect();
-        text.push_str(
-            "
-by difficulty of the target (all splits)
-",
-        );
+        text.push_str("\nby difficulty of the target (all splits)\n");
         text.push_str(&render(
             &["difficulty", "episodes", "successes", "success %", "95% CI"],
             &rows,
@@ -677,11 +645,22 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     }
     let progress = Progress::new(indices.len() * splits.len(), "episodes", args.json);
     let checkpoint = match (args.policy, &args.checkpoint) {
-        (PolicyKind::Expert, _) => Value::Null,
-        (PolicyKind::Astra, Some(dir)) => json!(dir.display().to_string()),
+        (PolicyKind::Expert, _) => None,
+        (PolicyKind::Astra, Some(dir)) => Some(dir.display().to_string()),
         (PolicyKind::Astra, None) => builtin_name(),
     };
     let suite_hash = astra_mpc::scenarios::report::suite_hash(&suite);
+    let run = results::EvalRun {
+        policy: args.policy.name().to_string(),
+        checkpoint: checkpoint.clone(),
+        miss_first: args.miss_first,
+        runner: astra_mpc::scenarios::episode::RUNNER.to_string(),
+        split_filter: args.splits.clone(),
+        suite: path.display().to_string(),
+        suite_hash: Some(suite_hash.clone()),
+        seed: args.seed,
+        episodes_per_split: args.episodes,
+    };
     let journal = match &args.journal {
         Some(file) => Some(results::Journal::open(
             file,
@@ -698,8 +677,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         )?),
         None => None,
     };
-    let mut per_split = serde_json::Map::new();
-    let mut overall = Tally::default();
+    let mut per_split: Vec<(String, Tally)> = Vec::new();
     let mut failed: Vec<Value> = Vec::new();
     let mut to_render: Vec<EpisodeRecord> = Vec::new();
     for name in &splits {
@@ -755,8 +733,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             t.merge(&one);
             failed.extend(failure);
         }
-        overall.merge(&t);
-        per_split.insert(name.clone(), results::tally_json(&t));
+        per_split.push((name.clone(), t));
     }
     if let Some(file) = &args.failures {
         let mut text = String::new();
@@ -767,23 +744,14 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         astra_fs::write_atomic(file, text.as_bytes())
             .with_context(|| format!("writing {}", file.display()))?;
     }
-    let v = json!({
-        "policy": args.policy.name(),
-        "checkpoint": checkpoint,
-        "miss_first": args.miss_first,
-        "runner": astra_mpc::scenarios::episode::RUNNER,
-        "split_filter": args.splits,
-        "suite": path.display().to_string(),
-        "suite_hash": suite_hash,
-        "seed": args.seed,
-        "episodes_per_split": args.episodes,
-        "shard": args.shard.map(|(i, n)| vec![i, n]),
-        "split_order": splits,
-        "splits": per_split,
-        "overall": results::tally_json(&overall),
-    });
+    let report = results::EvalReport {
+        run,
+        shard: args.shard.map(|(i, n)| (i as u64, n as u64)),
+        merged_shards: None,
+        splits: per_split,
+    };
     // The results first: a failure while rendering must not lose the evaluation.
-    print_eval(&v, args.json)?;
+    print_eval(&report, args.json)?;
     if let Some(dir) = &args.render_failures {
         render_failures(dir, path, &suite, &acting, &args, &to_render)?;
     }
@@ -806,27 +774,7 @@ fn checkpoint_digest(dir: &std::path::Path) -> String {
 fn episode_entry(r: &EpisodeRecord, index: usize, suite: &Suite) -> (Tally, Option<Value>) {
     let mut t = Tally::default();
     t.add(r, &suite.catalogue);
-    let failure = (!r.success).then(|| {
-        json!({
-            "split": r.split,
-            "index": index,
-            "task": r.task,
-            "seed": r.seed,
-            "failure": r.failure,
-            "cause": classify(r).map(FailureCause::name),
-            "first_grasp_error_m": first_grasp_error(r),
-            "first_grasp": first_grasp_errors(r, &suite.catalogue).map(|e| json!({
-                "lateral_m": e.lateral, "height_m": e.height, "yaw_deg": e.yaw.to_degrees(),
-            })),
-            "grasped_near": astra_mpc::scenarios::eval::grasp_objects(r).iter().map(|(n, d)| json!({
-                "object": n, "distance_m": d,
-            })).collect::<Vec<_>>(),
-            "decision_steps": r.decision_steps,
-            "grasp_attempts": r.grasp_attempts,
-            "regrasps": r.regrasps,
-            "planning_failures": r.planning_failures,
-        })
-    });
+    let failure = results::FailureLine::of(r, index, &suite.catalogue).map(|f| f.to_json());
     (t, failure)
 }
 
@@ -839,14 +787,14 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
             Ok((f.display().to_string(), text))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let v = results::merge(&texts, astra_mpc::scenarios::episode::RUNNER)?;
-    print_eval(&v, as_json)
+    let report = results::EvalReport::merge(&texts, astra_mpc::scenarios::episode::RUNNER)?;
+    print_eval(&report, as_json)
 }
 
 /// How results name the built-in checkpoint.
-fn builtin_name() -> Value {
+fn builtin_name() -> Option<String> {
     #[cfg(feature = "policy")]
-    return json!(format!("built-in {}", astra_mpc::policy::builtin::NAME));
+    return Some(format!("built-in {}", astra_mpc::policy::builtin::NAME));
     #[cfg(not(feature = "policy"))]
-    Value::Null
+    None
 }
