@@ -279,8 +279,8 @@ impl Planner {
         &self.options
     }
 
-    fn dofs(&self) -> Vec<usize> {
-        self.generator.limits().dofs.clone()
+    fn dofs(&self) -> &[usize] {
+        &self.generator.limits().dofs
     }
 
     fn collision_names(&mut self, q: &[f64]) -> Result<Option<(String, String)>, PlanError> {
@@ -314,7 +314,7 @@ impl Planner {
             }
             .into());
         }
-        for d in self.dofs() {
+        for &d in self.dofs() {
             goal_q[d] = goal[d];
         }
         // Validates lengths, finiteness and limits first.
@@ -443,7 +443,7 @@ impl Planner {
         }
         let x0 = frame_pose(&self.model, &mut self.kin, start, self.tcp)
             .map_err(|e| PlanError::CartesianBlocked(e.to_string()))?;
-        let mut diff = DiffIk::new(&self.model, &self.dofs(), 0);
+        let mut diff = DiffIk::new(&self.model, self.dofs(), 0);
         let step = 0.002;
         let n_steps = (distance.abs() / step).ceil().max(1.0) as usize;
         let mut q = start.to_vec();
@@ -627,7 +627,8 @@ impl Planner {
         goal: &[f64],
         t0: Instant,
     ) -> Result<(Vec<Vec<f64>>, usize), PlanError> {
-        let dofs = self.dofs();
+        // Owned: the search borrows the planner mutably (its checker); once per query.
+        let dofs = self.dofs().to_vec();
         let limits = self.generator.limits().clone();
         let mut rng = ChaCha8Rng::seed_from_u64(self.options.random_seed);
         // Trees: nodes and parents.

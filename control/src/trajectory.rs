@@ -698,24 +698,24 @@ impl TrajectoryGenerator {
     ) -> Result<JointTrajectory, TrajectoryError> {
         self.check_state("start state", start, true)?;
         self.check_state("goal state", goal, true)?;
-        let dofs = self.limits.dofs.clone();
-        let pick = |v: &[f64]| dofs.iter().map(|&d| v[d]).collect::<Vec<f64>>();
-        self.input.current_position = pick(&start.q);
-        self.input.current_velocity = pick(&start.qd);
-        self.input.current_acceleration = pick(&start.qdd);
-        self.input.target_position = pick(&goal.q);
-        self.input.target_velocity = pick(&goal.qd);
-        self.input.target_acceleration = pick(&goal.qdd);
+        let dofs = &self.limits.dofs;
         let at_rest = |s: &JointState| dofs.iter().all(|&d| s.qd[d] == 0.0 && s.qdd[d] == 0.0);
         if at_rest(start) && at_rest(goal) {
             let mut line = self.line(&start.q, &goal.q)?;
             line.rest.clone_from(&start.q);
             return Ok(line);
         }
-        self.input.synchronization = Synchronization::Time;
-        self.input.control_interface = ControlInterface::Position;
+        let (dofs, input) = (&self.limits.dofs, &mut self.input);
+        pick_into(&mut input.current_position, dofs, &start.q);
+        pick_into(&mut input.current_velocity, dofs, &start.qd);
+        pick_into(&mut input.current_acceleration, dofs, &start.qdd);
+        pick_into(&mut input.target_position, dofs, &goal.q);
+        pick_into(&mut input.target_velocity, dofs, &goal.qd);
+        pick_into(&mut input.target_acceleration, dofs, &goal.qdd);
+        input.synchronization = Synchronization::Time;
+        input.control_interface = ControlInterface::Position;
         let r = self.ruckig.calculate(&mut self.input, &mut self.traj);
-        self.finish(r, &dofs, &start.q)
+        self.finish(r, &self.limits.dofs, &start.q)
     }
 
     /// The pieces of the trajectory ruckig just calculated, or why there is none: ruckig's
@@ -750,20 +750,20 @@ impl TrajectoryGenerator {
     /// [`TrajectoryError::PositionLimit`] when even the fastest stop leaves the limits.
     pub fn brake(&mut self, start: &JointState) -> Result<JointTrajectory, TrajectoryError> {
         self.check_state("start state", start, true)?;
-        let dofs = self.limits.dofs.clone();
-        let pick = |v: &[f64]| dofs.iter().map(|&d| v[d]).collect::<Vec<f64>>();
-        let n = dofs.len();
-        self.input.current_position = pick(&start.q);
-        self.input.current_velocity = pick(&start.qd);
-        self.input.current_acceleration = pick(&start.qdd);
-        self.input.target_position = pick(&start.q);
-        self.input.target_velocity = vec![0.0; n];
-        self.input.target_acceleration = vec![0.0; n];
-        self.input.synchronization = Synchronization::None;
-        self.input.control_interface = ControlInterface::Velocity;
+        let (dofs, input) = (&self.limits.dofs, &mut self.input);
+        pick_into(&mut input.current_position, dofs, &start.q);
+        pick_into(&mut input.current_velocity, dofs, &start.qd);
+        pick_into(&mut input.current_acceleration, dofs, &start.qdd);
+        pick_into(&mut input.target_position, dofs, &start.q);
+        input.target_velocity.clear();
+        input.target_velocity.resize(dofs.len(), 0.0);
+        input.target_acceleration.clear();
+        input.target_acceleration.resize(dofs.len(), 0.0);
+        input.synchronization = Synchronization::None;
+        input.control_interface = ControlInterface::Velocity;
         let r = self.ruckig.calculate(&mut self.input, &mut self.traj);
         self.input.control_interface = ControlInterface::Position;
-        self.finish(r, &dofs, &start.q)
+        self.finish(r, &self.limits.dofs, &start.q)
     }
 
     /// A motion from `start` through `waypoints` (configurations), ending at rest at the last.
@@ -894,6 +894,13 @@ fn one_piece(s0: &[[f64; 3]], s1: &[[f64; 3]], dt: f64, jerks: &mut Vec<f64>) ->
 }
 
 /// Recovers the constant-jerk pieces of a ruckig trajectory (see the module docs).
+/// `dst` becomes `v` at the configuration indices `dofs` (in place: no allocation once `dst`
+/// has held as many).
+fn pick_into(dst: &mut Vec<f64>, dofs: &[usize], v: &[f64]) {
+    dst.clear();
+    dst.extend(dofs.iter().map(|&d| v[d]));
+}
+
 fn reconstruct(traj: &Trajectory, nq: usize, dofs: &[usize], rest: &[f64]) -> JointTrajectory {
     const GRID: f64 = 0.02;
     const MIN_WIDTH: f64 = 1e-7;
