@@ -893,7 +893,6 @@ fn one_piece(s0: &[[f64; 3]], s1: &[[f64; 3]], dt: f64, jerks: &mut Vec<f64>) ->
     true
 }
 
-/// Recovers the constant-jerk pieces of a ruckig trajectory (see the module docs).
 /// `dst` becomes `v` at the configuration indices `dofs` (in place: no allocation once `dst`
 /// has held as many).
 fn pick_into(dst: &mut Vec<f64>, dofs: &[usize], v: &[f64]) {
@@ -901,6 +900,7 @@ fn pick_into(dst: &mut Vec<f64>, dofs: &[usize], v: &[f64]) {
     dst.extend(dofs.iter().map(|&d| v[d]));
 }
 
+/// Recovers the constant-jerk pieces of a ruckig trajectory (see the module docs).
 fn reconstruct(traj: &Trajectory, nq: usize, dofs: &[usize], rest: &[f64]) -> JointTrajectory {
     const GRID: f64 = 0.02;
     const MIN_WIDTH: f64 = 1e-7;

@@ -5,8 +5,8 @@
 # 950cb3c; that script's folders were named dart4, dagger4, dagger4-miss and round7): the data
 # of rounds 0-7 went with an earlier machine, so a round from a shipped checkpoint is the one
 # that can be rerun from the repository alone. About 1 h 15 min here (2 cores): 28 min of data
-# (DART beside DAgger), 36 min of training (4 epochs of 135 steps), 3 min of validation and
-# selection. Resumable and deterministic by its seeds (astra-small-next-round.sh).
+# (DART beside DAgger), 36 min of training (4 epochs of 135 steps), 5 min of validation,
+# selection and the seen_tall diagnostic. Resumable and deterministic by its seeds (astra-small-next-round.sh).
 #
 #   bash policy/recipes/astra-small-round10.sh            # into work/astra-round10/
 #
@@ -24,6 +24,6 @@ cd "$(dirname "$0")/../.."
 WORK=${WORK:-work/astra-round10}
 export WORK
 FROM=870e684 NAME=r10 DART=1200 DART_SEED=20 DAGGER=800 DAGGER_SEED=21 MISSES=400 \
-  MISS_SEED=22 EPOCHS=4 CONFIG=policy/configs/astra-small-binned-fresh-all.toml \
+  MISS_SEED=22 TALL_DART=0 TALL_DAGGER=0 BETA=0.2 EPOCHS=4 CONFIG=policy/configs/astra-small-binned-fresh-all.toml \
   VAL_MIN=275 SEL_MIN=36 RECIPE="bash policy/recipes/astra-small-round10.sh (round 10 of $WORK)" \
   exec bash policy/recipes/astra-small-next-round.sh

@@ -3,8 +3,8 @@
 # continued, as round 10 did with round 7 (astra-small-round10.sh): the states the shipped
 # policy visits itself, its misses and its recoveries, labelled by the expert, beside fresh
 # DART. About 1 h 30 min here (2 cores): about 30 min of data, 45 min of training (5 epochs;
-# round 10's validation accuracy still rose at its last epoch), 3 min of validation and
-# selection. Resumable and deterministic by its seeds (astra-small-next-round.sh).
+# round 10's validation accuracy still rose at its last epoch), 5 min of validation,
+# selection and the seen_tall diagnostic. Resumable and deterministic by its seeds (astra-small-next-round.sh).
 #
 #   bash policy/recipes/astra-small-round11.sh            # into work/astra-round11/
 #
@@ -21,6 +21,6 @@ cd "$(dirname "$0")/../.."
 WORK=${WORK:-work/astra-round11}
 export WORK
 FROM=d70eb17 NAME=r11 DART=1200 DART_SEED=30 DAGGER=800 DAGGER_SEED=31 MISSES=400 \
-  MISS_SEED=32 EPOCHS=5 CONFIG=policy/configs/astra-small-binned-fresh-all.toml \
+  MISS_SEED=32 TALL_DART=0 TALL_DAGGER=0 BETA=0.2 EPOCHS=5 CONFIG=policy/configs/astra-small-binned-fresh-all.toml \
   VAL_MIN=284 SEL_MIN=36 RECIPE="bash policy/recipes/astra-small-round11.sh (round 11 of $WORK)" \
   exec bash policy/recipes/astra-small-next-round.sh

@@ -77,6 +77,10 @@
 #     38/40, round 10 276/320 and 38/40). Rounds 8 and 9 were fresh_all on the old data only
 #     (validation 272/320, not kept; BENCHMARKS.md). policy/recipes/astra-small-round10.sh runs
 #     this stage from the shipped round 7's weights, which is how the shipped round 10 was made.
+#     Later rounds start from the shipped checkpoint (policy/recipes/astra-small-next-round.sh):
+#     round 11 (astra-small-round11.sh, round 10 acting, the same recipe) was not kept
+#     (validation 274/320); round 12 (astra-small-round12.sh) adds tall objects
+#     (scenarios/suites/train-tall.toml).
 #  5. Export in half precision to OUT (policy/checkpoints/astra-small).
 # Since ee8ef03 the training suite stretches boxes in height (`stretch`), so a run from scratch
 # draws every stage's data from the stretched suite; the shipped rounds 0-6 had none.

@@ -29,7 +29,7 @@ class AstraPickPlace(gym.Env):
 
     Args:
         suite: a suite file, or a built-in suite's name (``eval``, ``train``, ``disturbed``,
-            ``shape-scale``).
+            ``shape-scale``, ``train-tall``).
         split: draw only this split's tasks (as ``astra run --split``).
         task: always this task (as ``astra run --task``).
         render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns the camera image).

@@ -248,7 +248,7 @@ type StepTuple<'py> = (Bound<'py, PyDict>, f64, bool, bool, Bound<'py, PyDict>);
 #[pymethods]
 impl Core {
     /// `suite`: a suite file, or a built-in suite's name (`eval`, `train`, `disturbed`,
-    /// `shape-scale`). `split` and `task` restrict the draw as `astra run --split --task` do.
+    /// `shape-scale`, `train-tall`). `split` and `task` restrict the draw as `astra run --split --task` do.
     /// `width` × `height`: the camera image of `render()`.
     #[new]
     #[pyo3(signature = (suite, split=None, task=None, width=320, height=240))]

@@ -7,7 +7,9 @@
 //! "suite_hash", "seed", "episodes_per_split", "shard": [I, N] | null, "split_order": [..],
 //! "splits": {NAME: TALLY}, "overall": TALLY}` ([`EvalRun`]'s fields, then the tallies) with
 //! each TALLY as [`tally_json`] writes it; a merge has `"merged_shards": N` in place of
-//! `shard`. [`EvalReport::merge`] reads such files, refuses what it cannot add up honestly
+//! `shard`. `policy`, `suite`, `seed`, `episodes_per_split` and `splits` must be there; the
+//! other fields of the run are absent in files from before they existed and read as what
+//! those runs did ([`EvalRun::from_json`]). [`EvalReport::merge`] reads such files, refuses what it cannot add up honestly
 //! (another run: policy, checkpoint, suite, seed, runner, injected failures, episodes per split
 //! or split filter; a shard given twice; a count that is not a count) with an error naming the
 //! file and the field, and returns the merged report.
@@ -337,12 +339,21 @@ fn field<T: serde::de::DeserializeOwned>(
 pub struct EvalReport {
     /// What ran.
     pub run: EvalRun,
-    /// Shard `(I, N)` of the run (episodes with index ≡ I mod N); `None`: every episode.
-    pub shard: Option<(u64, u64)>,
-    /// How many result files were merged into this one (`None`: one run, not a merge).
-    pub merged_shards: Option<usize>,
+    /// Which of the run's episodes it holds.
+    pub coverage: Coverage,
     /// The tallies by split, in the run's order.
     pub splits: Vec<(String, Tally)>,
+}
+
+/// Which of a run's episodes a report holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coverage {
+    /// Every episode (`"shard": null`).
+    Whole,
+    /// Shard `I` of `N`: the episodes with index ≡ I mod N (`"shard": [I, N]`).
+    Shard(u64, u64),
+    /// The merge of this many result files (`"merged_shards": N`, no `shard`).
+    Merged(usize),
 }
 
 impl EvalReport {
@@ -360,9 +371,10 @@ impl EvalReport {
     pub fn to_json(&self) -> Value {
         let mut v = json!(self.run);
         let m = v.as_object_mut().expect("a struct serialises to an object");
-        match self.merged_shards {
-            Some(n) => m.insert("merged_shards".into(), json!(n)),
-            None => m.insert("shard".into(), json!(self.shard.map(|(i, n)| [i, n]))),
+        match self.coverage {
+            Coverage::Merged(n) => m.insert("merged_shards".into(), json!(n)),
+            Coverage::Whole => m.insert("shard".into(), Value::Null),
+            Coverage::Shard(i, n) => m.insert("shard".into(), json!([i, n])),
         };
         m.insert(
             "split_order".into(),
@@ -412,7 +424,17 @@ impl EvalReport {
             }
             x => return Err(bad(format!("`shard` = {x} is not [I, N]"))),
         };
-        let merged_shards = field(&v, "merged_shards", Some(None)).map_err(bad)?;
+        let merged: Option<usize> = field(&v, "merged_shards", Some(None)).map_err(bad)?;
+        let coverage = match (shard, merged) {
+            (None, None) => Coverage::Whole,
+            (Some((i, n)), None) => Coverage::Shard(i, n),
+            (None, Some(n)) => Coverage::Merged(n),
+            (Some(_), Some(_)) => {
+                return Err(bad(
+                    "both `shard` and `merged_shards`: a file is one shard or a merge".into(),
+                ));
+            }
+        };
         let map = v["splits"]
             .as_object()
             .ok_or_else(|| bad("no `splits` object".into()))?;
@@ -428,8 +450,7 @@ impl EvalReport {
         splits.sort_by_key(|(n, _)| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
         Ok(Self {
             run,
-            shard,
-            merged_shards,
+            coverage,
             splits,
         })
     }
@@ -460,7 +481,10 @@ impl EvalReport {
             }
             // A whole run (or a merge: its shards are not known) is shard 0 of 1: it overlaps
             // every other file.
-            let (i, n) = r.shard.unwrap_or((0, 1));
+            let (i, n) = match r.coverage {
+                Coverage::Shard(i, n) => (i, n),
+                Coverage::Whole | Coverage::Merged(_) => (0, 1),
+            };
             if shards.contains(&(i, n)) {
                 return Err(bad(if n == 1 {
                     "a whole run cannot be merged with another whole run (its episodes would \
@@ -507,8 +531,7 @@ impl EvalReport {
                 reason: "no files to merge".into(),
             });
         };
-        m.shard = None;
-        m.merged_shards = Some(shards.len());
+        m.coverage = Coverage::Merged(shards.len());
         Ok(m)
     }
 }
@@ -861,8 +884,7 @@ mod tests {
                 seed: 7,
                 episodes_per_split: 20,
             },
-            shard: Some((1, 3)),
-            merged_shards: None,
+            coverage: Coverage::Shard(1, 3),
             splits: vec![("b".into(), t.clone()), ("a".into(), other.clone())],
         };
         let v = r.to_json();
@@ -905,7 +927,7 @@ mod tests {
         assert_eq!(e.reason, "`episodes_per_split` is missing");
         // Shards of two runs: the merge names every field that differs.
         let mut s0 = r.clone();
-        s0.shard = Some((0, 3));
+        s0.coverage = Coverage::Shard(0, 3);
         s0.run.seed = 8;
         s0.run.checkpoint = Some("work/y".into());
         let files = [
@@ -925,13 +947,18 @@ mod tests {
             ("0.json".to_string(), s0.to_json().to_string()),
         ];
         let m = EvalReport::merge(&files, crate::episode::RUNNER).expect("merges");
-        assert_eq!((m.shard, m.merged_shards), (None, Some(2)));
+        assert_eq!(m.coverage, Coverage::Merged(2));
         let mv = m.to_json();
         assert!(
             mv.get("shard").is_none() && mv["merged_shards"] == 2,
             "{mv}"
         );
         assert_eq!(EvalReport::from_json("m.json", &mv.to_string()), Ok(m));
+        // A file cannot be both.
+        let mut both = mv.clone();
+        both["shard"] = json!([0, 2]);
+        let e = EvalReport::from_json("m.json", &both.to_string()).expect_err("both");
+        assert!(e.reason.contains("both `shard` and `merged_shards`"), "{e}");
     }
 
     /// Each bad file is an error naming the file and what is wrong, never a panic.

@@ -330,7 +330,7 @@ fn default_time() -> f64 {
 
 /// The suites of `scenarios/suites/`, embedded in the program: (file name, text). Their
 /// includes name each other.
-pub const BUILTIN_SUITES: [(&str, &str); 4] = [
+pub const BUILTIN_SUITES: [(&str, &str); 5] = [
     ("train.toml", include_str!("../suites/train.toml")),
     ("eval.toml", include_str!("../suites/eval.toml")),
     ("disturbed.toml", include_str!("../suites/disturbed.toml")),
@@ -338,6 +338,7 @@ pub const BUILTIN_SUITES: [(&str, &str); 4] = [
         "shape-scale.toml",
         include_str!("../suites/shape-scale.toml"),
     ),
+    ("train-tall.toml", include_str!("../suites/train-tall.toml")),
 ];
 
 /// The folder a built-in suite's includes resolve against (no real folder: a name for the
@@ -364,8 +365,9 @@ impl Suite {
     }
 
     /// A suite shipped in `scenarios/suites/` ([`BUILTIN_SUITES`]), by its name (`eval`,
-    /// `train`, `disturbed`, `shape-scale`, with or without `.toml`), from the text embedded
-    /// in the program: it needs no file, and its includes are the embedded suites too.
+    /// `train`, `disturbed`, `shape-scale`, `train-tall`, with or without `.toml`), from the
+    /// text embedded in the program: it needs no file, and its includes are the embedded
+    /// suites too.
     ///
     /// ```
     /// let eval = astra_scenarios::Suite::builtin("eval")?;

@@ -390,9 +390,9 @@ fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()>
         run.policy,
         run.suite,
         run.seed,
-        match report.shard {
-            Some((i, n)) => format!(", shard {i}/{n}"),
-            None => String::new(),
+        match report.coverage {
+            results::Coverage::Shard(i, n) => format!(", shard {i}/{n}"),
+            results::Coverage::Whole | results::Coverage::Merged(_) => String::new(),
         }
     );
     text.push_str(&render(
@@ -657,24 +657,31 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         runner: astra_mpc::scenarios::episode::RUNNER.to_string(),
         split_filter: args.splits.clone(),
         suite: path.display().to_string(),
-        suite_hash: Some(suite_hash.clone()),
+        suite_hash: Some(suite_hash),
         seed: args.seed,
         episodes_per_split: args.episodes,
     };
     let journal = match &args.journal {
-        Some(file) => Some(results::Journal::open(
-            file,
-            &json!({
-                "policy": args.policy.name(), "checkpoint": checkpoint,
-                // The weights, not only their folder: a folder trained again is another run.
-                "checkpoint_digest": args.checkpoint.as_deref().map(checkpoint_digest),
-                "suite_hash": suite_hash,
-                "seed": args.seed, "episodes_per_split": args.episodes,
-                "shard": args.shard.map(|(i, n)| vec![i, n]), "splits": splits,
-                "miss_first": args.miss_first, "grasp_noise": args.grasp_noise,
-                "runner": astra_mpc::scenarios::episode::RUNNER,
-            }),
-        )?),
+        Some(file) => {
+            // The run as the result file names it, less the suite's path and the split filter
+            // (the suite's content and the splits run are what make the episodes these: a
+            // journal resumes from a moved suite file), with what else does: the weights, not
+            // only their folder (a folder trained again is another run), the shard, the splits
+            // and the grasp noise.
+            let mut header = json!(run);
+            if let Some(m) = header.as_object_mut() {
+                m.remove("suite");
+                m.remove("split_filter");
+                m.insert(
+                    "checkpoint_digest".into(),
+                    json!(args.checkpoint.as_deref().map(checkpoint_digest)),
+                );
+                m.insert("shard".into(), json!(args.shard.map(|(i, n)| vec![i, n])));
+                m.insert("splits".into(), json!(splits));
+                m.insert("grasp_noise".into(), json!(args.grasp_noise));
+            }
+            Some(results::Journal::open(file, &header)?)
+        }
         None => None,
     };
     let mut per_split: Vec<(String, Tally)> = Vec::new();
@@ -746,8 +753,10 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     }
     let report = results::EvalReport {
         run,
-        shard: args.shard.map(|(i, n)| (i as u64, n as u64)),
-        merged_shards: None,
+        coverage: match args.shard {
+            Some((i, n)) => results::Coverage::Shard(i as u64, n as u64),
+            None => results::Coverage::Whole,
+        },
         splits: per_split,
     };
     // The results first: a failure while rendering must not lose the evaluation.
