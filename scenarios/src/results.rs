@@ -898,6 +898,12 @@ mod tests {
             EvalReport::from_json("r.json", &v.to_string()),
             Ok(r.clone())
         );
+        // A whole run writes `"shard": null`, as result files always have.
+        let whole = EvalReport {
+            coverage: Coverage::Whole,
+            ..r.clone()
+        };
+        assert_eq!(whole.to_json().get("shard"), Some(&Value::Null));
         // A file from before the runner, the suite's hash, forced misses and the split filter
         // were written: the open-loop runner, no hash, none, every split.
         let mut old = v.clone();
