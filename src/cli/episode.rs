@@ -347,17 +347,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 }
 
 /// `count` of `of` in whole percent, "-" of none.
-fn percent(count: u64, of: u64) -> String {
+fn percent(count: usize, of: usize) -> String {
     if of == 0 {
         "-".to_string()
     } else {
         format!("{:.0}", 100.0 * count as f64 / of as f64)
     }
-}
-
-/// The percentages of the tables take counts.
-fn pc(count: usize, of: usize) -> String {
-    percent(count as u64, of as u64)
 }
 
 fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()> {
@@ -424,12 +419,18 @@ fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()>
                 Some(e) => format!("{:.1}", 1000.0 * e),
                 None => "-".into(),
             });
-            r.push(pc(t.first_grasps_within_1cm, t.first_grasps));
-            r.push(pc(t.first_grasps_within_2cm, t.first_grasps));
+            r.push(percent(t.first_grasps_within_1cm, t.first_grasps));
+            r.push(percent(t.first_grasps_within_2cm, t.first_grasps));
             // Over the grasps measured against the clean grasp ("-" for results written before
             // these columns existed).
-            r.push(pc(t.first_grasps_height_within_1cm, t.first_grasps_posed));
-            r.push(pc(t.first_grasps_yaw_within_10deg, t.first_grasps_posed));
+            r.push(percent(
+                t.first_grasps_height_within_1cm,
+                t.first_grasps_posed,
+            ));
+            r.push(percent(
+                t.first_grasps_yaw_within_10deg,
+                t.first_grasps_posed,
+            ));
             r
         })
         .collect();
@@ -457,7 +458,7 @@ fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()>
             vec![
                 name.clone(),
                 t.disturbed.to_string(),
-                pc(t.recovered, t.disturbed),
+                percent(t.recovered, t.disturbed),
                 match t.mean_recovery_s() {
                     Some(s) => format!("{s:.1}"),
                     None => "-".into(),
@@ -487,7 +488,7 @@ fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()>
                     d.name().to_string(),
                     n.to_string(),
                     k.to_string(),
-                    percent_1(k as u64, n as u64),
+                    percent_1(k, n),
                     format!("{:.1}-{:.1}", 100.0 * lo, 100.0 * hi),
                 ])
             })
@@ -502,7 +503,7 @@ fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()>
 }
 
 /// `count` of `of` in percent to one decimal, "-" of none.
-fn percent_1(count: u64, of: u64) -> String {
+fn percent_1(count: usize, of: usize) -> String {
     if of == 0 {
         "-".to_string()
     } else {
