@@ -203,6 +203,20 @@ fn default_cdl_dim() -> usize {
 }
 
 impl ModelConfig {
+    /// Whether a model of `other` has this one's parameters and can start from its weights:
+    /// the configurations are the same but for the binned input maps ([`Self::object_bins`],
+    /// [`Self::proprio_bins`]), which add rows of the action table to a token's embedding and
+    /// own no parameters. A warm start across such a change re-maps the inputs of trained
+    /// weights (e.g. one feature no longer binned) and lets the training adapt them.
+    pub fn same_parameters(&self, other: &Self) -> bool {
+        let strip = |c: &Self| Self {
+            object_bins: Vec::new(),
+            proprio_bins: Vec::new(),
+            ..c.clone()
+        };
+        strip(self) == strip(other)
+    }
+
     /// N: the number of action dimensions.
     pub fn action_dims(&self) -> usize {
         self.action_bins.len()

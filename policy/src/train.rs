@@ -239,8 +239,9 @@ pub fn train_on(
 
 /// [`train_on`], starting (unless resuming) from the weights of the checkpoint `init` instead
 /// of a seeded initialisation: a warm start, e.g. the next DAgger round from the last one's
-/// model. The optimiser starts fresh; `init`'s model configuration and vocabulary must equal
-/// `config`'s and `vocab`. With `fresh_unnamed`, the rows of the always-fresh words are drawn
+/// model. The optimiser starts fresh; `init`'s model configuration must equal `config`'s but
+/// for the binned input maps ([`crate::config::ModelConfig::same_parameters`]: the model then
+/// runs with `config`'s), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows of the always-fresh words are drawn
 /// again ([`crate::init::redraw_word_rows`]) instead of taken from `init`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_from(
@@ -323,13 +324,18 @@ pub fn train_from(
     } else {
         let model = match init {
             Some(dir) => {
-                let (model, saved) = checkpoint::load(dir, &device)?;
-                if saved.model != *m {
+                let (mut model, saved) = checkpoint::load(dir, &device)?;
+                // The binned input maps may change (they own no parameters); nothing else.
+                if !saved.model.same_parameters(m) {
                     return Err(PolicyError::Checkpoint(format!(
-                        "{}: the checkpoint's model configuration differs from the one given",
+                        "{}: the checkpoint's model configuration differs from the one given \
+                         (beyond object_bins and proprio_bins)",
                         dir.display()
                     )));
                 }
+                // The model runs (and is saved) with the configuration given, not the one the
+                // weights were trained with.
+                model.config = m.clone();
                 model
             }
             None => Astra::seeded(m, c.seed, &device)?,

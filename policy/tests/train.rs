@@ -1011,3 +1011,67 @@ fn checkpoints_carry_their_vocabulary_and_refuse_another() {
         let _ = std::fs::remove_dir_all(d);
     }
 }
+
+/// A warm start may change the binned input maps (they own no parameters) and then runs with
+/// the configuration given, not the one the weights were trained with: its first step's loss
+/// is the new inputs' (a model left on the old maps would repeat the old loss exactly), and
+/// the checkpoints it writes carry the new maps. Any other difference is refused.
+#[test]
+fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
+    use astra_policy::config::FeatureBins;
+    use astra_policy::train::train_from;
+    let bins = |feature, dim| FeatureBins {
+        feature,
+        dim,
+        lo: 0.0,
+        hi: 1.0,
+        circular: false,
+    };
+    let mut old = tiny();
+    old.train.epochs = 1;
+    old.train.validation_fraction = 0.0;
+    old.model.object_bins = vec![bins(4, 0), bins(6, 2)];
+    let data = synthetic(&old.model, 8, 3, 5);
+    let first = tmp("rebin-first");
+    train(&old, &data, &syn(&old), &first, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("trains");
+    let first_loss = |c: &Config, name: &str| {
+        let out = tmp(name);
+        let mut loss = None;
+        train_from(
+            &device(),
+            c,
+            &data,
+            &syn(c),
+            &out,
+            false,
+            Some(&first.join("last")),
+            |p| {
+                loss.get_or_insert(p.loss);
+                ControlFlow::Continue(())
+            },
+        )
+        .map(|_| (loss.expect("one step at least"), out))
+    };
+    let (same, same_out) = first_loss(&old, "rebin-same").expect("the same maps");
+    let mut new = old.clone();
+    new.model.object_bins = vec![bins(4, 0)];
+    assert!(new.model.same_parameters(&old.model) && new.model != old.model);
+    let (rebinned, out) = first_loss(&new, "rebin-new").expect("rebinned inputs are allowed");
+    assert_ne!(same, rebinned, "the warm start ran with the old maps");
+    for sub in ["last", "best"] {
+        let (model, saved) = checkpoint::load(&out.join(sub), &device()).expect("loads");
+        assert_eq!(saved.model, new.model, "{sub}");
+        assert_eq!(model.config(), &new.model, "{sub}");
+    }
+    let mut wider = new.clone();
+    wider.model.width = 48;
+    assert!(!wider.model.same_parameters(&old.model));
+    let e = first_loss(&wider, "rebin-wider").unwrap_err().to_string();
+    assert!(e.contains("differs") && e.contains("object_bins"), "{e}");
+    for d in [first, same_out, out] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

@@ -431,7 +431,8 @@ pub struct TrainArgs {
     /// Continue from OUT/last (same configuration).
     #[arg(long)]
     resume: bool,
-    /// Start from this checkpoint's weights (same model configuration) instead of a seeded
+    /// Start from this checkpoint's weights (same model configuration, but for its binned input
+    /// maps `object_bins` and `proprio_bins`, which own no parameters) instead of a seeded
     /// initialisation, with a fresh optimiser: a warm start (a DAgger round from the last).
     #[arg(long)]
     init: Option<PathBuf>,
