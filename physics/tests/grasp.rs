@@ -5,8 +5,8 @@ mod common;
 use common::*;
 
 use astra_control::PoseIk;
-use astra_control::trajectory::TrajectoryGenerator;
 use astra_physics::{Sim, SimOptions};
+use astra_scenarios::executor::MotionEnd;
 
 /// What became of a grasp-and-lift.
 struct Outcome {
@@ -24,13 +24,17 @@ fn grasp_and_lift(dx: f64, dy: f64) -> Outcome {
     let panda = astra_robots::panda();
     let open = panda.configuration("ready_open").unwrap().to_vec();
     let mut sim = Sim::new(&panda, &cube_scene(), &open, &SimOptions::default()).unwrap();
-    let mut generator = TrajectoryGenerator::new(&panda, 0.5).unwrap();
     let mut ik = PoseIk::new(&panda, "panda_hand_tcp").unwrap();
     let above = ik_at(&mut ik, &open, 0.5 + dx, dy, 0.15);
     let at = ik_at(&mut ik, &above, 0.5 + dx, dy, 0.025);
     let lifted = ik_at(&mut ik, &at, 0.5 + dx, dy, 0.225);
-    go(&mut sim, &mut generator, &above, 0.2);
-    go(&mut sim, &mut generator, &at, 0.3);
+    go(&mut sim, 0.5, &above, 0.2);
+    // Beside the cube a finger lands on its top: the arm is held back there.
+    let end = go_watching(&mut sim, 0.5, &at, 0.3, &mut |_| {}).end;
+    assert!(
+        matches!(end, MotionEnd::Reached | MotionEnd::Blocked),
+        "{end:?}"
+    );
     sim.gripper_grasp(0.05, 0.05, 20.0, 0.005, 0.005).unwrap();
     for _ in 0..800 {
         sim.step().unwrap();
@@ -38,7 +42,7 @@ fn grasp_and_lift(dx: f64, dy: f64) -> Outcome {
     let grasped = sim.gripper_status().unwrap().is_grasped;
     // On the table it is grasped but not held: it still touches the table.
     assert!(!sim.object_held("cube"));
-    go(&mut sim, &mut generator, &lifted, 0.5);
+    go(&mut sim, 0.5, &lifted, 0.5);
     Outcome {
         z: sim.object_state("cube").unwrap().0.translation.vector.z,
         grasped,

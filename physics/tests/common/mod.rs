@@ -4,8 +4,9 @@
 use std::path::Path;
 
 use astra_control::trajectory::{JointState, TrajectoryGenerator};
-use astra_control::{IkOptions, PoseIk, Scene};
+use astra_control::{CollisionChecker, IkOptions, PoseIk, Scene};
 use astra_physics::{GripperStatus, Sim, SimOptions};
+use astra_scenarios::executor::{Executor, ExecutorOptions, MotionEnd, MotionReport};
 use nalgebra::{IsometryMatrix3, Vector3};
 
 /// The example tabletop scene.
@@ -69,24 +70,54 @@ pub fn cube_scene() -> Scene {
     table_with_box("cube", [0.05, 0.05, 0.05], 0.5, 0.0, 0.1, 0.8)
 }
 
-// Grasps use libfranka's default epsilons (5 mm): rapier's soft contacts let the pads sink
-// 1.5–2.3 mm each into a 0.1 kg cube at 20 N (the width reads 45.4–47 mm; report.rs).
+// Grasps use libfranka's default epsilons (5 mm): rapier's own soft contacts let the pads sink
+// up to 2.9 mm each into a 0.1 kg cube at 20 N (the width reads 44.2 mm; report.rs), the
+// default options' stiffer finger contacts 0.6 mm.
 
-/// Moves the arm along a straight jerk-limited joint motion to `goal`, commanding every step,
-/// then holds for `hold` seconds.
-pub fn go(sim: &mut Sim, generator: &mut TrajectoryGenerator, goal: &[f64], hold: f64) {
+/// Moves the arm to `goal` (the fingers stay as they are) through the executor, the 1 kHz
+/// Controller against `sim`, as an episode's motions run, at `scale` of the joint limits, then
+/// holds the goal for `hold` s; calls `watch` after every step. The Controller checks the
+/// limits and the robot against itself, not the scene: contact with the table and the objects
+/// is what these tests measure. Returns the motion's report (it may end `Blocked`: a finger
+/// pressed onto an object).
+pub fn go_watching(
+    sim: &mut Sim,
+    scale: f64,
+    goal: &[f64],
+    hold: f64,
+    watch: &mut dyn FnMut(&mut Sim),
+) -> MotionReport {
+    let panda = astra_robots::panda();
     let q = sim.joint_positions();
     let mut target = goal.to_vec();
     target[7] = q[7];
-    let mut start = q.clone();
-    start[7] = q[7];
-    let traj = generator.line(&start, &target).unwrap();
-    let steps = (traj.duration() / 0.001).ceil() as usize + (hold / 0.001) as usize;
-    for k in 0..steps {
-        let p = traj.at((k + 1) as f64 * 0.001);
-        sim.command(&p.q, &p.qd).unwrap();
-        sim.step().unwrap();
-    }
+    // The plan's time, for the executor's patience: a straight jerk-limited motion.
+    let expected = TrajectoryGenerator::new(&panda, scale)
+        .unwrap()
+        .line(&q, &target)
+        .unwrap()
+        .duration();
+    let options = ExecutorOptions {
+        limit_scale: scale,
+        settle_s: hold,
+        ..ExecutorOptions::default()
+    };
+    let checker = CollisionChecker::new(&panda, &Scene::default());
+    let mut exec = Executor::new(&panda, checker, options).unwrap();
+    exec.follow_targets(&[JointState::at_rest(&target)], expected)
+        .unwrap();
+    exec.run(sim, f64::INFINITY, &mut |sim: &mut Sim| {
+        watch(sim);
+        false
+    })
+    .unwrap()
+}
+
+/// [`go_watching`] without a watcher, for a motion that must reach its goal.
+pub fn go(sim: &mut Sim, scale: f64, goal: &[f64], hold: f64) -> MotionReport {
+    let report = go_watching(sim, scale, goal, hold, &mut |_| {});
+    assert_eq!(report.end, MotionEnd::Reached, "{report:?}");
+    report
 }
 
 /// An IK solution with the TCP at (x, y, z) pointing down.
@@ -108,20 +139,19 @@ pub fn carry(options: &SimOptions, scale: f64) -> (f64, f64, GripperStatus) {
     let panda = astra_robots::panda();
     let open = panda.configuration("ready_open").unwrap().to_vec();
     let mut sim = Sim::new(&panda, &cube_scene(), &open, options).unwrap();
-    let mut generator = TrajectoryGenerator::new(&panda, scale).unwrap();
     let mut ik = PoseIk::new(&panda, "panda_hand_tcp").unwrap();
     let above = ik_at(&mut ik, &open, 0.5, 0.0, 0.15);
     let at = ik_at(&mut ik, &above, 0.5, 0.0, 0.025);
     let lifted = ik_at(&mut ik, &at, 0.5, 0.0, 0.225);
     let left = ik_at(&mut ik, &lifted, 0.5, 0.2, 0.225);
     let right = ik_at(&mut ik, &lifted, 0.5, -0.2, 0.225);
-    go(&mut sim, &mut generator, &above, 0.2);
-    go(&mut sim, &mut generator, &at, 0.3);
+    go(&mut sim, scale, &above, 0.2);
+    go(&mut sim, scale, &at, 0.3);
     sim.gripper_grasp(0.05, 0.05, 20.0, 0.005, 0.005).unwrap();
     for _ in 0..800 {
         sim.step().unwrap();
     }
-    go(&mut sim, &mut generator, &lifted, 0.3);
+    go(&mut sim, scale, &lifted, 0.3);
     let tcp = panda.tcp().unwrap();
     let in_hand = |sim: &Sim| {
         let x = sim.link_pose(tcp).unwrap();
@@ -136,50 +166,30 @@ pub fn carry(options: &SimOptions, scale: f64) -> (f64, f64, GripperStatus) {
     while sim.time() - start < 5.0 {
         let goal = if k % 2 == 0 { &left } else { &right };
         k += 1;
-        let q = sim.joint_positions();
-        let mut target = goal.clone();
-        target[7] = q[7];
-        let traj = generator.line(&q, &target).unwrap();
-        let steps = (traj.duration() / 0.001).ceil() as usize;
         let mut last = sim.link_pose(tcp).unwrap().translation.vector;
-        for s in 0..steps {
-            let p = traj.at((s + 1) as f64 * 0.001);
-            sim.command(&p.q, &p.qd).unwrap();
-            sim.step().unwrap();
+        let report = go_watching(&mut sim, scale, goal, 0.0, &mut |sim: &mut Sim| {
             let now = sim.link_pose(tcp).unwrap().translation.vector;
             fastest = fastest.max((now - last).norm() / 0.001);
             last = now;
-            worst = worst.max((in_hand(&sim) - held).norm());
-        }
+            worst = worst.max((in_hand(sim) - held).norm());
+        });
+        assert_eq!(report.end, MotionEnd::Reached, "{report:?}");
     }
     (fastest, worst, sim.gripper_status().unwrap())
 }
 
-/// Tracks a jerk-limited motion from `ready` at `scale` of the limits, then 0.5 s of hold:
-/// the largest joint tracking error, the final configuration and the goal.
+/// Tracks a jerk-limited motion from `ready` at `scale` of the limits through the executor,
+/// then 0.5 s of hold: the largest joint tracking error (the measured position after each step
+/// against that step's command), the final configuration and the goal.
 pub fn track(options: &SimOptions, scale: f64) -> (f64, Vec<f64>, Vec<f64>) {
     let panda = astra_robots::panda();
-    let mut generator = TrajectoryGenerator::new(&panda, scale).unwrap();
     let mut goal = ready();
     goal[0] = 0.6;
     goal[1] = -0.3;
     goal[3] = -2.0;
-    let traj = generator
-        .state_to_state(&JointState::at_rest(&ready()), &JointState::at_rest(&goal))
-        .unwrap();
     let mut sim = Sim::new(&panda, &tabletop(), &ready(), options).unwrap();
-    let mut worst: f64 = 0.0;
-    let steps = (traj.duration() / 0.001).ceil() as usize + 500;
-    for k in 0..steps {
-        let p = traj.at((k + 1) as f64 * 0.001);
-        sim.command_with_acceleration(&p.q, &p.qd, &p.qdd).unwrap();
-        sim.step().unwrap();
-        let q = sim.joint_positions();
-        for (a, b) in q.iter().zip(&p.q).take(7) {
-            worst = worst.max((a - b).abs());
-        }
-    }
-    (worst, sim.joint_positions(), goal)
+    let report = go(&mut sim, scale, &goal, 0.5);
+    (report.max_tracking_error, sim.joint_positions(), goal)
 }
 
 /// The largest deviation from `ready` while holding it for `seconds`.
@@ -210,21 +220,20 @@ pub fn grasp_bar(options: &SimOptions) -> (f64, bool) {
     let panda = astra_robots::panda();
     let open = panda.configuration("ready_open").unwrap().to_vec();
     let mut sim = Sim::new(&panda, &bar_scene(), &open, options).unwrap();
-    let mut generator = TrajectoryGenerator::new(&panda, 0.4).unwrap();
     let mut ik = PoseIk::new(&panda, "panda_hand_tcp").unwrap();
     let above = ik_at(&mut ik, &open, 0.5, 0.0, 0.15);
     let at = ik_at(&mut ik, &above, 0.5, 0.0, 0.01);
     let lifted = ik_at(&mut ik, &at, 0.5, 0.0, 0.21);
     let aside = ik_at(&mut ik, &lifted, 0.5, 0.2, 0.21);
-    go(&mut sim, &mut generator, &above, 0.2);
-    go(&mut sim, &mut generator, &at, 0.3);
+    go(&mut sim, 0.4, &above, 0.2);
+    go(&mut sim, 0.4, &at, 0.3);
     sim.gripper_grasp(0.0, 0.1, 20.0, 0.0, 0.08).unwrap();
     for _ in 0..800 {
         sim.step().unwrap();
     }
     let width = sim.gripper_status().unwrap().width;
     for goal in [&lifted, &aside, &lifted] {
-        go(&mut sim, &mut generator, goal, 0.3);
+        go(&mut sim, 0.4, goal, 0.3);
     }
     (width, sim.object_held("bar"))
 }
