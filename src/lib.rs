@@ -15,6 +15,8 @@
 //! - `policy` (feature `policy`, on by default): the Astra transformer policy in burn:
 //!   trajectory attention, action queries, contrastive dynamics learning, training and
 //!   KV-cached inference.
+//! - [`dataset`]: the demonstration dataset format (`astra-demos-v1`/`-v2`) as types, what
+//!   `astra generate` writes and `astra train` reads.
 //! - `physics` (feature `physics`, on by default): the rapier3d simulation of the robot and
 //!   its scene. Planning alone needs neither it nor its dependencies:
 //!   `astra-mpc = { default-features = false }`.
@@ -31,6 +33,7 @@
 //! ```
 
 pub use astra_control as control;
+pub use astra_dataset as dataset;
 #[cfg(feature = "lerobot")]
 pub use astra_lerobot as lerobot;
 #[cfg(feature = "physics")]

@@ -43,6 +43,7 @@ use arrow_array::{
     ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Int64Array, RecordBatch, StringArray,
 };
 use arrow_schema::{DataType, Field, Schema};
+use astra_dataset::{self as format, Header};
 use astra_scenarios::action::{ACTION_DIMS, ACTION_NAMES, ActionSpace, Bins};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
@@ -53,8 +54,8 @@ use serde_json::{Value, json};
 /// The LeRobot dataset version written.
 pub const CODEBASE_VERSION: &str = "v3.0";
 
-/// The dataset formats read (those `astra generate` writes).
-pub const FORMATS: [&str; 2] = ["astra-demos-v1", "astra-demos-v2"];
+/// The dataset formats read (those `astra generate` writes: [`astra_dataset`]).
+pub const FORMATS: [&str; 2] = astra_dataset::FORMATS;
 
 /// The data file of the one chunk (LeRobot's `data_path` with chunk and file 0).
 pub const DATA_FILE: &str = "data/chunk-000/file-000.parquet";
@@ -174,165 +175,94 @@ fn bad(path: &Path, message: impl Into<String>) -> ExportError {
     }
 }
 
-fn strings(meta: &Value, key: &str, path: &Path) -> Result<Vec<String>, ExportError> {
-    meta.get(key)
-        .and_then(Value::as_array)
-        .ok_or_else(|| bad(path, format!("`{key}` is missing or not an array")))?
-        .iter()
-        .map(|v| {
-            v.as_str()
-                .map(str::to_string)
-                .ok_or_else(|| bad(path, format!("`{key}` holds a non-string {v}")))
-        })
-        .collect()
-}
-
-fn numbers(v: &Value, what: &str, len: usize, path: &Path) -> Result<Vec<f64>, ExportError> {
-    let a = v
-        .as_array()
-        .ok_or_else(|| bad(path, format!("{what} is not an array")))?;
-    if a.len() != len {
+fn numbers(v: &[f64], what: &str, len: usize, path: &Path) -> Result<Vec<f64>, ExportError> {
+    if v.len() != len {
         return Err(bad(
             path,
-            format!("{what} has {} numbers, the dataset says {len}", a.len()),
+            format!("{what} has {} numbers, the dataset says {len}", v.len()),
         ));
     }
-    a.iter()
-        .map(|x| {
-            x.as_f64()
-                .filter(|f| f.is_finite())
-                .ok_or_else(|| bad(path, format!("{what} holds {x}, not a finite number")))
-        })
-        .collect()
+    Ok(v.to_vec())
 }
 
-fn bins_of(v: &Value, what: &str, space: &ActionSpace, path: &Path) -> Result<Bins, ExportError> {
-    let raw = numbers(v, what, ACTION_DIMS, path)?;
-    let mut b: Bins = [0; ACTION_DIMS];
-    for (d, x) in raw.iter().enumerate() {
-        if x.fract() != 0.0 || *x < 0.0 {
-            return Err(bad(path, format!("{what}: {x} is not a bin index")));
-        }
-        b[d] = *x as usize;
-    }
+fn bins_of(v: &[usize], what: &str, space: &ActionSpace, path: &Path) -> Result<Bins, ExportError> {
+    let b: Bins = v.try_into().map_err(|_| {
+        bad(
+            path,
+            format!("{what} has {} bins, an action has {ACTION_DIMS}", v.len()),
+        )
+    })?;
     space
         .values(&b)
         .map_err(|e| bad(path, format!("{what}: {e}")))?;
     Ok(b)
 }
 
-/// Reads `dataset.json` and every episode of an `astra generate` dataset folder.
-type Source = (
-    Vec<String>,
-    Vec<String>,
-    bool,
-    Vec<(PathBuf, Value)>,
-    ActionSpace,
-);
-
-fn read(dir: &Path) -> Result<Source, ExportError> {
-    let meta_path = dir.join("dataset.json");
-    let text = fs::read_to_string(&meta_path).map_err(|e| bad(&meta_path, e.to_string()))?;
-    let meta: Value = serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
-    let format = meta.get("format").and_then(Value::as_str).unwrap_or("");
-    if !FORMATS.contains(&format) {
-        return Err(bad(
-            &meta_path,
-            format!(
-                "format {format:?}: this export reads {}",
-                FORMATS.join(", ")
-            ),
-        ));
-    }
-    let proprio = strings(&meta, "proprio_features", &meta_path)?;
-    let objects = strings(&meta, "object_features", &meta_path)?;
-    let labelled = meta.get("labels").and_then(Value::as_str) == Some("expert");
-    let space: ActionSpace = meta
-        .get("action_space")
-        .ok_or_else(|| bad(&meta_path, "`action_space` is missing"))
-        .and_then(|v| {
-            serde_json::from_value::<ActionSpace>(strip_bins(v))
-                .map_err(|e| bad(&meta_path, format!("`action_space`: {e}")))
-        })?;
-    space
-        .validate()
-        .map_err(|e| bad(&meta_path, e.to_string()))?;
-    let episodes_dir = dir.join("episodes");
-    let files = astra_fs::files_with_extension(&episodes_dir, "json")
-        .map_err(|e| bad(&episodes_dir, e.to_string()))?;
-    if files.is_empty() {
-        return Err(bad(&episodes_dir, "no episode files (*.json)"));
-    }
-    let mut episodes = Vec::with_capacity(files.len());
-    for f in &files {
-        let text = fs::read_to_string(f).map_err(|e| bad(f, e.to_string()))?;
-        let v: Value = serde_json::from_str(&text).map_err(|e| bad(f, e.to_string()))?;
-        episodes.push((f.clone(), v));
-    }
-    Ok((proprio, objects, labelled, episodes, space))
+fn format_err(e: astra_dataset::DatasetError) -> ExportError {
+    use astra_dataset::DatasetError as E;
+    let (path, message) = match e {
+        E::Io { path, message } | E::Parse { path, message } => (path, message),
+        E::Format { path, found } => (
+            path,
+            format!("format {found:?}: this export reads {}", FORMATS.join(", ")),
+        ),
+    };
+    ExportError::Dataset { path, message }
 }
 
-/// `dataset.json`'s action space also lists the derived `bins`; the type takes the rest.
-fn strip_bins(v: &Value) -> Value {
-    let mut v = v.clone();
-    if let Some(o) = v.as_object_mut() {
-        o.remove("bins");
+/// The header, the action space and every episode of an `astra generate` dataset folder.
+type Source = (Header, ActionSpace, Vec<(PathBuf, format::Episode)>);
+
+fn read(dir: &Path) -> Result<Source, ExportError> {
+    let header = Header::read(dir).map_err(format_err)?;
+    let a = &header.action_space;
+    let space = ActionSpace {
+        lo: a.lo,
+        hi: a.hi,
+        position_bins: a.position_bins,
+        rotation_bins: a.rotation_bins,
+    };
+    space
+        .validate()
+        .map_err(|e| bad(&dir.join(astra_dataset::HEADER_FILE), e.to_string()))?;
+    let files = astra_dataset::episode_files(dir).map_err(format_err)?;
+    let mut episodes = Vec::with_capacity(files.len());
+    for f in files {
+        let e = format::Episode::read(&f).map_err(format_err)?;
+        episodes.push((f, e));
     }
-    v
+    Ok((header, space, episodes))
 }
 
 type Parsed = (Episode, Vec<Vec<Vec<f64>>>, Vec<Vec<f64>>, usize);
 
 fn episode(
     path: &Path,
-    v: &Value,
+    v: &format::Episode,
     proprio: usize,
     features: usize,
     labelled: bool,
     space: &ActionSpace,
 ) -> Result<Parsed, ExportError> {
-    let index = v
-        .get("index")
-        .and_then(Value::as_i64)
-        .ok_or_else(|| bad(path, "`index` is missing or not an integer"))?;
-    let seed = v
-        .get("seed")
-        .and_then(Value::as_u64)
-        .ok_or_else(|| bad(path, "`seed` is missing or not an integer"))?;
-    let success = v
-        .get("success")
-        .and_then(Value::as_bool)
-        .ok_or_else(|| bad(path, "`success` is missing or not a boolean"))?;
-    let prompt = v
-        .get("prompt")
-        .and_then(Value::as_str)
-        .ok_or_else(|| bad(path, "`prompt` is missing or not a string"))?
-        .to_string();
-    let steps = v
-        .get("steps")
-        .and_then(Value::as_array)
-        .ok_or_else(|| bad(path, "`steps` is missing or not an array"))?;
-    let mut frames = Vec::with_capacity(steps.len());
+    let mut frames = Vec::with_capacity(v.steps.len());
     let (mut all_objects, mut all_proprio) = (Vec::new(), Vec::new());
     let mut skipped = 0;
-    for (t, s) in steps.iter().enumerate() {
-        let p = numbers(&s["proprio"], &format!("steps[{t}].proprio"), proprio, path)?;
-        let objs = s["objects"]
-            .as_array()
-            .ok_or_else(|| bad(path, format!("steps[{t}].objects is not an array")))?
+    for (t, s) in v.steps.iter().enumerate() {
+        let p = numbers(&s.proprio, &format!("steps[{t}].proprio"), proprio, path)?;
+        let objs = s
+            .objects
             .iter()
             .enumerate()
             .map(|(k, o)| numbers(o, &format!("steps[{t}].objects[{k}]"), features, path))
             .collect::<Result<Vec<_>, _>>()?;
         // A keypose the action space could not discretise is stored as `[]`; the trainer
         // skips such steps (policy::data), and so does the export.
-        let empty = |v: Option<&Value>| v.and_then(Value::as_array).is_some_and(Vec::is_empty);
-        if empty(s.get("action")) || (labelled && empty(s.get("label"))) {
+        if s.action.is_empty() || (labelled && s.label.as_ref().is_some_and(Vec::is_empty)) {
             skipped += 1;
             continue;
         }
-        let executed = bins_of(&s["action"], &format!("steps[{t}].action"), space, path)?;
-        let target = match s.get("label") {
+        let executed = bins_of(&s.action, &format!("steps[{t}].action"), space, path)?;
+        let target = match &s.label {
             Some(l) if labelled => bins_of(l, &format!("steps[{t}].label"), space, path)?,
             _ if labelled => {
                 return Err(bad(
@@ -358,10 +288,10 @@ fn episode(
     }
     Ok((
         Episode {
-            index,
-            seed,
-            success,
-            prompt,
+            index: v.index as i64,
+            seed: v.seed,
+            success: v.success,
+            prompt: v.prompt.clone(),
             frames,
         },
         all_objects,
@@ -498,7 +428,9 @@ pub fn export(
     if out.exists() {
         return Err(ExportError::Exists(out.to_path_buf()));
     }
-    let (proprio_names, object_names, labelled, raw, space) = read(dataset)?;
+    let (header, space, raw) = read(dataset)?;
+    let labelled = header.labelled();
+    let (proprio_names, object_names) = (&header.proprio_features, &header.object_features);
     let (p, f) = (proprio_names.len(), object_names.len());
     let mut episodes = Vec::new();
     let (mut empty, mut skipped_steps) = (0, 0);
@@ -572,8 +504,8 @@ pub fn export(
         &episodes,
         &tasks,
         &task_of,
-        &proprio_names,
-        &object_names,
+        proprio_names,
+        object_names,
         k,
         options,
     )

@@ -1,5 +1,5 @@
-//! Training data: the `astra-demos-v1`/`-v2` datasets `astra generate` writes (format documented in
-//! `scenarios/src/dataset.rs`), and a synthetic generator for tests and smoke runs.
+//! Training data: the `astra-demos-v1`/`-v2` datasets `astra generate` writes (the format:
+//! [`astra_dataset`]), and a synthetic generator for tests and smoke runs.
 //!
 //! The loader reads `dataset.json` (checks the format, the feature counts and the action
 //! bins against the model), then every `episodes/*.json` in name order. Each episode becomes
@@ -9,10 +9,10 @@
 
 use std::path::Path;
 
+use astra_dataset::{Episode, Header};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde_json::Value;
 
 use crate::PolicyError;
 use crate::batch::{Step, Trajectory};
@@ -21,7 +21,7 @@ use crate::vocab::Vocabulary;
 
 /// The dataset formats the loader reads: `astra-demos-v2` is v1 plus an optional `label`
 /// (the expert's bins for the state, when another actor acted) and `actor` per step.
-pub const FORMATS: [&str; 2] = ["astra-demos-v1", "astra-demos-v2"];
+pub const FORMATS: [&str; 2] = astra_dataset::FORMATS;
 
 /// A loaded dataset.
 #[derive(Clone, Debug, PartialEq)]
@@ -43,69 +43,41 @@ fn ds_err(path: &Path, what: impl std::fmt::Display) -> PolicyError {
     PolicyError::Dataset(format!("{}: {what}", path.display()))
 }
 
-fn read_json(path: &Path) -> Result<Value, PolicyError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ds_err(path, e))?;
-    serde_json::from_str(&text).map_err(|e| ds_err(path, e))
-}
-
-fn numbers(v: &Value, path: &Path, what: &str) -> Result<Vec<f64>, PolicyError> {
-    v.as_array()
-        .ok_or_else(|| ds_err(path, format!("{what} is not an array")))?
-        .iter()
-        .map(|x| {
-            x.as_f64()
-                .ok_or_else(|| ds_err(path, format!("{what} holds a non-number {x}")))
-        })
-        .collect()
+fn format_err(e: astra_dataset::DatasetError) -> PolicyError {
+    PolicyError::Dataset(e.to_string())
 }
 
 impl Dataset {
     /// Reads the dataset in `dir` for a model of `config`; `seed` orders object tokens.
     pub fn load(dir: &Path, config: &ModelConfig, seed: u64) -> Result<Self, PolicyError> {
-        let meta_path = dir.join("dataset.json");
-        let meta = read_json(&meta_path)?;
-        let format = meta.get("format").and_then(Value::as_str).unwrap_or("");
-        if !FORMATS.contains(&format) {
-            return Err(ds_err(
-                &meta_path,
-                format!("format {format:?}, this version reads {FORMATS:?}"),
-            ));
-        }
-        let count = |key: &str| meta.get(key).and_then(Value::as_array).map_or(0, Vec::len);
-        if count("object_features") != config.object_features {
+        let meta_path = dir.join(astra_dataset::HEADER_FILE);
+        let meta = Header::read(dir).map_err(format_err)?;
+        if meta.object_features.len() != config.object_features {
             return Err(ds_err(
                 &meta_path,
                 format!(
                     "{} object features, the model takes {}",
-                    count("object_features"),
+                    meta.object_features.len(),
                     config.object_features
                 ),
             ));
         }
-        if count("proprio_features") != config.proprio_features {
+        if meta.proprio_features.len() != config.proprio_features {
             return Err(ds_err(
                 &meta_path,
                 format!(
                     "{} proprio features, the model takes {}",
-                    count("proprio_features"),
+                    meta.proprio_features.len(),
                     config.proprio_features
                 ),
             ));
         }
-        let bins: Vec<usize> = numbers(
-            meta.pointer("/action_space/bins").unwrap_or(&Value::Null),
-            &meta_path,
-            "action_space.bins",
-        )?
-        .into_iter()
-        .map(|b| b as usize)
-        .collect();
-        if bins != config.action_bins {
+        if meta.action_space.bins != config.action_bins {
             return Err(ds_err(
                 &meta_path,
                 format!(
-                    "action bins {bins:?}, the model has {:?}",
-                    config.action_bins
+                    "action bins {:?}, the model has {:?}",
+                    meta.action_space.bins, config.action_bins
                 ),
             ));
         }
@@ -123,12 +95,7 @@ impl Dataset {
                 ),
             ));
         }
-        let ep_dir = dir.join("episodes");
-        let files =
-            astra_fs::files_with_extension(&ep_dir, "json").map_err(|e| ds_err(&ep_dir, e))?;
-        if files.is_empty() {
-            return Err(ds_err(&ep_dir, "no episode files"));
-        }
+        let files = astra_dataset::episode_files(dir).map_err(format_err)?;
         let mut out = Self {
             trajectories: Vec::with_capacity(files.len()),
             success: Vec::with_capacity(files.len()),
@@ -138,53 +105,31 @@ impl Dataset {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for f in &files {
-            let (t, ok, task) = read_episode(f, config, &mut rng)?;
+            let e = Episode::read(f).map_err(format_err)?;
+            let t = trajectory(&e, &mut rng);
+            t.validate(config).map_err(|e| ds_err(f, e))?;
             out.labelled.push(t.steps.iter().any(|s| s.label.is_some()));
             out.trajectories.push(t);
-            out.success.push(ok);
-            out.tasks.push(task);
+            out.success.push(e.success);
+            out.tasks.push(e.task);
         }
         Ok(out)
     }
 }
 
-fn read_episode(
-    path: &Path,
-    config: &ModelConfig,
-    rng: &mut ChaCha8Rng,
-) -> Result<(Trajectory, bool, String), PolicyError> {
-    let v = read_json(path)?;
-    let prompt: Vec<u32> = numbers(
-        v.get("prompt_tokens").unwrap_or(&Value::Null),
-        path,
-        "prompt_tokens",
-    )?
-    .into_iter()
-    .map(|x| x as u32)
-    .collect();
-    let success = v.get("success").and_then(Value::as_bool).unwrap_or(false);
-    let task = v
-        .get("task")
-        .and_then(Value::as_str)
-        .unwrap_or("")
-        .to_string();
-    let steps_v = v
-        .get("steps")
-        .and_then(Value::as_array)
-        .ok_or_else(|| ds_err(path, "steps is not an array"))?;
-    let mut steps = Vec::with_capacity(steps_v.len());
+/// The trajectory of an episode: its object tokens in an order drawn from `rng` (the same at
+/// every step), the steps without an action (or with an empty label: a keypose outside the
+/// action space) left out.
+fn trajectory(e: &Episode, rng: &mut ChaCha8Rng) -> Trajectory {
+    let mut steps = Vec::with_capacity(e.steps.len());
     let mut order: Option<Vec<usize>> = None;
-    for (i, s) in steps_v.iter().enumerate() {
-        let what = |f: &str| format!("steps[{i}].{f}");
-        let objects_v = s
-            .get("objects")
-            .and_then(Value::as_array)
-            .ok_or_else(|| ds_err(path, format!("{} is not an array", what("objects"))))?;
-        let mut objects = Vec::with_capacity(objects_v.len());
-        for (j, o) in objects_v.iter().enumerate() {
-            let f = numbers(o, path, &what(&format!("objects[{j}]")))?;
-            objects.push(f.into_iter().map(|x| x as f32).collect::<Vec<f32>>());
-        }
+    let bins = |b: &[usize]| b.iter().map(|&x| x as u32).collect::<Vec<u32>>();
+    for s in &e.steps {
+        let mut objects: Vec<Vec<f32>> = s
+            .objects
+            .iter()
+            .map(|o| o.iter().map(|&x| x as f32).collect())
+            .collect();
         let ord = order.get_or_insert_with(|| {
             let mut o: Vec<usize> = (0..objects.len()).collect();
             o.shuffle(rng);
@@ -193,45 +138,22 @@ fn read_episode(
         if ord.len() == objects.len() {
             objects = ord.iter().map(|&k| objects[k].clone()).collect();
         }
-        let proprio: Vec<f32> = numbers(
-            s.get("proprio").unwrap_or(&Value::Null),
-            path,
-            &what("proprio"),
-        )?
-        .into_iter()
-        .map(|x| x as f32)
-        .collect();
-        let action: Vec<u32> = numbers(
-            s.get("action").unwrap_or(&Value::Null),
-            path,
-            &what("action"),
-        )?
-        .into_iter()
-        .map(|x| x as u32)
-        .collect();
-        let label: Option<Vec<u32>> = match s.get("label") {
-            None | Some(Value::Null) => None,
-            Some(l) => Some(
-                numbers(l, path, &what("label"))?
-                    .into_iter()
-                    .map(|x| x as u32)
-                    .collect(),
-            ),
-        };
-        if action.is_empty() || label.as_ref().is_some_and(Vec::is_empty) {
+        let label = s.label.as_deref().map(bins);
+        if s.action.is_empty() || label.as_ref().is_some_and(Vec::is_empty) {
             // The generator writes an empty action for a keypose outside the action space.
             continue;
         }
         steps.push(Step {
             objects,
-            proprio,
-            action,
+            proprio: s.proprio.iter().map(|&x| x as f32).collect(),
+            action: bins(&s.action),
             label,
         });
     }
-    let t = Trajectory { prompt, steps };
-    t.validate(config).map_err(|e| ds_err(path, e))?;
-    Ok((t, success, task))
+    Trajectory {
+        prompt: e.prompt_tokens.clone(),
+        steps,
+    }
 }
 
 /// Synthetic trajectories with the layout of `config`, for tests and smoke runs.

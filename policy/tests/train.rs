@@ -303,11 +303,15 @@ fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
     let c = &cfg.model;
     let dir = tmp("dataset");
     std::fs::create_dir_all(dir.join("episodes")).unwrap();
+    // A header as `astra generate` writes it (before labelled data: no actor, labels, ...).
     let meta = serde_json::json!({
         "format": "astra-demos-v1",
+        "suite": "s", "split": "train", "seed": 0, "episodes": 1, "grasp_noise_m": 0.01,
         "object_features": vec!["f"; c.object_features],
         "proprio_features": vec!["p"; c.proprio_features],
-        "action_space": {"bins": c.action_bins},
+        "action_space": {"lo": [0.2, -0.5, 0.0], "hi": [0.8, 0.5, 0.5],
+            "position_bins": [10, 10, 5], "rotation_bins": 8, "bins": c.action_bins},
+        "vocab": "vocab.txt",
     });
     std::fs::write(dir.join("dataset.json"), meta.to_string()).unwrap();
     std::fs::write(dir.join("vocab.txt"), "<pad>\n<unk>\npick\nred\n").unwrap();
@@ -317,10 +321,11 @@ fn dataset_loader_reads_the_demo_format_and_names_bad_files() {
         v
     };
     let ep = serde_json::json!({
-        "task": "t", "success": true, "prompt_tokens": [1, 2],
+        "index": 0, "task": "t", "split": "train", "seed": 5, "prompt": "pick red",
+        "success": true, "prompt_tokens": [1, 2], "grasp_attempts": 1, "regrasps": 0,
         "steps": [
-            {"objects": [obj(1.0), obj(2.0), obj(3.0)], "proprio": vec![0.5; c.proprio_features], "action": [1, 2, 3, 4, 5, 6, 1]},
-            {"objects": [obj(1.0), obj(2.0), obj(3.0)], "proprio": vec![0.5; c.proprio_features], "action": []},
+            {"objects": [obj(1.0), obj(2.0), obj(3.0)], "proprio": vec![0.5; c.proprio_features], "action": [1, 2, 3, 4, 5, 6, 1], "outcome": "reached"},
+            {"objects": [obj(1.0), obj(2.0), obj(3.0)], "proprio": vec![0.5; c.proprio_features], "action": [], "outcome": "reached"},
         ],
     });
     std::fs::write(dir.join("episodes/000000.json"), ep.to_string()).unwrap();

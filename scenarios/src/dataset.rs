@@ -1,37 +1,20 @@
-//! Demonstration datasets: what `astra generate` writes and the policy trains on.
-//!
-//! A dataset is a folder:
-//!
-//! - `dataset.json`: `{"format": "astra-demos-v1", "suite", "split", "seed", "episodes",
-//!   "grasp_noise_m", "action_space": {"lo", "hi", "position_bins", "rotation_bins", "bins"},
-//!   "object_features": [..names..], "proprio_features": [..names..], "vocab": "vocab.txt"}`.
-//!   Every shard writes the same file, so shards merge by copying their folders together.
-//! - `vocab.txt`: the tokenizer's vocabulary (see [`crate::language`]).
-//! - `episodes/NNNNNN.json`, one per episode (its global index, six digits): `{"index",
-//!   "task", "split", "seed", "prompt", "prompt_tokens": [ids], "success", "grasp_attempts",
-//!   "regrasps", "steps": [{"objects": [[F numbers], ...], "proprio": [P numbers],
-//!   "action": [7 bins], "outcome"}]}`. Format `astra-demos-v2` (labelled data: DART,
-//!   DAgger) adds to every step `"label": [7 bins]` (the expert's keypose for the observation,
-//!   [`crate::expert::Expert::label`]; the training target) and `"actor"` (`expert` or
-//!   `learner`: who chose the executed `action`). `objects` holds one token per object in the scene
-//!   (target, distractors and container, in scene order; the number varies between episodes)
-//!   with the features [`OBJECT_FEATURES`]: the vocabulary ids of its kind, colour and size
-//!   words (`regular` has id 0, the padding id), whether it is a container, its position (m)
-//!   and orientation quaternion (x, y, z, w), the yaw and height of its clean top-down grasp
-//!   for the hand as it is and its bottom's height (`grasp_yaw`, rad, `grasp_z`, `bottom_z`,
-//!   m; a container's rim and floor heights; [`crate::expert::grasp_features`]); the header's
-//!   `object_features` lists the names: older datasets have the first 11 or 12. `proprio` is [`PROPRIO_FEATURES`]: the 8 joint
-//!   positions, the gripper width, whether the gripper reports a grasp, and the TCP position
-//!   and quaternion. Actions are the keypose's bins in [`crate::ACTION_NAMES`] order.
-//! - `summary-I-of-N.json` per shard: `{"shard": [I, N], "episodes", "successes",
-//!   "grasp_attempts", "regrasps", "indices": [..]}`.
+//! Demonstration datasets: what `astra generate` writes and the policy trains on. The format
+//! is [`astra_dataset`]'s types (the header, the episodes, the shards' summaries); this module
+//! fills them from episode records: the object tokens ([`OBJECT_FEATURES`]: the vocabulary
+//! ids of the object's kind, colour and size words (`regular` has id 0, the padding id),
+//! whether it is a container, its position (m) and orientation quaternion (x, y, z, w), the
+//! yaw and height of its clean top-down grasp for the hand as it is and its bottom's height
+//! (`grasp_yaw`, rad, `grasp_z`, `bottom_z`, m; a container's rim and floor heights;
+//! [`crate::expert::grasp_features`]); older datasets have the first 11 or 12), the
+//! proprioception ([`PROPRIO_FEATURES`]: the 8 joint positions, the gripper width, whether the
+//! gripper reports a grasp, and the TCP position and quaternion) and the actions as the
+//! keypose's bins in [`crate::ACTION_NAMES`] order. Every object in the scene has a token
+//! (target, distractors and container, in scene order; the number varies between episodes).
 //!
 //! Files contain no wall-clock times, so the same suite, seed and options give byte-identical
-//! datasets; each file is written to a temporary name and renamed into place.
+//! datasets; each file is written whole or not at all.
 
-use std::path::Path;
-
-use serde_json::{Value, json};
+pub use astra_dataset::{ActionBins, Episode, Header, Step, Summary};
 
 use crate::action::ActionSpace;
 use crate::catalogue::{Catalogue, Size};
@@ -146,44 +129,49 @@ pub fn proprio(obs: &Observation) -> Vec<f64> {
     v
 }
 
-/// One episode as the dataset stores it.
-pub fn episode_json(
+/// One episode as the dataset stores it: `index` in the dataset, the steps' actions (and,
+/// where the record has them, labels and actors) as the bins of `space` (empty for a keypose
+/// outside it).
+pub fn episode(
     index: usize,
     r: &EpisodeRecord,
     vocab: &Tokenizer,
     catalogue: &Catalogue,
     space: &ActionSpace,
-) -> Value {
-    json!({
-        "index": index,
-        "task": r.task,
-        "split": r.split,
-        "seed": r.seed,
-        "prompt": r.prompt,
-        "prompt_tokens": vocab.encode(&r.prompt),
-        "success": r.success,
-        "grasp_attempts": r.grasp_attempts,
-        "regrasps": r.regrasps,
-        "steps": r.steps.iter().map(|s| {
-            let mut step = json!({
-                "objects": object_tokens(&s.observation, vocab, catalogue),
-                "proprio": proprio(&s.observation),
-                "action": space.discretise(&s.action).map(|b| b.to_vec()).unwrap_or_default(),
-                "outcome": s.outcome.kind(),
-            });
-            if let Some(l) = &s.label {
-                step["label"] =
-                    json!(space.discretise(l).map(|b| b.to_vec()).unwrap_or_default());
-            }
-            if let Some(a) = s.actor {
-                step["actor"] = json!(a.name());
-            }
-            step
-        }).collect::<Vec<_>>(),
-    })
+) -> Episode {
+    let bins = |k| space.discretise(k).map(|b| b.to_vec()).unwrap_or_default();
+    Episode {
+        index,
+        task: r.task.clone(),
+        split: r.split.clone(),
+        seed: r.seed,
+        prompt: r.prompt.clone(),
+        prompt_tokens: vocab.encode(&r.prompt),
+        success: r.success,
+        grasp_attempts: r.grasp_attempts,
+        regrasps: r.regrasps,
+        steps: r
+            .steps
+            .iter()
+            .map(|s| Step {
+                objects: object_tokens(&s.observation, vocab, catalogue),
+                proprio: proprio(&s.observation),
+                action: bins(&s.action),
+                outcome: s.outcome.kind().to_string(),
+                label: s.label.as_ref().map(bins),
+                actor: s.actor.map(|a| a.name().to_string()),
+            })
+            .collect(),
+    }
 }
 
-/// Writes `text` to `path` whole or not at all ([`astra_fs::write_atomic`]).
-pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
-    astra_fs::write_atomic(path, text.as_bytes())
+/// The dataset's action space as its header states it.
+pub fn action_bins(space: &ActionSpace) -> ActionBins {
+    ActionBins {
+        lo: space.lo,
+        hi: space.hi,
+        position_bins: space.position_bins,
+        rotation_bins: space.rotation_bins,
+        bins: space.bins().to_vec(),
+    }
 }

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use astra_mpc::scenarios::dataset::{
-    OBJECT_FEATURES, PROPRIO_FEATURES, episode_json, write_atomic,
+    Episode, Header, OBJECT_FEATURES, PROPRIO_FEATURES, Summary, action_bins, episode,
 };
 use astra_mpc::scenarios::episode::{Actor, Policy};
 use astra_mpc::scenarios::eval::{episode_seed, run_task};
@@ -92,13 +92,12 @@ struct Written {
 }
 
 /// The summary entry of an episode file already written (for `--resume`).
-fn written_from(index: usize, v: &serde_json::Value) -> Option<Written> {
-    (v.get("index")?.as_u64()? as usize == index).then_some(())?;
-    Some(Written {
+fn written_from(index: usize, e: &Episode) -> Option<Written> {
+    (e.index == index).then_some(Written {
         index,
-        success: v.get("success")?.as_bool()?,
-        grasp_attempts: v.get("grasp_attempts")?.as_u64()? as usize,
-        regrasps: v.get("regrasps")?.as_u64()? as usize,
+        success: e.success,
+        grasp_attempts: e.grasp_attempts,
+        regrasps: e.regrasps,
         sim_time_s: 0.0,
     })
 }
@@ -131,33 +130,42 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     let (shard, count) = args.shard.unwrap_or((0, 1));
     let indices: Vec<usize> = (0..args.episodes).filter(|i| i % count == shard).collect();
     let episodes_dir = args.out.join("episodes");
-    if args.resume && args.out.join("dataset.json").is_file() {
+    let runner = astra_mpc::scenarios::episode::RUNNER;
+    if args.resume && args.out.join(astra_mpc::dataset::HEADER_FILE).is_file() {
         // The header must be this command's: a resume into another dataset would mix them.
-        let old: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(args.out.join("dataset.json"))
-                .context("reading dataset.json")?,
-        )
-        .with_context(|| format!("{}: dataset.json is not JSON", args.out.display()))?;
-        for (key, want) in [
-            ("seed", json!(args.seed)),
-            ("episodes", json!(args.episodes)),
-            ("grasp_noise_m", json!(args.grasp_noise)),
-            ("actor", json!(args.policy.name())),
-            ("beta", json!(args.beta)),
-            ("miss_first", json!(args.miss_first)),
-            ("runner", json!(astra_mpc::scenarios::episode::RUNNER)),
-            ("object_features", json!(OBJECT_FEATURES)),
+        let old = Header::read(&args.out)?;
+        // What the old header says (None: it does not say) against what this command gives.
+        for (key, was, want) in [
+            ("seed", Some(json!(old.seed)), json!(args.seed)),
+            ("episodes", Some(json!(old.episodes)), json!(args.episodes)),
+            (
+                "grasp_noise_m",
+                Some(json!(old.grasp_noise_m)),
+                json!(args.grasp_noise),
+            ),
+            (
+                "actor",
+                old.actor.as_ref().map(|a| json!(a)),
+                json!(args.policy.name()),
+            ),
+            ("beta", old.beta.map(|b| json!(b)), json!(args.beta)),
+            (
+                "miss_first",
+                old.miss_first.map(|m| json!(m)),
+                json!(args.miss_first),
+            ),
+            // Datasets from before the header named its runner were generated open loop.
+            ("runner", Some(json!(old.runner())), json!(runner)),
+            (
+                "object_features",
+                Some(json!(old.object_features)),
+                json!(OBJECT_FEATURES),
+            ),
         ] {
-            // Datasets from before dataset.json named its runner were generated open loop.
-            let was = match (key, old.get(key)) {
-                ("runner", None) => Some(json!("open-loop")),
-                (_, v) => v.cloned(),
-            };
-            if was.as_ref().is_some_and(|v| *v != want) {
+            if let Some(was) = was.filter(|v| *v != want) {
                 bail!(
-                    "--resume: {} was written with {key} = {}, this command gives {want}",
-                    args.out.display(),
-                    was.clone().unwrap_or_default()
+                    "--resume: {} was written with {key} = {was}, this command gives {want}",
+                    args.out.display()
                 );
             }
         }
@@ -166,29 +174,29 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         .with_context(|| format!("creating {}", episodes_dir.display()))?;
     let vocab = vocabulary(&suite.catalogue);
     let space = ActionSpace::default();
-    let header = json!({
-        "format": if args.label.is_some() { "astra-demos-v2" } else { "astra-demos-v1" },
-        "actor": args.policy.name(),
-        "labels": args.label.map(|_| "expert"),
-        "beta": args.beta,
-        "miss_first": args.miss_first,
-        "runner": astra_mpc::scenarios::episode::RUNNER,
-        "suite": suite.name,
-        "split": split.name,
-        "seed": args.seed,
-        "episodes": args.episodes,
-        "grasp_noise_m": args.grasp_noise,
-        "action_space": {
-            "lo": space.lo, "hi": space.hi,
-            "position_bins": space.position_bins, "rotation_bins": space.rotation_bins,
-            "bins": space.bins(),
-        },
-        "object_features": OBJECT_FEATURES,
-        "proprio_features": PROPRIO_FEATURES,
-        "vocab": "vocab.txt",
-    });
-    write_atomic(&args.out.join("dataset.json"), &format!("{header:#}\n"))
-        .with_context(|| format!("writing {}", args.out.display()))?;
+    let header = Header {
+        format: if args.label.is_some() {
+            astra_mpc::dataset::FORMAT_V2
+        } else {
+            astra_mpc::dataset::FORMAT_V1
+        }
+        .to_string(),
+        actor: Some(args.policy.name().to_string()),
+        labels: args.label.map(|_| "expert".to_string()),
+        beta: Some(args.beta),
+        miss_first: Some(args.miss_first),
+        runner: Some(runner.to_string()),
+        suite: suite.name.clone(),
+        split: split.name.clone(),
+        seed: args.seed,
+        episodes: args.episodes,
+        grasp_noise_m: args.grasp_noise,
+        action_space: action_bins(&space),
+        object_features: OBJECT_FEATURES.iter().map(|f| f.to_string()).collect(),
+        proprio_features: PROPRIO_FEATURES.iter().map(|f| f.to_string()).collect(),
+        vocab: astra_mpc::dataset::VOCAB_FILE.to_string(),
+    };
+    header.write(&args.out)?;
     vocab
         .save(args.out.join("vocab.txt"))
         .context("writing the vocabulary")?;
@@ -200,12 +208,9 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         .map(|&i| {
             let task = tasks[i % tasks.len()];
             let seed = episode_seed(args.seed, "generate", i);
-            let path = episodes_dir.join(format!("{i:06}.json"));
+            let path = episodes_dir.join(Episode::file_name(i));
             if args.resume
-                && let Some(w) = std::fs::read_to_string(&path)
-                    .ok()
-                    .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-                    .and_then(|v| written_from(i, &v))
+                && let Some(w) = Episode::read(&path).ok().and_then(|e| written_from(i, &e))
             {
                 progress.skip();
                 return Ok(w);
@@ -257,14 +262,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                 &mut |_| {},
             )
             .with_context(|| format!("episode {i}"))?;
-            write_atomic(
-                &path,
-                &format!(
-                    "{}\n",
-                    episode_json(i, &record, &vocab, &suite.catalogue, &space)
-                ),
-            )
-            .with_context(|| format!("writing {}", path.display()))?;
+            episode(i, &record, &vocab, &suite.catalogue, &space).write(&path)?;
             progress.tick("");
             Ok(Written {
                 index: i,
@@ -280,24 +278,22 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         rows.push(r?);
     }
     let successes = rows.iter().filter(|r| r.success).count();
-    let summary = json!({
-        "shard": [shard, count],
-        "episodes": rows.len(),
-        "successes": successes,
-        "grasp_attempts": rows.iter().map(|r| r.grasp_attempts).sum::<usize>(),
-        "regrasps": rows.iter().map(|r| r.regrasps).sum::<usize>(),
-        "indices": rows.iter().map(|r| r.index).collect::<Vec<_>>(),
-    });
-    let summary_path = args.out.join(format!("summary-{shard}-of-{count}.json"));
-    write_atomic(&summary_path, &format!("{summary:#}\n"))
-        .with_context(|| format!("writing {}", summary_path.display()))?;
+    let summary = Summary {
+        shard: [shard, count],
+        episodes: rows.len(),
+        successes,
+        grasp_attempts: rows.iter().map(|r| r.grasp_attempts).sum(),
+        regrasps: rows.iter().map(|r| r.regrasps).sum(),
+        indices: rows.iter().map(|r| r.index).collect(),
+    };
+    summary.write(&args.out)?;
     let sim: f64 = rows.iter().map(|r| r.sim_time_s).sum();
     emit(&format!(
         "wrote {} episodes to {} ({} successful, {} regrasps); {:.0} s simulated in {:.1} s\n",
         rows.len(),
         args.out.display(),
         successes,
-        summary["regrasps"],
+        summary.regrasps,
         sim,
         wall.elapsed().as_secs_f64()
     ))?;
