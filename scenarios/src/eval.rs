@@ -118,10 +118,29 @@ pub fn run_task(
     })
 }
 
+/// Runs `each(index, task, seed)` for the episodes `indices` of `split`, in parallel: episode
+/// `i` is the split's task `i mod (number of tasks)` with the seed `seed_of(i)`. The results
+/// come back in the order of `indices`; the first error ends the run. The one loop behind
+/// evaluation ([`evaluate_split`]) and dataset generation (`astra generate`).
+pub fn for_each_episode<T: Send, E: Send>(
+    suite: &Suite,
+    split: &Split,
+    indices: &[usize],
+    seed_of: &(dyn Fn(usize) -> u64 + Sync),
+    each: &(dyn Fn(usize, &crate::suite::Task, u64) -> Result<T, E> + Sync),
+) -> Result<Vec<T>, E> {
+    let tasks: Vec<_> = suite.split_tasks(split).collect();
+    indices
+        .par_iter()
+        .map(|&i| each(i, tasks[i % tasks.len()], seed_of(i)))
+        .collect()
+}
+
 /// Runs the episodes `indices` of `split` (`0..n` for all of n; a shard `I/N` takes the
-/// indices `≡ I mod N`), with policies from `make_policy` (one per episode, given the episode's
-/// seed), calling `done(index, record)` as each finishes (in any order: they run in
-/// parallel). Records come back in the order of `indices`.
+/// indices `≡ I mod N`) with the seeds [`episode_seed`]`(seed, split, i)`, with policies from
+/// `make_policy` (one per episode, given the episode's seed), calling `done(index, record)` as
+/// each finishes (in any order: they run in parallel). Records come back in the order of
+/// `indices`.
 pub fn evaluate_split(
     suite: &Suite,
     split: &str,
@@ -133,19 +152,19 @@ pub fn evaluate_split(
     let split: &Split = suite
         .split(split)
         .ok_or_else(|| EvalError::UnknownSplit(split.to_string()))?;
-    let tasks: Vec<_> = suite.split_tasks(split).collect();
     let model = astra_robots::panda();
-    indices
-        .par_iter()
-        .map(|&i| {
-            let task = tasks[i % tasks.len()];
-            let s = episode_seed(seed, &split.name, i);
+    for_each_episode(
+        suite,
+        split,
+        indices,
+        &|i| episode_seed(seed, &split.name, i),
+        &|i, task, s| {
             let mut policy = make_policy(s);
             let record = run_task(&model, suite, split, task, s, policy.as_mut(), &mut |_| {})?;
             done(i, &record);
             Ok(record)
-        })
-        .collect()
+        },
+    )
 }
 
 /// Why an episode failed: the failure taxonomy `astra eval` counts per split.

@@ -10,14 +10,13 @@ use astra_mpc::scenarios::dataset::{
     Episode, Header, OBJECT_FEATURES, PROPRIO_FEATURES, Summary, action_bins, episode,
 };
 use astra_mpc::scenarios::episode::{Actor, Policy};
-use astra_mpc::scenarios::eval::{episode_seed, run_task};
+use astra_mpc::scenarios::eval::{episode_seed, for_each_episode, run_task};
 #[cfg(feature = "policy")]
 use astra_mpc::scenarios::expert::ForcedMiss;
 use astra_mpc::scenarios::expert::{Expert, ExpertOptions, Labelled};
 use astra_mpc::scenarios::language::vocabulary;
 use astra_mpc::scenarios::{ActionSpace, Suite};
 use clap::Args;
-use rayon::prelude::*;
 use serde_json::json;
 
 use super::emit;
@@ -126,7 +125,6 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         bail!("--beta needs --label expert");
     }
     let acting = super::episode::Acting::load(args.policy, args.checkpoint.as_ref(), &suite)?;
-    let tasks: Vec<_> = suite.split_tasks(split).collect();
     let (shard, count) = args.shard.unwrap_or((0, 1));
     let indices: Vec<usize> = (0..args.episodes).filter(|i| i % count == shard).collect();
     let episodes_dir = args.out.join("episodes");
@@ -203,11 +201,12 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     let model = astra_mpc::robots::panda();
     let progress = Progress::new(indices.len(), "episodes", false);
     let wall = Instant::now();
-    let results: Vec<anyhow::Result<Written>> = indices
-        .par_iter()
-        .map(|&i| {
-            let task = tasks[i % tasks.len()];
-            let seed = episode_seed(args.seed, "generate", i);
+    let rows: Vec<Written> = for_each_episode(
+        &suite,
+        split,
+        &indices,
+        &|i| episode_seed(args.seed, "generate", i),
+        &|i, task, seed| -> anyhow::Result<Written> {
             let path = episodes_dir.join(Episode::file_name(i));
             if args.resume
                 && let Some(w) = Episode::read(&path).ok().and_then(|e| written_from(i, &e))
@@ -271,12 +270,8 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
                 regrasps: record.regrasps,
                 sim_time_s: record.sim_time_s,
             })
-        })
-        .collect();
-    let mut rows = Vec::new();
-    for r in results {
-        rows.push(r?);
-    }
+        },
+    )?;
     let successes = rows.iter().filter(|r| r.success).count();
     let summary = Summary {
         shard: [shard, count],
