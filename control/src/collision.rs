@@ -269,6 +269,13 @@ impl CollisionChecker {
     /// # Ok::<(), Box<dyn std::error::Error>>(())
     /// ```
     pub fn new(model: &RobotModel, scene: &Scene) -> Self {
+        let mut checker = Self::robot_alone(model);
+        checker.set_scene(scene);
+        checker
+    }
+
+    /// The robot's own shapes, no scene (not yet rebuilt).
+    fn robot_alone(model: &RobotModel) -> Self {
         let mut robot = Vec::new();
         for c in model.collision_shapes() {
             robot.push(RobotShape {
@@ -281,7 +288,7 @@ impl CollisionChecker {
                 lever: Vec::new(),
             });
         }
-        let mut checker = Self {
+        Self {
             model: model.clone(),
             robot,
             env: Vec::new(),
@@ -292,22 +299,32 @@ impl CollisionChecker {
             group_pairs: Vec::new(),
             axis_joints: Vec::new(),
             env_bounds: EnvBounds::default(),
-        };
+        }
+    }
+
+    /// Checks against `scene` from now on, with nothing attached: the checker is then the one
+    /// [`CollisionChecker::new`] builds for `scene` (the scene as it is at a decision, a body
+    /// left out, another object in the hand: one checker, and one planner, per episode).
+    /// Workspaces ([`CollisionChecker::data`]) made before should be made again.
+    pub fn set_scene(&mut self, scene: &Scene) {
+        self.robot.retain(|s| matches!(s.body, Body::Link(_)));
+        self.attached_names.clear();
+        self.env.clear();
+        self.env_names.clear();
         for b in scene.bodies() {
             if let Geometry::Compound { .. } = b.geometry {
                 // One entry per convex part, so each gets the exact narrow phase and its own
                 // bounds; they share the body's name.
                 for (x, g) in b.geometry.convex_parts() {
                     if let Some(shape) = g.to_parry() {
-                        checker.push_env(&b.name, b.pose * x, shape, Prim::of(g));
+                        self.push_env(&b.name, b.pose * x, shape, Prim::of(g));
                     }
                 }
             } else {
-                checker.push_env(&b.name, b.pose, b.shape.clone(), Prim::of(&b.geometry));
+                self.push_env(&b.name, b.pose, b.shape.clone(), Prim::of(&b.geometry));
             }
         }
-        checker.rebuild();
-        checker
+        self.rebuild();
     }
 
     fn push_env(&mut self, name: &str, pose: IsometryMatrix3<f64>, shape: SharedShape, prim: Prim) {

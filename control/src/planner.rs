@@ -259,6 +259,20 @@ impl Planner {
         })
     }
 
+    /// Plans in `scene` at `limit_scale` of the limits from now on, with nothing attached: the
+    /// planner is then the one [`Planner::new`] builds with them (the scene as it is at each
+    /// decision of an episode, one planner for all of them). A scale outside `(0, 1]` is an
+    /// error and changes nothing.
+    pub fn reset(&mut self, scene: &Scene, limit_scale: f64) -> Result<(), PlanError> {
+        if limit_scale != self.options.limit_scale {
+            self.generator = TrajectoryGenerator::new(&self.model, limit_scale)?;
+            self.options.limit_scale = limit_scale;
+        }
+        self.checker.set_scene(scene);
+        self.data = self.checker.data();
+        Ok(())
+    }
+
     /// The collision checker (e.g. to attach a grasped object).
     pub fn checker_mut(&mut self) -> &mut CollisionChecker {
         &mut self.checker

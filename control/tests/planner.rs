@@ -290,3 +290,65 @@ fn chaining_a_plans_targets_through_the_controller_follows_the_plan() {
         );
     }
 }
+
+/// One planner per episode: a planner reset to another scene and limit scale plans what a new
+/// planner for them plans (the wall scene's RRT-Connect path, its timing and targets), after
+/// it planned in the clutter at another scale with an object attached; its checker then holds
+/// the new scene's bodies, nothing attached, and answers like a new checker along the way. A
+/// scale outside (0, 1] is refused and changes nothing.
+#[test]
+fn a_reset_planner_plans_as_a_new_one() {
+    let panda = astra_robots::panda();
+    let (wall, a, b) = wall_scene();
+    let clutter = scene("clutter.toml");
+    let options = |s| PlanOptions {
+        limit_scale: s,
+        ..PlanOptions::default()
+    };
+    let mut reused = Planner::new(&panda, &clutter, options(0.3)).unwrap();
+    let start = JointState::at_rest(&ready());
+    let mut up = ready();
+    up[3] = -1.8;
+    reused.plan_to_config(&start, &up).unwrap();
+    let object = clutter.objects[0].name.clone();
+    reused
+        .checker_mut()
+        .attach(&object, "panda_hand", &ready())
+        .unwrap();
+    assert_eq!(reused.checker().attached_names(), &[object]);
+
+    reused.reset(&wall, 0.6).unwrap();
+    let mut fresh = Planner::new(&panda, &wall, options(0.6)).unwrap();
+    assert!(reused.checker().attached_names().is_empty());
+    assert_eq!(
+        reused.checker().scene_names(),
+        fresh.checker().scene_names()
+    );
+    assert_eq!(reused.options(), fresh.options());
+    let (mut d1, mut d2) = (reused.checker().data(), fresh.checker().data());
+    for k in 0..=40 {
+        let s = f64::from(k) / 40.0;
+        let q: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x + s * (y - x)).collect();
+        assert_eq!(
+            reused.checker().first_collision(&mut d1, &q).unwrap(),
+            fresh.checker().first_collision(&mut d2, &q).unwrap(),
+            "at {s}"
+        );
+    }
+    let from = JointState::at_rest(&a);
+    let (p, q) = (
+        reused.plan_to_config(&from, &b).unwrap(),
+        fresh.plan_to_config(&from, &b).unwrap(),
+    );
+    assert!(matches!(p.kind, PlanKind::Sampled { .. }), "{:?}", p.kind);
+    assert_eq!(p.path, q.path);
+    assert_eq!(p.targets, q.targets);
+    assert_eq!(p.trajectory.duration(), q.trajectory.duration());
+
+    assert!(reused.reset(&clutter, 1.5).is_err());
+    assert_eq!(reused.options().limit_scale, 0.6);
+    assert_eq!(
+        reused.checker().scene_names(),
+        fresh.checker().scene_names()
+    );
+}

@@ -622,6 +622,8 @@ pub struct Episode<'a> {
     /// The TCP link.
     tcp: astra_robots::LinkId,
     hand: Hand,
+    /// The episode's planner, reset to the scene as it is at each plan ([`plan_keypose`]).
+    planner: Planner,
     container_pose: IsometryMatrix3<f64>,
     disturber: Disturber,
     steps: Vec<StepRecord>,
@@ -656,6 +658,8 @@ impl<'a> Episode<'a> {
             .map(|b| b.pose)
             .unwrap_or_else(IsometryMatrix3::identity);
         let hand = Hand::new(model)?;
+        let planner = Planner::new(model, &setup.scene, PlanOptions::default())
+            .map_err(|e| EpisodeError::Planner(e.to_string()))?;
         let observation = observe(tcp, &setup, &sim);
         let disturber = Disturber::new(&setup);
         let mut episode = Self {
@@ -666,6 +670,7 @@ impl<'a> Episode<'a> {
             sim,
             tcp,
             hand,
+            planner,
             container_pose,
             disturber,
             steps: Vec::new(),
@@ -755,6 +760,7 @@ impl<'a> Episode<'a> {
             params,
             sim,
             hand,
+            planner,
             disturber,
             steps,
             ..
@@ -780,7 +786,9 @@ impl<'a> Episode<'a> {
             }
             on_step(sim);
         };
-        let outcome = execute(model, hand, setup, sim, &action, params, watch, &mut hook)?;
+        let outcome = execute(
+            model, hand, setup, planner, sim, &action, params, watch, &mut hook,
+        )?;
         if let Some(e) = self.disturber.error.take() {
             return Err(e.into());
         }
@@ -988,19 +996,21 @@ fn hand_name(model: &RobotModel) -> &str {
     model.hand().map_or("", |h| model.link(h).name.as_str())
 }
 
-/// A planner in `scene` with the object in the hand, when it is in the scene, attached.
-fn planner_for(
+/// Resets the episode's planner to `scene` at `options`' limit scale, with the object in the
+/// hand, when it is in the scene, attached.
+fn prepare(
+    planner: &mut Planner,
     model: &RobotModel,
     scene: &astra_control::Scene,
     options: &PlanOptions,
     held: Option<&str>,
     q: &[f64],
-) -> Result<Planner, astra_control::planner::PlanError> {
-    let mut planner = Planner::new(model, scene, options.clone())?;
+) -> Result<(), astra_control::planner::PlanError> {
+    planner.reset(scene, options.limit_scale)?;
     if let Some(h) = held.filter(|h| scene.body(h).is_some()) {
         planner.checker_mut().attach(h, hand_name(model), q)?;
     }
-    Ok(planner)
+    Ok(())
 }
 
 /// How many times [`execute`] lifts the hand [`ESCAPE_STEP_M`] out of a contact that makes
@@ -1163,6 +1173,7 @@ fn execute(
     model: &RobotModel,
     hand: &Hand,
     setup: &EpisodeSetup,
+    planner: &mut Planner,
     sim: &mut Sim,
     action: &Keypose,
     params: &EpisodeParams,
@@ -1171,14 +1182,14 @@ fn execute(
 ) -> Result<Outcome, EpisodeError> {
     let time_limit_s = params.time_limit_s;
     let mut carried: Option<String> = None;
-    let mut plan = plan_keypose(model, hand, setup, sim, action, None);
+    let mut plan = plan_keypose(model, hand, setup, planner, sim, action, None);
     if plan.is_err() && is_moving(sim) {
         // A decision that interrupted a motion, and no motion from where the arm is: brake to
         // rest, then plan from there.
         if let Some(o) = brake(model, hand, setup, sim, time_limit_s, on_step)? {
             return Ok(o);
         }
-        plan = plan_keypose(model, hand, setup, sim, action, None);
+        plan = plan_keypose(model, hand, setup, planner, sim, action, None);
     }
     // In contact with what the hand holds or was about to grasp: lift off ESCAPE_STEP_M at a
     // time (up to ESCAPES times: fingers closed deep in a large object, a tipped load under
@@ -1200,7 +1211,7 @@ fn execute(
                 carried = Some(name);
             }
         }
-        plan = plan_keypose(model, hand, setup, sim, action, carried.as_deref());
+        plan = plan_keypose(model, hand, setup, planner, sim, action, carried.as_deref());
     }
     let planned = match plan {
         Ok(p) => p,
@@ -1275,6 +1286,7 @@ fn plan_keypose(
     model: &RobotModel,
     hand: &Hand,
     setup: &EpisodeSetup,
+    planner: &mut Planner,
     sim: &Sim,
     action: &Keypose,
     carried: Option<&str>,
@@ -1298,7 +1310,7 @@ fn plan_keypose(
         },
         ..PlanOptions::default()
     };
-    let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
+    prepare(planner, model, &scene, &options, held.as_deref(), &q)?;
     let start = JointState::at_rest(&q);
     let tcp = sim.link_pose(
         model
@@ -1312,7 +1324,7 @@ fn plan_keypose(
         held,
         scale,
     };
-    match plan_with(&mut planner, &start, tcp.as_ref(), &action.pose) {
+    match plan_with(planner, &start, tcp.as_ref(), &action.pose) {
         Ok(p) => Ok(planned(p, scene, held)),
         Err(PlanError::StartInCollision { a, b }) if is_retreat(tcp.as_ref(), &action.pose) => {
             // Lifting off what the hand or its load rests on (the table under a grasped
@@ -1327,7 +1339,7 @@ fn plan_keypose(
             }
             scene.obstacles.retain(|o| !names.contains(&&o.name));
             scene.objects.retain(|o| !names.contains(&&o.name));
-            let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
+            prepare(planner, model, &scene, &options, held.as_deref(), &q)?;
             let along = tool_line(tcp.as_ref(), &action.pose).unwrap_or(0.0);
             let p = planner.cartesian(&start.q, along)?;
             Ok(planned(p, scene, held))
@@ -1343,8 +1355,8 @@ fn plan_keypose(
                 return Err(first);
             }
             scene.objects.retain(|b| !touching.contains(&b.name));
-            let mut planner = planner_for(model, &scene, &options, held.as_deref(), &q)?;
-            let p = plan_with(&mut planner, &start, tcp.as_ref(), &action.pose)?;
+            prepare(planner, model, &scene, &options, held.as_deref(), &q)?;
+            let p = plan_with(planner, &start, tcp.as_ref(), &action.pose)?;
             Ok(planned(p, scene, held))
         }
     }
