@@ -48,7 +48,7 @@ def main(roots):
     print("\nthe learner's z bin by the label's (count of each):")
     by_label = collections.defaultdict(collections.Counter)
     for a, label, actor, _, _ in rows:
-        if actor == "learner":
+        if actor == "learner" and a:
             by_label[label[2]][a[2]] += 1
     for z in sorted(by_label):
         c = by_label[z]
@@ -57,7 +57,7 @@ def main(roots):
     print("\nby target kind and grasp_z (bins of 1 cm, 3 at a time), learner's decisions within 6 bins:")
     by_kind = collections.defaultdict(list)
     for a, label, actor, gz, kind in rows:
-        if actor == "learner" and abs(a[2] - label[2]) <= 6:
+        if actor == "learner" and a and abs(a[2] - label[2]) <= 6:
             by_kind[(kind, int(gz / DZ) // 3 * 3)].append(a[2] + 0.5 - gz / DZ)
     for (kind, z), errs in sorted(by_kind.items()):
         off = sum(abs(e) > 1.5 for e in errs) / len(errs)

@@ -345,6 +345,14 @@ fn a_reset_planner_plans_as_a_new_one() {
     assert_eq!(p.targets, q.targets);
     assert_eq!(p.trajectory.duration(), q.trajectory.duration());
 
+    // A reset at the same scale keeps its generator: after a plan in the clutter at 0.6, the
+    // wall's plan again.
+    reused.reset(&clutter, 0.6).unwrap();
+    reused.plan_to_config(&start, &up).unwrap();
+    reused.reset(&wall, 0.6).unwrap();
+    let again = reused.plan_to_config(&from, &b).unwrap();
+    assert_eq!((again.path, again.targets), (q.path, q.targets));
+
     assert!(reused.reset(&clutter, 1.5).is_err());
     assert_eq!(reused.options().limit_scale, 0.6);
     assert_eq!(

@@ -112,8 +112,9 @@ fn parse(path: &Path, e: impl std::fmt::Display) -> DatasetError {
 /// The JSON text of `v` with its keys in alphabetical order: `pretty` indented (with a final
 /// newline), otherwise on one line (and the newline).
 fn text(v: &impl Serialize, pretty: bool) -> String {
-    // Through a Value: its maps keep keys sorted, whatever the fields' order.
-    let v = serde_json::to_value(v).unwrap_or(serde_json::Value::Null);
+    // Through a Value: its maps keep keys sorted, whatever the fields' order. The format's
+    // types have string keys and numbers only: they always serialise.
+    let v = serde_json::to_value(v).expect("the dataset types serialise to JSON");
     if pretty {
         format!("{v:#}\n")
     } else {
@@ -145,8 +146,9 @@ pub struct ActionBins {
     pub bins: Vec<usize>,
 }
 
-/// `dataset.json`. The fields from `actor` to `runner` came with labelled data and the
-/// Controller runner: older datasets lack them (read as `None`).
+/// `dataset.json`. Every field is required (`astra generate` has written them all since the
+/// format began) but those from `actor` to `runner`, which came with labelled data and the
+/// Controller runner: older datasets lack them (read as `None`). Unknown fields are ignored.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     /// [`FORMAT_V1`] or [`FORMAT_V2`].
@@ -246,7 +248,7 @@ pub struct Step {
     pub actor: Option<String>,
 }
 
-/// `episodes/NNNNNN.json`.
+/// `episodes/NNNNNN.json`. Every field is required but a step's `label` and `actor`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Episode {
     /// Its index in the dataset.
@@ -388,7 +390,8 @@ mod tests {
         h.write(&dir).expect("writes");
         let t = std::fs::read_to_string(dir.join(HEADER_FILE)).expect("written");
         assert!(t.starts_with("{\n  \"action_space\": {\n"), "{t}");
-        assert!(t.find("\"actor\"") < t.find("\"beta\"") && t.ends_with("}\n"));
+        let at = |k: &str| t.find(&format!("\"{k}\"")).expect(k);
+        assert!(at("actor") < at("beta") && t.ends_with("}\n"));
         assert_eq!(Header::read(&dir).expect("reads"), h);
         assert!(h.labelled());
 

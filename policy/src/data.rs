@@ -106,7 +106,8 @@ impl Dataset {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for f in &files {
             let e = Episode::read(f).map_err(format_err)?;
-            let t = trajectory(&e, &mut rng);
+            let t = trajectory(&e, &mut rng)
+                .map_err(|b| ds_err(f, format!("bin {b} is beyond any action dimension's bins")))?;
             t.validate(config).map_err(|e| ds_err(f, e))?;
             out.labelled.push(t.steps.iter().any(|s| s.label.is_some()));
             out.trajectories.push(t);
@@ -119,11 +120,15 @@ impl Dataset {
 
 /// The trajectory of an episode: its object tokens in an order drawn from `rng` (the same at
 /// every step), the steps without an action (or with an empty label: a keypose outside the
-/// action space) left out.
-fn trajectory(e: &Episode, rng: &mut ChaCha8Rng) -> Trajectory {
+/// action space) left out. A bin too large for a `u32` is an error (the bin).
+fn trajectory(e: &Episode, rng: &mut ChaCha8Rng) -> Result<Trajectory, usize> {
     let mut steps = Vec::with_capacity(e.steps.len());
     let mut order: Option<Vec<usize>> = None;
-    let bins = |b: &[usize]| b.iter().map(|&x| x as u32).collect::<Vec<u32>>();
+    let bins = |b: &[usize]| {
+        b.iter()
+            .map(|&x| u32::try_from(x).map_err(|_| x))
+            .collect::<Result<Vec<u32>, usize>>()
+    };
     for s in &e.steps {
         let mut objects: Vec<Vec<f32>> = s
             .objects
@@ -138,7 +143,7 @@ fn trajectory(e: &Episode, rng: &mut ChaCha8Rng) -> Trajectory {
         if ord.len() == objects.len() {
             objects = ord.iter().map(|&k| objects[k].clone()).collect();
         }
-        let label = s.label.as_deref().map(bins);
+        let label = s.label.as_deref().map(bins).transpose()?;
         if s.action.is_empty() || label.as_ref().is_some_and(Vec::is_empty) {
             // The generator writes an empty action for a keypose outside the action space.
             continue;
@@ -146,14 +151,14 @@ fn trajectory(e: &Episode, rng: &mut ChaCha8Rng) -> Trajectory {
         steps.push(Step {
             objects,
             proprio: s.proprio.iter().map(|&x| x as f32).collect(),
-            action: bins(&s.action),
+            action: bins(&s.action)?,
             label,
         });
     }
-    Trajectory {
+    Ok(Trajectory {
         prompt: e.prompt_tokens.clone(),
         steps,
-    }
+    })
 }
 
 /// Synthetic trajectories with the layout of `config`, for tests and smoke runs.

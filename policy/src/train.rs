@@ -241,8 +241,9 @@ pub fn train_on(
 /// of a seeded initialisation: a warm start, e.g. the next DAgger round from the last one's
 /// model. The optimiser starts fresh; `init`'s model configuration must equal `config`'s but
 /// for the binned input maps ([`crate::config::ModelConfig::same_parameters`]: the model then
-/// runs with `config`'s), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows of the always-fresh words are drawn
-/// again ([`crate::init::redraw_word_rows`]) instead of taken from `init`.
+/// runs with `config`'s), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows
+/// of the always-fresh words are drawn again ([`crate::init::redraw_word_rows`]) instead of
+/// taken from `init`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_from(
     device: &Device,

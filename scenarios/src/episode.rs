@@ -658,8 +658,15 @@ impl<'a> Episode<'a> {
             .map(|b| b.pose)
             .unwrap_or_else(IsometryMatrix3::identity);
         let hand = Hand::new(model)?;
-        let planner = Planner::new(model, &setup.scene, PlanOptions::default())
-            .map_err(|e| EpisodeError::Planner(e.to_string()))?;
+        let planner = Planner::new(
+            model,
+            &setup.scene,
+            PlanOptions {
+                limit_scale: FREE_SPEED,
+                ..PlanOptions::default()
+            },
+        )
+        .map_err(|e| EpisodeError::Planner(e.to_string()))?;
         let observation = observe(tcp, &setup, &sim);
         let disturber = Disturber::new(&setup);
         let mut episode = Self {

@@ -120,8 +120,10 @@ pub fn run_task(
 
 /// Runs `each(index, task, seed)` for the episodes `indices` of `split`, in parallel: episode
 /// `i` is the split's task `i mod (number of tasks)` with the seed `seed_of(i)`. The results
-/// come back in the order of `indices`; the first error ends the run. The one loop behind
-/// evaluation ([`evaluate_split`]) and dataset generation (`astra generate`).
+/// come back in the order of `indices`. Every episode runs even when one fails (generation
+/// writes each as it ends: nothing of the others is lost); the error of the failed episode
+/// that comes first in `indices` is returned. The one loop behind evaluation
+/// ([`evaluate_split`]) and dataset generation (`astra generate`).
 pub fn for_each_episode<T: Send, E: Send>(
     suite: &Suite,
     split: &Split,
@@ -130,10 +132,11 @@ pub fn for_each_episode<T: Send, E: Send>(
     each: &(dyn Fn(usize, &crate::suite::Task, u64) -> Result<T, E> + Sync),
 ) -> Result<Vec<T>, E> {
     let tasks: Vec<_> = suite.split_tasks(split).collect();
-    indices
+    let all: Vec<Result<T, E>> = indices
         .par_iter()
         .map(|&i| each(i, tasks[i % tasks.len()], seed_of(i)))
-        .collect()
+        .collect();
+    all.into_iter().collect()
 }
 
 /// Runs the episodes `indices` of `split` (`0..n` for all of n; a shard `I/N` takes the
