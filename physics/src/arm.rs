@@ -7,8 +7,8 @@
 
 use std::collections::HashSet;
 
-use astra_robots::{JacobianFrame, KinematicsData, LinkId, RobotModel, frame_jacobian};
-use nalgebra::{IsometryMatrix3, Matrix6xX, Vector3};
+use astra_robots::{DynamicsData, GRAVITY, LinkId, RobotModel, inverse_dynamics};
+use nalgebra::{IsometryMatrix3, Vector3};
 use rapier3d::prelude::*;
 
 use crate::convert::from_pose;
@@ -60,13 +60,11 @@ pub(crate) struct Arm {
 /// The feed-forward torques and the scratch they are computed in (nothing is allocated per
 /// step).
 struct Feedforward {
-    kin: KinematicsData,
-    jac: Matrix6xX<f64>,
-    jac_ahead: Matrix6xX<f64>,
+    dynamics: DynamicsData,
     /// The joint positions the torques are computed at.
     q: Vec<f64>,
-    /// `q + H q̇*`, for the finite difference of the velocity terms.
-    q_ahead: Vec<f64>,
+    /// Zero velocities and accelerations (the reference motion without the inertial part).
+    zeros: Vec<f64>,
     /// The torques.
     tau: Vec<f64>,
 }
@@ -91,7 +89,6 @@ impl Arm {
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
         model: &RobotModel,
-        kin: KinematicsData,
         dofs: Vec<DofJoint>,
         link_bodies: Vec<(RigidBodyHandle, IsometryMatrix3<f64>)>,
         link_colliders: Vec<Vec<ColliderHandle>>,
@@ -114,11 +111,9 @@ impl Arm {
             target_qd: vec![0.0; nq],
             target_qdd: vec![0.0; nq],
             feedforward: Feedforward {
-                kin,
-                jac: Matrix6xX::zeros(nq),
-                jac_ahead: Matrix6xX::zeros(nq),
+                dynamics: DynamicsData::new(model),
                 q: Vec::with_capacity(nq),
-                q_ahead: vec![0.0; nq],
+                zeros: vec![0.0; nq],
                 tau: vec![0.0; nq],
             },
         }
@@ -254,11 +249,10 @@ impl Arm {
 }
 
 impl Feedforward {
-    /// The feed-forward joint torques at `self.q`: gravity `Σ J_comᵀ m (0, 0, 9.81)` and the
-    /// reference motion's inertial torque `Σ J_comᵀ m a_com + J_ωᵀ (I α + ω × I ω)` with
-    /// `a_com = J_com q̈* + J̇_com q̇*`, `α = J_ω q̈* + J̇_ω q̇*`, `ω = J_ω q̇*` (i.e.
-    /// `M(q) q̈* + C(q, q̇*) q̇*`; the `J̇ q̇*` terms by a forward difference along `q̇*`), as
-    /// `gravity` and `inertia` enable.
+    /// The feed-forward joint torques at `self.q`: `τ = M(q) q̈* + C(q, q̇*) q̇* + g(q)`
+    /// ([`astra_robots::inverse_dynamics`] at the measured positions and the reference
+    /// motion's velocity and acceleration), the gravity term as `gravity`, the others as
+    /// `inertia` enable.
     fn compute(
         &mut self,
         model: &RobotModel,
@@ -267,101 +261,25 @@ impl Feedforward {
         target_qd: &[f64],
         target_qdd: &[f64],
     ) -> Result<(), SimError> {
-        let Self {
-            kin,
-            jac,
-            jac_ahead,
-            q,
-            q_ahead,
-            tau,
-        } = self;
-        tau.fill(0.0);
-        let g = if gravity {
-            Vector3::new(0.0, 0.0, 9.81)
+        let g = if gravity { GRAVITY } else { Vector3::zeros() };
+        let (qd, qdd) = if inertia {
+            (target_qd, target_qdd)
         } else {
-            Vector3::zeros()
+            (&self.zeros[..], &self.zeros[..])
         };
-        let accel = inertia && target_qdd.iter().any(|a| *a != 0.0);
-        let moving = inertia && target_qd.iter().any(|v| *v != 0.0);
-        const H: f64 = 1e-6;
-        if moving {
-            for (a, (qi, vi)) in q_ahead.iter_mut().zip(q.iter().zip(target_qd)) {
-                *a = qi + H * vi;
-            }
-        }
-        for (li, link) in model.links().iter().enumerate() {
-            let Some(inertial) = link.inertial else {
-                continue;
-            };
-            if link.parent_joint.is_none() {
-                continue;
-            }
-            let x = frame_jacobian(model, kin, q, LinkId(li), JacobianFrame::WorldAligned, jac)
-                .map_err(|e| SimError::BadInput {
-                    what: "joint state",
-                    reason: e.to_string(),
-                })?;
-            let com = x * nalgebra::Point3::from(inertial.origin.translation.vector);
-            let r = com.coords - x.translation.vector;
-            // The COM's linear and the link's angular acceleration from q̈*.
-            let (mut a_com, mut alpha) = (Vector3::zeros(), Vector3::zeros());
-            if accel {
-                for (d, &a) in target_qdd.iter().enumerate() {
-                    let c = jac.column(d);
-                    let w = Vector3::new(c[3], c[4], c[5]);
-                    a_com += (Vector3::new(c[0], c[1], c[2]) + w.cross(&r)) * a;
-                    alpha += w * a;
-                }
-            }
-            let rot = x.rotation * inertial.origin.rotation;
-            let inertia_w = rot.matrix() * inertial.inertia * rot.matrix().transpose();
-            let mut gyro = Vector3::zeros();
-            if moving {
-                // Velocities of the COM and the link along q̇*, here and a step H ahead.
-                let xa = frame_jacobian(
-                    model,
-                    kin,
-                    q_ahead,
-                    LinkId(li),
-                    JacobianFrame::WorldAligned,
-                    jac_ahead,
-                )
-                .map_err(|e| SimError::BadInput {
-                    what: "joint state",
-                    reason: e.to_string(),
-                })?;
-                let com_a = xa * nalgebra::Point3::from(inertial.origin.translation.vector);
-                let r_a = com_a.coords - xa.translation.vector;
-                let (mut v0, mut w0, mut v1, mut w1) = (
-                    Vector3::zeros(),
-                    Vector3::zeros(),
-                    Vector3::zeros(),
-                    Vector3::zeros(),
-                );
-                for (d, &qd) in target_qd.iter().enumerate() {
-                    let c = jac.column(d);
-                    let w = Vector3::new(c[3], c[4], c[5]);
-                    v0 += (Vector3::new(c[0], c[1], c[2]) + w.cross(&r)) * qd;
-                    w0 += w * qd;
-                    let c = jac_ahead.column(d);
-                    let w = Vector3::new(c[3], c[4], c[5]);
-                    v1 += (Vector3::new(c[0], c[1], c[2]) + w.cross(&r_a)) * qd;
-                    w1 += w * qd;
-                }
-                a_com += (v1 - v0) / H;
-                alpha += (w1 - w0) / H;
-                gyro = w0.cross(&(inertia_w * w0));
-            }
-            let f = (g + a_com) * inertial.mass;
-            let torque = inertia_w * alpha + gyro;
-            for (d, t) in tau.iter_mut().enumerate() {
-                let c = jac.column(d);
-                let w = Vector3::new(c[3], c[4], c[5]);
-                let v = Vector3::new(c[0], c[1], c[2]) + w.cross(&r);
-                *t += v.dot(&f) + w.dot(&torque);
-            }
-        }
-        Ok(())
+        inverse_dynamics(
+            model,
+            &mut self.dynamics,
+            &self.q,
+            qd,
+            qdd,
+            &g,
+            &mut self.tau,
+        )
+        .map_err(|e| SimError::BadInput {
+            what: "joint state",
+            reason: e.to_string(),
+        })
     }
 }
 

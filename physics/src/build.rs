@@ -60,7 +60,6 @@ impl Sim {
         let gripper = Gripper::find(model, &dofs, q0);
         let arm = Arm::new(
             model,
-            kin,
             dofs,
             link_bodies,
             link_colliders,

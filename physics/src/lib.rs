@@ -17,9 +17,11 @@
 //!
 //! Every movable joint has a force-based motor: `τ = k (q* − q) + d (q̇* − q̇)`, clamped to the
 //! joint's effort limit. With gravity compensation the commanded position is shifted by
-//! `τ_g(q)/k`, where `τ_g = Σ_links J_comᵀ m g` is the torque that holds the arm against
-//! gravity (computed from the model's kinematics and inertials each step), so the motor adds
-//! exactly `τ_g` while it is not saturated and tracking does not sag.
+//! `τ_g(q)/k`, where `τ_g` is the torque that holds the arm against gravity, and with the
+//! inertial feed-forward by the reference motion's `M(q) q̈* + C(q, q̇*) q̇*` as well (both from
+//! the model's inertials each step, [`astra_robots::inverse_dynamics`] at the measured
+//! positions), so the motor adds exactly that torque while it is not saturated and tracking
+//! does not sag.
 //!
 //! # Modules
 //!

@@ -278,6 +278,34 @@ pub enum KinematicsError {
     },
 }
 
+/// Errors of dynamics queries ([`crate::inverse_dynamics`] and its relatives).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DynamicsError {
+    /// The configuration or the workspace is wrong (as for kinematics).
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    /// A velocity, acceleration or output has the wrong length.
+    #[error("{what} has {got} values, the model has {expected} independent joints")]
+    WrongDimension {
+        /// Which argument.
+        what: &'static str,
+        /// The model's number of independent joints.
+        expected: usize,
+        /// The length passed.
+        got: usize,
+    },
+    /// A velocity, acceleration or the gravity vector holds NaN or an infinity.
+    #[error("{what} value {index} is not finite: {value}")]
+    NonFinite {
+        /// Which argument.
+        what: &'static str,
+        /// Index into it.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+}
+
 /// Errors of looking things up by name or of parsing a configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LookupError {

@@ -3,7 +3,9 @@
 //! Robot descriptions for Astra-MPC: load any fixed-base URDF (plus an optional TOML sidecar
 //! with acceleration and jerk limits, named configurations, the TCP and the allowed-collision
 //! pairs) into an immutable [`RobotModel`], and compute forward kinematics and geometric
-//! Jacobians of any frame through a preallocated [`KinematicsData`] workspace.
+//! Jacobians of any frame through a preallocated [`KinematicsData`] workspace, and the
+//! rigid-body dynamics (inverse dynamics, gravity torques, the mass matrix, the energies;
+//! [`dynamics`]) through a [`DynamicsData`].
 //!
 //! Conventions: SI units; frames are named as in the URDF; `X_AB` is the pose of frame B in
 //! frame A, and poses returned here are `X_WF` with W the root link. Kinematics is f64
@@ -23,6 +25,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod dynamics;
 pub mod error;
 pub mod geometry;
 pub mod kinematics;
@@ -31,7 +34,11 @@ mod panda;
 mod sidecar;
 pub mod urdf;
 
-pub use error::{KinematicsError, Location, LookupError, RobotError};
+pub use dynamics::{
+    DynamicsData, GRAVITY, gravity_torques, inverse_dynamics, kinetic_energy, mass_matrix,
+    potential_energy,
+};
+pub use error::{DynamicsError, KinematicsError, Location, LookupError, RobotError};
 pub use geometry::Geometry;
 pub use kinematics::{
     JacobianFrame, KinematicsData, forward_kinematics, frame_jacobian, frame_pose,
