@@ -307,3 +307,39 @@ fn suite_errors_name_the_entry_and_field() {
         assert!(e.contains(needle), "`{e}` lacks `{needle}`");
     }
 }
+
+#[test]
+fn for_each_episode_runs_every_episode_and_returns_the_first_error_by_index() {
+    use std::sync::Mutex;
+    let (_, eval) = suites();
+    let split = eval.split("unseen_shape").unwrap();
+    let tasks: Vec<String> = eval.split_tasks(split).map(|t| t.name.clone()).collect();
+    assert!(tasks.len() > 1);
+    // Out of order on purpose: results follow `indices`, not the index order.
+    let indices = [7, 2, 9, 0, 5, 11, 3];
+    let ran = Mutex::new(Vec::new());
+    let each = |i: usize, task: &astra_scenarios::Task, seed: u64| {
+        ran.lock().unwrap().push(i);
+        assert_eq!(task.name, tasks[i % tasks.len()], "episode {i}'s task");
+        assert_eq!(seed, 1000 + i as u64, "episode {i}'s seed");
+        // Episodes 9 and 5 fail; 9 comes first in `indices`.
+        if i == 9 || i == 5 {
+            Err(format!("episode {i} failed"))
+        } else {
+            Ok(i * 10)
+        }
+    };
+    let seed_of = |i: usize| 1000 + i as u64;
+    let r = astra_scenarios::eval::for_each_episode(&eval, split, &indices, &seed_of, &each);
+    assert_eq!(r, Err("episode 9 failed".to_string()));
+    let mut all = ran.into_inner().unwrap();
+    all.sort_unstable();
+    assert_eq!(
+        all,
+        vec![0, 2, 3, 5, 7, 9, 11],
+        "every episode ran despite the failures"
+    );
+    let ok = |i: usize, _: &astra_scenarios::Task, _: u64| Ok::<_, String>(i * 10);
+    let r = astra_scenarios::eval::for_each_episode(&eval, split, &indices, &seed_of, &ok);
+    assert_eq!(r, Ok(indices.iter().map(|i| i * 10).collect::<Vec<_>>()));
+}
