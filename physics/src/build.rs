@@ -73,7 +73,10 @@ impl Sim {
             model: model.clone(),
             arm,
             gripper,
-            objects: Objects::default(),
+            objects: Objects {
+                rolling_resistance: options.rolling_resistance,
+                ..Objects::default()
+            },
             link_pushes: Vec::<LinkPush>::new(),
             finger_contacts: FingerContacts {
                 stiffness: options.finger_contact_stiffness as f32,

@@ -20,6 +20,8 @@ pub(crate) struct Objects {
     pub(crate) colliders: Vec<Vec<ColliderHandle>>,
     /// Objects that fell out of the world, in the order they did.
     pub(crate) lost: Vec<String>,
+    /// [`crate::SimOptions::rolling_resistance`] (m).
+    pub(crate) rolling_resistance: f64,
 }
 
 impl Objects {
@@ -44,6 +46,73 @@ impl Objects {
             .iter()
             .find(|(_, oh)| *oh == h)
             .map(|(n, _)| n.as_str())
+    }
+
+    /// The normal impulse (N·s) that fixed bodies gave object `o` in the last step and its
+    /// direction (into the object, averaged over the contacts by their impulses).
+    pub(crate) fn support(&self, world: &PhysicsWorld, o: usize) -> (f32, Vector) {
+        let (mut impulse, mut normal) = (0.0f32, Vector::ZERO);
+        for &oc in &self.colliders[o] {
+            for pair in world.narrow_phase.contact_pairs_with(oc) {
+                let (other, sign) = if pair.collider1 == oc {
+                    (pair.collider2, -1.0)
+                } else {
+                    (pair.collider1, 1.0)
+                };
+                let fixed = world
+                    .colliders
+                    .get(other)
+                    .and_then(|c| c.parent())
+                    .and_then(|b| world.bodies.get(b))
+                    .is_none_or(|b| b.is_fixed());
+                if !fixed {
+                    continue;
+                }
+                for m in pair.manifolds() {
+                    let j: f32 = m.points.iter().map(|p| p.data.impulse.max(0.0)).sum();
+                    impulse += j;
+                    normal += m.data.normal * (sign * j);
+                }
+            }
+        }
+        (impulse, normal.normalize_or_zero())
+    }
+
+    /// Rolling resistance ([`crate::SimOptions::rolling_resistance`]): each object resting on
+    /// a fixed body gets the angular impulse `b · N · dt` (`N dt` the last step's normal
+    /// impulse) against its rolling (its angular velocity less the part about the contact
+    /// normal), at most what stops the rolling.
+    pub(crate) fn resist_rolling(&self, world: &mut PhysicsWorld) {
+        let b = self.rolling_resistance as f32;
+        if b <= 0.0 {
+            return;
+        }
+        for (o, (_, h)) in self.bodies.iter().enumerate() {
+            let (impulse, n) = self.support(world, o);
+            if impulse <= 0.0 || n == Vector::ZERO {
+                continue;
+            }
+            let Some(rb) = world.bodies.get_mut(*h) else {
+                continue;
+            };
+            if !rb.is_dynamic() || !rb.is_enabled() || rb.is_sleeping() {
+                continue;
+            }
+            let w = rb.angvel();
+            let rolling = w - n * w.dot(n);
+            let speed = rolling.length();
+            if speed < 1e-6 {
+                continue;
+            }
+            let axis = rolling / speed;
+            // Angular impulse along `axis` per unit change of the rolling rate.
+            let k = axis.dot(rb.mass_properties().effective_world_inv_inertia * axis);
+            if k <= 0.0 {
+                continue;
+            }
+            let stop = speed / k;
+            rb.apply_torque_impulse(-axis * (b * impulse).min(stop), false);
+        }
     }
 
     /// Objects that fell out of the world (off the table, past any floor) leave the

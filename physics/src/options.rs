@@ -48,6 +48,15 @@ pub struct SimOptions {
     /// hand with the pads close to its faces (`tests/grasp.rs` guards it; the widths per
     /// stiffness are in BENCHMARKS.md "Physics accuracy", from `tests/report.rs`).
     pub finger_contact_stiffness: f64,
+    /// Rolling resistance of the objects on fixed bodies (the table, fixed obstacles): the
+    /// lever arm `b` (m) of the torque `b · N` (N the contact's normal force) that opposes an
+    /// object's rolling, the part of its angular velocity about axes in the contact plane.
+    /// Rapier's point contacts have none, so a ball, an apple or a can on its side that a
+    /// finger nudged rolled on at a few cm/s until it left the table. With `b`, a solid ball
+    /// of radius `r` rolling on the table slows at `(5/7) g b / r` (0.2 m/s² for `b` = 1 mm,
+    /// `r` = 3.5 cm; `tests/sim.rs` checks the stopping distance); 0 turns it off. Spinning
+    /// about the normal is rapier's own twist friction.
+    pub rolling_resistance: f64,
 }
 
 impl Default for SimOptions {
@@ -65,6 +74,7 @@ impl Default for SimOptions {
             objects_can_sleep: true,
             prediction_distance: 0.004,
             finger_contact_stiffness: 4.0,
+            rolling_resistance: 0.001,
         }
     }
 }
@@ -88,6 +98,12 @@ impl SimOptions {
             return Err(SimError::Options(format!(
                 "finger_contact_stiffness must be ≥ 1, got {}",
                 self.finger_contact_stiffness
+            )));
+        }
+        if !(self.rolling_resistance.is_finite() && self.rolling_resistance >= 0.0) {
+            return Err(SimError::Options(format!(
+                "rolling_resistance must be a finite length ≥ 0 (m), got {}",
+                self.rolling_resistance
             )));
         }
         Ok(())

@@ -52,6 +52,7 @@ impl Sim {
         if let Some(g) = self.gripper.as_mut() {
             g.drive(&self.arm, &mut self.world, &self.model, self.dt);
         }
+        self.objects.resist_rolling(&mut self.world);
         disturb::apply_pushes(&self.link_pushes, &mut self.world);
         self.world.step_with_events(&self.finger_contacts, &());
         disturb::end_step(&mut self.link_pushes, &mut self.world);

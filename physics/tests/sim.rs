@@ -353,3 +353,67 @@ fn a_pushed_hand_deflects_and_returns() {
             .is_err()
     );
 }
+
+/// Rolling resistance (`SimOptions::rolling_resistance`): a ball pushed along the table comes
+/// to rest about where `(5/7) g b / r` of deceleration puts it; without it, it rolls on.
+#[test]
+fn a_pushed_ball_stops_where_rolling_resistance_puts_it() {
+    let panda = astra_robots::panda();
+    let scene = Scene::from_toml_str(
+        r#"
+[[obstacle]]
+name = "table"
+shape = "box"
+size = [1.4, 1.8, 0.04]
+position = [0.35, 0.0, -0.02]
+[[object]]
+name = "ball"
+shape = "sphere"
+size = [0.035]
+position = [0.3, 0.0, 0.035]
+mass = 0.06
+friction = 0.8
+"#,
+        "<ball>",
+        None,
+    )
+    .unwrap();
+    let run = |b: f64, seconds: f64| {
+        let options = SimOptions {
+            rolling_resistance: b,
+            ..SimOptions::default()
+        };
+        let mut sim = Sim::new(&panda, &scene, &ready(), &options).unwrap();
+        for _ in 0..200 {
+            sim.step().unwrap();
+        }
+        let x0 = sim.object_state("ball").unwrap().0.translation.vector.x;
+        // 0.2 m/s along x at the centre: it slides, then rolls at 5/7 of that.
+        sim.push_object("ball", nalgebra::Vector3::new(0.06 * 0.2, 0.0, 0.0))
+            .unwrap();
+        for _ in 0..(seconds * 1000.0) as usize {
+            sim.step().unwrap();
+        }
+        let (x, v) = sim.object_state("ball").unwrap();
+        (x.translation.vector.x - x0, v.norm())
+    };
+    let b = SimOptions::default().rolling_resistance;
+    assert!(b > 0.0);
+    let (d, v) = run(b, 2.0);
+    let v_roll = 5.0 / 7.0 * 0.2;
+    let expected = v_roll * v_roll / (2.0 * 5.0 / 7.0 * 9.81 * b / 0.035);
+    let (d0, v0) = run(0.0, 2.0);
+    eprintln!("rolled {d} m (theory {expected} m), {v} m/s; without: {d0} m, {v0} m/s");
+    assert!(v < 0.005, "still moving at {v} m/s after 2 s");
+    assert!(
+        (d - expected).abs() < 0.15 * expected,
+        "rolled {d} m, rolling resistance gives {expected} m"
+    );
+    assert!(v0 > 0.1 && d0 > 0.25, "without it: {d0} m, still {v0} m/s");
+    let bad = SimOptions {
+        rolling_resistance: -1e-3,
+        ..SimOptions::default()
+    };
+    let e = Sim::new(&panda, &scene, &ready(), &bad).unwrap_err();
+    assert!(e.to_string().contains("rolling_resistance"), "{e}");
+}
