@@ -23,52 +23,18 @@ ckpt=()
 [ -n "${CHECKPOINT:-}" ] && ckpt=(--checkpoint "$CHECKPOINT")
 mkdir -p "$out"
 
-python3 - "$out" <<'EOF'
-import re, sys
-out = sys.argv[1]
-src = open("scenarios/catalogue.toml").read()
-
-def changed(name, fields):
-    blocks = src.split("[[object]]")
-    hit = 0
-    for i, b in enumerate(blocks):
-        if re.search(r'^name = "%s"$' % name, b, re.M):
-            for k, v in fields.items():
-                b, n = re.subn(r"^%s = .*$" % k, "%s = %s" % (k, v), b, flags=re.M)
-                assert n == 1, (name, k)
-            blocks[i] = b
-            hit += 1
-    assert hit == 1, name
-    return "[[object]]".join(blocks)
-
-box = {"shape": '"box"', "size": "[0.056, 0.056, 0.17]", "grasp": '"short_axis"'}
-cylinder = {"shape": '"cylinder"', "size": "[0.028, 0.17]", "grasp": '"any"'}
-variants = {
-    "A-bottle": ("bottle", "blue", src),
-    "B-bottle-box": ("bottle", "blue", changed("bottle", box)),
-    "C-cube-cylinder": ("cube", "red", changed("cube", cylinder)),
-    "D-cube-box": ("cube", "red", changed("cube", box)),
+cat > "$out/spec.json" <<'JSON'
+{
+  "A-bottle": {"object": "bottle", "color": "blue", "container": ["bin", "blue"]},
+  "B-bottle-box": {"object": "bottle", "color": "blue", "container": ["bin", "blue"],
+    "change": {"bottle": {"shape": "\"box\"", "size": "[0.056, 0.056, 0.17]", "grasp": "\"short_axis\""}}},
+  "C-cube-cylinder": {"object": "cube", "color": "red", "container": ["bin", "blue"],
+    "change": {"cube": {"shape": "\"cylinder\"", "size": "[0.028, 0.17]", "grasp": "\"any\""}}},
+  "D-cube-box": {"object": "cube", "color": "red", "container": ["bin", "blue"],
+    "change": {"cube": {"shape": "\"box\"", "size": "[0.056, 0.056, 0.17]", "grasp": "\"short_axis\""}}}
 }
-for v, (obj, color, catalogue) in variants.items():
-    open(f"{out}/catalogue-{v}.toml", "w").write(catalogue)
-    open(f"{out}/suite-{v}.toml", "w").write(f'''[suite]
-name = "tall-{v}"
-max_decision_steps = 20
-time_limit_s = 60.0
-catalogue = "catalogue-{v}.toml"
-
-[[split]]
-name = "tall"
-group = "tall"
-distractors = [2, 4]
-
-[[task]]
-name = "{color}_{obj}_into_blue_bin"
-group = "tall"
-target = {{ object = "{obj}", color = "{color}" }}
-container = {{ object = "bin", color = "blue" }}
-''')
-EOF
+JSON
+python3 scripts/variants.py "$out" "$out/spec.json" tall
 
 for v in A-bottle B-bottle-box C-cube-cylinder D-cube-box; do
   [ -f "$out/$v.json" ] && continue
