@@ -81,6 +81,11 @@ impl Sim {
         self.time
     }
 
+    /// The rolling resistance it was built with ([`crate::SimOptions::rolling_resistance`], m).
+    pub fn rolling_resistance(&self) -> f64 {
+        self.objects.rolling_resistance
+    }
+
     /// The fixed step (s).
     pub fn dt(&self) -> f64 {
         self.dt

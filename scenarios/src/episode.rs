@@ -227,6 +227,9 @@ pub struct EpisodeParams {
     /// its goal horizontally, within 10 cm, while the hand holds nothing) may move during it
     /// before the motion is interrupted and the policy asked again ([`Outcome::Interrupted`]).
     pub redecide_m: f64,
+    /// The simulator's settings ([`crate::Suite::rolling_resistance`] sets its rolling
+    /// resistance; the rest are [`SimOptions::default`]).
+    pub sim: SimOptions,
 }
 
 /// [`EpisodeParams::redecide_m`] by default (m).
@@ -253,6 +256,12 @@ impl EpisodeParams {
             max_decision_steps: suite.max_decision_steps,
             time_limit_s: suite.time_limit_s,
             redecide_m: REDECIDE_M,
+            sim: SimOptions {
+                rolling_resistance: suite
+                    .rolling_resistance
+                    .unwrap_or(SimOptions::default().rolling_resistance),
+                ..SimOptions::default()
+            },
         }
     }
 }
@@ -648,7 +657,7 @@ impl<'a> Episode<'a> {
         params: &EpisodeParams,
     ) -> Result<Self, EpisodeError> {
         let wall = Instant::now();
-        let sim = Sim::new(model, &setup.scene, &setup.start, &SimOptions::default())?;
+        let sim = Sim::new(model, &setup.scene, &setup.start, &params.sim)?;
         let tcp = model
             .tcp()
             .ok_or_else(|| EpisodeError::Planner("the model has no TCP".into()))?;

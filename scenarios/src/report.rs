@@ -525,9 +525,9 @@ fn most_common<T: PartialEq + Clone>(values: &[T]) -> Option<T> {
     best.map(|(v, _)| v.clone())
 }
 
-/// A hash of what a suite's results depend on (its splits, tasks, limits and catalogue, as
-/// parsed), FNV-1a over their debug form, as 16 hex digits: results carry it so that a table
-/// can tell two versions of the same suite file apart.
+/// A hash of what a suite's results depend on (its splits, tasks, limits, catalogue and
+/// rolling resistance, as parsed), FNV-1a over their debug form, as 16 hex digits: results
+/// carry it so that a table can tell two versions of the same suite file apart.
 pub fn suite_hash(suite: &crate::Suite) -> String {
     // The catalogue's content, not the path it was read from.
     let text = format!(
@@ -539,7 +539,13 @@ pub fn suite_hash(suite: &crate::Suite) -> String {
         suite.catalogue.objects,
         suite.catalogue.containers
     );
-    format!("{:016x}", fnv1a(FNV_OFFSET, text.as_bytes()))
+    let mut h = fnv1a(FNV_OFFSET, text.as_bytes());
+    // Only when set, so that the suites without it keep the hashes of results written before
+    // it existed.
+    if let Some(b) = suite.rolling_resistance {
+        h = fnv1a(h, format!("rolling_resistance={b:?}").as_bytes());
+    }
+    format!("{h:016x}")
 }
 
 /// The FNV-1a offset basis: where a hash of [`fnv1a`] starts.

@@ -8,6 +8,7 @@
 //! time_limit_s = 60.0          # simulated seconds per episode
 //! include = ["train.toml"]     # optional: suites whose tasks this one uses too (not their splits)
 //! catalogue = "../catalogue.toml"  # optional: default the built-in catalogue
+//! rolling_resistance = 0.001   # optional (m): the simulator's, default SimOptions' (1 mm)
 //!
 //! [[split]]                    # what is evaluated: a task group with a distractor count
 //! name = "seen_2_4"
@@ -295,6 +296,11 @@ pub struct Suite {
     pub tasks: Vec<Task>,
     /// The catalogue the tasks refer to.
     pub catalogue: Catalogue,
+    /// The simulator's rolling resistance in this suite's episodes (m, the lever arm of
+    /// `astra_physics::SimOptions::rolling_resistance`); `None`: the simulator's default.
+    /// How far an object a finger nudged rolls, and so how a missed grasp of a round object
+    /// ends, depends on it (BENCHMARKS.md, "Rolling resistance").
+    pub rolling_resistance: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -318,6 +324,7 @@ struct RawHeader {
     #[serde(default)]
     include: Vec<PathBuf>,
     catalogue: Option<PathBuf>,
+    rolling_resistance: Option<f64>,
 }
 
 fn default_steps() -> usize {
@@ -458,6 +465,14 @@ impl Suite {
                 ),
             ));
         }
+        if let Some(b) = raw.suite.rolling_resistance
+            && !(b.is_finite() && b >= 0.0)
+        {
+            return Err(invalid(
+                "suite".into(),
+                format!("`rolling_resistance` = {b}: must be a finite length >= 0 (m)"),
+            ));
+        }
         let mut tasks = Vec::new();
         for inc in &raw.suite.include {
             if depth > 4 {
@@ -589,6 +604,7 @@ impl Suite {
             splits,
             tasks,
             catalogue,
+            rolling_resistance: raw.suite.rolling_resistance,
         })
     }
 

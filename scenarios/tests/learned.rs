@@ -57,7 +57,7 @@ fn an_astra_policy_drives_an_episode_to_its_end() {
         &astra_scenarios::episode::EpisodeParams {
             max_decision_steps: 3,
             time_limit_s: 20.0,
-            redecide_m: astra_scenarios::episode::REDECIDE_M,
+            ..astra_scenarios::episode::EpisodeParams::of(&suite)
         },
         &mut |_| {},
     )

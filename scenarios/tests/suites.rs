@@ -300,6 +300,14 @@ fn suite_errors_name_the_entry_and_field() {
             ),
             "unknown field `colour`",
         ),
+        (
+            ok.replace("name = \"s\"", "name = \"s\"\nrolling_resistance = -0.001"),
+            "s.toml: suite: `rolling_resistance` = -0.001: must be a finite length >= 0 (m)",
+        ),
+        (
+            ok.replace("name = \"s\"", "name = \"s\"\nrolling_resistance = nan"),
+            "`rolling_resistance` = NaN",
+        ),
     ] {
         let e = Suite::from_toml_str(&text, "s.toml", None)
             .unwrap_err()
@@ -342,4 +350,49 @@ fn for_each_episode_runs_every_episode_and_returns_the_first_error_by_index() {
     let ok = |i: usize, _: &astra_scenarios::Task, _: u64| Ok::<_, String>(i * 10);
     let r = astra_scenarios::eval::for_each_episode(&eval, split, &indices, &seed_of, &ok);
     assert_eq!(r, Ok(indices.iter().map(|i| i * 10).collect::<Vec<_>>()));
+}
+
+/// A suite's `rolling_resistance` reaches the simulator of its episodes and its hash; without
+/// it, episodes run at the simulator's default and the hash is the one results carried before
+/// the setting existed.
+#[test]
+fn a_suites_rolling_resistance_reaches_its_episodes_and_its_hash() {
+    use astra_scenarios::episode::{Episode, EpisodeParams};
+    use astra_scenarios::report::suite_hash;
+    use astra_scenarios::sample::{Placement, draw};
+    let text = std::fs::read_to_string(dir().join("suites/train.toml")).unwrap();
+    let plain = Suite::from_toml_str(&text, "train.toml", None).unwrap();
+    let set = Suite::from_toml_str(
+        &text.replacen(
+            "[suite]\nname = \"train\"",
+            "[suite]\nname = \"train\"\nrolling_resistance = 0.0004",
+            1,
+        ),
+        "train.toml",
+        None,
+    )
+    .unwrap();
+    assert_eq!(plain.rolling_resistance, None);
+    assert_eq!(set.rolling_resistance, Some(0.0004));
+    assert_ne!(suite_hash(&plain), suite_hash(&set));
+    // The evaluation suite's hash as every committed result of it carries it
+    // (scenarios/results/astra-small-eval.json, written before the setting existed).
+    let (_, eval) = suites();
+    assert_eq!(suite_hash(&eval), "c2afbf746212809b");
+    let panda = astra_robots::panda();
+    let default = astra_physics::SimOptions::default().rolling_resistance;
+    for (suite, b) in [(&plain, default), (&set, 0.0004)] {
+        let params = EpisodeParams::of(suite);
+        assert_eq!(params.sim.rolling_resistance, b);
+        let split = &suite.splits[0];
+        let task = &suite.tasks[0];
+        let setup = draw(suite, split, task, 7, &Placement::default()).unwrap();
+        let interior = suite
+            .catalogue
+            .container(&task.container.object)
+            .unwrap()
+            .interior();
+        let episode = Episode::new(&panda, setup, interior, &params).unwrap();
+        assert_eq!(episode.sim().rolling_resistance(), b);
+    }
 }

@@ -41,8 +41,7 @@ pub fn run(
         policy,
         &EpisodeParams {
             max_decision_steps: steps,
-            time_limit_s: suite.time_limit_s,
-            redecide_m: astra_scenarios::episode::REDECIDE_M,
+            ..EpisodeParams::of(suite)
         },
         &mut |_| {},
     )
