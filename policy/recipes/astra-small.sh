@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # The recipe of the shipped checkpoint policy/checkpoints/astra-small/: data, training,
-# selection and export, from a fresh clone on a 2-core machine (about 3.5 h here: at e53f223,
-# with the distractors in view, 20 min of DART data and 3 of forced misses, 26 min of round 0,
-# 4 of DAgger data, 13 of round 1, 5 of selection runs; at 7452c63 40 min of round 2 and 2 of
-# its selection run; rounds 3 and 4 about 45 min each beside other work, round 5's DAgger data
-# 10 min and its training about 65 min). Every stage is resumable and
+# selection and export, from a fresh clone on a 2-core machine (stages 1-4d about 3.5 h here:
+# at e53f223, with the distractors in view, 20 min of DART data and 3 of forced misses, 26 min
+# of round 0, 4 of DAgger data, 13 of round 1, 5 of selection runs; at 7452c63 40 min of round
+# 2 and 2 of its selection run; rounds 3 and 4 about 45 min each beside other work, round 5's
+# DAgger data 10 min and its training about 65 min; stages 4e-4g about 3.5 h more: round 6
+# about 40 min, round 7 about 1 h 30 min, round 10 about 1 h 15 min; so about 7 h in all, more
+# than the 3 h issue 13 asks for: the chain has never been run from scratch in one go, each
+# round was run on the last one's weights). Every stage is resumable and
 # deterministic by its seed: rerun the script after an interruption and it continues where it
 # stopped (finished stages are skipped, an interrupted one resumes).
 #
