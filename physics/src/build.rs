@@ -302,6 +302,19 @@ fn insert_link_bodies(
     Ok(link_bodies)
 }
 
+/// `shape` less the safety `margin` ([`SimOptions::robot_without_margin`]): a capsule or a
+/// ball with its radius less `margin` (kept at least 1 mm), anything else as it is.
+pub(crate) fn without_margin(shape: &SharedShape, margin: f64) -> SharedShape {
+    let shrunk = |r: f32| (r - margin as f32).max(0.001);
+    if let Some(c) = shape.as_capsule() {
+        SharedShape::capsule(c.segment.a, c.segment.b, shrunk(c.radius))
+    } else if let Some(b) = shape.as_ball() {
+        SharedShape::ball(shrunk(b.radius))
+    } else {
+        shape.clone()
+    }
+}
+
 /// The model's collision shapes on their links' bodies; the colliders of each link.
 fn insert_link_colliders(
     model: &RobotModel,
@@ -319,7 +332,12 @@ fn insert_link_colliders(
             Group::ALL.difference(ROBOT_GROUP),
             InteractionTestMode::And,
         );
-        let collider = ColliderBuilder::new(c.shape.clone())
+        let shape = if options.robot_without_margin {
+            without_margin(&c.shape, model.safety_margin())
+        } else {
+            c.shape.clone()
+        };
+        let collider = ColliderBuilder::new(shape)
             .position(iso(&(x_bl * c.origin)))
             .density(0.0)
             .friction(options.robot_friction as f32)

@@ -57,6 +57,18 @@ pub struct SimOptions {
     /// `r` = 3.5 cm; `tests/sim.rs` checks the stopping distance); 0 turns it off. Spinning
     /// about the normal is rapier's own twist friction.
     pub rolling_resistance: f64,
+    /// Simulate the robot without the planning margin: every capsule and ball of the model's
+    /// collision shapes shrunk by the model's [`RobotModel::safety_margin`], the margin the
+    /// planner keeps and the sidecar adds to the rounded shapes (a box cannot be grown by a
+    /// margin without rounding it, so boxes, like the Panda's finger boxes, stay as they are).
+    /// Off, the robot pushes objects with its planning shapes: the Panda's hand capsule then
+    /// reaches 9 mm below the lowest point of the real hand (its collision mesh,
+    /// `robots/franka_panda/collision/hand.stl`, 3.74 cm above the TCP; without the margin
+    /// the capsule's lowest point is 3.84 cm above the TCP, 1 mm above the mesh's), and a
+    /// grasp more than 2.8 cm below the top of a tall object pressed the hand onto it. The
+    /// capsules are still coarse: Franka's meshes stick out of them by up to 17.7 mm (the
+    /// hand's lower corners; BENCHMARKS.md "The collision capsules against Franka's meshes").
+    pub robot_without_margin: bool,
 }
 
 impl Default for SimOptions {
@@ -75,6 +87,7 @@ impl Default for SimOptions {
             prediction_distance: 0.004,
             finger_contact_stiffness: 4.0,
             rolling_resistance: 0.001,
+            robot_without_margin: true,
         }
     }
 }

@@ -417,3 +417,44 @@ friction = 0.8
     let e = Sim::new(&panda, &scene, &ready(), &bad).unwrap_err();
     assert!(e.to_string().contains("rolling_resistance"), "{e}");
 }
+
+/// `SimOptions::robot_without_margin`: a tall box standing between the open fingers with its
+/// top 7 cm below the hand's origin (between the lowest point of the Panda's hand capsule at
+/// its own radius, 6.5 cm, and with the planning margin, 7.5 cm; Franka's hand mesh reaches
+/// 6.6 cm) touches the hand only when the hand is simulated with the margin.
+#[test]
+fn the_simulated_hand_has_no_planning_margin() {
+    let panda = astra_robots::panda();
+    let hand = panda.link_id("panda_hand").unwrap();
+    let open = panda.configuration("ready_open").unwrap().to_vec();
+    let mut kin = astra_robots::KinematicsData::new(&panda);
+    astra_robots::forward_kinematics(&panda, &mut kin, &open).unwrap();
+    let h = kin.pose(hand);
+    // The hand points down at ready: its z axis is the world's -z.
+    assert!(h.rotation.matrix().column(2).z < -0.999);
+    let top = h.transform_point(&nalgebra::Point3::new(0.0, 0.0, 0.070));
+    let scene = table_with_box("post", [0.03, 0.03, top.z], top.x, top.y, 0.5, 0.8);
+    let touches = |without_margin: bool| {
+        let options = SimOptions {
+            robot_without_margin: without_margin,
+            ..SimOptions::default()
+        };
+        let mut sim = Sim::new(&panda, &scene, &open, &options).unwrap();
+        let zero = vec![0.0; open.len()];
+        let mut touched = false;
+        for _ in 0..50 {
+            sim.command(&open, &zero).unwrap();
+            sim.step().unwrap();
+            touched |= sim.object_touches_link("post", hand);
+        }
+        touched
+    };
+    assert!(
+        touches(false),
+        "the hand with its margin did not touch the post"
+    );
+    assert!(
+        !touches(true),
+        "the hand without its margin touched the post"
+    );
+}

@@ -215,6 +215,10 @@ fn labels_of_a_noisy_expert_stay_clean() {
         ("red_cube_into_blue_bin", 15),
         ("yellow_banana_into_gray_box", 13),
         ("white_ball_into_blue_bin", 14),
+        // Since the simulated hand has no planning margin, fewer noisy grasps miss: two more
+        // episodes keep the near-target decisions the check below counts.
+        ("red_cube_into_blue_bin", 16),
+        ("yellow_banana_into_gray_box", 17),
     ] {
         let s = setup(&suite, "seen_2_4", task, seed);
         let noisy = Expert::new(
