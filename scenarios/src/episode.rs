@@ -250,6 +250,16 @@ const LIFTED_M: f64 = 0.03;
 const WATCH_RADIUS_M: f64 = 0.1;
 
 impl EpisodeParams {
+    /// The simulator's settings that an episode's outcome depends on beyond the suite's
+    /// content, as result files record them ([`crate::results::EvalRun::simulator`]):
+    /// `rolling_resistance=0.001 robot_without_margin=true`.
+    pub fn simulator(&self) -> String {
+        format!(
+            "rolling_resistance={} robot_without_margin={}",
+            self.sim.rolling_resistance, self.sim.robot_without_margin
+        )
+    }
+
     /// A suite's limits ([`crate::Suite::max_decision_steps`], [`crate::Suite::time_limit_s`]).
     pub fn of(suite: &crate::Suite) -> Self {
         Self {

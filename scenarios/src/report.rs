@@ -3,7 +3,8 @@
 //! (`shared/astra-paper.tex`): success by split with Wilson 95 % intervals, the same episodes
 //! by the target's difficulty, and regrasps and the failure taxonomy per row. A row whose
 //! cells hold another episode count than the other rows', or that was run on another suite
-//! (path or content hash, [`suite_hash`]) or another seed, is flagged, not hidden.
+//! (path or content hash, [`suite_hash`]), another simulator or another seed, is flagged, not
+//! hidden.
 //!
 //! ```
 //! use astra_scenarios::report::Report;
@@ -106,6 +107,9 @@ pub struct Row {
     pub suite: String,
     /// [`suite_hash`] of the suite it ran (results written before it was recorded have none).
     pub suite_hash: Option<String>,
+    /// The simulator's settings ([`crate::results::EvalRun::simulator`]; none in results
+    /// written before they were recorded).
+    pub simulator: Option<String>,
     /// The evaluation seed.
     pub seed: Option<u64>,
     /// Forced misses per episode (`--miss-first`).
@@ -194,6 +198,7 @@ impl Row {
             policy,
             suite: v["suite"].as_str().unwrap_or("?").to_string(),
             suite_hash: v["suite_hash"].as_str().map(str::to_string),
+            simulator: v["simulator"].as_str().map(str::to_string),
             seed: v["seed"].as_u64(),
             miss_first: v["miss_first"].as_u64().unwrap_or(0),
             splits,
@@ -281,6 +286,10 @@ impl Report {
         let common_suite = most_common(&suites);
         let seeds: Vec<Option<u64>> = rows.iter().map(|r| r.seed).collect();
         let common_seed = most_common(&seeds);
+        // Among the results that record their simulator (as with the suite's hash, one that
+        // records none is not held against the others).
+        let simulators: Vec<String> = rows.iter().filter_map(|r| r.simulator.clone()).collect();
+        let common_simulator = most_common(&simulators);
         for r in &mut rows {
             let mut flags = Vec::new();
             if let Some(n) = common_count {
@@ -307,6 +316,11 @@ impl Report {
                         r.suite_hash.as_deref().unwrap_or("?")
                     ));
                 }
+            }
+            if let (Some(common), Some(sim)) = (&common_simulator, &r.simulator)
+                && sim != common
+            {
+                flags.push(format!("another simulator: {sim}"));
             }
             if let Some(seed) = common_seed
                 && r.seed != seed
@@ -467,6 +481,7 @@ impl Report {
                 "policy": r.policy,
                 "suite": r.suite,
                 "suite_hash": r.suite_hash,
+                "simulator": r.simulator,
                 "seed": r.seed,
                 "miss_first": r.miss_first,
                 "splits": r.splits.iter().map(|(s, c)| (s.clone(), cell(c))).collect::<serde_json::Map<_, _>>(),
@@ -598,6 +613,21 @@ mod tests {
             row("b", &result(1, 200, [150, 0], "h1")),
             row("c", &result(1, 100, [90, 10], "h1")),
             row("d", &result(7, 200, [190, 30], "h2")),
+            row("e", &{
+                let mut v = result(1, 200, [180, 20], "h1");
+                v["simulator"] = json!("rolling_resistance=0.001 robot_without_margin=true");
+                v
+            }),
+            row("f", &{
+                let mut v = result(1, 200, [180, 20], "h1");
+                v["simulator"] = json!("rolling_resistance=0.001 robot_without_margin=true");
+                v
+            }),
+            row("g", &{
+                let mut v = result(1, 200, [180, 20], "h1");
+                v["simulator"] = json!("rolling_resistance=0 robot_without_margin=false");
+                v
+            }),
         ]);
         assert_eq!(report.splits, ["seen_0", "unseen_all"]);
         let a = &report.rows[0];
@@ -617,6 +647,14 @@ mod tests {
         assert!(
             d.contains("another version") && d.contains("another seed: 7"),
             "{d}"
+        );
+        // Results that record no simulator are not held against those that do (nor these
+        // against them); among those that do, another than the most common one is flagged.
+        assert!(!d.contains("another simulator"), "{d}");
+        assert!(report.rows[4].flags.is_empty() && report.rows[5].flags.is_empty());
+        assert_eq!(
+            report.rows[6].flags,
+            ["another simulator: rolling_resistance=0 robot_without_margin=false"]
         );
         let md = report.markdown();
         // 180 of 200: 90.0 % (85.1-93.4 by Wilson).

@@ -280,6 +280,10 @@ pub struct EvalRun {
     pub suite: String,
     /// The suite's content ([`crate::report::suite_hash`]; absent in older files).
     pub suite_hash: Option<String>,
+    /// The simulator's settings ([`crate::episode::EpisodeParams::simulator`]); absent in
+    /// files written before they were recorded, whose simulator had no rolling resistance and
+    /// simulated the robot with its planning margin.
+    pub simulator: Option<String>,
     /// The evaluation seed.
     pub seed: u64,
     /// Episodes per split of the whole run.
@@ -300,6 +304,7 @@ impl EvalRun {
             split_filter: field(v, "split_filter", Some(Vec::new()))?,
             suite: field(v, "suite", None)?,
             suite_hash: field(v, "suite_hash", Some(None))?,
+            simulator: field(v, "simulator", Some(None))?,
             seed: field(v, "seed", None)?,
             episodes_per_split: field(v, "episodes_per_split", None)?,
         })
@@ -881,6 +886,7 @@ mod tests {
                 split_filter: vec!["b".into()],
                 suite: "s.toml".into(),
                 suite_hash: Some("h".into()),
+                simulator: Some("rolling_resistance=0.001 robot_without_margin=true".into()),
                 seed: 7,
                 episodes_per_split: 20,
             },
@@ -913,11 +919,13 @@ mod tests {
             "miss_first",
             "split_filter",
             "checkpoint",
+            "simulator",
         ] {
             old.as_object_mut().expect("object").remove(k);
         }
         let o = EvalReport::from_json("old.json", &old.to_string()).expect("reads");
         assert_eq!(o.run.runner, "open-loop");
+        assert_eq!(o.run.simulator, None);
         assert_eq!((o.run.suite_hash, o.run.miss_first), (None, 0));
         assert!(o.run.split_filter.is_empty() && o.run.checkpoint.is_none());
         // A field of the wrong type or missing is named.

@@ -375,8 +375,8 @@ fn a_suites_rolling_resistance_reaches_its_episodes_and_its_hash() {
     assert_eq!(plain.rolling_resistance, None);
     assert_eq!(set.rolling_resistance, Some(0.0004));
     assert_ne!(suite_hash(&plain), suite_hash(&set));
-    // The evaluation suite's hash as every committed result of it carries it
-    // (scenarios/results/astra-small-eval.json, written before the setting existed).
+    // The evaluation suite's hash as the results of the suite file itself carry it, those
+    // written before the setting existed too (scenarios/results/validation/astra-round14-val11.json).
     let (_, eval) = suites();
     assert_eq!(suite_hash(&eval), "c2afbf746212809b");
     let panda = astra_robots::panda();

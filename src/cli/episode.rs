@@ -659,6 +659,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         split_filter: args.splits.clone(),
         suite: path.display().to_string(),
         suite_hash: Some(suite_hash),
+        simulator: Some(astra_mpc::scenarios::episode::EpisodeParams::of(&suite).simulator()),
         seed: args.seed,
         episodes_per_split: args.episodes,
     };
