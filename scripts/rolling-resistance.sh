@@ -22,11 +22,13 @@ who=()
 [ -n "${POLICY:-}" ] && who+=(--policy "$POLICY")
 mkdir -p "$out"
 cp scenarios/suites/train.toml "$out/train.toml"
-for b in $values; do
+all=$(printf '%s\n' $values $validation | sort -gu)
+for b in $all; do
   [[ $b =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "$b: not a length in metres" >&2; exit 2; }
-  sed "s|^name = \"eval\"$|name = \"eval\"\nrolling_resistance = $b|" scenarios/suites/eval.toml \
-    > "$out/eval-$b.toml"
-  grep -q "^rolling_resistance = $b$" "$out/eval-$b.toml"
+  awk -v b="$b" '{ print } /^name = "eval"$/ { print "rolling_resistance = " b }' \
+    scenarios/suites/eval.toml > "$out/eval-$b.toml"
+  grep -q "^rolling_resistance = $b$" "$out/eval-$b.toml" ||
+    { echo "$out/eval-$b.toml: could not set rolling_resistance" >&2; exit 1; }
 done
 run() { # FILE ARGS...
   local f=$1
@@ -41,7 +43,7 @@ done
 for b in $validation; do
   run "$out/validation-$b.json" "$out/eval-$b.toml"
 done
-python3 - "$out" $values <<'EOF'
+python3 - "$out" $all <<'EOF'
 import json, os, sys
 out = sys.argv[1]
 for b in sys.argv[2:]:

@@ -13,6 +13,9 @@
 #   G  the gray can with the spatula's shape                  its validation episodes), can and
 #   H  the gray bottle with the spatula's shape               bottle the other unseen shapes' words
 #   J  the gray spatula with the lemon's shape             the spatula's word on an easy shape
+# F-H give that kind the one colour gray, so no distractor carries the target's word on another
+# bar (the draws of the distractors differ from A's for it: the same seeds, other scenes). The
+# summary reuses a variant's OUT/V.json when it is there: give another OUT for another checkpoint.
 # Each writes OUT/V.json (astra eval --json) and OUT/V-failures.jsonl; the summary prints the
 # successes, the failure causes and the objects the failed episodes' first grasps closed nearest.
 #

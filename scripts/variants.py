@@ -20,9 +20,10 @@ def changed(src, name, fields):
     blocks = src.split("[[object]]")
     hit = 0
     for i, b in enumerate(blocks):
-        if re.search(r'^name = "%s"$' % name, b, re.M):
+        if re.search(r'^name = "%s"$' % re.escape(name), b, re.M):
             for k, v in fields.items():
-                b, n = re.subn(r"^%s = .*$" % k, "%s = %s" % (k, v), b, flags=re.M)
+                line = "%s = %s" % (k, v)
+                b, n = re.subn(r"^%s = .*$" % re.escape(k), lambda _: line, b, flags=re.M)
                 if n != 1:
                     sys.exit(f"variants.py: {name}.{k} occurs {n} times in the catalogue")
             blocks[i] = b

@@ -113,10 +113,18 @@ fn check_vector(model: &RobotModel, what: &'static str, v: &[f64]) -> Result<(),
 }
 
 fn check_data(model: &RobotModel, data: &DynamicsData) -> Result<(), DynamicsError> {
-    if data.omega.len() != model.links.len() || data.zeros.len() != model.nq() {
+    // Either length may be the one that does not fit: name the one that does not.
+    if data.omega.len() != model.links.len() {
         return Err(KinematicsError::DataMismatch {
             expected: model.links.len(),
             got: data.omega.len(),
+        }
+        .into());
+    }
+    if data.zeros.len() != model.nq() {
+        return Err(KinematicsError::DataMismatch {
+            expected: model.nq(),
+            got: data.zeros.len(),
         }
         .into());
     }
