@@ -131,6 +131,18 @@ fn check_data(model: &RobotModel, data: &DynamicsData) -> Result<(), DynamicsErr
     Ok(())
 }
 
+/// Checks the torque output's length.
+fn check_output(model: &RobotModel, tau: &[f64]) -> Result<(), DynamicsError> {
+    if tau.len() != model.nq() {
+        return Err(DynamicsError::WrongDimension {
+            what: "torque output",
+            expected: model.nq(),
+            got: tau.len(),
+        });
+    }
+    Ok(())
+}
+
 fn check_gravity(gravity: &Vector3<f64>) -> Result<(), DynamicsError> {
     if let Some(index) = gravity.iter().position(|x| !x.is_finite()) {
         return Err(DynamicsError::NonFinite {
@@ -268,13 +280,7 @@ pub fn inverse_dynamics(
     check_vector(model, "joint velocity", qd)?;
     check_vector(model, "joint acceleration", qdd)?;
     check_gravity(gravity)?;
-    if tau.len() != model.nq() {
-        return Err(DynamicsError::WrongDimension {
-            what: "torque output",
-            expected: model.nq(),
-            got: tau.len(),
-        });
-    }
+    check_output(model, tau)?;
     forward_kinematics(model, &mut data.kin, q)?;
     rnea(model, data, qd, qdd, gravity, tau);
     Ok(())
@@ -291,13 +297,7 @@ pub fn gravity_torques(
 ) -> Result<(), DynamicsError> {
     check_data(model, data)?;
     check_gravity(gravity)?;
-    if tau.len() != model.nq() {
-        return Err(DynamicsError::WrongDimension {
-            what: "torque output",
-            expected: model.nq(),
-            got: tau.len(),
-        });
-    }
+    check_output(model, tau)?;
     forward_kinematics(model, &mut data.kin, q)?;
     let zeros = std::mem::take(&mut data.zeros);
     rnea(model, data, &zeros, &zeros, gravity, tau);
