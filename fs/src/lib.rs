@@ -28,6 +28,42 @@ pub fn files_with_extension(dir: &Path, ext: &str) -> std::io::Result<Vec<PathBu
     Ok(files)
 }
 
+/// The most bytes [`read_text`] reads: 64 MiB, far more than any suite, catalogue or scene.
+pub const MAX_TEXT_BYTES: u64 = 64 << 20;
+
+/// Reads the UTF-8 text file `path` whole, refusing what is not a regular file (a device such
+/// as `/dev/zero`, a folder, a FIFO: they would be read for ever or not at all) and files over
+/// [`MAX_TEXT_BYTES`]: how the files that other files name (a suite's `include` and
+/// `catalogue`) are read, so a path in a file can neither hang the program nor make it
+/// reserve gigabytes.
+pub fn read_text(path: &Path) -> std::io::Result<String> {
+    use std::io::{Error, ErrorKind, Read};
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(Error::new(ErrorKind::InvalidInput, "not a regular file"));
+    }
+    let too_big = || {
+        Error::new(
+            ErrorKind::InvalidData,
+            format!(
+                "larger than the {} MiB a text file may have",
+                MAX_TEXT_BYTES >> 20
+            ),
+        )
+    };
+    if meta.len() > MAX_TEXT_BYTES {
+        return Err(too_big());
+    }
+    let mut text = String::new();
+    std::fs::File::open(path)?
+        .take(MAX_TEXT_BYTES + 1)
+        .read_to_string(&mut text)?;
+    if text.len() as u64 > MAX_TEXT_BYTES {
+        return Err(too_big());
+    }
+    Ok(text)
+}
+
 /// Writes `bytes` to `path` whole or not at all: into a temporary file in the same folder
 /// (`.NAME.tmp.PID.N`), flushed to disk (`fsync`), then renamed over `path`, and the folder
 /// synced so that the rename itself survives a crash. On any error the temporary file is
@@ -81,6 +117,22 @@ fn write_atomic_with(
 
 #[cfg(test)]
 mod tests {
+    /// A regular file reads whole; a device, a folder and a missing file are errors, at once.
+    #[test]
+    fn read_text_reads_regular_files_only() {
+        let dir = std::env::temp_dir().join(format!("astra-fs-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("a.toml");
+        std::fs::write(&f, "name = \"a\"\n").unwrap();
+        assert_eq!(super::read_text(&f).unwrap(), "name = \"a\"\n");
+        for p in [Path::new("/dev/zero"), dir.as_path()] {
+            let e = super::read_text(p).expect_err("not a regular file");
+            assert_eq!(e.to_string(), "not a regular file", "{}", p.display());
+        }
+        assert!(super::read_text(&dir.join("missing.toml")).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     use super::*;
 
     fn dir(tag: &str) -> PathBuf {

@@ -177,7 +177,7 @@ impl Catalogue {
     /// Reads a catalogue file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, CatalogueError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|reason| CatalogueError::Io {
+        let text = astra_fs::read_text(path).map_err(|reason| CatalogueError::Io {
             path: path.to_path_buf(),
             reason,
         })?;

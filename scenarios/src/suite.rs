@@ -364,7 +364,7 @@ impl Suite {
     /// Reads a suite file (and the files it includes, relative to it).
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, CatalogueError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|reason| CatalogueError::Io {
+        let text = astra_fs::read_text(path).map_err(|reason| CatalogueError::Io {
             path: path.to_path_buf(),
             reason,
         })?;
@@ -490,7 +490,7 @@ impl Suite {
                 let name = format!("built-in {}", p.display());
                 Self::parse(text, &name, p.parent(), depth + 1)?
             } else {
-                let text = std::fs::read_to_string(&p).map_err(|reason| {
+                let text = astra_fs::read_text(&p).map_err(|reason| {
                     invalid(
                         "suite".into(),
                         format!("`include` {}: cannot read it: {reason}", p.display()),
