@@ -476,3 +476,27 @@ fn topological_links(model: &RobotModel) -> Vec<LinkId> {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Capsules and balls lose the margin from their radius (the segment unchanged, at least
+    /// 1 mm left); boxes stay as they are.
+    #[test]
+    fn without_margin_shrinks_the_rounded_shapes_only() {
+        let a = Vector::new(0.0, -0.06, 0.0);
+        let b = Vector::new(0.0, 0.06, 0.0);
+        let c = without_margin(&SharedShape::capsule(a, b, 0.05), 0.01);
+        let c = c.as_capsule().expect("a capsule");
+        assert!((c.radius - 0.04).abs() < 1e-7, "{}", c.radius);
+        assert_eq!((c.segment.a, c.segment.b), (a, b));
+        let s = without_margin(&SharedShape::ball(0.03), 0.01);
+        assert!((s.as_ball().expect("a ball").radius - 0.02).abs() < 1e-7);
+        let tiny = without_margin(&SharedShape::ball(0.005), 0.01);
+        assert!((tiny.as_ball().expect("a ball").radius - 0.001).abs() < 1e-7);
+        let bx = without_margin(&SharedShape::cuboid(0.01, 0.02, 0.03), 0.01);
+        let h = bx.as_cuboid().expect("a box").half_extents;
+        assert_eq!((h.x, h.y, h.z), (0.01, 0.02, 0.03));
+    }
+}

@@ -59,8 +59,10 @@ pub struct SimOptions {
     pub rolling_resistance: f64,
     /// Simulate the robot without the planning margin: every capsule and ball of the model's
     /// collision shapes shrunk by the model's [`RobotModel::safety_margin`], the margin the
-    /// planner keeps and the sidecar adds to the rounded shapes (a box cannot be grown by a
-    /// margin without rounding it, so boxes, like the Panda's finger boxes, stay as they are).
+    /// planner keeps, which a robot description carries on its rounded shapes (the Panda's
+    /// URDF capsules are franka_ros's radii plus the sidecar's 1 cm; a box cannot be grown by
+    /// a margin without rounding it, so boxes, like the Panda's finger boxes, cylinders and
+    /// meshes stay as they are).
     /// Off, the robot pushes objects with its planning shapes: the Panda's hand capsule then
     /// reaches 9 mm below the lowest point of the real hand (its collision mesh,
     /// `robots/franka_panda/collision/hand.stl`, 3.74 cm above the TCP; without the margin

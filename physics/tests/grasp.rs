@@ -103,7 +103,7 @@ fn a_grasped_cube_is_carried_without_slipping() {
 }
 
 /// Rapier's soft contacts scale with the bodies' masses: at 20 N its own stiffness lets the
-/// 15 g fingers sink 4.65 mm each into a 50 g bar (the opening reads 30.7 mm on 40), and the bar
+/// 15 g fingers sink 4.8 mm each into a 50 g bar (the opening reads 30.4 mm on 40), and the bar
 /// turns out of the hand as it is carried. The default options' finger contacts (4× stiffer)
 /// keep the pads within 1.4 mm of its faces (37.2 mm; 8×: 38.6), and the bar stays in the hand.
 /// (Grasped like the episode runner: closing at 0.1 m/s towards 0 with 20 N.)

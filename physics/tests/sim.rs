@@ -421,7 +421,9 @@ friction = 0.8
 /// `SimOptions::robot_without_margin`: a tall box standing between the open fingers with its
 /// top 7 cm below the hand's origin (between the lowest point of the Panda's hand capsule at
 /// its own radius, 6.5 cm, and with the planning margin, 7.5 cm; Franka's hand mesh reaches
-/// 6.6 cm) touches the hand only when the hand is simulated with the margin.
+/// 6.6 cm) touches the hand only when the hand is simulated with the margin. (Without it the
+/// gap is 5 mm: more than the 4 mm within which rapier keeps speculative contacts,
+/// `SimOptions::prediction_distance`.)
 #[test]
 fn the_simulated_hand_has_no_planning_margin() {
     let panda = astra_robots::panda();

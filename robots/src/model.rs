@@ -416,7 +416,10 @@ impl RobotModel {
     }
 
     /// The safety margin (m) by which the collision shapes exceed the robot's true geometry,
-    /// from the sidecar; 0 when not given.
+    /// from the sidecar; 0 when not given. By convention it is carried by the rounded shapes
+    /// (capsules and spheres, whose radii include it); boxes, cylinders and meshes are taken
+    /// as the true geometry (the simulator shrinks only the rounded ones,
+    /// `astra_physics::SimOptions::robot_without_margin`).
     pub fn safety_margin(&self) -> f64 {
         self.safety_margin
     }

@@ -12,7 +12,7 @@
 //! ready = [0.0, -0.785, 0.0]    # configuration order; trailing joints take 0 clamped
 //!
 //! [collision]
-//! safety_margin = 0.01          # m by which the collision shapes exceed the true geometry
+//! safety_margin = 0.01          # m by which the rounded collision shapes (capsules, spheres) exceed the true geometry
 //! allowed_pairs = [["panda_link0", "panda_link1"]]   # link pairs never checked
 //!
 //! [gripper]                     # optional: the hand and the links that touch what it holds

@@ -71,7 +71,7 @@ pub fn cube_scene() -> Scene {
 }
 
 // Grasps use libfranka's default epsilons (5 mm): rapier's own soft contacts let the pads sink
-// up to 2.9 mm each into a 0.1 kg cube at 20 N (the width reads 44.2 mm; report.rs), the
+// up to 2.45 mm each into a 0.1 kg cube at 20 N (the width reads 45.1 mm; report.rs), the
 // default options' stiffer finger contacts 0.6 mm.
 
 /// Moves the arm to `goal` (the fingers stay as they are) through the executor, the 1 kHz
