@@ -250,8 +250,9 @@ const LIFTED_M: f64 = 0.03;
 const WATCH_RADIUS_M: f64 = 0.1;
 
 impl EpisodeParams {
-    /// The simulator's settings that an episode's outcome depends on beyond the suite's
-    /// content, as result files record them ([`crate::results::EvalRun::simulator`]):
+    /// The simulator's settings that have changed the episodes of this project's suites
+    /// beyond the suite's content (the others are `SimOptions`' defaults, which episodes do not
+    /// change), as result files record them ([`crate::results::EvalRun::simulator`]):
     /// `rolling_resistance=0.001 robot_without_margin=true`.
     pub fn simulator(&self) -> String {
         format!(

@@ -286,8 +286,8 @@ impl Report {
         let common_suite = most_common(&suites);
         let seeds: Vec<Option<u64>> = rows.iter().map(|r| r.seed).collect();
         let common_seed = most_common(&seeds);
-        // Among the results that record their simulator (as with the suite's hash, one that
-        // records none is not held against the others).
+        // The most common among the results that record their simulator; one that records
+        // none, beside others that do, is flagged as such (its simulator is its binary's).
         let simulators: Vec<String> = rows.iter().filter_map(|r| r.simulator.clone()).collect();
         let common_simulator = most_common(&simulators);
         for r in &mut rows {
@@ -317,10 +317,15 @@ impl Report {
                     ));
                 }
             }
-            if let (Some(common), Some(sim)) = (&common_simulator, &r.simulator)
-                && sim != common
-            {
-                flags.push(format!("another simulator: {sim}"));
+            match (&common_simulator, &r.simulator) {
+                (Some(common), Some(sim)) if sim != common => {
+                    flags.push(format!("another simulator: {sim}"));
+                }
+                (Some(_), None) => flags.push(
+                    "simulator not recorded (written before f47f83f: its binary's simulator)"
+                        .to_string(),
+                ),
+                _ => {}
             }
             if let Some(seed) = common_seed
                 && r.seed != seed
@@ -613,21 +618,6 @@ mod tests {
             row("b", &result(1, 200, [150, 0], "h1")),
             row("c", &result(1, 100, [90, 10], "h1")),
             row("d", &result(7, 200, [190, 30], "h2")),
-            row("e", &{
-                let mut v = result(1, 200, [180, 20], "h1");
-                v["simulator"] = json!("rolling_resistance=0.001 robot_without_margin=true");
-                v
-            }),
-            row("f", &{
-                let mut v = result(1, 200, [180, 20], "h1");
-                v["simulator"] = json!("rolling_resistance=0.001 robot_without_margin=true");
-                v
-            }),
-            row("g", &{
-                let mut v = result(1, 200, [180, 20], "h1");
-                v["simulator"] = json!("rolling_resistance=0 robot_without_margin=false");
-                v
-            }),
         ]);
         assert_eq!(report.splits, ["seen_0", "unseen_all"]);
         let a = &report.rows[0];
@@ -648,14 +638,28 @@ mod tests {
             d.contains("another version") && d.contains("another seed: 7"),
             "{d}"
         );
-        // Results that record no simulator are not held against those that do (nor these
-        // against them); among those that do, another than the most common one is flagged.
-        assert!(!d.contains("another simulator"), "{d}");
-        assert!(report.rows[4].flags.is_empty() && report.rows[5].flags.is_empty());
-        assert_eq!(
-            report.rows[6].flags,
-            ["another simulator: rolling_resistance=0 robot_without_margin=false"]
-        );
+        // Where no result records its simulator, none is flagged for it; where some do, the
+        // others are flagged as unrecorded and another than the most common one as such.
+        assert!(!d.contains("simulator"), "{d}");
+        let with_sim = |name: &str, sim: Option<&str>| {
+            let mut v = result(1, 200, [180, 20], "h1");
+            if let Some(s) = sim {
+                v["simulator"] = json!(s);
+            }
+            row(name, &v)
+        };
+        let now = "rolling_resistance=0.001 robot_without_margin=true";
+        let then = "rolling_resistance=0 robot_without_margin=false";
+        let sims = Report::from_rows(vec![
+            with_sim("e", Some(now)),
+            with_sim("f", Some(now)),
+            with_sim("g", Some(then)),
+            with_sim("h", None),
+        ]);
+        assert!(sims.rows[0].flags.is_empty() && sims.rows[1].flags.is_empty());
+        assert_eq!(sims.rows[2].flags, [format!("another simulator: {then}")]);
+        assert_eq!(sims.rows[3].flags.len(), 1);
+        assert!(sims.rows[3].flags[0].starts_with("simulator not recorded"));
         let md = report.markdown();
         // 180 of 200: 90.0 % (85.1-93.4 by Wilson).
         let (lo, hi) = wilson(180, 200);

@@ -281,8 +281,9 @@ pub struct EvalRun {
     /// The suite's content ([`crate::report::suite_hash`]; absent in older files).
     pub suite_hash: Option<String>,
     /// The simulator's settings ([`crate::episode::EpisodeParams::simulator`]); absent in
-    /// files written before they were recorded, whose simulator had no rolling resistance and
-    /// simulated the robot with its planning margin.
+    /// files written before they were recorded (f47f83f), whose simulator is their binary's:
+    /// no rolling resistance before 1020667, the robot with its planning margin before
+    /// eab3c8c.
     pub simulator: Option<String>,
     /// The evaluation seed.
     pub seed: u64,

@@ -193,6 +193,7 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
                 "command": command,
                 "runner": runner,
                 "checkpoint": v["checkpoint"],
+                "simulator": v["simulator"],
                 "splits": splits,
             }));
         }
@@ -342,6 +343,9 @@ fn info(a: InfoArgs) -> anyhow::Result<()> {
         ));
         if let Some(c) = card["eval"]["command"].as_str() {
             text.push_str(&format!("measured with: {c}\n"));
+        }
+        if let Some(sim) = card["eval"]["simulator"].as_str() {
+            text.push_str(&format!("simulator: {sim}\n"));
         }
         if let Some(splits) = card["eval"]["splits"].as_array() {
             let rows: Vec<Vec<String>> = splits
