@@ -174,7 +174,7 @@ impl SampledTrajectory {
 
     /// Reads a trajectory file.
     pub fn read(path: &Path) -> Result<Self, SampledError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SampledError::Io {
+        let text = astra_fs::read_text(path).map_err(|e| SampledError::Io {
             path: path.display().to_string(),
             reason: e.to_string(),
         })?;

@@ -219,7 +219,7 @@ impl Scene {
     /// Reads a scene file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, SceneError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|reason| SceneError::Io {
+        let text = astra_fs::read_text(path).map_err(|reason| SceneError::Io {
             path: path.to_path_buf(),
             reason,
         })?;

@@ -123,7 +123,7 @@ fn text(v: &impl Serialize, pretty: bool) -> String {
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, DatasetError> {
-    let t = std::fs::read_to_string(path).map_err(|e| io(path, e))?;
+    let t = astra_fs::read_text(path).map_err(|e| io(path, e))?;
     serde_json::from_str(&t).map_err(|e| parse(path, e))
 }
 

@@ -310,7 +310,7 @@ pub fn load_from(
 /// Loads a checkpoint folder: its configuration and the model with its weights.
 pub fn load(dir: &Path, device: &Device) -> Result<(Astra, Config), PolicyError> {
     let cpath = dir.join(CONFIG);
-    let text = std::fs::read_to_string(&cpath)
+    let text = astra_fs::read_text(&cpath)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", cpath.display())))?;
     let config = Config::from_json(&text, &cpath.display().to_string())?;
     let wpath = dir.join(WEIGHTS);

@@ -664,7 +664,7 @@ impl Config {
 
     /// Reads a `.toml` or `.json` file.
     pub fn load(path: &Path) -> Result<Self, PolicyError> {
-        let text = std::fs::read_to_string(path)
+        let text = astra_fs::read_text(path)
             .map_err(|e| PolicyError::Io(format!("{}: {e}", path.display())))?;
         let name = path.display().to_string();
         if path.extension().is_some_and(|e| e == "json") {

@@ -60,7 +60,7 @@ impl Vocabulary {
     /// `dir`'s `vocab.txt`; a folder without one is an error.
     pub fn read(dir: &Path) -> Result<Self, PolicyError> {
         let path = dir.join(FILE);
-        let text = std::fs::read_to_string(&path).map_err(|e| {
+        let text = astra_fs::read_text(&path).map_err(|e| {
             PolicyError::Checkpoint(format!(
                 "{}: {e} (a checkpoint carries the vocabulary it was trained with)",
                 path.display()

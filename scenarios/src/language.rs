@@ -140,7 +140,7 @@ impl Tokenizer {
     /// Reads a vocabulary file (one word per line, `<pad>` and `<unk>` first).
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, VocabError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|reason| VocabError::Io {
+        let text = astra_fs::read_text(path).map_err(|reason| VocabError::Io {
             path: path.to_path_buf(),
             reason,
         })?;

@@ -235,7 +235,7 @@ impl Report {
         let mut results = Vec::new();
         let mut skipped = Vec::new();
         for f in files {
-            let text = std::fs::read_to_string(&f).map_err(|e| io(&f, e))?;
+            let text = astra_fs::read_text(&f).map_err(|e| io(&f, e))?;
             let v: Value = serde_json::from_str(text.trim()).map_err(|e| ReportError::Json {
                 path: f.clone(),
                 reason: e.to_string(),
