@@ -200,8 +200,15 @@ impl Catalogue {
             entry,
             message,
         };
-        let raw: RawCatalogue = toml::from_str(text)
-            .map_err(|e| invalid("top level".into(), e.message().trim().replace('\n', " ")))?;
+        let raw: RawCatalogue = toml::from_str(text).map_err(|e| {
+            // Where in the file: the value of the wrong type, the key not known.
+            let (line, column) =
+                astra_robots::error::line_column(text, e.span().map_or(0, |s| s.start));
+            invalid(
+                format!("top level, line {line}, column {column}"),
+                e.message().trim().replace('\n', " "),
+            )
+        })?;
         let mut names = HashSet::new();
         let mut objects = Vec::new();
         for (i, t) in raw.object.iter().enumerate() {

@@ -25,7 +25,7 @@ use astra_control::planner::{PlanOptions, Planner};
 use astra_control::trajectory::JointState;
 use astra_physics::{Sim, SimError, SimOptions};
 use astra_robots::RobotModel;
-use nalgebra::{IsometryMatrix3, Point3, Vector3};
+use nalgebra::{IsometryMatrix3, Point3, Translation3, Vector3};
 
 use crate::action::{Gripper, Keypose};
 use crate::catalogue::{Interior, Size};
@@ -230,6 +230,13 @@ pub struct EpisodeParams {
     /// The simulator's settings ([`crate::Suite::rolling_resistance`] sets its rolling
     /// resistance; the rest are [`SimOptions::default`]).
     pub sim: SimOptions,
+    /// Grasp goals the hand cannot reach with only its fingers at the objects are moved back
+    /// along their approach axis until it can ([`StepRecord::raised_m`]; off by default,
+    /// [`crate::Suite::raise_grasps`] turns it on): an empty hand never drives its palm into
+    /// what it is about to grasp. Measured on the built-in checkpoint, whose grasps of tall
+    /// objects are too low, it changed nothing beyond the noise (BENCHMARKS.md, "Raised
+    /// grasps"): the policy's next decisions undo it.
+    pub raise_grasps: bool,
 }
 
 /// [`EpisodeParams::redecide_m`] by default (m).
@@ -253,11 +260,18 @@ impl EpisodeParams {
     /// The simulator's settings that have changed the episodes of this project's suites
     /// beyond the suite's content (the others are `SimOptions`' defaults, which episodes do not
     /// change), as result files record them ([`crate::results::EvalRun::simulator`]):
-    /// `rolling_resistance=0.001 robot_without_margin=true`.
+    /// `rolling_resistance=0.001 robot_without_margin=true`, and ` raise_grasps=true` after it
+    /// where the executor raises grasps ([`EpisodeParams::raise_grasps`]).
     pub fn simulator(&self) -> String {
         format!(
-            "rolling_resistance={} robot_without_margin={}",
-            self.sim.rolling_resistance, self.sim.robot_without_margin
+            "rolling_resistance={} robot_without_margin={}{}",
+            self.sim.rolling_resistance,
+            self.sim.robot_without_margin,
+            if self.raise_grasps {
+                " raise_grasps=true"
+            } else {
+                ""
+            }
         )
     }
 
@@ -273,6 +287,7 @@ impl EpisodeParams {
                     .unwrap_or(SimOptions::default().rolling_resistance),
                 ..SimOptions::default()
             },
+            raise_grasps: suite.raise_grasps,
         }
     }
 }
@@ -291,6 +306,23 @@ pub struct StepRecord {
     pub label: Option<Keypose>,
     /// Who chose the executed action, when a policy says ([`Policy::take_label`]).
     pub actor: Option<Actor>,
+    /// How far (m) the executor moved `action`'s goal back along its approach axis (the TCP's
+    /// z) because the empty hand would have reached the objects there with more than its
+    /// fingers, its palm pressing on the top of what it was to grasp
+    /// ([`EpisodeParams::raise_grasps`]); `None` when it went where it was asked.
+    pub raised_m: Option<f64>,
+}
+
+impl StepRecord {
+    /// The keypose the executor went to instead of [`StepRecord::action`], when it raised the
+    /// goal ([`StepRecord::raised_m`]): the same gripper command at the pose moved back along
+    /// its z axis.
+    pub fn executed(&self) -> Option<Keypose> {
+        self.raised_m.map(|m| Keypose {
+            pose: self.action.pose * Translation3::new(0.0, 0.0, -m),
+            gripper: self.action.gripper,
+        })
+    }
 }
 
 /// Who chose an executed keypose.
@@ -813,8 +845,18 @@ impl<'a> Episode<'a> {
             }
             on_step(sim);
         };
+        let mut raised_m = None;
         let outcome = execute(
-            model, hand, setup, planner, sim, &action, params, watch, &mut hook,
+            model,
+            hand,
+            setup,
+            planner,
+            sim,
+            &action,
+            params,
+            watch,
+            &mut raised_m,
+            &mut hook,
         )?;
         if let Some(e) = self.disturber.error.take() {
             return Err(e.into());
@@ -836,6 +878,7 @@ impl<'a> Episode<'a> {
             outcome,
             actor: label.as_ref().map(|l| l.actor),
             label: label.map(|l| l.keypose),
+            raised_m,
         });
         self.disturber
             .observe(&self.observation, &self.setup.target);
@@ -944,7 +987,14 @@ pub fn run_episode(
             }
         };
         let label = policy.take_label();
-        episode.step(action, label, on_step)?;
+        let record = episode.step(action, label, on_step)?;
+        // A goal the executor raised: the policy's history holds where the hand went.
+        if let Some(k) = record.executed()
+            && let Err(e) = policy.executed_instead(&k)
+        {
+            failure = Some(format!("the policy gave up: {e}"));
+            break;
+        }
     }
     Ok(episode.record(failure))
 }
@@ -1205,18 +1255,20 @@ fn execute(
     action: &Keypose,
     params: &EpisodeParams,
     watch: bool,
+    raised_m: &mut Option<f64>,
     on_step: &mut dyn FnMut(&mut Sim),
 ) -> Result<Outcome, EpisodeError> {
     let time_limit_s = params.time_limit_s;
+    let raise = params.raise_grasps;
     let mut carried: Option<String> = None;
-    let mut plan = plan_keypose(model, hand, setup, planner, sim, action, None);
+    let mut plan = plan_keypose(model, hand, setup, planner, sim, action, None, raise);
     if plan.is_err() && is_moving(sim) {
         // A decision that interrupted a motion, and no motion from where the arm is: brake to
         // rest, then plan from there.
         if let Some(o) = brake(model, hand, setup, sim, time_limit_s, on_step)? {
             return Ok(o);
         }
-        plan = plan_keypose(model, hand, setup, planner, sim, action, None);
+        plan = plan_keypose(model, hand, setup, planner, sim, action, None, raise);
     }
     // In contact with what the hand holds or was about to grasp: lift off ESCAPE_STEP_M at a
     // time (up to ESCAPES times: fingers closed deep in a large object, a tipped load under
@@ -1238,12 +1290,22 @@ fn execute(
                 carried = Some(name);
             }
         }
-        plan = plan_keypose(model, hand, setup, planner, sim, action, carried.as_deref());
+        plan = plan_keypose(
+            model,
+            hand,
+            setup,
+            planner,
+            sim,
+            action,
+            carried.as_deref(),
+            raise,
+        );
     }
     let planned = match plan {
         Ok(p) => p,
         Err(e) => return Ok(Outcome::PlanningFailed(e.to_string())),
     };
+    *raised_m = planned.raised_m;
     let held = hand.in_hand(sim);
     let ended = {
         let checker = safety_checker(model, &planned.scene, planned.held.as_deref(), sim)?;
@@ -1305,10 +1367,13 @@ struct Planned {
     held: Option<String>,
     /// Its limit scale.
     scale: f64,
+    /// How far its goal was moved back along the approach axis ([`raise_grasp`]).
+    raised_m: Option<f64>,
 }
 
 /// A plan to the keypose in the scene as it is now, with the object in the hand (or
 /// `carried`, one that moves with the hand without the fingers holding it) attached.
+#[allow(clippy::too_many_arguments)]
 fn plan_keypose(
     model: &RobotModel,
     hand: &Hand,
@@ -1317,6 +1382,7 @@ fn plan_keypose(
     sim: &Sim,
     action: &Keypose,
     carried: Option<&str>,
+    raise: bool,
 ) -> Result<Planned, astra_control::planner::PlanError> {
     use astra_control::planner::PlanError;
     let q = measured_q(model, sim);
@@ -1350,6 +1416,7 @@ fn plan_keypose(
         scene,
         held,
         scale,
+        raised_m: None,
     };
     match plan_with(planner, &start, tcp.as_ref(), &action.pose) {
         Ok(p) => Ok(planned(p, scene, held)),
@@ -1377,14 +1444,32 @@ fn plan_keypose(
             if matches!(first, PlanError::StartInCollision { .. }) {
                 return Err(first);
             }
-            let touching = touched_at_goal(model, planner.checker(), &scene, action, &q);
-            if touching.is_empty() {
+            // With the hand empty, a goal at which more than the fingers would reach the
+            // objects (the palm on the top of a tall one: a grasp too low) is moved back
+            // along its approach axis until only the fingers do.
+            let raised = if raise && held.is_none() {
+                watched_object(setup, sim, &action.pose).and_then(|(target, _)| {
+                    raise_grasp(model, hand, planner.checker(), &target, action, &q)
+                })
+            } else {
+                None
+            };
+            let goal = raised.as_ref().map_or(action.pose, |(pose, _)| *pose);
+            let goal_keypose = Keypose {
+                pose: goal,
+                gripper: action.gripper,
+            };
+            let touching = touched_at_goal(model, planner.checker(), &scene, &goal_keypose, &q);
+            if touching.is_empty() && raised.is_none() {
                 return Err(first);
             }
             scene.objects.retain(|b| !touching.contains(&b.name));
             prepare(planner, model, &scene, &options, held.as_deref(), &q)?;
-            let p = plan_with(planner, &start, tcp.as_ref(), &action.pose)?;
-            Ok(planned(p, scene, held))
+            let p = plan_with(planner, &start, tcp.as_ref(), &goal)?;
+            Ok(Planned {
+                raised_m: raised.map(|(_, m)| m),
+                ..planned(p, scene, held)
+            })
         }
     }
 }
@@ -1615,6 +1700,75 @@ fn settle_gripper(
         on_step(sim);
     }
     Ok(())
+}
+
+/// How far back along its approach axis [`raise_grasp`] moves a goal at most (m; a grasp
+/// that needs more is planned as asked) ...
+const RAISE_MAX_M: f64 = 0.08;
+/// ... in steps of this (m).
+const RAISE_STEP_M: f64 = 0.0025;
+
+/// Whether the robot at `q` touches scene body `target` (by `checker`, its margin included)
+/// with a link that is not one of the fingers.
+fn palm_touches(
+    hand: &Hand,
+    checker: &astra_control::CollisionChecker,
+    data: &mut astra_control::CollisionData,
+    target: &str,
+    q: &[f64],
+    prox: &mut Vec<astra_control::Proximity>,
+) -> bool {
+    if checker.proximities(data, q, 0.0, prox).is_err() {
+        return false;
+    }
+    prox.iter().any(|p| {
+        p.distance <= 0.0
+            && matches!(p.a, astra_control::Body::Link(l) if !hand.fingers.contains(&l))
+            && matches!(p.b, astra_control::Body::Scene(_))
+            && checker.body_name(p.b) == target
+    })
+}
+
+/// A grasp goal at which the empty hand reaches `target` (the object it goes for: the one
+/// nearest the goal horizontally, [`watched_object`]) with its fingers only: `action`'s pose
+/// when the robot at an IK solution of it touches `target` (by `checker`, the planner's,
+/// margin included) with its fingers alone or not at all (then `None`), else the pose moved
+/// back along its own z axis (the approach: up, for a hand pointing down) by the least
+/// multiple of [`RAISE_STEP_M`] up to [`RAISE_MAX_M`] at which it does, and that distance.
+/// `None` too when no such pose is found or the goal has no IK solution: the goal is then
+/// planned as asked. What a grasp too low for a tall object becomes: the fingers around its
+/// top instead of the palm pressing it over. Other objects under the palm (a neighbour) do
+/// not raise a grasp: lifted clear of them, the fingers would close over the target.
+fn raise_grasp(
+    model: &RobotModel,
+    hand: &Hand,
+    checker: &astra_control::CollisionChecker,
+    target: &str,
+    action: &Keypose,
+    q: &[f64],
+) -> Option<(IsometryMatrix3<f64>, f64)> {
+    let tcp = model.tcp()?;
+    let mut ik = astra_control::PoseIk::new(model, &model.link(tcp).name).ok()?;
+    let options = astra_control::IkOptions::default();
+    let mut seed = ik.solve(&action.pose, q, &options, None).ok()?.q;
+    let mut data = checker.data();
+    let mut prox = Vec::new();
+    if !palm_touches(hand, checker, &mut data, target, &seed, &mut prox) {
+        return None;
+    }
+    let steps = (RAISE_MAX_M / RAISE_STEP_M).round() as usize;
+    for i in 1..=steps {
+        let lift = i as f64 * RAISE_STEP_M;
+        let pose = action.pose * Translation3::new(0.0, 0.0, -lift);
+        let Ok(sol) = ik.solve(&pose, &seed, &options, None) else {
+            continue;
+        };
+        if !palm_touches(hand, checker, &mut data, target, &sol.q, &mut prox) {
+            return Some((pose, lift));
+        }
+        seed = sol.q;
+    }
+    None
 }
 
 /// The scene objects the robot would touch at an IK solution of the goal (for a grasp: the

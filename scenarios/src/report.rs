@@ -565,6 +565,9 @@ pub fn suite_hash(suite: &crate::Suite) -> String {
     if let Some(b) = suite.rolling_resistance {
         h = fnv1a(h, format!("rolling_resistance={b:?}").as_bytes());
     }
+    if suite.raise_grasps {
+        h = fnv1a(h, b"raise_grasps=true");
+    }
     format!("{h:016x}")
 }
 

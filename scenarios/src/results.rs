@@ -95,18 +95,25 @@ pub fn record_json(r: &EpisodeRecord, policy: &str) -> Value {
             "moved_m": d.moved_m,
             "recovered_s": d.recovered_s,
         })),
-        "steps": r.steps.iter().map(|s| json!({
-            "observation": observation_json(&s.observation),
-            "action": {
-                "tcp": pose_json(&s.action.pose),
-                "gripper": format!("{:?}", s.action.gripper).to_lowercase(),
-                "bins": space.discretise(&s.action).ok(),
-            },
-            "outcome": match s.outcome.detail() {
-                None => json!(s.outcome.kind()),
-                Some(m) => json!({ s.outcome.kind(): m }),
-            },
-        })).collect::<Vec<_>>(),
+        "steps": r.steps.iter().map(|s| {
+            let mut step = json!({
+                "observation": observation_json(&s.observation),
+                "action": {
+                    "tcp": pose_json(&s.action.pose),
+                    "gripper": format!("{:?}", s.action.gripper).to_lowercase(),
+                    "bins": space.discretise(&s.action).ok(),
+                },
+                "outcome": match s.outcome.detail() {
+                    None => json!(s.outcome.kind()),
+                    Some(m) => json!({ s.outcome.kind(): m }),
+                },
+            });
+            // Only where the executor raised the goal (`raise_grasps`).
+            if let (Some(m), Some(o)) = (s.raised_m, step.as_object_mut()) {
+                o.insert("raised_m".into(), json!(m));
+            }
+            step
+        }).collect::<Vec<_>>(),
         "final_observation": observation_json(&r.final_observation),
     })
 }

@@ -9,6 +9,7 @@
 //! include = ["train.toml"]     # optional: suites whose tasks this one uses too (not their splits)
 //! catalogue = "../catalogue.toml"  # optional: default the built-in catalogue
 //! rolling_resistance = 0.001   # optional (m): the simulator's, default SimOptions' (1 mm)
+//! raise_grasps = true          # optional: grasp goals the palm would reach raised (default false)
 //!
 //! [[split]]                    # what is evaluated: a task group with a distractor count
 //! name = "seen_2_4"
@@ -301,6 +302,9 @@ pub struct Suite {
     /// How far an object a finger nudged rolls, and so how a missed grasp of a round object
     /// ends, depends on it (BENCHMARKS.md, "Rolling resistance").
     pub rolling_resistance: Option<f64>,
+    /// Whether the executor raises a grasp goal at which the hand would reach the objects with
+    /// more than its fingers ([`crate::episode::EpisodeParams::raise_grasps`]; default false).
+    pub raise_grasps: bool,
 }
 
 #[derive(Deserialize)]
@@ -325,6 +329,8 @@ struct RawHeader {
     include: Vec<PathBuf>,
     catalogue: Option<PathBuf>,
     rolling_resistance: Option<f64>,
+    #[serde(default)]
+    raise_grasps: bool,
 }
 
 fn default_steps() -> usize {
@@ -433,8 +439,15 @@ impl Suite {
             entry,
             message,
         };
-        let raw: RawSuite = toml::from_str(text)
-            .map_err(|e| invalid("top level".into(), e.message().trim().replace('\n', " ")))?;
+        let raw: RawSuite = toml::from_str(text).map_err(|e| {
+            // Where in the file: the value of the wrong type, the key not known.
+            let (line, column) =
+                astra_robots::error::line_column(text, e.span().map_or(0, |s| s.start));
+            invalid(
+                format!("top level, line {line}, column {column}"),
+                e.message().trim().replace('\n', " "),
+            )
+        })?;
         let resolve = |p: &PathBuf| match base_dir {
             Some(b) if p.is_relative() => b.join(p),
             _ => p.clone(),
@@ -605,6 +618,7 @@ impl Suite {
             tasks,
             catalogue,
             rolling_resistance: raw.suite.rolling_resistance,
+            raise_grasps: raw.suite.raise_grasps,
         })
     }
 

@@ -58,7 +58,7 @@ fn catalogue_errors_name_the_entry_and_field() {
         (format!("{ok}{ok}"), "object[1] \"ball\": `name`: \"ball\" is used twice"),
         (ok.replace("name = \"ball\"", "name = \"Big Ball\""), "must be one lower-case word"),
         ("[[container]]\nname = \"tray\"\nshape = \"box\"\nsize = [0.1, 0.1, 0.1]\ncolors = [\"red\"]\n".into(), "container[0] \"tray\": `shape`: a container is a bin, bowl or plate"),
-        ("[[thing]]\n".into(), "top level: unknown field `thing`"),
+        ("[[thing]]\n".into(), "top level, line 1, column 3: unknown field `thing`"),
     ] {
         let e = Catalogue::from_toml_str(&text, "c.toml").unwrap_err().to_string();
         assert!(e.starts_with("c.toml: "), "{e}");

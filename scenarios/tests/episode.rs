@@ -788,3 +788,90 @@ fn an_object_the_fingers_push_does_not_cut_the_motion_short() {
     );
     assert!(r.success, "{:?} {:?}", r.failure, outcomes(&r));
 }
+
+/// `raise_grasps`: a grasp goal 3 cm below the expert's clean grasp of the 17 cm bottle puts
+/// the palm on the bottle's top; asked to, the executor moves it back up its approach axis
+/// (and says by how much), and not otherwise; the expert's own grasps are never raised, so a
+/// whole expert episode is the same with it on.
+#[test]
+fn a_grasp_goal_too_low_for_a_tall_object_is_raised_when_asked() {
+    use astra_scenarios::episode::{Episode, EpisodeParams};
+    let suite = suite();
+    let setup = setup(
+        &suite,
+        "unseen_shape",
+        "blue_bottle_into_blue_bin",
+        6692001436169377299,
+    );
+    let interior = suite
+        .catalogue
+        .container(&setup.task.container.object)
+        .unwrap()
+        .interior();
+    let model = astra_robots::panda();
+    let tcp = |e: &Episode| e.observation().tcp.translation.vector;
+    for raise in [false, true] {
+        let params = EpisodeParams {
+            raise_grasps: raise,
+            ..EpisodeParams::of(&suite)
+        };
+        // The expert's whole episode: nothing raised, the same steps either way.
+        let mut whole = Episode::new(&model, setup.clone(), interior, &params).unwrap();
+        let mut policy = expert(&suite, ExpertOptions::default());
+        policy.reset(&setup.prompt, whole.observation());
+        while !whole.is_over() {
+            let k = policy.act(whole.steps(), whole.observation()).unwrap();
+            let record = whole.step(k, None, &mut |_| {}).unwrap();
+            assert_eq!(record.raised_m, None, "the expert's {:?}", record.action);
+        }
+        assert!(
+            whole.succeeded(),
+            "raise_grasps {raise}: the expert places the bottle"
+        );
+        // The pre-grasp, then the descent 3 cm below the clean grasp.
+        let mut episode = Episode::new(&model, setup.clone(), interior, &params).unwrap();
+        let mut policy = expert(&suite, ExpertOptions::default());
+        policy.reset(&setup.prompt, episode.observation());
+        let pre = policy.act(episode.steps(), episode.observation()).unwrap();
+        assert_eq!(episode.step(pre, None, &mut |_| {}).unwrap().raised_m, None);
+        let clean = policy.act(episode.steps(), episode.observation()).unwrap();
+        let mut low = clean.clone();
+        low.pose.translation.vector.z -= 0.03;
+        let record = episode
+            .step(low.clone(), None, &mut |_| {})
+            .unwrap()
+            .clone();
+        if raise {
+            assert_eq!(record.outcome, Outcome::Reached);
+            let m = record.raised_m.expect("the low grasp is raised");
+            // The planner's hand (its 1 cm margin included) clears the top within a step
+            // (2.5 mm) of the clean grasp's height, 2.5 cm below the top.
+            assert!((0.02..=0.0325).contains(&m), "raised {m} m");
+            let executed = record.executed().unwrap();
+            assert!(
+                (executed.pose.translation.vector.z - (low.pose.translation.vector.z + m)).abs()
+                    < 1e-9
+            );
+            assert!((tcp(&episode) - executed.pose.translation.vector).norm() < 0.005);
+            // At the clean grasp's height but 1.5 cm along the closing axis, one open finger
+            // presses into the bottle's side (the fingers open to 4 cm either side of the
+            // TCP, the bottle's radius is 2.8 cm) and the palm is clear: not raised, the
+            // fingers may touch what they are to grasp.
+            let mut episode = Episode::new(&model, setup.clone(), interior, &params).unwrap();
+            let mut policy = expert(&suite, ExpertOptions::default());
+            policy.reset(&setup.prompt, episode.observation());
+            let pre = policy.act(episode.steps(), episode.observation()).unwrap();
+            episode.step(pre, None, &mut |_| {}).unwrap();
+            let mut beside = policy.act(episode.steps(), episode.observation()).unwrap();
+            let closing = beside.pose.rotation.matrix().column(1).into_owned();
+            beside.pose.translation.vector += closing * 0.015;
+            let record = episode.step(beside, None, &mut |_| {}).unwrap();
+            assert_eq!(record.raised_m, None, "{:?}", record.outcome);
+        } else {
+            // Planned as asked: the palm on the top (the bottle pushed, the motion
+            // interrupted, or reached).
+            assert_eq!(record.raised_m, None);
+            assert!(record.executed().is_none());
+        }
+    }
+}

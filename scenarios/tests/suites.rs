@@ -396,3 +396,47 @@ fn a_suites_rolling_resistance_reaches_its_episodes_and_its_hash() {
         assert_eq!(episode.sim().rolling_resistance(), b);
     }
 }
+
+/// `raise_grasps = true` reaches the episodes' parameters, what result files record of them
+/// and the suite's hash; off by default, where both are as before the setting existed.
+#[test]
+fn a_suites_raise_grasps_reaches_its_episodes_and_its_hash() {
+    use astra_scenarios::episode::EpisodeParams;
+    use astra_scenarios::report::suite_hash;
+    let text = std::fs::read_to_string(dir().join("suites/train.toml")).unwrap();
+    let plain = Suite::from_toml_str(&text, "train.toml", None).unwrap();
+    let set = Suite::from_toml_str(
+        &text.replacen(
+            "[suite]\nname = \"train\"",
+            "[suite]\nname = \"train\"\nraise_grasps = true",
+            1,
+        ),
+        "train.toml",
+        None,
+    )
+    .unwrap();
+    assert!(!plain.raise_grasps && set.raise_grasps);
+    assert!(!EpisodeParams::of(&plain).raise_grasps && EpisodeParams::of(&set).raise_grasps);
+    assert_ne!(suite_hash(&plain), suite_hash(&set));
+    assert_eq!(
+        EpisodeParams::of(&plain).simulator(),
+        "rolling_resistance=0.001 robot_without_margin=true"
+    );
+    assert_eq!(
+        EpisodeParams::of(&set).simulator(),
+        "rolling_resistance=0.001 robot_without_margin=true raise_grasps=true"
+    );
+    let bad = text.replacen(
+        "[suite]\nname = \"train\"",
+        "[suite]\nname = \"train\"\nraise_grasps = 1",
+        1,
+    );
+    let e = Suite::from_toml_str(&bad, "train.toml", None)
+        .unwrap_err()
+        .to_string();
+    // The line of `raise_grasps = 1`, the column of its value.
+    assert!(
+        e.contains("train.toml: top level, line 6, column 16: invalid type: integer `1`, expected a boolean"),
+        "{e}"
+    );
+}

@@ -329,7 +329,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 format!("{:.3}", t.z),
                 format!("{:?}", s.action.gripper).to_lowercase(),
                 match &s.outcome {
-                    Outcome::Reached => "reached".into(),
+                    Outcome::Reached => match s.raised_m {
+                        Some(m) => format!("reached, its goal raised {:.1} cm", 100.0 * m),
+                        None => "reached".into(),
+                    },
                     Outcome::Preempted => "preempted (object left the hand)".into(),
                     Outcome::TimedOut => "timed out".into(),
                     Outcome::PlanningFailed(m) => format!("no plan: {m}"),
