@@ -31,12 +31,28 @@ pub fn files_with_extension(dir: &Path, ext: &str) -> std::io::Result<Vec<PathBu
 /// The most bytes [`read_text`] reads: 64 MiB, far more than any suite, catalogue or scene.
 pub const MAX_TEXT_BYTES: u64 = 64 << 20;
 
+/// The most bytes a binary file may have for [`read_bytes`] where its reader sets no smaller
+/// bound: 1 GiB (meshes, checkpoint weights, journals are megabytes).
+pub const MAX_DATA_BYTES: u64 = 1 << 30;
+
 /// Reads the UTF-8 text file `path` whole, refusing what is not a regular file (a device such
 /// as `/dev/zero`, a folder, a FIFO: they would be read for ever or not at all) and files over
-/// [`MAX_TEXT_BYTES`]: how the files that other files name (a suite's `include` and
-/// `catalogue`) are read, so a path in a file can neither hang the program nor make it
-/// reserve gigabytes.
+/// [`MAX_TEXT_BYTES`]: how every text file a user or another file names is read (suites, their
+/// `include`s and catalogues, URDFs and sidecars, configs, vocabularies, result files), so a
+/// path can neither hang the program nor make it reserve gigabytes.
 pub fn read_text(path: &Path) -> std::io::Result<String> {
+    String::from_utf8(read_bytes(path, MAX_TEXT_BYTES)?).map_err(|_| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "stream did not contain valid UTF-8",
+        )
+    })
+}
+
+/// Reads the file `path` whole, as [`read_text`] does (regular files only) and refusing files
+/// over `max` bytes (e.g. [`MAX_DATA_BYTES`]): binary files other files name (a URDF's
+/// meshes) and the ones users name (checkpoint weights, journals).
+pub fn read_bytes(path: &Path, max: u64) -> std::io::Result<Vec<u8>> {
     use std::io::{Error, ErrorKind, Read};
     let meta = std::fs::metadata(path)?;
     if !meta.is_file() {
@@ -45,23 +61,24 @@ pub fn read_text(path: &Path) -> std::io::Result<String> {
     let too_big = || {
         Error::new(
             ErrorKind::InvalidData,
-            format!(
-                "larger than the {} MiB a text file may have",
-                MAX_TEXT_BYTES >> 20
-            ),
+            if max >= 1 << 20 {
+                format!("larger than the {} MiB such a file may have", max >> 20)
+            } else {
+                format!("larger than the {max} bytes such a file may have")
+            },
         )
     };
-    if meta.len() > MAX_TEXT_BYTES {
+    if meta.len() > max {
         return Err(too_big());
     }
-    let mut text = String::new();
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
     std::fs::File::open(path)?
-        .take(MAX_TEXT_BYTES + 1)
-        .read_to_string(&mut text)?;
-    if text.len() as u64 > MAX_TEXT_BYTES {
+        .take(max + 1)
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max {
         return Err(too_big());
     }
-    Ok(text)
+    Ok(bytes)
 }
 
 /// Writes `bytes` to `path` whole or not at all: into a temporary file in the same folder
@@ -130,6 +147,20 @@ mod tests {
             assert_eq!(e.to_string(), "not a regular file", "{}", p.display());
         }
         assert!(super::read_text(&dir.join("missing.toml")).is_err());
+        // Bytes: the same refusals, and a bound of the caller's.
+        assert_eq!(super::read_bytes(&f, 11).unwrap(), b"name = \"a\"\n");
+        let e = super::read_bytes(&f, 10).expect_err("11 bytes");
+        assert_eq!(
+            e.to_string(),
+            "larger than the 10 bytes such a file may have"
+        );
+        for p in [Path::new("/dev/zero"), dir.as_path()] {
+            let e = super::read_bytes(p, super::MAX_DATA_BYTES).expect_err("not a file");
+            assert_eq!(e.to_string(), "not a regular file", "{}", p.display());
+        }
+        std::fs::write(&f, [0xff, 0xfe]).unwrap();
+        let e = super::read_text(&f).expect_err("not UTF-8");
+        assert_eq!(e.to_string(), "stream did not contain valid UTF-8");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

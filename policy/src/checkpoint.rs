@@ -246,7 +246,7 @@ impl ModuleMapper for Load<'_> {
 /// Loads the weights of `dir/model.safetensors` into `model` (built from the same config).
 pub fn load_weights(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
     let path = dir.join(WEIGHTS);
-    let bytes = std::fs::read(&path)
+    let bytes = astra_fs::read_bytes(&path, astra_fs::MAX_DATA_BYTES)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
     load_weights_from(model, &bytes, &path.display().to_string())
 }

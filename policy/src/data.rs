@@ -82,8 +82,7 @@ impl Dataset {
             ));
         }
         let vocab_path = dir.join(crate::vocab::FILE);
-        let vocab_text =
-            std::fs::read_to_string(&vocab_path).map_err(|e| ds_err(&vocab_path, e))?;
+        let vocab_text = astra_fs::read_text(&vocab_path).map_err(|e| ds_err(&vocab_path, e))?;
         let vocab = Vocabulary::from_text(&vocab_text, &vocab_path.display().to_string())?;
         if vocab.len() > config.vocab_size {
             return Err(ds_err(

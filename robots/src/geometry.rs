@@ -240,10 +240,11 @@ pub fn read_mesh_vertices(
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
-    let bytes = std::fs::read(path).map_err(|reason| RobotError::Io {
-        path: path.to_path_buf(),
-        reason,
-    })?;
+    let bytes =
+        astra_fs::read_bytes(path, astra_fs::MAX_DATA_BYTES).map_err(|reason| RobotError::Io {
+            path: path.to_path_buf(),
+            reason,
+        })?;
     let invalid = |reason: String| RobotError::InvalidMesh {
         path: path.to_path_buf(),
         reason,

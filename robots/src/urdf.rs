@@ -63,7 +63,7 @@ impl RobotModel {
         options: &LoadOptions,
     ) -> Result<Self, RobotError> {
         let path = path.as_ref();
-        let xml = std::fs::read_to_string(path).map_err(|reason| RobotError::Io {
+        let xml = astra_fs::read_text(path).map_err(|reason| RobotError::Io {
             path: path.to_path_buf(),
             reason,
         })?;
@@ -120,7 +120,7 @@ impl RobotModel {
 }
 
 fn read_sidecar(path: &Path) -> Result<(String, String), RobotError> {
-    let text = std::fs::read_to_string(path).map_err(|reason| RobotError::Io {
+    let text = astra_fs::read_text(path).map_err(|reason| RobotError::Io {
         path: path.to_path_buf(),
         reason,
     })?;

@@ -239,6 +239,21 @@ fn bad_inputs_give_typed_errors() {
     let missing = RobotModel::from_urdf_file("/no/such/robot.urdf").unwrap_err();
     assert!(matches!(missing, RobotError::Io { .. }));
     assert!(missing.to_string().contains("/no/such/robot.urdf"));
+    // A device is not read for ever: as the URDF, and as a mesh it names (only files are
+    // meshes).
+    let device = RobotModel::from_urdf_file("/dev/zero").unwrap_err();
+    assert!(matches!(device, RobotError::Io { .. }), "{device}");
+    assert!(
+        device.to_string().contains("not a regular file"),
+        "{device}"
+    );
+    let mesh = load_str(&TWO_LINKS.replace(
+        "<link name=\"tip\"/>",
+        r#"<link name="tip"><collision><geometry><mesh filename="/dev/zero"/></geometry></collision></link>"#,
+    ))
+    .unwrap_err();
+    assert!(matches!(mesh, RobotError::MissingMesh { .. }), "{mesh}");
+    assert!(mesh.to_string().contains("`/dev/zero` not found"), "{mesh}");
 
     let syntax = load_str("<robot name=\"x\">\n  <link name=\"a\">\n</robot>").unwrap_err();
     match &syntax {

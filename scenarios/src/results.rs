@@ -673,7 +673,7 @@ impl Journal {
         };
         let first = json!({"format": JOURNAL_FORMAT, "run": header}).to_string();
         let mut done = BTreeMap::new();
-        let text = match std::fs::read(path) {
+        let text = match astra_fs::read_bytes(path, astra_fs::MAX_DATA_BYTES) {
             Ok(bytes) => Some(bytes),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
             Err(e) => return Err(bad(format!("cannot read it: {e}"))),

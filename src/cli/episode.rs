@@ -797,7 +797,7 @@ fn merge(files: &[PathBuf], as_json: bool) -> anyhow::Result<()> {
         .iter()
         .map(|f| {
             let text =
-                std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+                astra_fs::read_text(f).with_context(|| format!("reading {}", f.display()))?;
             Ok((f.display().to_string(), text))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;

@@ -147,7 +147,7 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
         let mut evals = Vec::new();
         for f in &a.eval {
             let v: serde_json::Value = serde_json::from_str(
-                &std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?,
+                &astra_fs::read_text(f).with_context(|| format!("reading {}", f.display()))?,
             )
             .with_context(|| format!("{}: not JSON", f.display()))?;
             let order: Vec<String> = v["split_order"]
@@ -510,8 +510,7 @@ pub fn run_train(a: TrainArgs) -> anyhow::Result<()> {
             ),
             match &a.vocab {
                 Some(f) => Vocabulary::from_text(
-                    &std::fs::read_to_string(f)
-                        .with_context(|| format!("reading {}", f.display()))?,
+                    &astra_fs::read_text(f).with_context(|| format!("reading {}", f.display()))?,
                     &f.display().to_string(),
                 )?,
                 None => Vocabulary::synthetic(config.model.vocab_size),
