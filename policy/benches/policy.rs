@@ -154,19 +154,26 @@ fn products(c: &mut Criterion) {
 fn training(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_step");
     g.sample_size(10);
-    for (name, text, batch_size) in [("tiny", configs::TINY, 16), ("19m", configs::ASTRA_19M, 16)] {
+    // The shipped astra-small configuration at the length of the training data's episodes
+    // (about 8-12 decisions, up to 20; 5 objects), dropout 0.1 as configured.
+    const SMALL: &str = include_str!("../configs/astra-small-binned-fresh-all.toml");
+    for (name, text, batch_size, steps) in [
+        ("tiny", configs::TINY, 16, 8),
+        ("19m", configs::ASTRA_19M, 16, 8),
+        ("small", SMALL, 16, 16),
+    ] {
         let cfg = config(text);
         let mut m = cfg.model.clone();
         m.dropout = 0.1;
         m.max_objects = m.max_objects.min(5);
         let dev = device().autodiff();
-        let data = synthetic(&m, batch_size, 8, 1);
+        let data = synthetic(&m, batch_size, steps, 1);
         let refs: Vec<&Trajectory> = data.iter().collect();
         let batch = Batch::new(&refs, &cfg.model).expect("batch");
         let mut model = Some(Astra::seeded(&cfg.model, 0, &dev).expect("model"));
         let mut optim = AdamWConfig::new().init();
         g.throughput(Throughput::Elements(batch.tokens(&cfg.model) as u64));
-        g.bench_function(format!("{name}_bc_batch16_8steps"), |b| {
+        g.bench_function(format!("{name}_bc_batch16_{steps}steps"), |b| {
             b.iter(|| {
                 let mdl = model.take().expect("model");
                 let out = mdl.forward(&batch, true);

@@ -32,6 +32,62 @@ use crate::mask::{Layout, Mask, TokenKind};
 /// `Trajectory::validate`), so the softmax never sees a row of `-inf` alone.
 pub(crate) const MASKED: f32 = f32::NEG_INFINITY;
 
+thread_local! {
+    /// The random stream of [`dropout`]'s masks, one per thread: seeded by [`seed_dropout`]
+    /// (the training loop, at each epoch's start, beside the device's seed), 0 until then.
+    static DROPOUT_RNG: std::cell::RefCell<rand_chacha::ChaCha8Rng> =
+        std::cell::RefCell::new(rand::SeedableRng::seed_from_u64(0));
+}
+
+/// Restarts this thread's [`dropout`] stream from `seed`: training is deterministic by its
+/// seed and an epoch's masks do not depend on what ran before it (a resumed run draws the
+/// same ones).
+pub fn seed_dropout(seed: u64) {
+    DROPOUT_RNG.with(|r| *r.borrow_mut() = rand::SeedableRng::seed_from_u64(seed));
+}
+
+/// burn's [`Dropout`] with its mask drawn here: each element kept with probability `1 - p` and
+/// scaled by `1 / (1 - p)`, while training (`d.training` and an autodiff device), else the
+/// input. burn draws the mask through its per-element `Distribution` sampler on ChaCha20,
+/// which was a fifth of a training step for the attention weights' dropout (batch × heads ×
+/// tokens² elements per layer; BENCHMARKS.md "Training throughput"); this draws 24-bit
+/// uniforms from ChaCha8 words, two per 64-bit word.
+pub(crate) fn dropout<const D: usize>(d: &Dropout, input: Tensor<D>) -> Tensor<D> {
+    use rand::RngCore;
+    if !d.training.is_enabled() || !input.device().is_autodiff() || d.prob == 0.0 {
+        return input;
+    }
+    let keep = 1.0 - d.prob;
+    let scale = (1.0 / keep) as f32;
+    // An element is kept when its uniform u in [0, 2^24) is below keep * 2^24.
+    let below = (keep * (1u64 << 24) as f64).round() as u64;
+    let shape = input.shape();
+    let n = shape.num_elements();
+    let mut mask = vec![0.0f32; n];
+    DROPOUT_RNG.with(|r| {
+        let rng = &mut *r.borrow_mut();
+        let mut pairs = mask.chunks_exact_mut(2);
+        for pair in &mut pairs {
+            let w = rng.next_u64();
+            pair[0] = if (w & 0xff_ffff) < below { scale } else { 0.0 };
+            pair[1] = if ((w >> 32) & 0xff_ffff) < below {
+                scale
+            } else {
+                0.0
+            };
+        }
+        if let [last] = pairs.into_remainder() {
+            *last = if (rng.next_u64() & 0xff_ffff) < below {
+                scale
+            } else {
+                0.0
+            };
+        }
+    });
+    let mask = Tensor::<D>::from_data(TensorData::new(mask, shape), &input.device());
+    input * mask
+}
+
 /// Token types (the row of the type embedding).
 pub(crate) mod kind {
     pub const PROMPT: i64 = 0;
@@ -94,7 +150,7 @@ impl SelfAttention {
         let q = self.split(self.query.forward(x));
         let scale = 1.0 / (self.head_dim as f64).sqrt();
         let scores = q.matmul(keys.swap_dims(2, 3)).mul_scalar(scale) + mask;
-        let weights = self.dropout.forward(softmax(scores, 3));
+        let weights = dropout(&self.dropout, softmax(scores, 3));
         let ctx = weights.matmul(values).swap_dims(1, 2).reshape([b, s, w]);
         self.output.forward(ctx)
     }
@@ -138,13 +194,11 @@ impl Block {
         values: Tensor<4>,
         mask: Tensor<4>,
     ) -> Tensor<3> {
-        let x = x + self
-            .dropout
-            .forward(self.attention.attend(h, keys, values, mask));
+        let x = x + dropout(&self.dropout, self.attention.attend(h, keys, values, mask));
         let m = self
             .fc2
             .forward(gelu(self.fc1.forward(self.norm2.forward(x.clone()))));
-        x + self.dropout.forward(m)
+        x + dropout(&self.dropout, m)
     }
 
     /// The block over a whole sequence.
@@ -526,7 +580,7 @@ impl Astra {
         let (b, t, w) = (batch.batch, batch.steps, self.config.width);
         let prompt = self.embed_prompt(batch);
         if t == 0 {
-            return self.dropout.forward(prompt);
+            return dropout(&self.dropout, prompt);
         }
         let mut parts = vec![self.embed_states(batch, 0)];
         if with_queries && let Some(q) = self.embed_queries(b, t, 0) {
@@ -536,7 +590,7 @@ impl Astra {
         let steps = Tensor::cat(parts, 2);
         let per = steps.dims()[2];
         let x = Tensor::cat(vec![prompt, steps.reshape([b, t * per, w])], 1);
-        self.dropout.forward(x)
+        dropout(&self.dropout, x)
     }
 
     /// The transformer over the whole batch. `decode`: the decoding matrix (with queries) and
@@ -686,6 +740,43 @@ mod tests {
     use crate::config::{Attention, Config};
     use crate::data::synthetic;
     use crate::{Trajectory, configs, device};
+
+    /// [`dropout`] while training: every element either 0 or scaled by 1 / (1 - p), kept in
+    /// the share 1 - p (within 5 binomial sd), the same mask again after the same seed and a
+    /// new one after it, its gradient the mask; the input itself at inference and at p = 0.
+    #[test]
+    fn dropout_keeps_the_share_it_should_scaled_and_seeded() {
+        let dev = device().autodiff();
+        let d = DropoutConfig::new(0.25).init();
+        let n = 200 * 501; // odd: the last element from a word of its own
+        let x = Tensor::<2>::ones([200, 501], &dev).require_grad();
+        seed_dropout(7);
+        let out = dropout(&d, x.clone());
+        let a = values(out.clone());
+        let scale = 1.0 / 0.75;
+        assert!(a.iter().all(|&v| v == 0.0 || (v - scale).abs() < 1e-6));
+        let kept = a.iter().filter(|&&v| v != 0.0).count() as f64;
+        let sd = (n as f64 * 0.75 * 0.25).sqrt();
+        assert!(
+            (kept - 0.75 * n as f64).abs() < 5.0 * sd,
+            "{kept} of {n} kept"
+        );
+        let grad = out.sum().backward();
+        let g = values(x.grad(&grad).expect("gradient"));
+        assert_eq!(g, a, "the gradient is the mask");
+        let again = values(dropout(&d, x.clone()));
+        assert_ne!(again, a, "the stream goes on");
+        seed_dropout(7);
+        assert_eq!(
+            values(dropout(&d, x.clone())),
+            a,
+            "the same seed, the same mask"
+        );
+        let plain = Tensor::<2>::ones([3, 5], &device());
+        assert_eq!(values(dropout(&d, plain)), vec![1.0; 15], "inference");
+        let none = DropoutConfig::new(0.0).init();
+        assert_eq!(values(dropout(&none, x)), vec![1.0; n], "p = 0");
+    }
 
     /// With `-inf` as the masked value a row that reads nothing would turn the softmax into
     /// NaN: every row of the additive mask, padded tokens' included, must allow a key, and a

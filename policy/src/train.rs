@@ -389,6 +389,7 @@ pub fn train_from(
     for epoch in first_epoch..c.epochs {
         let mut rng = epoch_rng(c.seed, epoch);
         device.seed(c.seed ^ (epoch as u64 + 1));
+        crate::model::seed_dropout(c.seed ^ (epoch as u64 + 1));
         let mut order = train_idx.clone();
         order.shuffle(&mut rng);
         let batches = bucketed(&order, data, c.batch_size, c.length_buckets, &mut rng);
