@@ -168,6 +168,9 @@ struct Load<'a> {
     path: Vec<String>,
     file: &'a safetensors::SafeTensors<'a>,
     source: String,
+    /// How errors name the configuration the shapes come from ("the configuration", or
+    /// "the configuration DIR/config.json" where there is a file).
+    config: String,
     error: Option<PolicyError>,
     seen: Vec<String>,
     ids: BTreeMap<String, String>,
@@ -190,8 +193,8 @@ impl ModuleMapper for Load<'_> {
             Ok(v) => v,
             Err(_) => {
                 self.error = Some(PolicyError::Checkpoint(format!(
-                    "{}: tensor {name} is missing",
-                    self.source
+                    "{}: tensor {name} is missing ({} has it)",
+                    self.source, self.config
                 )));
                 return param;
             }
@@ -207,9 +210,10 @@ impl ModuleMapper for Load<'_> {
         }
         if view.shape() != expected.as_slice() {
             self.error = Some(PolicyError::Checkpoint(format!(
-                "{}: tensor {name} has shape {:?}, the configuration gives {:?}",
+                "{}: tensor {name} has shape {:?}, {} gives {:?}",
                 self.source,
                 view.shape(),
+                self.config,
                 expected
             )));
             return param;
@@ -253,6 +257,16 @@ pub fn load_weights(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
 
 /// Loads the weights of a safetensors file's `bytes` (named `source` in errors) into `model`.
 pub fn load_weights_from(model: Astra, bytes: &[u8], source: &str) -> Result<Astra, PolicyError> {
+    weights_into(model, bytes, source, "the configuration")
+}
+
+/// [`load_weights_from`], its errors naming the configuration as `config`.
+fn weights_into(
+    model: Astra,
+    bytes: &[u8],
+    source: &str,
+    config: &str,
+) -> Result<Astra, PolicyError> {
     let path = source;
     let file = safetensors::SafeTensors::deserialize(bytes).map_err(|e| {
         PolicyError::Checkpoint(format!("{path}: not a readable safetensors file ({e})"))
@@ -266,6 +280,7 @@ pub fn load_weights_from(model: Astra, bytes: &[u8], source: &str) -> Result<Ast
         path: Vec::new(),
         file: &file,
         source: path.to_string(),
+        config: config.to_string(),
         error: None,
         seen: Vec::new(),
         ids,
@@ -280,7 +295,7 @@ pub fn load_weights_from(model: Astra, bytes: &[u8], source: &str) -> Result<Ast
         .find(|n| !m.seen.iter().any(|s| s == n))
     {
         return Err(PolicyError::Checkpoint(format!(
-            "{path}: tensor {extra} is not a parameter of this configuration"
+            "{path}: tensor {extra} is not a parameter of {config}"
         )));
     }
     Ok(model)
@@ -294,42 +309,41 @@ pub fn load_from(
     source: &str,
     device: &Device,
 ) -> Result<(Astra, Config), PolicyError> {
-    let config = Config::from_json(config_json, &format!("{source}/{CONFIG}"))?;
-    fits(
-        &config,
-        weights.len() as u64,
-        &format!("{source}/{WEIGHTS}"),
-    )?;
+    let cname = format!("{source}/{CONFIG}");
+    let wname = format!("{source}/{WEIGHTS}");
+    let config = Config::from_json(config_json, &cname)?;
+    let named = format!("the configuration {cname}");
+    fits(&config, weights.len() as u64, &wname, &named)?;
     let model = Astra::new(&config.model, device)?;
-    Ok((
-        load_weights_from(model, weights, &format!("{source}/{WEIGHTS}"))?,
-        config,
-    ))
+    Ok((weights_into(model, weights, &wname, &named)?, config))
 }
 
-/// Loads a checkpoint folder: its configuration and the model with its weights.
+/// Loads a checkpoint folder: its configuration and the model with its weights. An error
+/// from the weights that the configuration decides (a shape, a missing or extra tensor, a
+/// file too small for the model) names both files.
 pub fn load(dir: &Path, device: &Device) -> Result<(Astra, Config), PolicyError> {
     let cpath = dir.join(CONFIG);
     let text = astra_fs::read_text(&cpath)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", cpath.display())))?;
     let config = Config::from_json(&text, &cpath.display().to_string())?;
+    let named = format!("the configuration {}", cpath.display());
     let wpath = dir.join(WEIGHTS);
-    let size = std::fs::metadata(&wpath)
-        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", wpath.display())))?
-        .len();
-    fits(&config, size, &wpath.display().to_string())?;
+    let wname = wpath.display().to_string();
+    let bytes = astra_fs::read_bytes(&wpath, astra_fs::MAX_DATA_BYTES)
+        .map_err(|e| PolicyError::Checkpoint(format!("{wname}: {e}")))?;
+    fits(&config, bytes.len() as u64, &wname, &named)?;
     let model = Astra::new(&config.model, device)?;
-    Ok((load_weights(model, dir)?, config))
+    Ok((weights_into(model, &bytes, &wname, &named)?, config))
 }
 
 /// Refuses a configuration whose model cannot be in a weights file of `size` bytes (at least
 /// two bytes per parameter), before the model is built: a damaged `config.json` must not
 /// allocate a model the file could never fill.
-fn fits(config: &Config, size: u64, weights: &str) -> Result<(), PolicyError> {
+fn fits(config: &Config, size: u64, weights: &str, named: &str) -> Result<(), PolicyError> {
     let need = config.model.min_parameters().saturating_mul(2);
     if need > size {
         return Err(PolicyError::Checkpoint(format!(
-            "{weights}: {size} bytes, but the configuration describes a model of at least {} \
+            "{weights}: {size} bytes, but {named} describes a model of at least {} \
              parameters ({need} bytes in half precision)",
             config.model.min_parameters()
         )));

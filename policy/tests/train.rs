@@ -171,6 +171,25 @@ fn checkpoints_round_trip_and_reject_bad_files() {
         matches!(&err, PolicyError::Checkpoint(m) if m.contains("shape")),
         "{err}"
     );
+    // The same weights in a folder whose config.json is the narrower model's: the error names
+    // both files, the weights and the configuration that gives the other shape.
+    std::fs::write(
+        wrong.join(checkpoint::CONFIG),
+        serde_json::to_string(&cfg).unwrap(),
+    )
+    .unwrap();
+    let err = checkpoint::load(&wrong, &dev).unwrap_err().to_string();
+    let (w, c) = (
+        wrong.join(checkpoint::WEIGHTS).display().to_string(),
+        wrong.join(checkpoint::CONFIG).display().to_string(),
+    );
+    assert!(
+        err.contains(&format!("{w}: tensor "))
+            && err.contains(&format!(
+                "has shape [64, 48], the configuration {c} gives [64, 32]"
+            )),
+        "{err}"
+    );
 
     // Truncated file.
     let bytes = std::fs::read(dir.join(checkpoint::WEIGHTS)).unwrap();
@@ -218,7 +237,8 @@ fn checkpoints_round_trip_and_reject_bad_files() {
     .unwrap();
     let err = checkpoint::load(&dir, &dev).unwrap_err();
     assert!(
-        matches!(&err, PolicyError::Checkpoint(m) if m.contains("at least") && m.contains("model.safetensors")),
+        matches!(&err, PolicyError::Checkpoint(m) if m.contains("at least")
+            && m.contains("model.safetensors") && m.contains("config.json")),
         "{err}"
     );
     // Sizes no machine trains are configuration errors.
