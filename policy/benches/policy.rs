@@ -163,8 +163,9 @@ fn training(c: &mut Criterion) {
         ("small", SMALL, 16, 16),
     ] {
         let cfg = config(text);
+        // The synthetic trajectories' layout (5 objects); the model as configured (tiny:
+        // dropout 0, 19m and small: 0.1).
         let mut m = cfg.model.clone();
-        m.dropout = 0.1;
         m.max_objects = m.max_objects.min(5);
         let dev = device().autodiff();
         let data = synthetic(&m, batch_size, steps, 1);

@@ -3,7 +3,7 @@
 # machine): policy/recipes/astra-small.sh with its chain cut to two rounds and the shipped
 # checkpoint's configuration from the start. The shipped checkpoint (round 10) came from about
 # 7 h of rounds, each warm-started from the last (astra-small.sh's header); this asks what one
-# sitting buys. Estimated here since 3b57c61 (training 1.4x faster): build 6 min, data 27 min,
+# sitting buys. Estimated here since 3b57c61 (training 1.6x faster): build 6 min, data 27 min,
 # round 0 about 40 min, DAgger data 20 min, round 1 about 50 min, selection and validation
 # 5 min: about 2 h 30 min. Resumable and deterministic by its seeds: rerun it after an
 # interruption and it continues (finished stages skipped, an interrupted training resumed).

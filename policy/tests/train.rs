@@ -90,6 +90,8 @@ fn a_resumed_run_continues_exactly() {
     let mut cfg = tiny();
     cfg.train.epochs = 4;
     cfg.train.cdl_alpha = 0.2;
+    // With dropout, so that the resumed epochs must draw the same masks.
+    cfg.model.dropout = 0.1;
     let data = synthetic(&cfg.model, 10, 3, 12);
     let whole = tmp("whole");
     let r = train(&cfg, &data, &syn(&cfg), &whole, false, |_| {

@@ -173,6 +173,16 @@ const SHAPE_KEYS: &[&str] = &[
     "shape", "size", "points", "rpy", "part", "wall", "path", "scale",
 ];
 
+/// Where a TOML file failed to deserialise, as an error's entry: `top level, line L, column
+/// C` at the value of the wrong type or the key not known (`top level` where the error has no
+/// place).
+pub(crate) fn toml_entry(text: &str, e: &toml::de::Error) -> String {
+    e.span().map_or("top level".to_string(), |s| {
+        let (line, column) = astra_robots::error::line_column(text, s.start);
+        format!("top level, line {line}, column {column}")
+    })
+}
+
 impl Catalogue {
     /// Reads a catalogue file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, CatalogueError> {
@@ -201,11 +211,8 @@ impl Catalogue {
             message,
         };
         let raw: RawCatalogue = toml::from_str(text).map_err(|e| {
-            // Where in the file: the value of the wrong type, the key not known.
-            let (line, column) =
-                astra_robots::error::line_column(text, e.span().map_or(0, |s| s.start));
             invalid(
-                format!("top level, line {line}, column {column}"),
+                crate::catalogue::toml_entry(text, &e),
                 e.message().trim().replace('\n', " "),
             )
         })?;

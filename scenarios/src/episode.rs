@@ -230,8 +230,9 @@ pub struct EpisodeParams {
     /// The simulator's settings ([`crate::Suite::rolling_resistance`] sets its rolling
     /// resistance; the rest are [`SimOptions::default`]).
     pub sim: SimOptions,
-    /// Grasp goals the hand cannot reach with only its fingers at the objects are moved back
-    /// along their approach axis until it can ([`StepRecord::raised_m`]; off by default,
+    /// A goal of the empty hand that touches the object it goes for (the one nearest the goal
+    /// horizontally) with more than the fingers, and so cannot be planned as it is, is moved
+    /// back along its approach axis until only the fingers do ([`StepRecord::raised_m`]; off by default,
     /// [`crate::Suite::raise_grasps`] turns it on): an empty hand never drives its palm into
     /// what it is about to grasp. Measured on the built-in checkpoint, whose grasps of tall
     /// objects are too low, it changed nothing beyond the noise (BENCHMARKS.md, "Raised
@@ -307,8 +308,8 @@ pub struct StepRecord {
     /// Who chose the executed action, when a policy says ([`Policy::take_label`]).
     pub actor: Option<Actor>,
     /// How far (m) the executor moved `action`'s goal back along its approach axis (the TCP's
-    /// z) because the empty hand would have reached the objects there with more than its
-    /// fingers, its palm pressing on the top of what it was to grasp
+    /// z) because the empty hand would have touched the object it goes for there with more
+    /// than its fingers, its palm pressing on the top of what it was to grasp
     /// ([`EpisodeParams::raise_grasps`]); `None` when it went where it was asked.
     pub raised_m: Option<f64>,
 }
@@ -366,8 +367,9 @@ pub trait Policy {
         None
     }
     /// Tells the policy that the keypose executed after its last answer was `keypose` instead
-    /// (a β-mix of learner and expert executed the expert's), so that its history holds what
-    /// happened. Default: nothing to do.
+    /// (a β-mix of learner and expert executed the expert's; the executor raised the goal,
+    /// [`EpisodeParams::raise_grasps`]), so that its history holds what happened. Default:
+    /// nothing to do.
     fn executed_instead(&mut self, _keypose: &Keypose) -> Result<(), String> {
         Ok(())
     }
@@ -1454,22 +1456,32 @@ fn plan_keypose(
             } else {
                 None
             };
-            let goal = raised.as_ref().map_or(action.pose, |(pose, _)| *pose);
-            let goal_keypose = Keypose {
-                pose: goal,
-                gripper: action.gripper,
-            };
-            let touching = touched_at_goal(model, planner.checker(), &scene, &goal_keypose, &q);
-            if touching.is_empty() && raised.is_none() {
+            if let Some((goal, m)) = raised {
+                let k = Keypose {
+                    pose: goal,
+                    gripper: action.gripper,
+                };
+                let touching = touched_at_goal(model, planner.checker(), &scene, &k, &q);
+                let mut raised_scene = scene.clone();
+                raised_scene.objects.retain(|b| !touching.contains(&b.name));
+                prepare(planner, model, &raised_scene, &options, held.as_deref(), &q)?;
+                if let Ok(p) = plan_with(planner, &start, tcp.as_ref(), &goal) {
+                    return Ok(Planned {
+                        raised_m: Some(m),
+                        ..planned(p, raised_scene, held)
+                    });
+                }
+                // No plan to the raised goal: the goal as asked, as without raising.
+                prepare(planner, model, &scene, &options, held.as_deref(), &q)?;
+            }
+            let touching = touched_at_goal(model, planner.checker(), &scene, action, &q);
+            if touching.is_empty() {
                 return Err(first);
             }
             scene.objects.retain(|b| !touching.contains(&b.name));
             prepare(planner, model, &scene, &options, held.as_deref(), &q)?;
-            let p = plan_with(planner, &start, tcp.as_ref(), &goal)?;
-            Ok(Planned {
-                raised_m: raised.map(|(_, m)| m),
-                ..planned(p, scene, held)
-            })
+            let p = plan_with(planner, &start, tcp.as_ref(), &action.pose)?;
+            Ok(planned(p, scene, held))
         }
     }
 }
@@ -1709,7 +1721,7 @@ const RAISE_MAX_M: f64 = 0.08;
 const RAISE_STEP_M: f64 = 0.0025;
 
 /// Whether the robot at `q` touches scene body `target` (by `checker`, its margin included)
-/// with a link that is not one of the fingers.
+/// with a link that is not one of the fingers; `None` when the query fails.
 fn palm_touches(
     hand: &Hand,
     checker: &astra_control::CollisionChecker,
@@ -1717,16 +1729,14 @@ fn palm_touches(
     target: &str,
     q: &[f64],
     prox: &mut Vec<astra_control::Proximity>,
-) -> bool {
-    if checker.proximities(data, q, 0.0, prox).is_err() {
-        return false;
-    }
-    prox.iter().any(|p| {
+) -> Option<bool> {
+    checker.proximities(data, q, 0.0, prox).ok()?;
+    Some(prox.iter().any(|p| {
         p.distance <= 0.0
             && matches!(p.a, astra_control::Body::Link(l) if !hand.fingers.contains(&l))
             && matches!(p.b, astra_control::Body::Scene(_))
             && checker.body_name(p.b) == target
-    })
+    }))
 }
 
 /// A grasp goal at which the empty hand reaches `target` (the object it goes for: the one
@@ -1753,7 +1763,7 @@ fn raise_grasp(
     let mut seed = ik.solve(&action.pose, q, &options, None).ok()?.q;
     let mut data = checker.data();
     let mut prox = Vec::new();
-    if !palm_touches(hand, checker, &mut data, target, &seed, &mut prox) {
+    if !palm_touches(hand, checker, &mut data, target, &seed, &mut prox)? {
         return None;
     }
     let steps = (RAISE_MAX_M / RAISE_STEP_M).round() as usize;
@@ -1763,7 +1773,7 @@ fn raise_grasp(
         let Ok(sol) = ik.solve(&pose, &seed, &options, None) else {
             continue;
         };
-        if !palm_touches(hand, checker, &mut data, target, &sol.q, &mut prox) {
+        if !palm_touches(hand, checker, &mut data, target, &sol.q, &mut prox)? {
             return Some((pose, lift));
         }
         seed = sol.q;

@@ -566,6 +566,12 @@ impl Policy for Labelled {
     fn take_label(&mut self) -> Option<crate::episode::Label> {
         self.last.take()
     }
+
+    /// What was executed instead of the returned keypose (a goal the executor raised) goes to
+    /// the actor, whose history it is.
+    fn executed_instead(&mut self, keypose: &Keypose) -> Result<(), String> {
+        self.actor.executed_instead(keypose)
+    }
 }
 
 /// Finds the object whose description occurs in the prompt (the longest, so "small red

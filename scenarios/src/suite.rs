@@ -302,8 +302,8 @@ pub struct Suite {
     /// How far an object a finger nudged rolls, and so how a missed grasp of a round object
     /// ends, depends on it (BENCHMARKS.md, "Rolling resistance").
     pub rolling_resistance: Option<f64>,
-    /// Whether the executor raises a grasp goal at which the hand would reach the objects with
-    /// more than its fingers ([`crate::episode::EpisodeParams::raise_grasps`]; default false).
+    /// Whether the executor raises a goal of the empty hand at which it would touch the object
+    /// it goes for with more than its fingers ([`crate::episode::EpisodeParams::raise_grasps`]; default false).
     pub raise_grasps: bool,
 }
 
@@ -440,11 +440,8 @@ impl Suite {
             message,
         };
         let raw: RawSuite = toml::from_str(text).map_err(|e| {
-            // Where in the file: the value of the wrong type, the key not known.
-            let (line, column) =
-                astra_robots::error::line_column(text, e.span().map_or(0, |s| s.start));
             invalid(
-                format!("top level, line {line}, column {column}"),
+                crate::catalogue::toml_entry(text, &e),
                 e.message().trim().replace('\n', " "),
             )
         })?;

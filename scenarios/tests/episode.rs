@@ -810,6 +810,15 @@ fn a_grasp_goal_too_low_for_a_tall_object_is_raised_when_asked() {
         .interior();
     let model = astra_robots::panda();
     let tcp = |e: &Episode| e.observation().tcp.translation.vector;
+    let bottle = |e: &Episode| {
+        e.observation()
+            .object(&setup.target)
+            .expect("the bottle")
+            .pose
+            .translation
+            .vector
+    };
+    let mut wholes = Vec::new();
     for raise in [false, true] {
         let params = EpisodeParams {
             raise_grasps: raise,
@@ -828,6 +837,7 @@ fn a_grasp_goal_too_low_for_a_tall_object_is_raised_when_asked() {
             whole.succeeded(),
             "raise_grasps {raise}: the expert places the bottle"
         );
+        wholes.push(whole.record(None));
         // The pre-grasp, then the descent 3 cm below the clean grasp.
         let mut episode = Episode::new(&model, setup.clone(), interior, &params).unwrap();
         let mut policy = expert(&suite, ExpertOptions::default());
@@ -837,10 +847,12 @@ fn a_grasp_goal_too_low_for_a_tall_object_is_raised_when_asked() {
         let clean = policy.act(episode.steps(), episode.observation()).unwrap();
         let mut low = clean.clone();
         low.pose.translation.vector.z -= 0.03;
+        let before = bottle(&episode);
         let record = episode
             .step(low.clone(), None, &mut |_| {})
             .unwrap()
             .clone();
+        let pushed = (bottle(&episode) - before).norm();
         if raise {
             assert_eq!(record.outcome, Outcome::Reached);
             let m = record.raised_m.expect("the low grasp is raised");
@@ -853,6 +865,10 @@ fn a_grasp_goal_too_low_for_a_tall_object_is_raised_when_asked() {
                     < 1e-9
             );
             assert!((tcp(&episode) - executed.pose.translation.vector).norm() < 0.005);
+            assert!(
+                pushed < 0.003,
+                "the bottle moved {pushed} m under the raised hand"
+            );
             // At the clean grasp's height but 1.5 cm along the closing axis, one open finger
             // presses into the bottle's side (the fingers open to 4 cm either side of the
             // TCP, the bottle's radius is 2.8 cm) and the palm is clear: not raised, the
@@ -868,10 +884,21 @@ fn a_grasp_goal_too_low_for_a_tall_object_is_raised_when_asked() {
             let record = episode.step(beside, None, &mut |_| {}).unwrap();
             assert_eq!(record.raised_m, None, "{:?}", record.outcome);
         } else {
-            // Planned as asked: the palm on the top (the bottle pushed, the motion
-            // interrupted, or reached).
+            // Planned as asked: the palm lands on the bottle's top, which holds the hand up
+            // short of its goal (and is pushed: 4 mm here).
             assert_eq!(record.raised_m, None);
             assert!(record.executed().is_none());
+            let short = tcp(&episode).z - low.pose.translation.vector.z;
+            assert!(short > 0.015, "the hand stopped {short} m over its goal");
+            assert!(pushed > 0.002, "the bottle moved {pushed} m");
         }
     }
+    // The expert's episodes, step for step the same with raising on and off.
+    let (off, on) = (&wholes[0], &wholes[1]);
+    assert_eq!(off.steps.len(), on.steps.len());
+    for (a, b) in off.steps.iter().zip(&on.steps) {
+        assert_eq!((&a.action, &a.outcome), (&b.action, &b.outcome));
+        assert_eq!(a.observation, b.observation);
+    }
+    assert_eq!(off.final_observation, on.final_observation);
 }
