@@ -174,6 +174,8 @@ struct Load<'a> {
     error: Option<PolicyError>,
     seen: Vec<String>,
     ids: BTreeMap<String, String>,
+    /// Parameters under this prefix may be missing from the file (they keep the model's).
+    optional: Option<&'static str>,
 }
 
 impl ModuleMapper for Load<'_> {
@@ -191,6 +193,7 @@ impl ModuleMapper for Load<'_> {
         self.seen.push(name.clone());
         let view = match self.file.tensor(&name) {
             Ok(v) => v,
+            Err(_) if self.optional.is_some_and(|p| name.starts_with(p)) => return param,
             Err(_) => {
                 self.error = Some(PolicyError::Checkpoint(format!(
                     "{}: tensor {name} is missing ({} has it)",
@@ -260,12 +263,34 @@ pub fn load_weights_from(model: Astra, bytes: &[u8], source: &str) -> Result<Ast
     weights_into(model, bytes, source, "the configuration")
 }
 
+/// Loads the weights of `dir/model.safetensors`, a checkpoint without copy heads, into
+/// `model`, which has them ([`crate::config::ModelConfig::adds_copy_heads_to`]): every other
+/// tensor must be there as for [`load_weights`]; the copy heads keep `model`'s weights.
+pub fn load_weights_adding_copy_heads(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
+    let path = dir.join(WEIGHTS);
+    let bytes = astra_fs::read_bytes(&path, astra_fs::MAX_DATA_BYTES)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
+    let source = path.display().to_string();
+    weights_with(model, &bytes, &source, "the configuration", Some("copy."))
+}
+
 /// [`load_weights_from`], its errors naming the configuration as `config`.
 fn weights_into(
     model: Astra,
     bytes: &[u8],
     source: &str,
     config: &str,
+) -> Result<Astra, PolicyError> {
+    weights_with(model, bytes, source, config, None)
+}
+
+/// [`weights_into`], the parameters under `optional` allowed to be missing from the file.
+fn weights_with(
+    model: Astra,
+    bytes: &[u8],
+    source: &str,
+    config: &str,
+    optional: Option<&'static str>,
 ) -> Result<Astra, PolicyError> {
     let path = source;
     let file = safetensors::SafeTensors::deserialize(bytes).map_err(|e| {
@@ -284,6 +309,7 @@ fn weights_into(
         error: None,
         seen: Vec::new(),
         ids,
+        optional,
     };
     let model = model.map(&mut m);
     if let Some(e) = m.error {

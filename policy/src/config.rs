@@ -105,6 +105,16 @@ pub struct ModelConfig {
     /// embedding scores its bin highest.
     #[serde(default)]
     pub tie_heads: bool,
+    /// A pointer over the object tokens beside each classifier (a pointer-generator head,
+    /// [`crate::model::CopyHead`]): for every action dimension that [`Self::object_bins`]
+    /// maps features onto, the query's output points at one (object, feature) pair of its
+    /// step's state, and the dimension's distribution becomes
+    /// `(1 − λ)·softmax(logits) + λ·Σ p(o, f)·bins(o, f)`, with `bins(o, f)` the two-bin
+    /// interpolation of the feature's value and the gate `λ` learned from the query's output.
+    /// A keypose at the target's height is then a choice of the target, whatever bin its
+    /// height falls in, seen in training or not. Needs segment-level decoding (`queries`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub copy_heads: bool,
 }
 
 /// A numeric feature mapped onto the bins of an action dimension ([`ModelConfig::object_bins`]).
@@ -215,6 +225,28 @@ impl ModelConfig {
             ..c.clone()
         };
         strip(self) == strip(other)
+    }
+
+    /// Whether a model of `self` can start from the weights of an `other` without copy heads
+    /// ([`Self::copy_heads`]): the same parameters but for the copy heads, which `self` adds
+    /// (they start from their seeded initialisation, the gate nearly closed).
+    pub fn adds_copy_heads_to(&self, other: &Self) -> bool {
+        self.copy_heads
+            && !other.copy_heads
+            && Self {
+                copy_heads: false,
+                ..self.clone()
+            }
+            .same_parameters(other)
+    }
+
+    /// The entries of [`Self::object_bins`] that a copy head of action dimension `dim`
+    /// points at, in order (empty without [`Self::copy_heads`]).
+    pub fn copy_features(&self, dim: usize) -> Vec<&FeatureBins> {
+        if !self.copy_heads {
+            return Vec::new();
+        }
+        self.object_bins.iter().filter(|f| f.dim == dim).collect()
     }
 
     /// N: the number of action dimensions.
@@ -376,6 +408,20 @@ impl ModelConfig {
                         format!("lo {} must be below hi {}", f.lo, f.hi),
                     );
                 }
+            }
+        }
+        if self.copy_heads {
+            if self.decoding != Decoding::Queries {
+                return bad(
+                    "copy_heads",
+                    "needs segment-level decoding (decoding = \"queries\")".into(),
+                );
+            }
+            if self.object_bins.is_empty() {
+                return bad(
+                    "copy_heads",
+                    "needs object_bins (the features the heads point at)".into(),
+                );
             }
         }
         Ok(())

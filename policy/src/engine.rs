@@ -191,6 +191,14 @@ pub struct Packed {
 }
 
 /// A tensor's values as `f32`, in row-major order.
+/// The softmax of `x`.
+fn softmax(x: &[f32]) -> Vec<f32> {
+    let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f32> = x.iter().map(|v| (v - max).exp()).collect();
+    let sum: f32 = e.iter().sum();
+    e.into_iter().map(|v| v / sum).collect()
+}
+
 pub(crate) fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
         .convert::<f32>()
@@ -448,8 +456,34 @@ pub struct Engine {
     blocks: Vec<EngineBlock>,
     norm: Norm,
     heads: Vec<Packed>,
+    copy: Option<CopyWeights>,
     width: usize,
     head_count: usize,
+}
+
+/// A copy head's weights as plain rows ([`crate::model::CopyHead`]; linear weights
+/// `[in][out]` as burn stores them).
+struct CopyWeights {
+    query: Vec<f32>,
+    query_bias: Vec<f32>,
+    key: Vec<f32>,
+    key_bias: Vec<f32>,
+    /// `[object_bins.len()][W]`.
+    feature: Vec<f32>,
+    gate: Vec<f32>,
+    gate_bias: f32,
+}
+
+/// `x·W + b` of one row `x` (`[k]`), `W` `[k][n]`.
+fn affine(x: &[f32], w: &[f32], b: &[f32]) -> Vec<f32> {
+    let n = b.len();
+    let mut out = b.to_vec();
+    for (xi, row) in x.iter().zip(w.chunks_exact(n)) {
+        for (o, wij) in out.iter_mut().zip(row) {
+            *o += xi * wij;
+        }
+    }
+    out
 }
 
 impl std::fmt::Debug for Engine {
@@ -581,11 +615,28 @@ impl Engine {
                 Packed::new(&w, &b, k, n)
             })
             .collect();
+        let copy = model.copy.as_ref().map(|h| {
+            let bias = |l: &Linear| {
+                l.bias
+                    .as_ref()
+                    .map_or_else(|| vec![0.0; l.weight.dims()[1]], |b| values(b.val()))
+            };
+            CopyWeights {
+                query: values(h.query.weight.val()),
+                query_bias: bias(&h.query),
+                key: values(h.key.weight.val()),
+                key_bias: bias(&h.key),
+                feature: values(h.feature.val()),
+                gate: values(h.gate.weight.val()),
+                gate_bias: bias(&h.gate).first().copied().unwrap_or(0.0),
+            }
+        });
         Self {
             model,
             blocks,
             norm,
             heads,
+            copy,
             width: c.width,
             head_count: c.heads,
         }
@@ -600,6 +651,70 @@ impl Engine {
     pub fn head(&self, dim: usize, h: &[f32]) -> Vec<f32> {
         let rows = h.len() / self.width;
         self.heads[dim].forward(h, rows)
+    }
+
+    /// Whether the model has copy heads ([`crate::config::ModelConfig::copy_heads`]): a
+    /// decision then reads its state's object rows too, for [`Self::copy_mix`].
+    pub fn has_copy_heads(&self) -> bool {
+        self.copy.is_some()
+    }
+
+    /// One episode's dimension `dim` through its copy head ([`crate::model::CopyHead`], what
+    /// the model's forward pass computes): `logits` (from [`Self::head`]) become the log of
+    /// the mixture, from the query's final hidden row `q` (`[W]`), the object tokens' final
+    /// hidden rows `objects` (`[O][W]`), their numeric features `numeric` (`[O][features]`)
+    /// and validity. Unchanged without copy heads or for a dimension no feature maps onto.
+    pub fn copy_mix(
+        &self,
+        dim: usize,
+        logits: &mut [f32],
+        q: &[f32],
+        objects: &[f32],
+        numeric: &[f32],
+        valid: &[bool],
+    ) {
+        let Some(cw) = &self.copy else { return };
+        let c = self.model.config();
+        let rows = crate::model::copy_feature_rows(c, dim);
+        if rows.is_empty() {
+            return;
+        }
+        let w = self.width;
+        let o = valid.len();
+        let query = affine(q, &cw.query, &cw.query_bias);
+        let keys: Vec<Vec<f32>> = objects
+            .chunks_exact(w)
+            .take(o)
+            .map(|h| affine(h, &cw.key, &cw.key_bias))
+            .collect();
+        let scale = 1.0 / (w as f32).sqrt();
+        let mut scores = Vec::with_capacity(rows.len() * o);
+        for &r in &rows {
+            let e = &cw.feature[r * w..(r + 1) * w];
+            for (k, &ok) in keys.iter().zip(valid) {
+                let dot: f32 = query
+                    .iter()
+                    .zip(k.iter().zip(e))
+                    .map(|(qi, (ki, ei))| qi * (ki + ei))
+                    .sum();
+                scores.push(dot * scale + if ok { 0.0 } else { -1e4 });
+            }
+        }
+        let p = softmax(&scores);
+        let targets = crate::model::copy_targets(c, dim, numeric, valid, o);
+        let bins = logits.len();
+        let mut copied = vec![0f32; bins];
+        for (pi, row) in p.iter().zip(targets.chunks_exact(bins)) {
+            for (ci, t) in copied.iter_mut().zip(row) {
+                *ci += pi * t;
+            }
+        }
+        let g: f32 = q.iter().zip(&cw.gate).map(|(a, b)| a * b).sum::<f32>() + cw.gate_bias;
+        let gate = 1.0 / (1.0 + (-g).exp());
+        let generated = softmax(logits);
+        for ((l, pg), pc) in logits.iter_mut().zip(&generated).zip(&copied) {
+            *l = (pg * (1.0 - gate) + pc * gate + crate::model::COPY_FLOOR).ln();
+        }
     }
 
     /// Feeds a [`Chunk`] of new tokens after the cached `segments`. Returns the new segment

@@ -336,20 +336,39 @@ impl Session {
                 for v in &mut valid {
                     v.extend(std::iter::repeat_n(true, n));
                 }
+                // Copy heads read the state's object rows too (the p pending action tokens
+                // come first in the chunk).
+                let copy = engine.has_copy_heads();
+                let first = if copy { p } else { m_all };
+                let per = m_all + n - first;
                 let h = self.feed(
                     tokens,
                     Tensor::cat(vec![states_e, q], 1),
                     valid,
                     m_all,
-                    m_all..m_all + n,
+                    first..m_all + n,
                 );
                 let w = c.width;
+                let fnum = c.object_numeric_features();
                 for d in 0..n {
-                    // Query d's output of every episode: rows d, n + d, ….
+                    // Query d's output of every episode: rows per·bi + (m_all − first) + d.
+                    let at = |bi: usize| (bi * per + m_all - first + d) * w;
                     let rows: Vec<f32> = (0..b)
-                        .flat_map(|bi| h[(bi * n + d) * w..(bi * n + d + 1) * w].iter().copied())
+                        .flat_map(|bi| h[at(bi)..at(bi) + w].iter().copied())
                         .collect();
-                    let l = self.head(d, &rows);
+                    let mut l = self.head(d, &rows);
+                    if copy {
+                        for (bi, row) in l.iter_mut().enumerate() {
+                            engine.copy_mix(
+                                d,
+                                row,
+                                &h[at(bi)..at(bi) + w],
+                                &h[bi * per * w..(bi * per + o) * w],
+                                &batch.object_numeric[bi * o * fnum..(bi + 1) * o * fnum],
+                                &batch.object_valid[bi * o..(bi + 1) * o],
+                            );
+                        }
+                    }
                     take(d, l, &mut actions);
                 }
                 self.step += 1;

@@ -3,7 +3,8 @@
 //! burn draws initial weights from a per-device generator that other threads share; to make
 //! "same seed, same model" hold whatever else runs, [`reinitialise`] overwrites every parameter
 //! from a ChaCha generator in module order, GPT-2 style: linear weights and embeddings
-//! `N(0, 0.02²)`, biases 0, layer-norm scales 1 and shifts 0, action queries `N(0, 0.02²)`.
+//! `N(0, 0.02²)`, biases 0 (a copy head's gate: [`crate::model::COPY_GATE_BIAS`]), layer-norm
+//! scales 1 and shifts 0, action queries `N(0, 0.02²)`.
 
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -61,6 +62,8 @@ impl ModuleMapper for Reinit {
             let values: Vec<f32> = match (parent, last) {
                 (p, "gamma") if p.starts_with("norm") => vec![1.0; n],
                 (p, "beta") if p.starts_with("norm") => vec![0.0; n],
+                // A copy head's gate starts nearly closed (crate::model::COPY_GATE_BIAS).
+                ("gate", "bias") => vec![crate::model::COPY_GATE_BIAS; n],
                 (_, "bias") => vec![0.0; n],
                 _ => (0..n).map(|_| (INIT_STD * normal(rng)) as f32).collect(),
             };

@@ -17,7 +17,7 @@ use burn::nn::{
     Dropout, DropoutConfig, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear,
     LinearConfig,
 };
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::{gelu, sigmoid, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::PolicyError;
@@ -235,8 +235,93 @@ pub struct Astra {
     pub(crate) heads: Vec<Linear>,
     /// CDL head: linear layer after pooling the final action segment.
     pub(crate) cdl: Linear,
+    /// The pointer over the object tokens ([`ModelConfig::copy_heads`]).
+    pub(crate) copy: Option<CopyHead>,
     #[module(skip)]
     pub(crate) config: ModelConfig,
+}
+
+/// The gate bias a copy head starts from: `λ = sigmoid(-2) ≈ 0.12`, so a model warm-started
+/// with new copy heads begins close to the one it came from.
+pub const COPY_GATE_BIAS: f32 = -2.0;
+
+/// Added to a floored mixture's probabilities before the log, so a bin neither part gives
+/// any mass scores `ln 1e-7 ≈ -16` instead of `-inf`.
+pub const COPY_FLOOR: f32 = 1e-7;
+
+/// The pointer-generator head of [`ModelConfig::copy_heads`], shared by every action
+/// dimension: the query output `h_d` of dimension `d` scores the pair (object `o`, feature
+/// `f`) of its step's state as `(Q h_d)·(K h_o + e_f) / √W` (`h_o` the object token's final
+/// hidden state, `e_f` a learned row per [`ModelConfig::object_bins`] entry), softmaxed over
+/// the valid objects and the features mapped onto `d`; the copy distribution puts each pair's
+/// probability on the two bins around the feature's value ([`crate::config::FeatureBins`]),
+/// and the gate `λ = sigmoid(G h_d)` mixes it with the classifier's softmax.
+#[derive(Module, Debug)]
+pub struct CopyHead {
+    pub(crate) query: Linear,
+    pub(crate) key: Linear,
+    /// `[object_bins.len(), W]`.
+    pub(crate) feature: Param<Tensor<2>>,
+    pub(crate) gate: Linear,
+}
+
+impl CopyHead {
+    fn new(c: &ModelConfig, device: &Device) -> Self {
+        Self {
+            query: LinearConfig::new(c.width, c.width).init(device),
+            key: LinearConfig::new(c.width, c.width).init(device),
+            feature: burn::nn::Initializer::Normal {
+                mean: 0.0,
+                std: 0.02,
+            }
+            .init([c.object_bins.len(), c.width], device),
+            gate: LinearConfig::new(c.width, 1).init(device),
+        }
+    }
+}
+
+/// The copy distribution's weights of one state: `[features_d · objects, bins_d]`, row
+/// `f · objects + o` the interpolation of object `o`'s value of the `f`-th feature that
+/// [`ModelConfig::copy_features`] gives for dimension `d` (zero for an invalid object).
+/// `numeric` holds the state's `objects` rows of numeric object features.
+pub(crate) fn copy_targets(
+    c: &ModelConfig,
+    d: usize,
+    numeric: &[f32],
+    valid: &[bool],
+    objects: usize,
+) -> Vec<f32> {
+    let feats = c.copy_features(d);
+    let bins = c.action_bins[d];
+    let width = c.object_numeric_features();
+    let mut out = vec![0f32; feats.len() * objects * bins];
+    for (fi, f) in feats.iter().enumerate() {
+        for o in 0..objects {
+            if !valid.get(o).copied().unwrap_or(false) {
+                continue;
+            }
+            let x = numeric
+                .get(o * width + f.feature - c.object_id_features)
+                .copied()
+                .unwrap_or(0.0);
+            let (a, b, wb) = f.interpolate(f64::from(x), bins);
+            let row = (fi * objects + o) * bins;
+            out[row + a] += (1.0 - wb) as f32;
+            out[row + b] += wb as f32;
+        }
+    }
+    out
+}
+
+/// The indices into [`ModelConfig::object_bins`] of the features [`ModelConfig::copy_features`]
+/// gives for dimension `d` (the rows of [`CopyHead::feature`] they use).
+pub(crate) fn copy_feature_rows(c: &ModelConfig, d: usize) -> Vec<usize> {
+    if !c.copy_heads {
+        return Vec::new();
+    }
+    (0..c.object_bins.len())
+        .filter(|&i| c.object_bins[i].dim == d)
+        .collect()
 }
 
 /// What one forward pass returns.
@@ -284,6 +369,7 @@ impl Astra {
                 .map(|&b| LinearConfig::new(c.width, b).init(device))
                 .collect(),
             cdl: LinearConfig::new(c.width, c.cdl_dim).init(device),
+            copy: c.copy_heads.then(|| CopyHead::new(c, device)),
             config: c.clone(),
         })
     }
@@ -609,7 +695,7 @@ impl Astra {
         }
         let hidden = self.norm.forward(x);
         let logits = if decode {
-            self.read_logits(&hidden, &layout)
+            self.read_logits(&hidden, &layout, batch)
         } else {
             Vec::new()
         };
@@ -639,8 +725,9 @@ impl Astra {
         out
     }
 
-    /// Logits `[B, T, bins_i]` of every dimension from the final hidden states.
-    fn read_logits(&self, hidden: &Tensor<3>, layout: &Layout) -> Vec<Tensor<3>> {
+    /// Logits `[B, T, bins_i]` of every dimension from the final hidden states (with copy
+    /// heads, the log of each dimension's mixture: [`CopyHead`]).
+    fn read_logits(&self, hidden: &Tensor<3>, layout: &Layout, batch: &Batch) -> Vec<Tensor<3>> {
         let [b, _, w] = hidden.dims();
         let (t, n) = (layout.steps, layout.action_len);
         if t == 0 {
@@ -654,24 +741,106 @@ impl Astra {
             .collect();
         let idx = Tensor::<1, Int>::from_data(TensorData::new(pos, [t * n]), &hidden.device());
         let h = hidden.clone().select(1, idx).reshape([b, t, n, w]);
+        // The copy heads' keys of every object token, [B, T, O, W].
+        let keys = self.copy.as_ref().and_then(|copy| {
+            let o = batch.objects;
+            if o == 0 {
+                return None;
+            }
+            let tokens = layout.tokens(true);
+            let mut at = vec![0i64; t * o];
+            for (p, tok) in tokens.iter().enumerate() {
+                if let (TokenKind::State, Some(s)) = (tok.kind, tok.step)
+                    && tok.index < o
+                {
+                    at[s * o + tok.index] = p as i64;
+                }
+            }
+            let idx = Tensor::<1, Int>::from_data(TensorData::new(at, [t * o]), &hidden.device());
+            let objects = hidden.clone().select(1, idx).reshape([b, t, o, w]);
+            Some((copy, copy.key.forward(objects)))
+        });
         self.heads
             .iter()
             .enumerate()
             .map(|(i, head)| {
                 let hi = h.clone().narrow(2, i, 1).reshape([b, t, w]);
                 let logits = head.forward(hi.clone());
-                if self.config.tie_heads {
+                let logits = if self.config.tie_heads {
                     let bins = self.config.action_bins[i];
                     let tied = hi
+                        .clone()
                         .reshape([b * t, w])
                         .matmul(self.action_rows(i).transpose())
                         .reshape([b, t, bins]);
                     logits + tied
                 } else {
                     logits
+                };
+                match &keys {
+                    Some((copy, k)) => self.copy_mix(copy, logits, hi, k.clone(), i, batch),
+                    None => logits,
                 }
             })
             .collect()
+    }
+
+    /// The log of dimension `d`'s pointer-generator mixture ([`CopyHead`]) from its
+    /// classifier `logits` `[B, T, bins]`, its query outputs `q` `[B, T, W]` and the copy
+    /// keys `k` `[B, T, O, W]` of the objects; `logits` unchanged for a dimension no feature is
+    /// mapped onto.
+    fn copy_mix(
+        &self,
+        copy: &CopyHead,
+        logits: Tensor<3>,
+        q: Tensor<3>,
+        k: Tensor<4>,
+        d: usize,
+        batch: &Batch,
+    ) -> Tensor<3> {
+        let c = &self.config;
+        let rows = copy_feature_rows(c, d);
+        if rows.is_empty() {
+            return logits;
+        }
+        let [b, t, bins] = logits.dims();
+        let [_, _, o, w] = k.dims();
+        let (f, bt) = (rows.len(), b * t);
+        let dev = logits.device();
+        let keys = Tensor::cat(
+            rows.iter()
+                .map(|&r| {
+                    let e = copy.feature.val().narrow(0, r, 1).reshape([1, 1, 1, w]);
+                    k.clone() + e
+                })
+                .collect(),
+            2,
+        )
+        .reshape([bt, f * o, w]);
+        let query = copy.query.forward(q.clone()).reshape([bt, w, 1]);
+        let mut add = Vec::with_capacity(bt * f * o);
+        let mut targets = Vec::with_capacity(bt * f * o * bins);
+        let width = c.object_numeric_features();
+        for r in 0..bt {
+            let valid = &batch.object_valid[r * o..(r + 1) * o];
+            for _ in 0..f {
+                add.extend(valid.iter().map(|&v| if v { 0.0 } else { -1e4 }));
+            }
+            let numeric = &batch.object_numeric[r * o * width..(r + 1) * o * width];
+            targets.extend(copy_targets(c, d, numeric, valid, o));
+        }
+        let add = Tensor::<2>::from_data(TensorData::new(add, [bt, f * o]), &dev);
+        let scores = keys
+            .matmul(query)
+            .reshape([bt, f * o])
+            .mul_scalar(1.0 / (w as f64).sqrt())
+            + add;
+        let p = softmax(scores, 1).reshape([bt, 1, f * o]);
+        let targets = Tensor::<3>::from_data(TensorData::new(targets, [bt, f * o, bins]), &dev);
+        let copied = p.matmul(targets).reshape([b, t, bins]);
+        let gate = sigmoid(copy.gate.forward(q)); // [B, T, 1]
+        let mixed = softmax(logits, 2) * gate.clone().neg().add_scalar(1.0) + copied * gate;
+        mixed.add_scalar(COPY_FLOOR).log()
     }
 
     /// `f(τ)`, `[B, cdl_dim]`: the mean of the final hidden states of each trajectory's last
@@ -914,5 +1083,141 @@ mod tests {
             g[kept * w..(kept + 1) * w].iter().any(|&x| x != 0.0),
             "a word still in the batch has no gradient"
         );
+    }
+
+    /// The tiny configuration with copy heads: dimension 0 points at two features (4 and 6),
+    /// dimension 1 at one (5), the rest have none.
+    fn copying() -> ModelConfig {
+        let mut c = Config::from_toml(configs::TINY, "tiny")
+            .expect("tiny")
+            .model;
+        let fb = |feature, dim| crate::config::FeatureBins {
+            feature,
+            dim,
+            lo: 0.0,
+            hi: 1.0,
+            circular: false,
+        };
+        c.object_bins = vec![fb(4, 0), fb(6, 0), fb(5, 1)];
+        c.tie_heads = true;
+        c.copy_heads = true;
+        c.validate().expect("valid");
+        c
+    }
+
+    fn set_gate(model: &mut Astra, bias: f32) {
+        let dev = model.device();
+        let copy = model.copy.as_mut().expect("copy heads");
+        copy.gate.bias = Some(Param::from_tensor(Tensor::<1>::from_data(
+            TensorData::new(vec![bias], [1]),
+            &dev,
+        )));
+    }
+
+    /// The copy heads against their definition on a padded batch: the dimensions no feature
+    /// maps onto are the plain model's logits exactly; with the gate closed each mixed
+    /// dimension is the plain classifier's softmax; with the gate open and a pointer that
+    /// cannot tell pairs apart (zero keys, no feature rows) it is the mean of the valid
+    /// objects' two-bin interpolations of the features, nothing on a padded object's.
+    #[test]
+    fn copy_heads_mix_the_classifier_with_the_bins_of_the_pointed_features() {
+        let c = copying();
+        let mut plain_c = c.clone();
+        plain_c.copy_heads = false;
+        let mut trs = synthetic(&c, 3, 4, 11);
+        trs[2].steps.truncate(2);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).expect("batch");
+        assert!(
+            batch.object_valid.iter().any(|v| !v),
+            "no padded object to ignore"
+        );
+        let dev = device();
+        let plain = Astra::seeded(&plain_c, 3, &dev).expect("plain");
+        let base = plain.forward(&batch, true);
+        let mut model = Astra::seeded(&c, 3, &dev).expect("copying");
+        let exp = |v: Vec<f32>| -> Vec<f32> { v.into_iter().map(f32::exp).collect() };
+        let (b, t, o) = (batch.batch, batch.steps, batch.objects);
+        let nf = c.object_numeric_features();
+        // Unmixed dimensions: the very same numbers (the copy heads draw their weights last).
+        let out = model.forward(&batch, true);
+        for d in 2..c.action_dims() {
+            assert_eq!(
+                values(out.logits[d].clone()),
+                values(base.logits[d].clone()),
+                "dim {d}"
+            );
+        }
+        set_gate(&mut model, -60.0);
+        let closed = model.forward(&batch, true);
+        for d in 0..2 {
+            let p = values(softmax(base.logits[d].clone(), 2));
+            let q = exp(values(closed.logits[d].clone()));
+            for (x, y) in p.iter().zip(&q) {
+                assert!((x + COPY_FLOOR - y).abs() < 1e-5, "dim {d}: {x} vs {y}");
+            }
+        }
+        set_gate(&mut model, 60.0);
+        let copy = model.copy.as_mut().expect("copy heads");
+        let w = c.width;
+        copy.key.weight = Param::from_tensor(Tensor::<2>::zeros([w, w], &dev));
+        copy.key.bias = Some(Param::from_tensor(Tensor::<1>::zeros([w], &dev)));
+        copy.feature = Param::from_tensor(Tensor::<2>::zeros([3, w], &dev));
+        let open = model.forward(&batch, true);
+        for (d, feats) in [(0usize, vec![4usize, 6]), (1, vec![5])] {
+            let bins = c.action_bins[d];
+            let q = exp(values(open.logits[d].clone()));
+            for r in 0..b * t {
+                let valid = &batch.object_valid[r * o..(r + 1) * o];
+                let n = valid.iter().filter(|&&v| v).count() * feats.len();
+                let mut want = vec![COPY_FLOOR; bins];
+                for (oi, _) in valid.iter().enumerate().filter(|(_, v)| **v) {
+                    for &f in &feats {
+                        let x = batch.object_numeric[(r * o + oi) * nf + f - c.object_id_features];
+                        let fb = c.object_bins.iter().find(|g| g.feature == f).expect("f");
+                        let (a1, a2, wb) = fb.interpolate(f64::from(x), bins);
+                        want[a1] += (1.0 - wb) as f32 / n as f32;
+                        want[a2] += wb as f32 / n as f32;
+                    }
+                }
+                let got = &q[r * bins..(r + 1) * bins];
+                for (x, y) in want.iter().zip(got) {
+                    assert!((x - y).abs() < 1e-5, "dim {d} row {r}: {want:?} vs {got:?}");
+                }
+            }
+        }
+    }
+
+    /// Every copy parameter learns from behaviour cloning, and the copy heads need
+    /// segment-level decoding and binned features.
+    #[test]
+    fn copy_heads_learn_and_are_refused_where_they_cannot_work() {
+        use burn::optim::GradientsParams;
+        let c = copying();
+        let trs = synthetic(&c, 3, 4, 12);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).expect("batch");
+        let dev = device().autodiff();
+        let model = Astra::seeded(&c, 5, &dev).expect("model");
+        let (bc, _) = crate::loss::behaviour_cloning(&model.forward(&batch, true), &batch);
+        let grads = GradientsParams::from_grads(bc.backward(), &model);
+        let copy = model.copy.as_ref().expect("copy heads");
+        let nonzero = |g: Option<Tensor<2>>| g.is_some_and(|g| values(g).iter().any(|x| *x != 0.0));
+        for (name, g) in [
+            ("query", grads.get::<2>(copy.query.weight.id)),
+            ("key", grads.get::<2>(copy.key.weight.id)),
+            ("feature", grads.get::<2>(copy.feature.id)),
+            ("gate", grads.get::<2>(copy.gate.weight.id)),
+        ] {
+            assert!(nonzero(g), "no gradient for copy.{name}");
+        }
+        let mut ar = c.clone();
+        ar.decoding = Decoding::Autoregressive;
+        let e = ar.validate().expect_err("autoregressive").to_string();
+        assert!(e.contains("copy_heads") && e.contains("queries"), "{e}");
+        let mut nobins = c;
+        nobins.object_bins.clear();
+        let e = nobins.validate().expect_err("no bins").to_string();
+        assert!(e.contains("copy_heads") && e.contains("object_bins"), "{e}");
     }
 }

@@ -241,7 +241,9 @@ pub fn train_on(
 /// of a seeded initialisation: a warm start, e.g. the next DAgger round from the last one's
 /// model. The optimiser starts fresh; `init`'s model configuration must equal `config`'s but
 /// for the binned input maps ([`crate::config::ModelConfig::same_parameters`]: the model then
-/// runs with `config`'s), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows
+/// runs with `config`'s) and for copy heads `config` adds
+/// ([`crate::config::ModelConfig::adds_copy_heads_to`]: they start from the seeded
+/// initialisation), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows
 /// of the always-fresh words are drawn again ([`crate::init::redraw_word_rows`]) instead of
 /// taken from `init`.
 #[allow(clippy::too_many_arguments)]
@@ -326,11 +328,17 @@ pub fn train_from(
         let model = match init {
             Some(dir) => {
                 let (mut model, saved) = checkpoint::load(dir, &device)?;
-                // The binned input maps may change (they own no parameters); nothing else.
-                if !saved.model.same_parameters(m) {
+                // The binned input maps may change (they own no parameters), and copy heads
+                // may be added (from their seeded initialisation); nothing else.
+                if m.adds_copy_heads_to(&saved.model) {
+                    model = checkpoint::load_weights_adding_copy_heads(
+                        Astra::seeded(m, c.seed, &device)?,
+                        dir,
+                    )?;
+                } else if !saved.model.same_parameters(m) {
                     return Err(PolicyError::Checkpoint(format!(
                         "{}: the checkpoint's model configuration differs from the one given \
-                         (beyond object_bins and proprio_bins)",
+                         (beyond object_bins, proprio_bins and added copy_heads)",
                         dir.display()
                     )));
                 }

@@ -196,7 +196,11 @@ fn every_parameter_receives_a_gradient() {
 
 fn cache_agrees(c: &ModelConfig) {
     let model = Astra::seeded(c, 9, &device()).unwrap();
-    let trs = data(c, 3, 6, 10);
+    let mut trs = data(c, 3, 6, 10);
+    // One episode with an object fewer: its state is padded in the session's batch.
+    for s in &mut trs[1].steps {
+        s.objects.pop();
+    }
     let prompts: Vec<Vec<u32>> = trs.iter().map(|t| t.prompt.clone()).collect();
     let mut session = Session::new(&model, &prompts).unwrap();
     let mut chosen: Vec<Vec<Vec<u32>>> = vec![Vec::new(); 3];
@@ -280,6 +284,36 @@ fn binned() -> ModelConfig {
     c.tie_heads = true;
     c.validate().expect("valid");
     c
+}
+
+/// A session's decisions with copy heads (the engine's pointer and mixture, reading the
+/// state's object rows) agree with burn's full pass, padded objects included; and every
+/// parameter, the copy heads' too, gets a gradient.
+#[test]
+fn kv_cache_matches_the_full_pass_with_copy_heads() {
+    let mut c = binned();
+    let fb = |feature, dim| astra_policy::config::FeatureBins {
+        feature,
+        dim,
+        lo: 0.0,
+        hi: 1.0,
+        circular: false,
+    };
+    c.object_bins.push(fb(6, 0));
+    c.copy_heads = true;
+    c.validate().expect("valid");
+    cache_agrees(&c);
+    let dev = device().autodiff();
+    let model = Astra::seeded(&c, 5, &dev).unwrap();
+    let trs = data(&c, 3, 4, 6);
+    let refs: Vec<&Trajectory> = trs.iter().collect();
+    let batch = Batch::new(&refs, &c).unwrap();
+    let (bc, _) = behaviour_cloning(&model.forward(&batch, true), &batch);
+    let grads = bc.backward();
+    let mut v = gradient_check(&model, &grads);
+    v.missing.retain(|m| !m.starts_with("cdl"));
+    assert!(v.missing.is_empty(), "no gradient for {:?}", v.missing);
+    assert!(v.checked > 30, "{} parameters visited", v.checked);
 }
 
 #[test]

@@ -1102,3 +1102,88 @@ fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
         let _ = std::fs::remove_dir_all(&d);
     }
 }
+
+/// A warm start may add copy heads: every other weight comes from the checkpoint (the
+/// dimensions no feature maps onto give the checkpoint's logits exactly), the copy heads
+/// their seeded initialisation, and the run trains and writes a checkpoint with them that
+/// loads as such. A checkpoint with copy heads is not loaded into a model without them.
+#[test]
+fn a_warm_start_may_add_copy_heads() {
+    use astra_policy::config::FeatureBins;
+    use astra_policy::train::train_from;
+    let bins = |feature, dim| FeatureBins {
+        feature,
+        dim,
+        lo: 0.0,
+        hi: 1.0,
+        circular: false,
+    };
+    let mut old = tiny();
+    old.train.epochs = 1;
+    old.train.validation_fraction = 0.0;
+    old.model.object_bins = vec![bins(4, 0), bins(5, 1)];
+    let data = synthetic(&old.model, 8, 3, 5);
+    let first = tmp("copy-first");
+    train(&old, &data, &syn(&old), &first, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("trains");
+    let mut new = old.clone();
+    new.model.copy_heads = true;
+    assert!(new.model.adds_copy_heads_to(&old.model));
+    assert!(!old.model.adds_copy_heads_to(&new.model));
+    let (trained, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
+    let seeded = Astra::seeded(&new.model, new.train.seed, &device()).expect("seeded");
+    let grown = checkpoint::load_weights_adding_copy_heads(seeded.clone(), &first.join("last"))
+        .expect("a checkpoint without copy heads fills the rest");
+    let refs: Vec<&Trajectory> = data.iter().collect();
+    let batch = Batch::new(&refs, &new.model).expect("batch");
+    let (a, b, s) = (
+        trained.forward(&batch, true),
+        grown.forward(&batch, true),
+        seeded.forward(&batch, true),
+    );
+    let v = |t: &burn::tensor::Tensor<3>| {
+        t.clone()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32")
+    };
+    for d in 2..new.model.action_dims() {
+        assert_eq!(
+            v(&a.logits[d]),
+            v(&b.logits[d]),
+            "dim {d}: not the checkpoint's weights"
+        );
+        assert_ne!(
+            v(&s.logits[d]),
+            v(&b.logits[d]),
+            "dim {d}: the seeded weights stayed"
+        );
+    }
+    let out = tmp("copy-grown");
+    train_from(
+        &device(),
+        &new,
+        &data,
+        &syn(&new),
+        &out,
+        false,
+        Some(&first.join("last")),
+        |_| ControlFlow::Continue(()),
+    )
+    .expect("a warm start adding copy heads");
+    let (model, saved) = checkpoint::load(&out.join("last"), &device()).expect("loads");
+    assert!(saved.model.copy_heads && model.config().copy_heads);
+    let e = checkpoint::load_weights(
+        Astra::new(&old.model, &device()).expect("old"),
+        &out.join("last"),
+    )
+    .expect_err("copy weights in a model without copy heads")
+    .to_string();
+    assert!(e.contains("copy."), "{e}");
+    for d in [first, out] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

@@ -394,12 +394,13 @@ fn info(a: InfoArgs) -> anyhow::Result<()> {
         ],
         vec!["CDL alpha".into(), format!("{}", config.train.cdl_alpha)],
         vec![
-            "binned positions / tied heads".into(),
+            "binned positions / tied heads / copy heads".into(),
             format!(
-                "{} object, {} proprio / {}",
+                "{} object, {} proprio / {} / {}",
                 m.object_bins.len(),
                 m.proprio_bins.len(),
-                m.tie_heads
+                m.tie_heads,
+                m.copy_heads
             ),
         ],
     ];
