@@ -9,6 +9,8 @@
 # interruption and it continues (finished stages skipped, an interrupted training resumed).
 #
 #   bash policy/recipes/astra-small-3h.sh       # into work/astra-3h/, the checkpoint in work/astra-3h/export
+#   CONFIG=policy/configs/astra-small-binned-fresh-all-copy.toml WORK=work/astra-3h-copy \
+#     bash policy/recipes/astra-small-3h.sh     # the same with copy heads from the start
 #
 # 1. DART: 1200 expert episodes with 1 cm of grasp noise (seed 0) and 300 with the first grasp
 #    forced beside the object (seed 2), every observation labelled by the expert.
@@ -28,7 +30,7 @@ WORK=${WORK:-work/astra-3h}
 OUT=${OUT:-$WORK/export}
 export WORK OUT
 started=$(date +%s)
-CONFIG=policy/configs/astra-small-binned-fresh-all.toml DEMOS=1200 MISSES=300 EPOCHS=12 \
+CONFIG=${CONFIG:-policy/configs/astra-small-binned-fresh-all.toml} DEMOS=1200 MISSES=300 EPOCHS=12 \
   DAGGER=800 DAGGER_MISSES=400 R1_EPOCHS=8 R2_EPOCHS=0 \
   bash policy/recipes/astra-small.sh
 ASTRA=${ASTRA:-./target/release/astra}

@@ -5,7 +5,11 @@
 # whatever its bin; unseen_shape's bottles closed 2-5 cm low). Rounds 11-15 (round 10 continued
 # on new data without them) all stayed at or below round 10 on validation; NAME=r16-plain with
 # CONFIG=policy/configs/astra-small-binned-fresh-all.toml on the same WORK is this round
-# without copy heads (the same data: the control).
+# without copy heads (the same data: the control), and NAME=r16z with
+# CONFIG=policy/configs/astra-small-binned-fresh-all-copy-grasp-z.toml the z copy head without
+# the centre height (copy_exclude = [6]):
+#   NAME=r16z CONFIG=policy/configs/astra-small-binned-fresh-all-copy-grasp-z.toml \
+#     bash policy/recipes/astra-small-round16.sh
 # About 1 h here (2 cores): about 30 min of data, 15-20 min of training (4 epochs), 5 min of
 # validation and selection. Resumable and deterministic by its seeds
 # (astra-small-next-round.sh).

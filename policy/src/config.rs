@@ -115,6 +115,13 @@ pub struct ModelConfig {
     /// height falls in, seen in training or not. Needs segment-level decoding (`queries`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub copy_heads: bool,
+    /// Object features (indices into the whole token, as in [`Self::object_bins`]) that the
+    /// copy heads do not point at although they are binned: a feature that the training data
+    /// cannot tell apart from another one of the same dimension (an object's centre height
+    /// from its grasp height, when every training object is small) would leave the pointer's
+    /// choice between them to chance on the objects where they differ.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub copy_exclude: Vec<usize>,
 }
 
 /// A numeric feature mapped onto the bins of an action dimension ([`ModelConfig::object_bins`]).
@@ -216,12 +223,13 @@ impl ModelConfig {
     /// Whether a model of `other` has this one's parameters and can start from its weights:
     /// the configurations are the same but for the binned input maps ([`Self::object_bins`],
     /// [`Self::proprio_bins`]), which add rows of the action table to a token's embedding and
-    /// own no parameters. A warm start across such a change re-maps the inputs of trained
+    /// own no parameters, and for the features the copy heads skip ([`Self::copy_exclude`]). A warm start across such a change re-maps the inputs of trained
     /// weights (e.g. one feature no longer binned) and lets the training adapt them.
     pub fn same_parameters(&self, other: &Self) -> bool {
         let strip = |c: &Self| Self {
             object_bins: Vec::new(),
             proprio_bins: Vec::new(),
+            copy_exclude: Vec::new(),
             ..c.clone()
         };
         strip(self) == strip(other)
@@ -246,7 +254,10 @@ impl ModelConfig {
         if !self.copy_heads {
             return Vec::new();
         }
-        self.object_bins.iter().filter(|f| f.dim == dim).collect()
+        self.object_bins
+            .iter()
+            .filter(|f| f.dim == dim && !self.copy_exclude.contains(&f.feature))
+            .collect()
     }
 
     /// N: the number of action dimensions.
@@ -423,6 +434,16 @@ impl ModelConfig {
                     "needs object_bins (the features the heads point at)".into(),
                 );
             }
+        }
+        if let Some(f) = self
+            .copy_exclude
+            .iter()
+            .find(|&&f| !self.object_bins.iter().any(|b| b.feature == f))
+        {
+            return bad(
+                "copy_exclude",
+                format!("feature {f} is not one of object_bins' features"),
+            );
         }
         Ok(())
     }

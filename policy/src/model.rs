@@ -320,7 +320,10 @@ pub(crate) fn copy_feature_rows(c: &ModelConfig, d: usize) -> Vec<usize> {
         return Vec::new();
     }
     (0..c.object_bins.len())
-        .filter(|&i| c.object_bins[i].dim == d)
+        .filter(|&i| {
+            let f = &c.object_bins[i];
+            f.dim == d && !c.copy_exclude.contains(&f.feature)
+        })
         .collect()
 }
 
@@ -1164,7 +1167,14 @@ mod tests {
         copy.key.bias = Some(Param::from_tensor(Tensor::<1>::zeros([w], &dev)));
         copy.feature = Param::from_tensor(Tensor::<2>::zeros([3, w], &dev));
         let open = model.forward(&batch, true);
-        for (d, feats) in [(0usize, vec![4usize, 6]), (1, vec![5])] {
+        // Feature 6 excluded: dimension 0 points at feature 4 alone.
+        model.config.copy_exclude = vec![6];
+        let skipping = model.forward(&batch, true);
+        for (d, feats, open) in [
+            (0usize, vec![4usize, 6], &open),
+            (1, vec![5], &open),
+            (0, vec![4], &skipping),
+        ] {
             let bins = c.action_bins[d];
             let q = exp(values(open.logits[d].clone()));
             for r in 0..b * t {
@@ -1215,6 +1225,10 @@ mod tests {
         ar.decoding = Decoding::Autoregressive;
         let e = ar.validate().expect_err("autoregressive").to_string();
         assert!(e.contains("copy_heads") && e.contains("queries"), "{e}");
+        let mut unbinned = c.clone();
+        unbinned.copy_exclude = vec![7];
+        let e = unbinned.validate().expect_err("not binned").to_string();
+        assert!(e.contains("copy_exclude") && e.contains("feature 7"), "{e}");
         let mut nobins = c;
         nobins.object_bins.clear();
         let e = nobins.validate().expect_err("no bins").to_string();
