@@ -6,6 +6,9 @@
 #
 # Parameters (environment):
 #   FROM       the commit whose policy/checkpoints/astra-small acts and is continued (required)
+#   FROM_DIR   instead of FROM's weights, this checkpoint folder's (an earlier round's export,
+#              e.g. work/astra-round16/export-r16z); FROM then only names it on the card
+#   MORE_DATA  more dataset folders (space-separated) to train on beside the new data
 #   NAME       the new round (r10, r11, ...; required): WORK/NAME is its training run
 #   WORK       the folder of everything (default work/astra-NAME)
 #   DART DART_SEED             DART episodes: the expert acts with 1 cm grasp noise (1200)
@@ -63,6 +66,14 @@ fi
 stage() { echo "== $(date -u +%H:%M:%S) $*" >&2; }
 
 PREV=$WORK/from
+if [ -n "${FROM_DIR:-}" ] && [ ! -f "$PREV/model.safetensors" ]; then
+  stage "1. the weights of $FROM_DIR into $PREV"
+  mkdir -p "$PREV"
+  for f in model.safetensors config.json vocab.txt; do
+    cp "$FROM_DIR/$f" "$PREV/$f.tmp"
+    mv "$PREV/$f.tmp" "$PREV/$f"
+  done
+fi
 if [ ! -f "$PREV/model.safetensors" ]; then
   stage "1. the weights of $FROM:policy/checkpoints/astra-small into $PREV"
   mkdir -p "$PREV"
@@ -109,6 +120,7 @@ if [ ! -f "$WORK/$NAME.json" ]; then
   data=(--data "$WORK/dart" --data "$WORK/dagger" --data "$WORK/dagger-miss")
   [ "$TALL_DART" -gt 0 ] && data+=(--data "$WORK/dart-tall")
   [ "$TALL_DAGGER" -gt 0 ] && data+=(--data "$WORK/dagger-tall")
+  for d in ${MORE_DATA:-}; do data+=(--data "$d"); done
   "$ASTRA" train --config "$CONFIG" "${data[@]}" "${start[@]}" --out "$WORK/$NAME" \
     --epochs "$EPOCHS" --json > "$WORK/$NAME.json.tmp"
   mv "$WORK/$NAME.json.tmp" "$WORK/$NAME.json"
