@@ -268,17 +268,21 @@ fn kv_cache_matches_the_full_pass() {
     cache_agrees(&fourier);
 }
 
-/// The tiny configuration with object and proprioception positions binned onto the action
-/// table and tied heads (synthetic objects lie in the unit square).
-fn binned() -> ModelConfig {
-    let mut c = variant(Attention::Trajectory, Decoding::Queries);
-    let fb = |feature, dim| astra_policy::config::FeatureBins {
+/// Feature `feature` binned onto action dimension `dim` over the unit interval.
+fn fb(feature: usize, dim: usize) -> astra_policy::config::FeatureBins {
+    astra_policy::config::FeatureBins {
         feature,
         dim,
         lo: 0.0,
         hi: 1.0,
         circular: false,
-    };
+    }
+}
+
+/// The tiny configuration with object and proprioception positions binned onto the action
+/// table and tied heads (synthetic objects lie in the unit square).
+fn binned() -> ModelConfig {
+    let mut c = variant(Attention::Trajectory, Decoding::Queries);
     c.object_bins = vec![fb(4, 0), fb(5, 1)];
     c.proprio_bins = vec![fb(0, 2)];
     c.tie_heads = true;
@@ -292,13 +296,6 @@ fn binned() -> ModelConfig {
 #[test]
 fn kv_cache_matches_the_full_pass_with_copy_heads() {
     let mut c = binned();
-    let fb = |feature, dim| astra_policy::config::FeatureBins {
-        feature,
-        dim,
-        lo: 0.0,
-        hi: 1.0,
-        circular: false,
-    };
     c.object_bins.push(fb(6, 0));
     c.copy_heads = true;
     c.validate().expect("valid");

@@ -1039,24 +1039,33 @@ fn checkpoints_carry_their_vocabulary_and_refuse_another() {
     }
 }
 
+/// Feature `feature` binned onto action dimension `dim` over the unit interval.
+fn bins(feature: usize, dim: usize) -> astra_policy::config::FeatureBins {
+    astra_policy::config::FeatureBins {
+        feature,
+        dim,
+        lo: 0.0,
+        hi: 1.0,
+        circular: false,
+    }
+}
+
+/// The tiny configuration for one epoch on every trajectory (no validation split).
+fn one_epoch() -> Config {
+    let mut c = tiny();
+    c.train.epochs = 1;
+    c.train.validation_fraction = 0.0;
+    c
+}
+
 /// A warm start may change the binned input maps (they own no parameters) and then runs with
 /// the configuration given, not the one the weights were trained with: its first step's loss
 /// is the new inputs' (a model left on the old maps would repeat the old loss exactly), and
 /// the checkpoints it writes carry the new maps. Any other difference is refused.
 #[test]
 fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
-    use astra_policy::config::FeatureBins;
     use astra_policy::train::train_from;
-    let bins = |feature, dim| FeatureBins {
-        feature,
-        dim,
-        lo: 0.0,
-        hi: 1.0,
-        circular: false,
-    };
-    let mut old = tiny();
-    old.train.epochs = 1;
-    old.train.validation_fraction = 0.0;
+    let mut old = one_epoch();
     old.model.object_bins = vec![bins(4, 0), bins(6, 2)];
     let data = synthetic(&old.model, 8, 3, 5);
     let first = tmp("rebin-first");
@@ -1109,18 +1118,8 @@ fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
 /// loads as such. A checkpoint with copy heads is not loaded into a model without them.
 #[test]
 fn a_warm_start_may_add_copy_heads() {
-    use astra_policy::config::FeatureBins;
     use astra_policy::train::train_from;
-    let bins = |feature, dim| FeatureBins {
-        feature,
-        dim,
-        lo: 0.0,
-        hi: 1.0,
-        circular: false,
-    };
-    let mut old = tiny();
-    old.train.epochs = 1;
-    old.train.validation_fraction = 0.0;
+    let mut old = one_epoch();
     old.model.object_bins = vec![bins(4, 0), bins(5, 1)];
     let data = synthetic(&old.model, 8, 3, 5);
     let first = tmp("copy-first");
