@@ -3,10 +3,12 @@
 # machine): policy/recipes/astra-small.sh with its chain cut to two rounds and the shipped
 # checkpoint's configuration from the start. The shipped checkpoint (round 10) came from about
 # 7 h of rounds, each warm-started from the last (astra-small.sh's header); this asks what one
-# sitting buys. Estimated here since 3b57c61 (training 1.6x faster): build 6 min, data 27 min,
-# round 0 about 40 min, DAgger data 20 min, round 1 about 50 min, selection and validation
-# 5 min: about 2 h 30 min. Resumable and deterministic by its seeds: rerun it after an
-# interruption and it continues (finished stages skipped, an interrupted training resumed).
+# sitting buys. Measured here (BENCHMARKS.md "The 3-hour recipe"): build 6 min, data 19 min,
+# round 0 22 min, DAgger data 8 min, round 1 about 36 min, selection and validation 2-5 min:
+# about 1 h 35 min; validation 121/320 (round 10: 289), and 260/320 with copy heads
+# (CONFIG=policy/configs/astra-small-binned-fresh-all-copy.toml). Resumable and deterministic
+# by its seeds: rerun it after an interruption and it continues (finished stages skipped, an
+# interrupted training resumed).
 #
 #   bash policy/recipes/astra-small-3h.sh       # into work/astra-3h/, the checkpoint in work/astra-3h/export
 #   CONFIG=policy/configs/astra-small-binned-fresh-all-copy.toml WORK=work/astra-3h-copy \
