@@ -248,15 +248,18 @@ impl ModelConfig {
             .same_parameters(other)
     }
 
-    /// The entries of [`Self::object_bins`] that a copy head of action dimension `dim`
-    /// points at, in order (empty without [`Self::copy_heads`]).
-    pub fn copy_features(&self, dim: usize) -> Vec<&FeatureBins> {
+    /// The indices into [`Self::object_bins`] of the features a copy head of action
+    /// dimension `dim` points at, in order (empty without [`Self::copy_heads`]; the rows of
+    /// [`crate::model::CopyHead`]'s feature table they use).
+    pub fn copy_rows(&self, dim: usize) -> Vec<usize> {
         if !self.copy_heads {
             return Vec::new();
         }
-        self.object_bins
-            .iter()
-            .filter(|f| f.dim == dim && !self.copy_exclude.contains(&f.feature))
+        (0..self.object_bins.len())
+            .filter(|&i| {
+                let f = &self.object_bins[i];
+                f.dim == dim && !self.copy_exclude.contains(&f.feature)
+            })
             .collect()
     }
 

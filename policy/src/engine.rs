@@ -659,34 +659,42 @@ impl Engine {
         self.copy.is_some()
     }
 
+    /// The copy heads' keys of one state's object tokens from their final hidden rows
+    /// `objects` (`[O][W]`), shared by every dimension's [`Self::copy_mix`] (empty without
+    /// copy heads).
+    pub fn copy_keys(&self, objects: &[f32]) -> Vec<Vec<f32>> {
+        let Some(cw) = &self.copy else {
+            return Vec::new();
+        };
+        objects
+            .chunks_exact(self.width)
+            .map(|h| affine(h, &cw.key, &cw.key_bias))
+            .collect()
+    }
+
     /// One episode's dimension `dim` through its copy head ([`crate::model::CopyHead`], what
     /// the model's forward pass computes): `logits` (from [`Self::head`]) become the log of
-    /// the mixture, from the query's final hidden row `q` (`[W]`), the object tokens' final
-    /// hidden rows `objects` (`[O][W]`), their numeric features `numeric` (`[O][features]`)
-    /// and validity. Unchanged without copy heads or for a dimension no feature maps onto.
+    /// the mixture, from the query's final hidden row `q` (`[W]`), the objects' copy keys
+    /// `keys` ([`Self::copy_keys`]), their numeric features `numeric` (`[O][features]`) and
+    /// validity. Unchanged without copy heads or for a dimension no feature maps onto.
     pub fn copy_mix(
         &self,
         dim: usize,
         logits: &mut [f32],
         q: &[f32],
-        objects: &[f32],
+        keys: &[Vec<f32>],
         numeric: &[f32],
         valid: &[bool],
     ) {
         let Some(cw) = &self.copy else { return };
         let c = self.model.config();
-        let rows = crate::model::copy_feature_rows(c, dim);
+        let rows = c.copy_rows(dim);
         if rows.is_empty() {
             return;
         }
         let w = self.width;
         let o = valid.len();
         let query = affine(q, &cw.query, &cw.query_bias);
-        let keys: Vec<Vec<f32>> = objects
-            .chunks_exact(w)
-            .take(o)
-            .map(|h| affine(h, &cw.key, &cw.key_bias))
-            .collect();
         let scale = 1.0 / (w as f32).sqrt();
         let mut scores = Vec::with_capacity(rows.len() * o);
         for &r in &rows {
@@ -701,7 +709,7 @@ impl Engine {
             }
         }
         let p = softmax(&scores);
-        let targets = crate::model::copy_targets(c, dim, numeric, valid, o);
+        let targets = crate::model::copy_targets(c, dim, &rows, numeric, valid, o);
         let bins = logits.len();
         let mut copied = vec![0f32; bins];
         for (pi, row) in p.iter().zip(targets.chunks_exact(bins)) {

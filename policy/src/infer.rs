@@ -350,6 +350,15 @@ impl Session {
                 );
                 let w = c.width;
                 let fnum = c.object_numeric_features();
+                let keys: Vec<Vec<Vec<f32>>> = (0..b)
+                    .map(|bi| {
+                        if copy {
+                            engine.copy_keys(&h[bi * per * w..(bi * per + o) * w])
+                        } else {
+                            Vec::new()
+                        }
+                    })
+                    .collect();
                 for d in 0..n {
                     // Query d's output of every episode: rows per·bi + (m_all − first) + d.
                     let at = |bi: usize| (bi * per + m_all - first + d) * w;
@@ -363,7 +372,7 @@ impl Session {
                                 d,
                                 row,
                                 &h[at(bi)..at(bi) + w],
-                                &h[bi * per * w..(bi * per + o) * w],
+                                &keys[bi],
                                 &batch.object_numeric[bi * o * fnum..(bi + 1) * o * fnum],
                                 &batch.object_valid[bi * o..(bi + 1) * o],
                             );

@@ -280,22 +280,22 @@ impl CopyHead {
     }
 }
 
-/// The copy distribution's weights of one state: `[features_d · objects, bins_d]`, row
-/// `f · objects + o` the interpolation of object `o`'s value of the `f`-th feature that
-/// [`ModelConfig::copy_features`] gives for dimension `d` (zero for an invalid object).
-/// `numeric` holds the state's `objects` rows of numeric object features.
+/// The copy distribution's weights of one state: `[rows · objects, bins_d]`, row
+/// `f · objects + o` the interpolation of object `o`'s value of the feature
+/// `object_bins[rows[f]]` (`rows`: [`ModelConfig::copy_rows`] of `d`; zero for an invalid
+/// object). `numeric` holds the state's `objects` rows of numeric object features.
 pub(crate) fn copy_targets(
     c: &ModelConfig,
     d: usize,
+    rows: &[usize],
     numeric: &[f32],
     valid: &[bool],
     objects: usize,
 ) -> Vec<f32> {
-    let feats = c.copy_features(d);
     let bins = c.action_bins[d];
     let width = c.object_numeric_features();
-    let mut out = vec![0f32; feats.len() * objects * bins];
-    for (fi, f) in feats.iter().enumerate() {
+    let mut out = vec![0f32; rows.len() * objects * bins];
+    for (fi, f) in rows.iter().map(|&r| &c.object_bins[r]).enumerate() {
         for o in 0..objects {
             if !valid.get(o).copied().unwrap_or(false) {
                 continue;
@@ -311,20 +311,6 @@ pub(crate) fn copy_targets(
         }
     }
     out
-}
-
-/// The indices into [`ModelConfig::object_bins`] of the features [`ModelConfig::copy_features`]
-/// gives for dimension `d` (the rows of [`CopyHead::feature`] they use).
-pub(crate) fn copy_feature_rows(c: &ModelConfig, d: usize) -> Vec<usize> {
-    if !c.copy_heads {
-        return Vec::new();
-    }
-    (0..c.object_bins.len())
-        .filter(|&i| {
-            let f = &c.object_bins[i];
-            f.dim == d && !c.copy_exclude.contains(&f.feature)
-        })
-        .collect()
 }
 
 /// What one forward pass returns.
@@ -802,7 +788,7 @@ impl Astra {
         batch: &Batch,
     ) -> Tensor<3> {
         let c = &self.config;
-        let rows = copy_feature_rows(c, d);
+        let rows = c.copy_rows(d);
         if rows.is_empty() {
             return logits;
         }
@@ -830,7 +816,7 @@ impl Astra {
                 add.extend(valid.iter().map(|&v| if v { 0.0 } else { -1e4 }));
             }
             let numeric = &batch.object_numeric[r * o * width..(r + 1) * o * width];
-            targets.extend(copy_targets(c, d, numeric, valid, o));
+            targets.extend(copy_targets(c, d, &rows, numeric, valid, o));
         }
         let add = Tensor::<2>::from_data(TensorData::new(add, [bt, f * o]), &dev);
         let scores = keys
