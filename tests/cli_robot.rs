@@ -120,6 +120,75 @@ fn fk_batch_reads_json_lines_and_reports_the_bad_line_after_the_good_ones() {
     assert_eq!(stderr.trim().lines().count(), 1, "one-line error: {stderr}");
 }
 
+/// `--q-file -` answers each line as it arrives (the pipe still open), and a line that never
+/// ends (a device writing one endless line) is refused at `MAX_LINE_BYTES` instead of being
+/// buffered whole (issue 18).
+#[test]
+fn fk_batch_streams_lines_and_refuses_an_endless_one() {
+    use std::io::{BufRead, BufReader, Read};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(["robot", "fk", "--q-file", "-", "--frames", "panda_hand_tcp"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("astra runs");
+    let mut stdin = child.stdin.take().unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    stdin.write_all(b"ready\n").unwrap();
+    stdin.flush().unwrap();
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    let v: Value = serde_json::from_str(&first).unwrap();
+    assert_eq!(v["q"].as_array().unwrap().len(), 8, "{first}");
+    // 12 MiB of a configuration's text with no newline in it, from another thread.
+    let writer = std::thread::spawn(move || {
+        let chunk = "0, ".repeat(1 << 14);
+        (0..256).all(|_| stdin.write_all(chunk.as_bytes()).is_ok())
+    });
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    assert!(!status.success());
+    assert!(
+        stderr.contains("<stdin>:2: a line longer than 65536 bytes"),
+        "{stderr}"
+    );
+    assert!(
+        !writer.join().unwrap(),
+        "the whole endless line was read before the error"
+    );
+}
+
+#[test]
+fn fk_batch_names_a_line_that_is_not_utf8() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_astra"))
+        .args(["robot", "fk", "--q-file", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("astra runs");
+    let mut stdin = child.stdin.take().unwrap();
+    stdin
+        .write_all(b"ready\n\n0, 0, \xff\xfe\nready\n")
+        .unwrap();
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(!out.status.success());
+    assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 1);
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        stderr.contains("<stdin>:3: not UTF-8 text (byte 7)"),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn jacobian_json_has_six_rows_of_n() {
     let v = stdout_json(&astra(

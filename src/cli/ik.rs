@@ -1,6 +1,6 @@
 //! `astra robot ik`: pose inverse kinematics from the command line, one pose or a batch.
 
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -27,7 +27,8 @@ pub struct IkArgs {
         required_unless_present = "pose_file"
     )]
     pose: Option<String>,
-    /// A file with one JSON pose per line (`-` reads standard input).
+    /// A file with one JSON pose per line (`-` reads standard input; each line is answered
+    /// as it arrives, and one longer than 64 KiB is an error).
     #[arg(long)]
     pose_file: Option<PathBuf>,
     /// The seed configuration (see `astra robot fk --help`). Default: `ready` when the robot
@@ -160,16 +161,12 @@ fn table(model: &RobotModel, frame: &str, out: &Value) -> String {
 }
 
 fn batch(solver: &mut Solver, file: &std::path::Path) -> anyhow::Result<()> {
-    let (reader, name) = super::open_lines(file)?;
+    let mut lines = super::InputLines::open(file)?;
+    let name = lines.name().to_string();
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    for (i, line) in reader.lines().enumerate() {
-        let line = line.with_context(|| format!("reading {name}"))?;
-        let text = line.trim();
-        if text.is_empty() {
-            continue;
-        }
-        let target = pose::parse_json(text).with_context(|| format!("{name}:{}", i + 1))?;
+    while let Some((i, text)) = lines.next_line()? {
+        let target = pose::parse_json(text).with_context(|| format!("{name}:{i}"))?;
         serde_json::to_writer(&mut out, &solver.solve(&target))?;
         writeln!(out)?;
         out.flush()?;

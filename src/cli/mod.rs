@@ -101,17 +101,90 @@ pub fn emit(text: &str) -> std::io::Result<()> {
     out.flush()
 }
 
-/// A line reader over `file` (`-`: standard input) and the name to report it by.
-pub fn open_lines(file: &std::path::Path) -> anyhow::Result<(Box<dyn std::io::BufRead>, String)> {
-    use anyhow::Context;
-    if file.as_os_str() == "-" {
-        return Ok((Box::new(std::io::stdin().lock()), "<stdin>".to_string()));
+/// The longest line [`InputLines`] reads (bytes, newline included): a configuration or a pose
+/// is a few hundred bytes; a stream that gives more without a newline (a device writing one
+/// endless line) is an error, not a growing buffer.
+pub const MAX_LINE_BYTES: usize = 64 * 1024;
+
+/// The lines of `--q-file` / `--pose-file` (`-`: standard input), read one at a time as they
+/// arrive (a FIFO or a pipe is answered line by line), each at most [`MAX_LINE_BYTES`].
+pub struct InputLines {
+    reader: Box<dyn std::io::BufRead>,
+    name: String,
+    number: usize,
+    line: String,
+}
+
+impl InputLines {
+    /// Opens `file` (`-`: standard input).
+    pub fn open(file: &std::path::Path) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let (reader, name): (Box<dyn std::io::BufRead>, String) = if file.as_os_str() == "-" {
+            (Box::new(std::io::stdin().lock()), "<stdin>".to_string())
+        } else {
+            let f =
+                std::fs::File::open(file).with_context(|| format!("opening {}", file.display()))?;
+            (
+                Box::new(std::io::BufReader::new(f)),
+                file.display().to_string(),
+            )
+        };
+        Ok(Self {
+            reader,
+            name,
+            number: 0,
+            line: String::new(),
+        })
     }
-    let f = std::fs::File::open(file).with_context(|| format!("opening {}", file.display()))?;
-    Ok((
-        Box::new(std::io::BufReader::new(f)),
-        file.display().to_string(),
-    ))
+
+    /// The name errors report the input by (the path, or `<stdin>`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The next line that is not blank, trimmed, with its number (from 1, blank lines
+    /// counted); `None` at the end. A line longer than [`MAX_LINE_BYTES`] or not UTF-8 is an
+    /// error naming the input and the line.
+    pub fn next_line(&mut self) -> anyhow::Result<Option<(usize, &str)>> {
+        use anyhow::Context;
+        use std::io::{BufRead, Read};
+        let range = loop {
+            let mut bytes = std::mem::take(&mut self.line).into_bytes();
+            bytes.clear();
+            let limit = MAX_LINE_BYTES as u64 + 1;
+            let n = (&mut self.reader)
+                .take(limit)
+                .read_until(b'\n', &mut bytes)
+                .with_context(|| format!("reading {}", self.name))?;
+            if n == 0 {
+                return Ok(None);
+            }
+            self.number += 1;
+            if bytes.len() > MAX_LINE_BYTES && bytes.last() != Some(&b'\n') {
+                anyhow::bail!(
+                    "{}:{}: a line longer than {MAX_LINE_BYTES} bytes (no newline within them); \
+                     every line is one configuration or pose",
+                    self.name,
+                    self.number
+                );
+            }
+            self.line = String::from_utf8(bytes).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}:{}: not UTF-8 text (byte {})",
+                    self.name,
+                    self.number,
+                    e.utf8_error().valid_up_to() + 1
+                )
+            })?;
+            let trimmed = self.line.trim();
+            if !trimmed.is_empty() {
+                let start = self.line.len() - self.line.trim_start().len();
+                break start..start + trimmed.len();
+            }
+        };
+        // The trimmed text's bounds are character boundaries.
+        Ok(Some((self.number, &self.line[range])))
+    }
 }
 
 /// Whether an error is a closed standard output.

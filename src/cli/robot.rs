@@ -1,6 +1,6 @@
 //! `astra robot ...`: inspect a robot description, forward kinematics and Jacobians.
 
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
@@ -42,7 +42,8 @@ pub enum RobotCommand {
             required_unless_present = "q_file"
         )]
         q: Option<String>,
-        /// A file with one configuration per line (`-` reads standard input).
+        /// A file with one configuration per line (`-` reads standard input; each line is
+        /// answered as it arrives, and one longer than 64 KiB is an error).
         #[arg(long)]
         q_file: Option<PathBuf>,
         /// Frames to report, comma-separated (default: all).
@@ -473,21 +474,17 @@ fn fk_one(model: &RobotModel, q: &[f64], frames: &[LinkId], as_json: bool) -> an
 /// One configuration per line, one JSON object per output line, written and flushed as each
 /// line is read (a bad line stops with its line number after the earlier results are out).
 fn fk_batch(model: &RobotModel, file: &std::path::Path, frames: &[LinkId]) -> anyhow::Result<()> {
-    let (reader, name) = super::open_lines(file)?;
+    let mut lines = super::InputLines::open(file)?;
+    let name = lines.name().to_string();
     let mut data = KinematicsData::new(model);
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    for (i, line) in reader.lines().enumerate() {
-        let line = line.with_context(|| format!("reading {name}"))?;
-        let text = line.trim();
-        if text.is_empty() {
-            continue;
-        }
+    while let Some((i, text)) = lines.next_line()? {
         // A JSON array of numbers is a Q string too (`RobotModel::parse_configuration`).
         let q = model
             .parse_configuration(text)
-            .with_context(|| format!("{name}:{}", i + 1))?;
-        forward_kinematics(model, &mut data, &q).with_context(|| format!("{name}:{}", i + 1))?;
+            .with_context(|| format!("{name}:{i}"))?;
+        forward_kinematics(model, &mut data, &q).with_context(|| format!("{name}:{i}"))?;
         serde_json::to_writer(&mut out, &fk_json(model, &data, &q, frames))?;
         writeln!(out)?;
         out.flush()?;
