@@ -375,8 +375,15 @@ impl Expert {
         let g = self.grasp_geometry(obs)?;
         let tcp = obs.tcp.translation.vector;
         let to_target = t.pose.translation.vector - tcp;
+        // Held: lifted in the hand, or grasped with the fingers around it, before it has been
+        // lifted (the hand within 4 cm of its centre, or, on a tall object whose top is far
+        // above its centre, anywhere between its bottom and its top: a bottle grasped near
+        // its top is the target in the hand, to be lifted, not something else to let go of).
+        let between = (g.bottom..=g.top + 0.01).contains(&tcp.z);
         let in_hand = obs.held.as_deref() == Some(target)
-            || (obs.grasped && to_target.xy().norm() < 0.04 && to_target.z.abs() < 0.04);
+            || (obs.grasped
+                && to_target.xy().norm() < 0.04
+                && (to_target.z.abs() < 0.04 || between));
         let at = |pose: IsometryMatrix3<f64>, gripper| Keypose { pose, gripper };
         if in_hand {
             let cp = c.pose.translation.vector;
@@ -407,9 +414,12 @@ impl Expert {
             .pose
             .inverse_transform_point(&nalgebra::Point3::from(t.pose.translation.vector));
         let hand_open = obs.gripper_width > 0.06;
+        // Let go over the container: the hand up to 15 cm over the rim, or, over a tall
+        // target, up to 5 cm more than the target is high (it was released from its top).
+        let over_rim = 0.15f64.max(g.top - g.bottom + 0.05);
         if hand_open
             && interior.contains(&local, 0.05)
-            && tcp.z < c.pose.translation.vector.z + interior.rim() + 0.15
+            && tcp.z < c.pose.translation.vector.z + interior.rim() + over_rim
         {
             return Ok(at(Self::above(&obs.tcp, 0.1), Gripper::Open));
         }
