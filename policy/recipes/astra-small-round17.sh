@@ -6,7 +6,8 @@
 # releases small things from, it opens instead of lifting (and the planner refuses a release
 # with the bottle standing on the table), 7 of unseen_shape's 36 failures in 100 validation
 # episodes. The tall suite's stretched boxes put the hand high while holding in the training
-# data, with the expert's labels to lift.
+# data, with the expert's labels to lift (they were not: the labeller opened the hand there
+# until ee5face; BENCHMARKS.md "The tall-object labels", round 18).
 # Run round 16z first (its export is this round's start):
 #   NAME=r16z CONFIG=policy/configs/astra-small-binned-fresh-all-copy-grasp-z.toml \
 #     bash policy/recipes/astra-small-round16.sh
