@@ -13,7 +13,7 @@
 # it after an interruption and it continues (finished stages skipped, an interrupted
 # training resumed).
 #
-#   bash policy/recipes/astra-small-3h.sh       # into work/astra-3h/, the checkpoint in work/astra-3h/export
+#   bash policy/recipes/astra-small-3h.sh       # into work/astra-3h/, the checkpoint in work/astra-3h/final
 #   CONFIG=policy/configs/astra-small-binned-fresh-all-copy.toml WORK=work/astra-3h-copy \
 #     bash policy/recipes/astra-small-3h.sh     # the same with copy heads from the start
 #   ROUND2=0 ...                                # stop after round 1 (stages 1-4)
@@ -32,8 +32,8 @@
 # 5. (ROUND2=1, the default) A second DAgger round with round 1's export acting: DART 1200
 #    (seed 70) beside DAgger 800 (seed 71) and 400 forced misses (seed 72); round 1 continued
 #    R2_EPOCHS (6) on those 2400 only; kept when its validation is at least round 1's + 8 and
-#    its selection at least 36/40 (then exported to $WORK/export-r2-kept, the recipe's final
-#    checkpoint; else round 1's export is).
+#    its selection at least 36/40; the recipe's final checkpoint, $WORK/final, is then its
+#    export, else a copy of round 1's.
 # ASTRA=PATH runs a binary built beforehand instead of building one.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -74,10 +74,16 @@ if [ "$ROUND2" -gt 0 ]; then
     "$WORK/val11-export.json")
   FROM=3h-round1 FROM_DIR=$OUT NAME=r2 DART=1200 DART_SEED=70 DAGGER=800 DAGGER_SEED=71 \
     MISSES=400 MISS_SEED=72 CONFIG=$CONFIG TALL_DART=0 TALL_DAGGER=0 BETA=0.2 EPOCHS=$R2_EPOCHS \
-    VAL_MIN=$((v1 + 8)) SEL_MIN=36 OUT=$WORK/export-r2-kept ASTRA=$ASTRA \
+    VAL_MIN=$((v1 + 8)) SEL_MIN=36 OUT=$WORK/final ASTRA=$ASTRA \
     RECIPE="bash policy/recipes/astra-small-3h.sh (round 2 of $WORK)" \
     bash policy/recipes/astra-small-next-round.sh
-  final=$OUT
-  [ -f "$WORK/export-r2-kept/model.safetensors" ] && final=$WORK/export-r2-kept
-  echo "final checkpoint: $final; this sitting $(( ($(date +%s) - started) / 60 )) min" >&2
+  if [ ! -f "$WORK/final/model.safetensors" ]; then
+    # Round 2 not kept: round 1's export is the final checkpoint.
+    mkdir -p "$WORK/final"
+    for f in "$OUT"/*; do
+      cp "$f" "$WORK/final/$(basename "$f").tmp"
+      mv "$WORK/final/$(basename "$f").tmp" "$WORK/final/$(basename "$f")"
+    done
+  fi
+  echo "final checkpoint: $WORK/final; this sitting $(( ($(date +%s) - started) / 60 )) min" >&2
 fi
