@@ -6,14 +6,19 @@ use std::process::{Command, Output, Stdio};
 
 use serde_json::Value;
 
-fn astra(args: &[&str], stdin: Option<&str>) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_astra"))
+/// `astra ARGS` running, its standard streams piped.
+fn spawn(args: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_astra"))
         .args(args)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("astra runs");
+        .expect("astra runs")
+}
+
+fn astra(args: &[&str], stdin: Option<&str>) -> Output {
+    let mut child = spawn(args);
     if let Some(input) = stdin {
         child
             .stdin
@@ -126,13 +131,7 @@ fn fk_batch_reads_json_lines_and_reports_the_bad_line_after_the_good_ones() {
 #[test]
 fn fk_batch_streams_lines_and_refuses_an_endless_one() {
     use std::io::{BufRead, BufReader, Read};
-    let mut child = Command::new(env!("CARGO_BIN_EXE_astra"))
-        .args(["robot", "fk", "--q-file", "-", "--frames", "panda_hand_tcp"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("astra runs");
+    let mut child = spawn(&["robot", "fk", "--q-file", "-", "--frames", "panda_hand_tcp"]);
     let mut stdin = child.stdin.take().unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
     stdin.write_all(b"ready\n").unwrap();
@@ -167,13 +166,7 @@ fn fk_batch_streams_lines_and_refuses_an_endless_one() {
 
 #[test]
 fn fk_batch_names_a_line_that_is_not_utf8() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_astra"))
-        .args(["robot", "fk", "--q-file", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("astra runs");
+    let mut child = spawn(&["robot", "fk", "--q-file", "-"]);
     let mut stdin = child.stdin.take().unwrap();
     stdin
         .write_all(b"ready\n\n0, 0, \xff\xfe\nready\n")
