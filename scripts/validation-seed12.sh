@@ -19,3 +19,12 @@ one() { # NAME ARGS...
 one r10
 one r16z --checkpoint work/astra-round16/export-r16z
 one r17 --checkpoint work/astra-round17/export-r17
+# Rounds 18 and 19 (policy/recipes/astra-small-round18.sh, -round19.sh; binary of ee5face or
+# later): each ships when it beats round 16z's 740 by at least 16 (round 18 737: not shipped;
+# round 19 756: shipped).
+if [ -f work/astra-round18/export-r18/model.safetensors ]; then
+  one r18 --checkpoint work/astra-round18/export-r18
+fi
+if [ -f work/astra-round19/export-r19/model.safetensors ]; then
+  one r19 --checkpoint work/astra-round19/export-r19
+fi
