@@ -158,10 +158,49 @@ fn save_as(
     let bytes =
         safetensors::serialize(c.tensors.iter().map(|(k, v)| (k.clone(), v)), Some(info))
             .map_err(|e| PolicyError::Checkpoint(format!("serialising {}: {e}", dir.display())))?;
+    let bytes = in_fixed_order(bytes)
+        .map_err(|e| PolicyError::Checkpoint(format!("serialising {}: {e}", dir.display())))?;
     write_atomic(&dir.join(WEIGHTS), &bytes)?;
     let json = serde_json::to_string_pretty(config)
         .map_err(|e| PolicyError::Checkpoint(format!("config: {e}")))?;
     write_atomic(&dir.join(CONFIG), json.as_bytes())
+}
+
+/// A safetensors header with its entries in a fixed order (names sorted).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Header {
+    #[serde(rename = "__metadata__", default)]
+    metadata: BTreeMap<String, String>,
+    #[serde(flatten)]
+    tensors: BTreeMap<String, serde_json::Value>,
+}
+
+/// `bytes` (a safetensors file) with its header rewritten in a fixed order, the same length
+/// and the same data: the crate writes the metadata from a `HashMap`, whose order changes from
+/// one run to the next, so the same weights would not give the same file.
+fn in_fixed_order(bytes: Vec<u8>) -> Result<Vec<u8>, String> {
+    let n = bytes
+        .get(..8)
+        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+        .map(u64::from_le_bytes)
+        .ok_or("no header length")?;
+    let end = usize::try_from(n)
+        .ok()
+        .and_then(|n| n.checked_add(8))
+        .filter(|&end| end <= bytes.len())
+        .ok_or("a header longer than the file")?;
+    let header: Header = serde_json::from_slice(&bytes[8..end]).map_err(|e| e.to_string())?;
+    let mut text = serde_json::to_vec(&header).map_err(|e| e.to_string())?;
+    if text.len() > end - 8 {
+        return Err("the header grew when reordered".into());
+    }
+    // Padded as the crate pads it (spaces, to the same length).
+    text.resize(end - 8, b' ');
+    let mut out = Vec::with_capacity(bytes.len());
+    out.extend_from_slice(&bytes[..8]);
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[end..]);
+    Ok(out)
 }
 
 struct Load<'a> {
@@ -375,4 +414,47 @@ fn fits(config: &Config, size: u64, weights: &str, named: &str) -> Result<(), Po
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::in_fixed_order;
+
+    /// A safetensors file of one f32 tensor with `header` (padded to 8 bytes) and its data.
+    fn file(header: &str) -> Vec<u8> {
+        let mut h = header.as_bytes().to_vec();
+        h.resize(h.len().div_ceil(8) * 8, b' ');
+        let mut out = (h.len() as u64).to_le_bytes().to_vec();
+        out.extend_from_slice(&h);
+        out.extend_from_slice(&1.5f32.to_le_bytes());
+        out
+    }
+
+    #[test]
+    fn a_header_in_either_order_is_written_the_same() {
+        let t = r#""w":{"dtype":"F32","shape":[1],"data_offsets":[0,4]}"#;
+        let a = file(&format!(
+            r#"{{"__metadata__":{{"param_ids":"{{}}","format":"astra-policy-v1"}},{t}}}"#
+        ));
+        let b = file(&format!(
+            r#"{{{t},"__metadata__":{{"format":"astra-policy-v1","param_ids":"{{}}"}}}}"#
+        ));
+        assert_ne!(a, b);
+        let (fa, fb) = (
+            in_fixed_order(a.clone()).unwrap(),
+            in_fixed_order(b).unwrap(),
+        );
+        assert_eq!(fa, fb);
+        assert_eq!(fa.len(), a.len());
+        let st = safetensors::SafeTensors::deserialize(&fa).unwrap();
+        assert_eq!(st.tensor("w").unwrap().data(), 1.5f32.to_le_bytes());
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&fa).unwrap();
+        let m = meta.metadata().as_ref().unwrap();
+        assert_eq!(m["format"], "astra-policy-v1");
+        assert_eq!(m["param_ids"], "{}");
+        // A header length past the file is an error, not a panic.
+        let mut bad = fa.clone();
+        bad[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert!(in_fixed_order(bad).is_err());
+    }
 }

@@ -147,6 +147,38 @@ fn a_resumed_run_continues_exactly() {
     ));
 }
 
+/// The same weights give the same file: eight saves (each writes its metadata through a
+/// fresh `HashMap`, whose order is drawn per map) are byte-identical, in full and half
+/// precision.
+#[test]
+fn the_same_weights_give_the_same_file() {
+    let cfg = tiny();
+    let model = Astra::seeded(&cfg.model, 21, &device()).unwrap();
+    for f16 in [false, true] {
+        let files: Vec<Vec<u8>> = (0..8)
+            .map(|i| {
+                let dir = tmp(&format!("same-file-{f16}-{i}"));
+                if f16 {
+                    checkpoint::save_f16(&model, &cfg, &syn(&cfg), &dir).unwrap();
+                } else {
+                    checkpoint::save(&model, &cfg, &syn(&cfg), &dir).unwrap();
+                }
+                std::fs::read(dir.join("model.safetensors")).unwrap()
+            })
+            .collect();
+        assert!(
+            files.iter().all(|f| f == &files[0]),
+            "f16 {f16}: saves differ"
+        );
+        checkpoint::load(&tmp_dir_of(&format!("same-file-{f16}-0")), &device()).unwrap();
+    }
+}
+
+/// The folder `tmp(name)` made, without emptying it.
+fn tmp_dir_of(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("astra-policy-{name}-{}", std::process::id()))
+}
+
 #[test]
 fn checkpoints_round_trip_and_reject_bad_files() {
     let cfg = tiny();
