@@ -10,6 +10,9 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Tensor, TensorData};
 use rand::SeedableRng;
 
+mod common;
+use common::unit_bins;
+
 fn tiny() -> Config {
     Config::from_toml(configs::TINY, "tiny.toml").expect("tiny config")
 }
@@ -268,23 +271,12 @@ fn kv_cache_matches_the_full_pass() {
     cache_agrees(&fourier);
 }
 
-/// Feature `feature` binned onto action dimension `dim` over the unit interval.
-fn fb(feature: usize, dim: usize) -> astra_policy::config::FeatureBins {
-    astra_policy::config::FeatureBins {
-        feature,
-        dim,
-        lo: 0.0,
-        hi: 1.0,
-        circular: false,
-    }
-}
-
 /// The tiny configuration with object and proprioception positions binned onto the action
 /// table and tied heads (synthetic objects lie in the unit square).
 fn binned() -> ModelConfig {
     let mut c = variant(Attention::Trajectory, Decoding::Queries);
-    c.object_bins = vec![fb(4, 0), fb(5, 1)];
-    c.proprio_bins = vec![fb(0, 2)];
+    c.object_bins = vec![unit_bins(4, 0), unit_bins(5, 1)];
+    c.proprio_bins = vec![unit_bins(0, 2)];
     c.tie_heads = true;
     c.validate().expect("valid");
     c
@@ -296,7 +288,7 @@ fn binned() -> ModelConfig {
 #[test]
 fn kv_cache_matches_the_full_pass_with_copy_heads() {
     let mut c = binned();
-    c.object_bins.push(fb(6, 0));
+    c.object_bins.push(unit_bins(6, 0));
     c.copy_heads = true;
     c.validate().expect("valid");
     cache_agrees(&c);

@@ -11,6 +11,9 @@ use astra_policy::train::{clip_global_norm, evaluate, learning_rate, split, trai
 use astra_policy::{Astra, Config, PolicyError, Vocabulary, configs, device};
 use burn::optim::GradientsParams;
 
+mod common;
+use common::unit_bins;
+
 fn tiny() -> Config {
     Config::from_toml(configs::TINY, "tiny.toml").expect("tiny config")
 }
@@ -1071,17 +1074,6 @@ fn checkpoints_carry_their_vocabulary_and_refuse_another() {
     }
 }
 
-/// Feature `feature` binned onto action dimension `dim` over the unit interval.
-fn bins(feature: usize, dim: usize) -> astra_policy::config::FeatureBins {
-    astra_policy::config::FeatureBins {
-        feature,
-        dim,
-        lo: 0.0,
-        hi: 1.0,
-        circular: false,
-    }
-}
-
 /// The tiny configuration for one epoch on every trajectory (no validation split).
 fn one_epoch() -> Config {
     let mut c = tiny();
@@ -1098,7 +1090,7 @@ fn one_epoch() -> Config {
 fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
     use astra_policy::train::train_from;
     let mut old = one_epoch();
-    old.model.object_bins = vec![bins(4, 0), bins(6, 2)];
+    old.model.object_bins = vec![unit_bins(4, 0), unit_bins(6, 2)];
     let data = synthetic(&old.model, 8, 3, 5);
     let first = tmp("rebin-first");
     train(&old, &data, &syn(&old), &first, false, |_| {
@@ -1125,7 +1117,7 @@ fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
     };
     let (same, same_out) = first_loss(&old, "rebin-same").expect("the same maps");
     let mut new = old.clone();
-    new.model.object_bins = vec![bins(4, 0)];
+    new.model.object_bins = vec![unit_bins(4, 0)];
     assert!(new.model.same_parameters(&old.model) && new.model != old.model);
     let (rebinned, out) = first_loss(&new, "rebin-new").expect("rebinned inputs are allowed");
     assert_ne!(same, rebinned, "the warm start ran with the old maps");
@@ -1152,7 +1144,7 @@ fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
 fn a_warm_start_may_add_copy_heads() {
     use astra_policy::train::train_from;
     let mut old = one_epoch();
-    old.model.object_bins = vec![bins(4, 0), bins(5, 1)];
+    old.model.object_bins = vec![unit_bins(4, 0), unit_bins(5, 1)];
     let data = synthetic(&old.model, 8, 3, 5);
     let first = tmp("copy-first");
     train(&old, &data, &syn(&old), &first, false, |_| {
