@@ -94,6 +94,11 @@ fn eval_shards_merge_into_the_whole_run() {
     );
     let rate = s["success_rate"].as_f64().unwrap();
     assert!(lo <= rate && rate <= hi);
+    // The expert's decisions are timed too, one per decision; the expert is no model.
+    let latency = &s["decision_latency"];
+    assert_eq!(latency["decisions"], s["decision_steps"]);
+    assert!(latency["p50_ms"].as_f64().unwrap() > 0.0);
+    assert_eq!(whole["model"], Value::Null);
     let a = run(&["--shard", "0/2"]);
     let b = run(&["--shard", "1/2"]);
     assert_eq!(a["splits"]["seen_0"]["episodes"], 1);
@@ -132,6 +137,14 @@ fn eval_shards_merge_into_the_whole_run() {
             "{key}"
         );
     }
+    // The shards' decision-time histograms add up.
+    let decisions = |v: &Value| {
+        v["overall"]["decision_latency"]["decisions"]
+            .as_u64()
+            .unwrap()
+    };
+    assert_eq!(decisions(&merged), decisions(&a) + decisions(&b));
+    assert_eq!(decisions(&merged), decisions(&whole));
     // Results measured with the open-loop runner (which this version no longer has), or from
     // before results named their runner, are refused.
     for runner in [Some("open-loop"), None] {
@@ -779,6 +792,8 @@ fn without_wall_time(v: &mut Value) {
     match v {
         Value::Object(m) => {
             m.remove("wall_time_s");
+            // The decision times: wall-clock too (their count stays, as `decision_steps`).
+            m.remove("decision_latency");
             m.values_mut().for_each(without_wall_time);
         }
         Value::Array(a) => a.iter_mut().for_each(without_wall_time),

@@ -372,6 +372,27 @@ fn run_with_a_trained_checkpoint() {
     );
     let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let split = &e["splits"]["seen_0"];
+    // The result names the architecture as the checkpoint's configuration does, and times
+    // every decision.
+    let trained: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ckpt.join("config.json")).unwrap()).unwrap();
+    for k in ["layers", "width", "attention", "decoding"] {
+        assert_eq!(e["model"][k], trained["model"][k], "{k}");
+    }
+    let passes = if trained["model"]["decoding"] == "queries" {
+        1
+    } else {
+        trained["model"]["action_bins"].as_array().unwrap().len()
+    };
+    assert_eq!(e["model"]["passes_per_decision"], passes);
+    assert!(e["model"]["parameters"].as_u64().unwrap() > 0);
+    let latency = &split["decision_latency"];
+    assert_eq!(latency["decisions"], split["decision_steps"]);
+    let (p50, p95) = (
+        latency["p50_ms"].as_f64().unwrap(),
+        latency["p95_ms"].as_f64().unwrap(),
+    );
+    assert!(0.0 < p50 && p50 <= p95 && p95 <= 1e3 * latency["max_s"].as_f64().unwrap());
     let failed = split["episodes"].as_u64().unwrap() - split["successes"].as_u64().unwrap();
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(&failures)
         .unwrap()

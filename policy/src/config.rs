@@ -220,6 +220,16 @@ fn default_cdl_dim() -> usize {
 }
 
 impl ModelConfig {
+    /// Forward passes over the model per decision with the KV cache
+    /// ([`crate::infer::Session::act`]): 1 with action queries (every dimension from one
+    /// pass), one per action dimension autoregressively.
+    pub fn passes_per_decision(&self) -> usize {
+        match self.decoding {
+            Decoding::Queries => 1,
+            Decoding::Autoregressive => self.action_bins.len(),
+        }
+    }
+
     /// Whether a model of `other` has this one's parameters and can start from its weights:
     /// the configurations are the same but for the binned input maps ([`Self::object_bins`],
     /// [`Self::proprio_bins`]), which add rows of the action table to a token's embedding and

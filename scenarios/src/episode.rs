@@ -412,6 +412,9 @@ pub struct EpisodeRecord {
     pub final_observation: Observation,
     /// The split's disturbance, as applied.
     pub disturbance: Option<DisturbanceRecord>,
+    /// The wall time of each of the policy's decisions (s; [`Policy::act`], timed by
+    /// [`run_episode`]; empty where an episode is stepped by hand).
+    pub decision_times_s: Vec<f64>,
 }
 
 /// A disturbance as it happened in an episode ([`crate::suite::Disturbance`]).
@@ -928,6 +931,7 @@ impl<'a> Episode<'a> {
             steps: self.steps.clone(),
             final_observation: self.observation.clone(),
             disturbance: self.disturber.record.clone(),
+            decision_times_s: Vec::new(),
         }
     }
 }
@@ -980,8 +984,12 @@ pub fn run_episode(
     let mut episode = Episode::new(model, setup.clone(), interior, params)?;
     policy.reset(&setup.prompt, episode.observation());
     let mut failure = None;
+    let mut times = Vec::new();
     while !episode.is_over() {
-        let action = match policy.act(episode.steps(), episode.observation()) {
+        let started = std::time::Instant::now();
+        let decided = policy.act(episode.steps(), episode.observation());
+        times.push(started.elapsed().as_secs_f64());
+        let action = match decided {
             Ok(a) => a,
             Err(e) => {
                 failure = Some(format!("the policy gave up: {e}"));
@@ -998,7 +1006,9 @@ pub fn run_episode(
             break;
         }
     }
-    Ok(episode.record(failure))
+    let mut record = episode.record(failure);
+    record.decision_times_s = times;
+    Ok(record)
 }
 
 /// The measured configuration, clamped to the position limits (a joint pressed against its

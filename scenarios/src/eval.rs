@@ -398,6 +398,106 @@ pub fn first_grasp_errors(r: &EpisodeRecord, catalogue: &crate::Catalogue) -> Op
     })
 }
 
+/// Decision latencies (the wall time of each `Policy::act` call, s) as a histogram of
+/// log-spaced bins, so that shards merge exactly and quantiles come out to within
+/// [`Latency::RESOLUTION`] of the exact ones: bin 0 holds times below [`Latency::FLOOR_S`], bin
+/// `k >= 1` those in `[FLOOR_S * 2^((k-1)/PER_OCTAVE), FLOOR_S * 2^(k/PER_OCTAVE))`, up to
+/// [`Latency::MAX_BIN`] (which holds everything from about 13 days up).
+///
+/// ```
+/// use astra_scenarios::eval::Latency;
+/// let mut l = Latency::default();
+/// for ms in 1..=100 {
+///     l.add(ms as f64 * 1e-3);
+/// }
+/// let p50 = l.quantile(0.5).expect("some");
+/// assert!((p50 - 0.050).abs() <= 0.050 * Latency::RESOLUTION);
+/// assert_eq!(l.count(), 100);
+/// ```
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Latency {
+    /// Decisions per bin (absent: none).
+    pub counts: std::collections::BTreeMap<u32, u64>,
+    /// Their times, summed (s).
+    pub sum_s: f64,
+    /// The longest (s).
+    pub max_s: f64,
+}
+
+impl Latency {
+    /// The lower edge of bin 1 (s).
+    pub const FLOOR_S: f64 = 1e-6;
+    /// Bins per doubling of the time.
+    pub const PER_OCTAVE: u32 = 16;
+    /// The last bin.
+    pub const MAX_BIN: u32 = 40 * Self::PER_OCTAVE;
+    /// The largest relative error of a quantile (half a bin in the log: 2^(1/32) - 1).
+    pub const RESOLUTION: f64 = 0.0219;
+
+    /// The bin of a time `s` (s; a negative or non-finite time counts as 0).
+    pub fn bin(s: f64) -> u32 {
+        if s.is_nan() || s < Self::FLOOR_S {
+            return 0;
+        }
+        let k = ((s / Self::FLOOR_S).log2() * f64::from(Self::PER_OCTAVE)).floor();
+        (k.min(f64::from(Self::MAX_BIN - 1)) as u32) + 1
+    }
+
+    /// The geometric centre of bin `k` (s; bin 0: half the floor).
+    pub fn centre(k: u32) -> f64 {
+        if k == 0 {
+            return Self::FLOOR_S / 2.0;
+        }
+        Self::FLOOR_S * 2f64.powf((f64::from(k) - 0.5) / f64::from(Self::PER_OCTAVE))
+    }
+
+    /// Counts one decision of `s` seconds.
+    pub fn add(&mut self, s: f64) {
+        let s = if s.is_finite() { s.max(0.0) } else { 0.0 };
+        *self.counts.entry(Self::bin(s)).or_default() += 1;
+        self.sum_s += s;
+        self.max_s = self.max_s.max(s);
+    }
+
+    /// Adds another histogram (merging shards).
+    pub fn merge(&mut self, o: &Latency) {
+        for (k, n) in &o.counts {
+            *self.counts.entry(*k).or_default() += n;
+        }
+        self.sum_s += o.sum_s;
+        self.max_s = self.max_s.max(o.max_s);
+    }
+
+    /// Decisions counted.
+    pub fn count(&self) -> u64 {
+        self.counts.values().sum()
+    }
+
+    /// Their mean (s; `None` without any).
+    pub fn mean(&self) -> Option<f64> {
+        let n = self.count();
+        (n > 0).then(|| self.sum_s / n as f64)
+    }
+
+    /// The `q`-quantile (nearest rank: the smallest time with at least `q` of the decisions at
+    /// or below it) as its bin's centre, never above the longest time (s; `None` without any).
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        let n = self.count();
+        if n == 0 {
+            return None;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * n as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (k, c) in &self.counts {
+            seen += c;
+            if seen >= rank {
+                return Some(Self::centre(*k).min(self.max_s));
+            }
+        }
+        Some(self.max_s)
+    }
+}
+
 /// Episode counts of a split or overall.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Tally {
@@ -445,6 +545,9 @@ pub struct Tally {
     /// ([`crate::catalogue::ObjectType::difficulty_at`]; results written before these were
     /// counted have none).
     pub by_difficulty: std::collections::BTreeMap<crate::catalogue::Difficulty, (usize, usize)>,
+    /// The policy's decision times ([`EpisodeRecord::decision_times_s`]; results written
+    /// before they were measured have none).
+    pub latency: Latency,
 }
 
 impl Tally {
@@ -477,6 +580,9 @@ impl Tally {
             let e = self.by_difficulty.entry(d).or_default();
             e.0 += 1;
             e.1 += usize::from(r.success);
+        }
+        for &t in &r.decision_times_s {
+            self.latency.add(t);
         }
         if let Some(d) = r.disturbance.as_ref().filter(|d| d.at_s.is_some()) {
             self.disturbed += 1;
@@ -525,6 +631,7 @@ impl Tally {
             e.0 += n;
             e.1 += k;
         }
+        self.latency.merge(&o.latency);
     }
 
     /// Success rate (0 for no episodes).
@@ -550,4 +657,80 @@ pub fn target_difficulty(
 ) -> Option<crate::catalogue::Difficulty> {
     let o = r.final_observation.object(&r.target)?;
     Some(catalogue.object(&o.kind)?.difficulty_at(o.size))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Times spread over five decades (0.1 ms to 10 s), log-uniform, from a fixed seed.
+    fn times(seed: u64, n: usize) -> Vec<f64> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| 1e-4 * 10f64.powf(5.0 * rng.random::<f64>()))
+            .collect()
+    }
+
+    /// The nearest-rank quantile of `xs`, by definition.
+    fn exact(xs: &[f64], q: f64) -> f64 {
+        let mut v = xs.to_vec();
+        v.sort_by(f64::total_cmp);
+        let rank = ((q * v.len() as f64).ceil() as usize).max(1);
+        v[rank - 1]
+    }
+
+    #[test]
+    fn latency_quantiles_are_the_exact_ones_to_within_half_a_bin() {
+        let xs = times(7, 5000);
+        let mut l = Latency::default();
+        xs.iter().for_each(|&x| l.add(x));
+        assert_eq!(l.count(), 5000);
+        for q in [0.0, 0.01, 0.25, 0.5, 0.9, 0.95, 0.99, 1.0] {
+            let (got, want) = (l.quantile(q).expect("some"), exact(&xs, q));
+            assert!(
+                (got / want - 1.0).abs() <= Latency::RESOLUTION,
+                "q {q}: {got} against {want}"
+            );
+        }
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        assert!((l.mean().expect("some") - mean).abs() <= 1e-12 * mean);
+        assert_eq!(l.max_s, xs.iter().copied().fold(0.0, f64::max));
+        // Every time lies inside its bin, and the bin's centre within the resolution of it.
+        for &x in &xs {
+            let k = Latency::bin(x);
+            let lo = Latency::FLOOR_S * 2f64.powf(f64::from(k - 1) / 16.0);
+            let hi = Latency::FLOOR_S * 2f64.powf(f64::from(k) / 16.0);
+            assert!(
+                lo <= x * (1.0 + 1e-12) && x < hi * (1.0 + 1e-12),
+                "{x} in bin {k}"
+            );
+            assert!((Latency::centre(k) / x - 1.0).abs() <= Latency::RESOLUTION);
+        }
+        assert_eq!(Latency::default().quantile(0.5), None);
+    }
+
+    #[test]
+    fn latency_histograms_merge_into_the_histogram_of_all_their_times() {
+        let (a, b) = (times(1, 300), times(2, 700));
+        let (mut la, mut lb, mut all) =
+            (Latency::default(), Latency::default(), Latency::default());
+        a.iter().for_each(|&x| la.add(x));
+        b.iter().for_each(|&x| lb.add(x));
+        a.iter().chain(&b).for_each(|&x| all.add(x));
+        la.merge(&lb);
+        assert_eq!(la.counts, all.counts);
+        assert_eq!(la.max_s, all.max_s);
+        assert!((la.sum_s - all.sum_s).abs() <= 1e-12 * all.sum_s);
+        // Times below the floor, beyond the last bin, negative or not a number: counted, in
+        // the end bins.
+        let mut odd = Latency::default();
+        for x in [0.0, 1e-9, -1.0, f64::NAN, f64::INFINITY, 1e12] {
+            odd.add(x);
+        }
+        assert_eq!(odd.count(), 6);
+        assert_eq!(odd.counts.get(&0), Some(&5));
+        assert_eq!(odd.counts.get(&Latency::MAX_BIN), Some(&1));
+        assert_eq!(odd.max_s, 1e12);
+    }
 }

@@ -1,7 +1,8 @@
 //! Tables of evaluation results (`astra report DIR`): every file of `astra eval --json` (or
 //! `--merge`) in a folder is a row, named by its file stem; the tables are the paper's
 //! (`shared/astra-paper.tex`): success by split with Wilson 95 % intervals, the same episodes
-//! by the target's difficulty, and regrasps and the failure taxonomy per row. A row whose
+//! by the target's difficulty, regrasps and the failure taxonomy per row, and the speed (the
+//! policy's decision latency, wall time per episode, passes per decision). A row whose
 //! cells hold another episode count than the other rows', or that was run on another suite
 //! (path or content hash, [`suite_hash`]), another simulator or another seed, is flagged, not
 //! hidden.
@@ -21,7 +22,8 @@ use std::path::{Path, PathBuf};
 use serde_json::{Value, json};
 
 use crate::catalogue::Difficulty;
-use crate::eval::wilson;
+use crate::eval::{Latency, wilson};
+use crate::results::{ModelSummary, latency_from_json};
 
 /// Why a report could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -125,6 +127,13 @@ pub struct Row {
     pub regrasps: u64,
     /// Failed episodes by cause.
     pub failures: BTreeMap<String, u64>,
+    /// The policy's decision times, all splits (empty for results written before they were
+    /// measured).
+    pub latency: Latency,
+    /// Wall seconds of its episodes, summed.
+    pub wall_time_s: f64,
+    /// The learned policy's architecture, where the result names it.
+    pub model: Option<ModelSummary>,
     /// What sets it apart from the other rows (another episode count, suite or seed).
     pub flags: Vec<String>,
 }
@@ -206,6 +215,16 @@ impl Row {
             difficulty,
             regrasps: v["overall"]["regrasps"].as_u64().unwrap_or(0),
             failures,
+            latency: latency_from_json(&v["overall"])
+                .map_err(|e| bad(format!("`overall`: {e}")))?,
+            wall_time_s: v["overall"]["wall_time_s"].as_f64().unwrap_or(0.0),
+            model: match &v["model"] {
+                Value::Null => None,
+                m => Some(
+                    serde_json::from_value(m.clone())
+                        .map_err(|e| bad(format!("`model` = {m}: {e}")))?,
+                ),
+            },
             flags: Vec::new(),
         })
     }
@@ -418,6 +437,51 @@ impl Report {
             );
             out.push_str(&line(cells));
         }
+        // 4. Speed.
+        out.push_str(
+            "\nSpeed: the policy's decision latency (ms; median and 95th percentile over every \
+             decision of the row, to within 2.2 %), wall time per episode (s, mean; episodes \
+             run in parallel, so it counts the simulator and the planner beside the policy), \
+             forward passes per decision.\n\n",
+        );
+        let head = [
+            "row",
+            "decisions",
+            "decision ms p50",
+            "decision ms p95",
+            "episode s",
+            "passes/decision",
+            "architecture",
+        ];
+        out.push_str(&line(head.iter().map(|h| h.to_string()).collect()));
+        out.push_str(&line(head.iter().map(|_| "---".to_string()).collect()));
+        for r in &self.rows {
+            let ms = |q: f64| {
+                r.latency
+                    .quantile(q)
+                    .map_or("-".into(), |s| format!("{:.2}", 1e3 * s))
+            };
+            out.push_str(&line(vec![
+                flagged(r),
+                r.latency.count().to_string(),
+                ms(0.5),
+                ms(0.95),
+                format!("{:.2}", r.wall_time_s / r.overall.episodes.max(1) as f64),
+                r.model
+                    .as_ref()
+                    .map_or("-".into(), |m| m.passes_per_decision.to_string()),
+                r.model.as_ref().map_or("-".into(), |m| {
+                    format!(
+                        "{} attention, {} decoding, {} x {}, {:.2}M parameters",
+                        m.attention,
+                        m.decoding,
+                        m.layers,
+                        m.width,
+                        m.parameters as f64 / 1e6
+                    )
+                }),
+            ]));
+        }
         let flagged_rows: Vec<&Row> = self.rows.iter().filter(|r| !r.flags.is_empty()).collect();
         if !flagged_rows.is_empty() {
             out.push('\n');
@@ -467,7 +531,8 @@ impl Report {
     /// The tables as JSON: `{"splits", "rows": [{"name", "file", "policy", "suite",
     /// "suite_hash", "seed", "miss_first", "splits": {NAME: {"episodes", "successes",
     /// "success_rate", "ci95"}}, "overall", "difficulty", "regrasps_per_episode", "failures",
-    /// "flags"}], "skipped"}`.
+    /// "decisions", "decision_ms_p50", "decision_ms_p95", "episode_wall_s", "model", "flags"}],
+    /// "skipped"}`.
     pub fn json(&self) -> Value {
         let cell = |c: &Cell| {
             let (lo, hi) = c.ci95();
@@ -494,6 +559,11 @@ impl Report {
                 "difficulty": r.difficulty.iter().map(|(d, c)| (d.name().to_string(), cell(c))).collect::<serde_json::Map<_, _>>(),
                 "regrasps_per_episode": r.regrasps as f64 / r.overall.episodes.max(1) as f64,
                 "failures": r.failures,
+                "decisions": r.latency.count(),
+                "decision_ms_p50": r.latency.quantile(0.5).map(|s| 1e3 * s),
+                "decision_ms_p95": r.latency.quantile(0.95).map(|s| 1e3 * s),
+                "episode_wall_s": r.wall_time_s / r.overall.episodes.max(1) as f64,
+                "model": r.model,
                 "flags": r.flags,
             })).collect::<Vec<_>>(),
             "skipped": self.skipped.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
@@ -676,6 +746,51 @@ mod tests {
         let j = report.json();
         assert_eq!(j["rows"][3]["splits"]["seen_0"]["successes"], 190);
         assert_eq!(j["rows"][0]["difficulty"]["easy"]["episodes"], 200);
+    }
+
+    /// The speed table: the quantiles of each row's histogram, wall time per episode, the
+    /// architecture where the result names it, "-" where it has no decisions timed.
+    #[test]
+    fn the_speed_table_reads_each_rows_decision_times() {
+        let mut timed = result(1, 200, [180, 20], "h1");
+        let mut tally = crate::eval::Tally::default();
+        let mut latency = Latency::default();
+        for ms in 1..=100 {
+            latency.add(f64::from(ms) * 1e-3);
+        }
+        tally.latency = latency.clone();
+        timed["overall"]["decision_latency"] =
+            crate::results::tally_json(&tally)["decision_latency"].clone();
+        timed["overall"]["wall_time_s"] = json!(1200.0);
+        timed["model"] = json!({"attention": "causal", "decoding": "autoregressive",
+            "passes_per_decision": 7, "layers": 4, "width": 128, "parameters": 1_250_000});
+        let report = Report::from_rows(vec![
+            row("a", &timed),
+            row("b", &result(1, 200, [150, 0], "h1")),
+        ]);
+        let a = &report.rows[0];
+        assert_eq!(a.latency, latency);
+        let md = report.markdown();
+        let ms = |q: f64| format!("{:.2}", 1e3 * latency.quantile(q).expect("some"));
+        // 400 episodes in 1200 s of episode time: 3 s each.
+        let want = format!(
+            "| `a` | 100 | {} | {} | 3.00 | 7 | causal attention, autoregressive decoding, 4 x 128, 1.25M parameters |",
+            ms(0.5),
+            ms(0.95)
+        );
+        assert!(md.contains(&want), "{want} in {md}");
+        assert!(md.contains("| `b` | 0 | - | - |"), "{md}");
+        let j = report.json();
+        assert!(
+            (j["rows"][0]["decision_ms_p95"].as_f64().unwrap() - 95.0).abs()
+                <= 95.0 * Latency::RESOLUTION
+        );
+        assert_eq!(j["rows"][0]["model"]["passes_per_decision"], 7);
+        assert_eq!(j["rows"][1]["decision_ms_p50"], Value::Null);
+        let mut bad = timed.clone();
+        bad["model"] = json!({"attention": 3});
+        let e = Row::from_json("x", Path::new("x.json"), &bad).expect_err("bad model");
+        assert!(e.to_string().contains("`model`"), "{e}");
     }
 
     #[test]

@@ -4,7 +4,8 @@
 //! `astra run --json` prints it ([`record_json`]).
 //!
 //! A result file is `{"policy", "checkpoint", "miss_first", "runner", "split_filter", "suite",
-//! "suite_hash", "seed", "episodes_per_split", "shard": [I, N] | null, "split_order": [..],
+//! "suite_hash", "seed", "episodes_per_split", "model" (the learned policy's architecture,
+//! [`ModelSummary`]; null for the expert), "shard": [I, N] | null, "split_order": [..],
 //! "splits": {NAME: TALLY}, "overall": TALLY}` ([`EvalRun`]'s fields, then the tallies) with
 //! each TALLY as [`tally_json`] writes it; a merge has `"merged_shards": N` in place of
 //! `shard`. `policy`, `suite`, `seed`, `episodes_per_split` and `splits` must be there; the
@@ -23,7 +24,7 @@ use serde_json::{Map, Value, json};
 use crate::ActionSpace;
 use crate::catalogue::Difficulty;
 use crate::episode::{EpisodeRecord, Observation};
-use crate::eval::{FailureCause, Tally, classify, first_grasp_error};
+use crate::eval::{FailureCause, Latency, Tally, classify, first_grasp_error};
 
 /// The largest count a result file may hold (2^40 episodes): far above any real run, and low
 /// enough that no merge of result files can overflow.
@@ -155,6 +156,67 @@ pub fn tally_json(t: &Tally) -> Value {
         "difficulty": t.by_difficulty.iter().map(|(d, (n, k))| {
             (d.name().to_string(), json!({"episodes": n, "successes": k}))
         }).collect::<Map<String, Value>>(),
+        "decision_latency": latency_json(&t.latency),
+    })
+}
+
+/// Decision latencies as result files hold them: `{"decisions", "sum_s", "max_s", "mean_ms",
+/// "p50_ms", "p95_ms", "floor_s", "bins_per_octave", "counts": {BIN: N}}` (the quantiles are
+/// derived from the bins; [`latency_from_json`] reads only the bins and the sums).
+pub fn latency_json(l: &Latency) -> Value {
+    let ms = |s: Option<f64>| s.map(|s| 1e3 * s);
+    json!({
+        "decisions": l.count(),
+        "sum_s": l.sum_s,
+        "max_s": l.max_s,
+        "mean_ms": ms(l.mean()),
+        "p50_ms": ms(l.quantile(0.5)),
+        "p95_ms": ms(l.quantile(0.95)),
+        "floor_s": Latency::FLOOR_S,
+        "bins_per_octave": Latency::PER_OCTAVE,
+        "counts": l.counts.iter().map(|(k, n)| (k.to_string(), json!(n))).collect::<Map<String, Value>>(),
+    })
+}
+
+/// Reads [`latency_json`]'s object (absent: no decisions timed); a histogram of another bin
+/// layout, a bin past [`Latency::MAX_BIN`] or a count that is not one is an error.
+pub fn latency_from_json(v: &Value) -> Result<Latency, String> {
+    let l = &v["decision_latency"];
+    if l.is_null() {
+        return Ok(Latency::default());
+    }
+    let floor = l["floor_s"].as_f64();
+    let per_octave = l["bins_per_octave"].as_u64();
+    if floor != Some(Latency::FLOOR_S) || per_octave != Some(u64::from(Latency::PER_OCTAVE)) {
+        return Err(format!(
+            "`decision_latency`: bins from {} s at {} per octave, not this binary's {} s at {}",
+            l["floor_s"],
+            l["bins_per_octave"],
+            Latency::FLOOR_S,
+            Latency::PER_OCTAVE
+        ));
+    }
+    let counts = match &l["counts"] {
+        Value::Object(m) => m
+            .keys()
+            .map(|k| {
+                let bin = k
+                    .parse::<u32>()
+                    .ok()
+                    .filter(|b| *b <= Latency::MAX_BIN)
+                    .ok_or_else(|| format!("`decision_latency.counts`: no bin `{k}`"))?;
+                let n = count(l, &format!("counts.{k}"), None)
+                    .map_err(|e| format!("`decision_latency.{}", &e[1..]))?;
+                Ok((bin, n as u64))
+            })
+            .filter(|r| !matches!(r, Ok((_, 0))))
+            .collect::<Result<_, String>>()?,
+        x => return Err(format!("`decision_latency.counts` = {x} is not an object")),
+    };
+    Ok(Latency {
+        counts,
+        sum_s: amount(v, "decision_latency.sum_s", None)?,
+        max_s: amount(v, "decision_latency.max_s", None)?,
     })
 }
 
@@ -257,6 +319,7 @@ pub fn tally_from_json(v: &Value) -> Result<Tally, String> {
         recovered: count(v, "disturbance.recovered", Some(0))?,
         recovery_time_sum: amount(v, "disturbance.recovery_time_sum_s", Some(0.0))?,
         by_difficulty,
+        latency: latency_from_json(v)?,
     };
     if t.successes > t.episodes {
         return Err(format!(
@@ -296,6 +359,28 @@ pub struct EvalRun {
     pub seed: u64,
     /// Episodes per split of the whole run.
     pub episodes_per_split: usize,
+    /// What the learned policy is (`None`: the expert, or a file from before it was
+    /// recorded).
+    pub model: Option<ModelSummary>,
+}
+
+/// The learned policy's architecture as a result file names it (the speed table of
+/// `astra report` reads it).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct ModelSummary {
+    /// `trajectory` or `causal`.
+    pub attention: String,
+    /// `queries` or `autoregressive`.
+    pub decoding: String,
+    /// Forward passes per decision (1 with action queries, one per action dimension
+    /// autoregressively).
+    pub passes_per_decision: usize,
+    /// Transformer blocks.
+    pub layers: usize,
+    /// Model width.
+    pub width: usize,
+    /// Trainable scalars.
+    pub parameters: usize,
 }
 
 /// The runner of result files from before they named one.
@@ -315,6 +400,7 @@ impl EvalRun {
             simulator: field(v, "simulator", Some(None))?,
             seed: field(v, "seed", None)?,
             episodes_per_split: field(v, "episodes_per_split", None)?,
+            model: field(v, "model", Some(None))?,
         })
     }
 
@@ -842,6 +928,9 @@ mod tests {
         t.causes.insert(FailureCause::RegraspsExhausted, 3);
         t.by_difficulty.insert(Difficulty::Easy, (12, 9));
         t.by_difficulty.insert(Difficulty::Hard, (8, 4));
+        for ms in [0.8, 3.1, 3.3, 45.0, 1200.0] {
+            t.latency.add(ms * 1e-3);
+        }
         t
     }
 
@@ -897,6 +986,14 @@ mod tests {
                 simulator: Some("rolling_resistance=0.001 robot_without_margin=true".into()),
                 seed: 7,
                 episodes_per_split: 20,
+                model: Some(ModelSummary {
+                    attention: "trajectory".into(),
+                    decoding: "queries".into(),
+                    passes_per_decision: 1,
+                    layers: 4,
+                    width: 128,
+                    parameters: 1_000_000,
+                }),
             },
             coverage: Coverage::Shard(1, 3),
             splits: vec![("b".into(), t.clone()), ("a".into(), other.clone())],
@@ -1032,6 +1129,26 @@ mod tests {
                 "first_grasp",
                 json!({"episodes": "x"}),
                 "first_grasp.episodes",
+            ),
+            (
+                "decision_latency",
+                json!({"floor_s": 1e-3, "bins_per_octave": 16, "counts": {}, "sum_s": 0, "max_s": 0}),
+                "not this binary's",
+            ),
+            (
+                "decision_latency",
+                json!({"floor_s": 1e-6, "bins_per_octave": 16, "counts": {"9999": 1}, "sum_s": 0, "max_s": 0}),
+                "no bin `9999`",
+            ),
+            (
+                "decision_latency",
+                json!({"floor_s": 1e-6, "bins_per_octave": 16, "counts": {"3": -1}, "sum_s": 0, "max_s": 0}),
+                "`decision_latency.counts.3` = -1 is not a count",
+            ),
+            (
+                "decision_latency",
+                json!({"floor_s": 1e-6, "bins_per_octave": 16, "counts": {}, "max_s": 0}),
+                "`decision_latency.sum_s` is missing",
             ),
         ] {
             let saved = v["splits"]["a"][field].clone();

@@ -89,6 +89,26 @@ impl Acting {
             }
         }
     }
+
+    /// What the learned policy is, as result files name it (`None`: the expert).
+    pub(crate) fn model_summary(&self) -> Option<results::ModelSummary> {
+        match self {
+            Acting::Expert => None,
+            #[cfg(feature = "policy")]
+            Acting::Astra(p) => {
+                let m = p.model();
+                let c = m.config();
+                Some(results::ModelSummary {
+                    attention: format!("{:?}", c.attention).to_lowercase(),
+                    decoding: format!("{:?}", c.decoding).to_lowercase(),
+                    passes_per_decision: c.passes_per_decision(),
+                    layers: c.layers,
+                    width: c.width,
+                    parameters: m.parameters(),
+                })
+            }
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -379,6 +399,10 @@ fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()>
                 format!("{:.1}-{:.1}", 100.0 * lo, 100.0 * hi),
                 format!("{:.2}", t.regrasps as f64 / t.episodes.max(1) as f64),
                 format!("{:.1}", t.sim_time_s / t.wall_time_s.max(1e-9)),
+                match (t.latency.quantile(0.5), t.latency.quantile(0.95)) {
+                    (Some(a), Some(b)) => format!("{:.1} / {:.1}", 1e3 * a, 1e3 * b),
+                    _ => "-".to_string(),
+                },
             ]
         })
         .collect();
@@ -402,6 +426,7 @@ fn print_eval(report: &results::EvalReport, as_json: bool) -> anyhow::Result<()>
             "95% CI",
             "regrasps/ep",
             "x real time",
+            "decision ms p50 / p95",
         ],
         &rows,
     ));
@@ -665,6 +690,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         simulator: Some(astra_mpc::scenarios::episode::EpisodeParams::of(&suite).simulator()),
         seed: args.seed,
         episodes_per_split: args.episodes,
+        model: acting.model_summary(),
     };
     let journal = match &args.journal {
         Some(file) => {
