@@ -19,8 +19,8 @@
 #    (seed 2) of scenarios/suites/train.toml, every observation labelled by the expert.
 #    DATA_FROM=DIR takes DIR/dart0 and DIR/miss0 instead when they are there (the same seeds:
 #    e.g. work/astra-3h-labels), checked by their dataset.json against what this would write.
-# 2. Each row: `astra train` EPOCHS (12) from the seeded initialisation (TRAIN_SEED, default
-#    0), batch 16: the same optimizer steps for every row; the f16 export of its best
+# 2. Each row: `astra train` EPOCHS (12) from the seeded initialisation (each of TRAIN_SEEDS,
+#    default 0), batch 16: the same optimizer steps for every row; the f16 export of its best
 #    checkpoint (lowest validation loss on the datasets' held-out episodes) in
 #    policy/checkpoints/paper/ROW (ROW-sS for another training seed).
 # 3. Each row's evaluation: scenarios/suites/eval.toml, EPISODES (200) per split at seed EVAL_SEED
@@ -65,6 +65,23 @@ fi
 mkdir -p "$WORK" "$RESULTS" "$CHECKPOINTS"
 stage() { echo "== $(date -u +%H:%M:%S) $*" | tee -a "$WORK/study.log" >&2; }
 started=$(date +%s)
+train() { # RUN CONFIG EPOCHS SEED DATA...: astra train into RUN (resumed from RUN/last), its
+  # report in RUN.json
+  local run=$1 config=$2 epochs=$3 seed=$4 d
+  shift 4
+  [ -f "$run.json" ] && return 0
+  local args=(--config "$config" --out "$run" --epochs "$epochs" --seed "$seed")
+  for d in "$@"; do args+=(--data "$d"); done
+  [ -f "$run/last/state.json" ] && args+=(--resume)
+  "$ASTRA" train "${args[@]}" --json > "$run.json.tmp"
+  mv "$run.json.tmp" "$run.json"
+}
+evaluate() { # OUT.json CHECKPOINT EPISODES: the evaluation suite at EVAL_SEED, with a journal
+  [ -f "$1" ] && return 0
+  "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$2" --episodes "$3" --seed "$EVAL_SEED" \
+    --journal "$WORK/$(basename "$1" .json).journal" --json > "$1.tmp"
+  mv "$1.tmp" "$1"
+}
 
 # 1. The shared data.
 data() { # NAME SEED ARGS...: WORK/NAME, from DATA_FROM when it holds the same dataset
@@ -90,24 +107,14 @@ for seed in $TRAIN_SEEDS; do
     name=$row
     [ "$seed" = 0 ] || name=$row-s$seed
     run=$WORK/$name
-    if [ ! -f "$run.json" ]; then
-      stage "2. $name: policy/configs/paper/$row.toml, $EPOCHS epochs, training seed $seed"
-      if [ -f "$run/last/state.json" ]; then start=(--resume); else start=(); fi
-      "$ASTRA" train --config "policy/configs/paper/$row.toml" --data "$WORK/dart0" \
-        --data "$WORK/miss0" "${start[@]}" --out "$run" --epochs "$EPOCHS" --seed "$seed" \
-        --json > "$run.json.tmp"
-      mv "$run.json.tmp" "$run.json"
-    fi
+    stage "2. $name: policy/configs/paper/$row.toml, $EPOCHS epochs, training seed $seed"
+    train "$run" "policy/configs/paper/$row.toml" "$EPOCHS" "$seed" "$WORK/dart0" "$WORK/miss0"
     ckpt=$CHECKPOINTS/$name
     [ -f "$ckpt/model.safetensors" ] ||
       "$ASTRA" policy export --checkpoint "$run/best" --out "$ckpt" --f16 --name "paper-$name" \
         --recipe "ROWS=$row TRAIN_SEEDS=$seed bash policy/recipes/paper-study.sh"
-    if [ ! -f "$RESULTS/$name.json" ]; then
-      stage "3. $name: evaluation suite, $EPISODES per split, seed $EVAL_SEED"
-      "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$ckpt" --episodes "$EPISODES" \
-        --seed "$EVAL_SEED" --journal "$WORK/$name.journal" --json > "$RESULTS/$name.json.tmp"
-      mv "$RESULTS/$name.json.tmp" "$RESULTS/$name.json"
-    fi
+    stage "3. $name: evaluation suite, $EPISODES per split, seed $EVAL_SEED"
+    evaluate "$RESULTS/$name.json" "$ckpt" "$EPISODES"
   done
 done
 
@@ -119,20 +126,9 @@ if [ "$SPEED" = 1 ] && [ "$shard_i" = 0 ]; then
       --grasp-noise 0.01 --episodes 40 --resume
   fi
   for row in astra-cdl-19m no-queries-19m; do
-    run=$WORK/$row
-    if [ ! -f "$run.json" ]; then
-      stage "4. $row: one epoch on 40 episodes (weights to time)"
-      if [ -f "$run/last/state.json" ]; then start=(--resume); else start=(); fi
-      "$ASTRA" train --config "policy/configs/paper/$row.toml" --data "$WORK/speed-data" \
-        "${start[@]}" --out "$run" --epochs 1 --json > "$run.json.tmp"
-      mv "$run.json.tmp" "$run.json"
-    fi
-    if [ ! -f "$RESULTS-speed/$row.json" ]; then
-      stage "4. $row: $SPEED_EPISODES per split, seed $EVAL_SEED, for the decision times"
-      "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$run/best" --episodes "$SPEED_EPISODES" \
-        --seed "$EVAL_SEED" --journal "$WORK/$row.journal" --json > "$RESULTS-speed/$row.json.tmp"
-      mv "$RESULTS-speed/$row.json.tmp" "$RESULTS-speed/$row.json"
-    fi
+    stage "4. $row: one epoch on 40 episodes (weights to time), $SPEED_EPISODES per split"
+    train "$WORK/$row" "policy/configs/paper/$row.toml" 1 0 "$WORK/speed-data"
+    evaluate "$RESULTS-speed/$row.json" "$WORK/$row/best" "$SPEED_EPISODES"
   done
 fi
 
