@@ -311,6 +311,21 @@ impl Batch {
         }
     }
 
+    /// Sets the prompts, one per episode (padded to the longest), as [`Batch::new`] does.
+    pub(crate) fn set_prompts(&mut self, prompts: &[Vec<u32>]) {
+        let b = self.batch;
+        let l = prompts.iter().map(Vec::len).max().unwrap_or(0);
+        self.prompt_len = l;
+        self.prompt = vec![0; b * l];
+        self.prompt_valid = vec![false; b * l];
+        for (bi, p) in prompts.iter().enumerate().take(b) {
+            for (i, &id) in p.iter().enumerate() {
+                self.prompt[bi * l + i] = i64::from(id);
+                self.prompt_valid[bi * l + i] = true;
+            }
+        }
+    }
+
     /// Number of real (unpadded) steps.
     pub fn valid_steps(&self) -> usize {
         self.step_valid.iter().filter(|&&v| v).count()

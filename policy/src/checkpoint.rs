@@ -214,7 +214,7 @@ struct Load<'a> {
     seen: Vec<String>,
     ids: BTreeMap<String, String>,
     /// Parameters under this prefix may be missing from the file (they keep the model's).
-    optional: Option<&'static str>,
+    optional: Vec<&'static str>,
 }
 
 impl ModuleMapper for Load<'_> {
@@ -232,7 +232,7 @@ impl ModuleMapper for Load<'_> {
         self.seen.push(name.clone());
         let view = match self.file.tensor(&name) {
             Ok(v) => v,
-            Err(_) if self.optional.is_some_and(|p| name.starts_with(p)) => return param,
+            Err(_) if self.optional.iter().any(|p| name.starts_with(p)) => return param,
             Err(_) => {
                 self.error = Some(PolicyError::Checkpoint(format!(
                     "{}: tensor {name} is missing ({} has it)",
@@ -306,11 +306,23 @@ pub fn load_weights_from(model: Astra, bytes: &[u8], source: &str) -> Result<Ast
 /// `model`, which has them ([`crate::config::ModelConfig::adds_copy_heads_to`]): every other
 /// tensor must be there as for [`load_weights`]; the copy heads keep `model`'s weights.
 pub fn load_weights_adding_copy_heads(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
+    load_weights_adding(model, dir, &["copy."])
+}
+
+/// Loads the weights of `dir/model.safetensors` into `model`, the parameters whose names start
+/// with one of `added` allowed to be missing from the file (they keep `model`'s weights;
+/// [`crate::config::ModelConfig::added_parameters`]); every other tensor must be there as for
+/// [`load_weights`].
+pub fn load_weights_adding(
+    model: Astra,
+    dir: &Path,
+    added: &[&'static str],
+) -> Result<Astra, PolicyError> {
     let path = dir.join(WEIGHTS);
     let bytes = astra_fs::read_bytes(&path, astra_fs::MAX_DATA_BYTES)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
     let source = path.display().to_string();
-    weights_with(model, &bytes, &source, "the configuration", Some("copy."))
+    weights_with(model, &bytes, &source, "the configuration", added.to_vec())
 }
 
 /// [`load_weights_from`], its errors naming the configuration as `config`.
@@ -320,16 +332,17 @@ fn weights_into(
     source: &str,
     config: &str,
 ) -> Result<Astra, PolicyError> {
-    weights_with(model, bytes, source, config, None)
+    weights_with(model, bytes, source, config, Vec::new())
 }
 
-/// [`weights_into`], the parameters under `optional` allowed to be missing from the file.
+/// [`weights_into`], the parameters under the prefixes `optional` allowed to be missing from
+/// the file.
 fn weights_with(
     model: Astra,
     bytes: &[u8],
     source: &str,
     config: &str,
-    optional: Option<&'static str>,
+    optional: Vec<&'static str>,
 ) -> Result<Astra, PolicyError> {
     let path = source;
     let file = safetensors::SafeTensors::deserialize(bytes).map_err(|e| {

@@ -122,6 +122,15 @@ pub struct ModelConfig {
     /// choice between them to chance on the objects where they differ.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub copy_exclude: Vec<usize>,
+    /// Marks on every object token which of its words the prompt names: for each id feature
+    /// `f` (kind, colour, size) whose word the episode's prompt contains, a learned row
+    /// `m_f` is added to the token's embedding ([`crate::model::Astra::mentions`]). Whether
+    /// two words are the same is then an input, not a match the attention must learn between
+    /// two vectors: an unseen word (an untrained row of the word table) marks the object that
+    /// carries it as well as a seen one does. The rows start at zero, so a model warm-started
+    /// with them added begins as the one it came from.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub word_mentions: bool,
 }
 
 /// A numeric feature mapped onto the bins of an action dimension ([`ModelConfig::object_bins`]).
@@ -249,13 +258,26 @@ impl ModelConfig {
     /// ([`Self::copy_heads`]): the same parameters but for the copy heads, which `self` adds
     /// (they start from their seeded initialisation, the gate nearly closed).
     pub fn adds_copy_heads_to(&self, other: &Self) -> bool {
-        self.copy_heads
-            && !other.copy_heads
-            && Self {
-                copy_heads: false,
-                ..self.clone()
-            }
-            .same_parameters(other)
+        self.copy_heads && !other.copy_heads && self.added_parameters(other).is_some()
+    }
+
+    /// The parameters a model of `self` adds to one of `other` when it starts from its
+    /// weights, as the prefixes of their names in a checkpoint (`copy.` for the copy heads,
+    /// `mention` for [`Self::word_mentions`]), or `None` when it cannot start from them: the
+    /// configurations differ in more than [`Self::same_parameters`] allows and the parts
+    /// `self` adds. Empty: the same parameters.
+    pub fn added_parameters(&self, other: &Self) -> Option<Vec<&'static str>> {
+        let mut base = self.clone();
+        let mut added = Vec::new();
+        if self.copy_heads && !other.copy_heads {
+            base.copy_heads = false;
+            added.push("copy.");
+        }
+        if self.word_mentions && !other.word_mentions {
+            base.word_mentions = false;
+            added.push("mention");
+        }
+        base.same_parameters(other).then_some(added)
     }
 
     /// The indices into [`Self::object_bins`] of the features a copy head of action
@@ -433,6 +455,12 @@ impl ModelConfig {
                     );
                 }
             }
+        }
+        if self.word_mentions && self.object_id_features == 0 {
+            return bad(
+                "word_mentions",
+                "needs object id features (object_id_features > 0)".into(),
+            );
         }
         if self.copy_heads {
             if self.decoding != Decoding::Queries {

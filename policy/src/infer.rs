@@ -47,6 +47,8 @@ pub struct Session {
     segments: Vec<Arc<Segment>>,
     step: usize,
     pending: Option<(Vec<Vec<u32>>, usize)>,
+    /// The episodes' prompts (the word mentions of the object tokens read them).
+    prompts: Vec<Vec<u32>>,
 }
 
 impl Session {
@@ -84,17 +86,10 @@ impl Session {
             segments: Vec::new(),
             step: 0,
             pending: None,
+            prompts: prompts.to_vec(),
         };
         let mut batch = Batch::empty(b, 0, 0, c);
-        batch.prompt_len = l;
-        batch.prompt = vec![0; b * l];
-        batch.prompt_valid = vec![false; b * l];
-        for (bi, p) in prompts.iter().enumerate() {
-            for (i, &id) in p.iter().enumerate() {
-                batch.prompt[bi * l + i] = i64::from(id);
-                batch.prompt_valid[bi * l + i] = true;
-            }
-        }
+        batch.set_prompts(prompts);
         let x = model.embed_prompt(&batch);
         let tokens = (0..l)
             .map(|index| Token {
@@ -282,6 +277,9 @@ impl Session {
         let mut batch = Batch::empty(b, 1, o, c);
         for (bi, s) in states.iter().enumerate() {
             batch.set_state(bi, &s.objects, &s.proprio, c);
+        }
+        if c.word_mentions {
+            batch.set_prompts(&self.prompts);
         }
         let mut states_e = model.embed_states(&batch, step).reshape([b, m, w]);
         let mut tokens: Vec<Token> = Vec::with_capacity(p + m + n);

@@ -4,7 +4,7 @@
 //! "same seed, same model" hold whatever else runs, [`reinitialise`] overwrites every parameter
 //! from a ChaCha generator in module order, GPT-2 style: linear weights and embeddings
 //! `N(0, 0.02²)`, biases 0 (a copy head's gate: [`crate::model::COPY_GATE_BIAS`]), layer-norm
-//! scales 1 and shifts 0, action queries `N(0, 0.02²)`.
+//! scales 1 and shifts 0, action queries `N(0, 0.02²)`, word-mention rows 0.
 
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -64,6 +64,8 @@ impl ModuleMapper for Reinit {
                 (p, "beta") if p.starts_with("norm") => vec![0.0; n],
                 // A copy head's gate starts nearly closed (crate::model::COPY_GATE_BIAS).
                 ("gate", "bias") => vec![crate::model::COPY_GATE_BIAS; n],
+                // The word-mention rows start at zero (crate::ModelConfig::word_mentions).
+                (_, "mention") => vec![0.0; n],
                 (_, "bias") => vec![0.0; n],
                 _ => (0..n).map(|_| (INIT_STD * normal(rng)) as f32).collect(),
             };

@@ -237,6 +237,9 @@ pub struct Astra {
     pub(crate) cdl: Linear,
     /// The pointer over the object tokens ([`ModelConfig::copy_heads`]).
     pub(crate) copy: Option<CopyHead>,
+    /// The rows of [`ModelConfig::word_mentions`], `[object_id_features, W]`: row `f` is added
+    /// to an object token whose word at id feature `f` the prompt names ([`Astra::mentions`]).
+    pub mention: Option<Param<Tensor<2>>>,
     #[module(skip)]
     pub(crate) config: ModelConfig,
 }
@@ -359,6 +362,10 @@ impl Astra {
                 .collect(),
             cdl: LinearConfig::new(c.width, c.cdl_dim).init(device),
             copy: c.copy_heads.then(|| CopyHead::new(c, device)),
+            // Zeros (no draw, so the other parameters' seeded values are unchanged).
+            mention: c.word_mentions.then(|| {
+                Param::from_tensor(Tensor::<2>::zeros([c.object_id_features, c.width], device))
+            }),
             config: c.clone(),
         })
     }
@@ -488,6 +495,11 @@ impl Astra {
             let ids: Vec<i64> = (0..b * n).map(|i| batch.object_ids[i * k + f]).collect();
             e = e + self.words(ids, b, n, batch);
         }
+        if let Some(rows) = &self.mention {
+            let x =
+                Tensor::<2>::from_data(TensorData::new(Self::mentions(batch, k), [b * n, k]), &dev);
+            e = e + x.matmul(rows.val()).reshape([b, n, w]);
+        }
         if let Some(lin) = &self.object {
             let x = Tensor::<3>::from_data(
                 TensorData::new(self.object_inputs(batch), [b, n, c.object_input_width()]),
@@ -508,6 +520,32 @@ impl Astra {
         let pos: Vec<i64> = (0..o as i64).collect();
         e = e + self.extras(b, n, kind::OBJECT, Some(&steps_of(o)), &pos);
         Tensor::cat(vec![e.reshape([b, t, o, w]), prop], 2)
+    }
+
+    /// The mentions of [`ModelConfig::word_mentions`], `[B·T·O][k]` (`k` id features per
+    /// object): 1 where the object token's word at id feature `f` is one of its episode's
+    /// valid prompt tokens, 0 elsewhere and for `<pad>` (0) and `<unk>` (1), which name no
+    /// word. A fresh word ([`Batch::fresh`]) is the same id in the prompt and on the objects,
+    /// so it is mentioned like any other.
+    pub fn mentions(batch: &Batch, k: usize) -> Vec<f32> {
+        let (b, l) = (batch.batch, batch.prompt_len);
+        let per = (batch.object_ids.len() / (b * k).max(1)).max(1);
+        let mut out = vec![0.0; batch.object_ids.len()];
+        for bi in 0..b {
+            let prompt: Vec<i64> = (0..l)
+                .filter(|&i| batch.prompt_valid.get(bi * l + i).copied().unwrap_or(false))
+                .filter_map(|i| batch.prompt.get(bi * l + i).copied())
+                .collect();
+            for j in bi * per..(bi + 1) * per {
+                for f in 0..k {
+                    let id = batch.object_ids[j * k + f];
+                    if id > 1 && prompt.contains(&id) {
+                        out[j * k + f] = 1.0;
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// `[rows, W]`: the interpolation weights `rows` (`[rows][total bins]`, from
@@ -934,6 +972,86 @@ mod tests {
         assert_eq!(values(dropout(&d, plain)), vec![1.0; 15], "inference");
         let none = DropoutConfig::new(0.0).init();
         assert_eq!(values(dropout(&none, x)), vec![1.0; n], "p = 0");
+    }
+
+    /// Word mentions against their definition: an object token gains row `f` exactly where
+    /// its word at id feature `f` is one of its episode's valid prompt tokens (padding and
+    /// `<unk>` never), and nothing else changes; the rows start at zero.
+    #[test]
+    fn word_mentions_add_their_row_where_the_prompt_names_the_word() {
+        let mut c = Config::from_toml(configs::TINY, "tiny")
+            .expect("tiny")
+            .model;
+        let plain_c = c.clone();
+        c.word_mentions = true;
+        c.validate().expect("valid");
+        let mut trs = synthetic(&c, 3, 4, 8);
+        // A shorter prompt (padding), and an object whose word is the prompt's `<unk>`.
+        trs[0].prompt.truncate(1);
+        trs[1].prompt.push(1);
+        for s in &mut trs[1].steps {
+            s.objects[0][0] = 1.0;
+        }
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).expect("batch");
+        let k = c.object_id_features;
+        let got = Astra::mentions(&batch, k);
+        let (t, o) = (batch.steps, batch.objects);
+        let mut want = vec![0.0f32; got.len()];
+        for (bi, tr) in trs.iter().enumerate() {
+            for (ti, s) in tr.steps.iter().enumerate() {
+                for (oi, obj) in s.objects.iter().enumerate() {
+                    for f in 0..k {
+                        let id = obj[f] as u32;
+                        if id > 1 && tr.prompt.contains(&id) {
+                            want[((bi * t + ti) * o + oi) * k + f] = 1.0;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(got, want);
+        let named = want.iter().filter(|&&m| m > 0.0).count();
+        assert!(named > 0 && named < want.len(), "{named} of {}", want.len());
+        let dev = device();
+        let mut model = Astra::seeded(&c, 4, &dev).expect("model");
+        // The same seed draws the same other weights: the rows come last and draw nothing.
+        let plain = Astra::seeded(&plain_c, 4, &dev).expect("plain");
+        let same = values(model.embed_states(&batch, 0)) == values(plain.embed_states(&batch, 0));
+        assert!(same, "zero rows: the model without them");
+        let w = c.width;
+        let rows: Vec<f32> = (0..k * w)
+            .map(|i| ((i * 37 % 11) as f32 - 5.0) / 7.0)
+            .collect();
+        model.mention = Some(Param::from_tensor(Tensor::<2>::from_data(
+            TensorData::new(rows.clone(), [k, w]),
+            &dev,
+        )));
+        let (with, without) = (
+            values(model.embed_states(&batch, 0)),
+            values(plain.embed_states(&batch, 0)),
+        );
+        let m = o + 1;
+        for bi in 0..batch.batch {
+            for ti in 0..t {
+                for tok in 0..m {
+                    for x in 0..w {
+                        let i = ((bi * t + ti) * m + tok) * w + x;
+                        let added: f32 = if tok < o {
+                            (0..k)
+                                .map(|f| want[((bi * t + ti) * o + tok) * k + f] * rows[f * w + x])
+                                .sum()
+                        } else {
+                            0.0
+                        };
+                        assert!(
+                            (with[i] - without[i] - added).abs() < 1e-5,
+                            "episode {bi} step {ti} token {tok}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     /// With `-inf` as the masked value a row that reads nothing would turn the softmax into

@@ -329,16 +329,19 @@ pub fn train_from(
             Some(dir) => {
                 let (mut model, saved) = checkpoint::load(dir, &device)?;
                 // The binned input maps may change (they own no parameters), and copy heads
-                // may be added (from their seeded initialisation); nothing else.
-                if m.adds_copy_heads_to(&saved.model) {
-                    model = checkpoint::load_weights_adding_copy_heads(
+                // and word mentions may be added (from their seeded initialisation); nothing
+                // else.
+                let added = m.added_parameters(&saved.model);
+                if let Some(added) = added.as_ref().filter(|a| !a.is_empty()) {
+                    model = checkpoint::load_weights_adding(
                         Astra::seeded(m, c.seed, &device)?,
                         dir,
+                        added,
                     )?;
-                } else if !saved.model.same_parameters(m) {
+                } else if added.is_none() {
                     return Err(PolicyError::Checkpoint(format!(
                         "{}: the checkpoint's model configuration differs from the one given \
-                         (beyond object_bins, proprio_bins and added copy_heads)",
+                         (beyond object_bins, proprio_bins and added copy_heads or word_mentions)",
                         dir.display()
                     )));
                 }

@@ -198,7 +198,13 @@ fn every_parameter_receives_a_gradient() {
 }
 
 fn cache_agrees(c: &ModelConfig) {
-    let model = Astra::seeded(c, 9, &device()).unwrap();
+    cache_agrees_with(c, |_| {});
+}
+
+/// [`cache_agrees`] for the seeded model changed by `prepare`.
+fn cache_agrees_with(c: &ModelConfig, prepare: impl Fn(&mut Astra)) {
+    let mut model = Astra::seeded(c, 9, &device()).unwrap();
+    prepare(&mut model);
     let mut trs = data(c, 3, 6, 10);
     // One episode with an object fewer: its state is padded in the session's batch.
     for s in &mut trs[1].steps {
@@ -303,6 +309,58 @@ fn kv_cache_matches_the_full_pass_with_copy_heads() {
     v.missing.retain(|m| !m.starts_with("cdl"));
     assert!(v.missing.is_empty(), "no gradient for {:?}", v.missing);
     assert!(v.checked > 30, "{} parameters visited", v.checked);
+}
+
+/// Word mentions: a session (which keeps the prompts it started with for the state tokens'
+/// mentions) agrees with burn's full pass, under both decodings, with rows that matter; they
+/// move the decision, and they receive a gradient.
+#[test]
+fn kv_cache_matches_the_full_pass_with_word_mentions() {
+    let dev = device();
+    for d in [Decoding::Queries, Decoding::Autoregressive] {
+        let mut c = variant(Attention::Trajectory, d);
+        c.word_mentions = true;
+        c.validate().expect("valid");
+        let (k, w) = (c.object_id_features, c.width);
+        let rows = move |m: &mut Astra| {
+            let v: Vec<f32> = (0..k * w)
+                .map(|i| ((i * 13 % 9) as f32 - 4.0) / 3.0)
+                .collect();
+            m.mention = Some(Param::from_tensor(Tensor::<2>::from_data(
+                TensorData::new(v, [k, w]),
+                &device(),
+            )));
+        };
+        cache_agrees_with(&c, rows);
+        let trs = data(&c, 3, 2, 10);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).unwrap();
+        let mut model = Astra::seeded(&c, 9, &dev).unwrap();
+        let before = values(model.forward(&batch, true).logits[0].clone());
+        rows(&mut model);
+        let after = values(model.forward(&batch, true).logits[0].clone());
+        assert_ne!(before, after, "{d:?}: the rows move the logits");
+    }
+    let mut c = variant(Attention::Trajectory, Decoding::Queries);
+    c.word_mentions = true;
+    let dev = device().autodiff();
+    let model = Astra::seeded(&c, 5, &dev).unwrap();
+    let trs = data(&c, 3, 4, 6);
+    let refs: Vec<&Trajectory> = trs.iter().collect();
+    let batch = Batch::new(&refs, &c).unwrap();
+    let (bc, _) = behaviour_cloning(&model.forward(&batch, true), &batch);
+    let grads = bc.backward();
+    let g = model
+        .mention
+        .as_ref()
+        .and_then(|m| m.val().grad(&grads))
+        .expect("a gradient for the mention rows");
+    let g: Vec<f32> = g
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    assert!(g.iter().any(|x| *x != 0.0), "the zero rows still learn");
 }
 
 #[test]

@@ -1210,3 +1210,80 @@ fn a_warm_start_may_add_copy_heads() {
         let _ = std::fs::remove_dir_all(&d);
     }
 }
+
+/// A warm start may add word mentions (astra_policy::ModelConfig::word_mentions): the grown
+/// model starts as the checkpoint it came from (the rows at zero: every logit the same), the
+/// run trains and writes a checkpoint with them, and the rows have moved; a checkpoint with
+/// them does not load into a model without them, nor one with other changes.
+#[test]
+fn a_warm_start_may_add_word_mentions() {
+    use astra_policy::train::train_from;
+    let old = one_epoch();
+    let data = synthetic(&old.model, 8, 3, 5);
+    let first = tmp("mention-first");
+    train(&old, &data, &syn(&old), &first, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("trains");
+    let mut new = old.clone();
+    new.model.word_mentions = true;
+    assert_eq!(
+        new.model.added_parameters(&old.model),
+        Some(vec!["mention"])
+    );
+    assert_eq!(old.model.added_parameters(&new.model), None);
+    let mut wider = new.clone();
+    wider.model.width *= 2;
+    assert_eq!(wider.model.added_parameters(&old.model), None);
+    let (trained, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
+    let seeded = Astra::seeded(&new.model, new.train.seed, &device()).expect("seeded");
+    let grown = checkpoint::load_weights_adding(seeded, &first.join("last"), &["mention"])
+        .expect("a checkpoint without mentions fills the rest");
+    let refs: Vec<&Trajectory> = data.iter().collect();
+    let batch = Batch::new(&refs, &new.model).expect("batch");
+    let v = |t: &burn::tensor::Tensor<3>| {
+        t.clone()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32")
+    };
+    let (a, b) = (trained.forward(&batch, true), grown.forward(&batch, true));
+    for d in 0..new.model.action_dims() {
+        assert_eq!(v(&a.logits[d]), v(&b.logits[d]), "dim {d}");
+    }
+    let out = tmp("mention-grown");
+    train_from(
+        &device(),
+        &new,
+        &data,
+        &syn(&new),
+        &out,
+        false,
+        Some(&first.join("last")),
+        |_| ControlFlow::Continue(()),
+    )
+    .expect("a warm start adding word mentions");
+    let (model, saved) = checkpoint::load(&out.join("last"), &device()).expect("loads");
+    assert!(saved.model.word_mentions);
+    let rows: Vec<f32> = model
+        .mention
+        .as_ref()
+        .expect("rows")
+        .val()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32");
+    assert!(rows.iter().any(|x| *x != 0.0), "the rows trained");
+    let e = checkpoint::load_weights(
+        Astra::new(&old.model, &device()).expect("old"),
+        &out.join("last"),
+    )
+    .expect_err("mention rows in a model without them")
+    .to_string();
+    assert!(e.contains("mention"), "{e}");
+    for d in [first, out] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

@@ -403,6 +403,7 @@ fn info(a: InfoArgs) -> anyhow::Result<()> {
                 m.copy_heads
             ),
         ],
+        vec!["word mentions".into(), m.word_mentions.to_string()],
     ];
     text.push_str(&render(&["configuration", "value"], &rows));
     Ok(emit(&text)?)
