@@ -13,7 +13,10 @@
 # baseline), plus the selection seed (train suite, 1000, 40). The rule, written before any
 # of its numbers: the round ships when at seed 13 it beats round 19 by at least 16 of 800 and
 # its selection is at least 36/40. Resumable: finished stages are skipped, training resumes.
-# ASTRA=PATH runs a binary built beforehand (default ./target/release/astra).
+# ASTRA=PATH runs a binary built beforehand (default ./target/release/astra). The summary (and
+# the rule's verdict) is printed and appended to WORK/recipe.log.
+# Measured (BENCHMARKS.md "Unseen words"): round 19w 732/800 at seed 13 against round 19's
+# 749 (unseen_all 70 against 79, wrong objects 23 against 14): not shipped.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 NAME=${NAME:-r19w}
@@ -51,7 +54,7 @@ once "select-$NAME" scenarios/suites/train.toml --split train --checkpoint "$EXP
   --episodes 40 --seed 1000
 once "val13-$NAME" scenarios/suites/eval.toml --checkpoint "$EXPORT" --episodes 100 --seed 13
 once val13-r19 scenarios/suites/eval.toml --checkpoint "$FROM" --episodes 100 --seed 13
-python3 - "$WORK" "$NAME" <<'PY'
+python3 - "$WORK" "$NAME" <<'PY' | tee -a "$WORK/recipe.log"
 import json, sys
 w, n = sys.argv[1:]
 def load(f):

@@ -17,8 +17,8 @@
 # 1. Data, shared by every row: the 3-hour recipe's stage 1 (policy/recipes/astra-small-3h.sh):
 #    1200 DART episodes (expert, 1 cm grasp noise, seed 0) and 300 with a forced first miss
 #    (seed 2) of scenarios/suites/train.toml, every observation labelled by the expert.
-#    DATA_FROM=DIR takes DIR/dart0 and DIR/miss0 instead when they are there (the same seeds:
-#    e.g. work/astra-3h-labels), checked by their dataset.json against what this would write.
+#    DATA_FROM=DIR copies DIR/dart0 and DIR/miss0 instead when they are there (the same seeds:
+#    e.g. work/astra-3h-labels), checked by `generate --resume` against what it would write.
 # 2. Each row: `astra train` EPOCHS (12) from the seeded initialisation (each of TRAIN_SEEDS,
 #    default 0), batch 16: the same optimizer steps for every row; the f16 export of its best
 #    checkpoint (lowest validation loss on the datasets' held-out episodes) in
@@ -28,8 +28,11 @@
 #    (a killed evaluation resumes), into scenarios/results/paper/ROW.json.
 # 4. Speed at the 19M size (SPEED=1, the default): paper/astra-cdl-19m.toml and
 #    paper/no-queries-19m.toml trained one epoch on 40 of the episodes (only to have weights),
-#    evaluated on SPEED_EPISODES (10) per split for their decision times, into
-#    scenarios/results/paper-speed/ROW.json.
+#    evaluated on SPEED_EPISODES (10) per split for their decision times, one thread (one
+#    episode at a time, the engine on one core: a latency no other episode queues into), into
+#    scenarios/results/paper-speed/ROW.json. The rows' own decision times (stage 3) come from
+#    episodes run in parallel on every core: comparable between rows run on one machine under
+#    the same load, not with these.
 # 5. The tables: astra report scenarios/results/paper (and paper-speed) into
 #    scenarios/results/paper/TABLES.md.
 # Every stage is resumable and deterministic by its seeds: finished stages are skipped, an
@@ -76,19 +79,23 @@ train() { # RUN CONFIG EPOCHS SEED DATA...: astra train into RUN (resumed from R
   "$ASTRA" train "${args[@]}" --json > "$run.json.tmp"
   mv "$run.json.tmp" "$run.json"
 }
-evaluate() { # OUT.json CHECKPOINT EPISODES: the evaluation suite at EVAL_SEED, with a journal
+evaluate() { # OUT.json CHECKPOINT EPISODES [THREADS]: the evaluation suite at EVAL_SEED, with a
+  # journal; THREADS (default: all cores) for rayon
   [ -f "$1" ] && return 0
-  "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$2" --episodes "$3" --seed "$EVAL_SEED" \
+  RAYON_NUM_THREADS=${4:-${RAYON_NUM_THREADS:-}} "$ASTRA" eval scenarios/suites/eval.toml --checkpoint "$2" --episodes "$3" --seed "$EVAL_SEED" \
     --journal "$WORK/$(basename "$1" .json).journal" --json > "$1.tmp"
   mv "$1.tmp" "$1"
 }
 
 # 1. The shared data.
-data() { # NAME SEED ARGS...: WORK/NAME, from DATA_FROM when it holds the same dataset
+data() { # NAME SEED ARGS...: WORK/NAME, copied from DATA_FROM when it holds the same dataset
   local name=$1 seed=$2
   shift 2
   if [ -n "${DATA_FROM:-}" ] && [ -f "$DATA_FROM/$name/dataset.json" ] && [ ! -e "$WORK/$name" ]; then
-    ln -s "$(cd "$DATA_FROM/$name" && pwd)" "$WORK/$name"
+    # A copy (the other recipe's folder stays its own); `generate --resume` then refuses it
+    # unless this command would have written it, and completes it if it is not whole.
+    cp -r "$DATA_FROM/$name" "$WORK/$name.tmp"
+    mv "$WORK/$name.tmp" "$WORK/$name"
   fi
   "$ASTRA" generate --suite "$SUITE" --out "$WORK/$name" --seed "$seed" --label expert \
     --grasp-noise 0.01 "$@" --resume
@@ -110,7 +117,7 @@ for seed in $TRAIN_SEEDS; do
     stage "2. $name: policy/configs/paper/$row.toml, $EPOCHS epochs, training seed $seed"
     train "$run" "policy/configs/paper/$row.toml" "$EPOCHS" "$seed" "$WORK/dart0" "$WORK/miss0"
     ckpt=$CHECKPOINTS/$name
-    [ -f "$ckpt/model.safetensors" ] ||
+    [ -f "$ckpt/model.safetensors" ] && [ -f "$ckpt/config.json" ] && [ -f "$ckpt/vocab.txt" ] ||
       "$ASTRA" policy export --checkpoint "$run/best" --out "$ckpt" --f16 --name "paper-$name" \
         --recipe "ROWS=$row TRAIN_SEEDS=$seed bash policy/recipes/paper-study.sh"
     stage "3. $name: evaluation suite, $EPISODES per split, seed $EVAL_SEED"
@@ -128,7 +135,7 @@ if [ "$SPEED" = 1 ] && [ "$shard_i" = 0 ]; then
   for row in astra-cdl-19m no-queries-19m; do
     stage "4. $row: one epoch on 40 episodes (weights to time), $SPEED_EPISODES per split"
     train "$WORK/$row" "policy/configs/paper/$row.toml" 1 0 "$WORK/speed-data"
-    evaluate "$RESULTS-speed/$row.json" "$WORK/$row/best" "$SPEED_EPISODES"
+    evaluate "$RESULTS-speed/$row.json" "$WORK/$row/best" "$SPEED_EPISODES" 1
   done
 fi
 

@@ -284,8 +284,9 @@ impl Batch {
         self.proprio[st * p..(st + 1) * p].copy_from_slice(proprio);
     }
 
-    /// A batch of `b` trajectories with `t` steps of `o` objects, everything invalid/zero
-    /// except the prompt (used by inference to feed one step at a time).
+    /// A batch of `b` trajectories with `t` steps of `o` objects, everything invalid/zero and
+    /// no prompt ([`Self::set_prompts`] adds one; used by inference to feed one step at a
+    /// time).
     pub(crate) fn empty(b: usize, t: usize, o: usize, c: &ModelConfig) -> Self {
         let (k, f, p, n) = (
             c.object_id_features,

@@ -213,7 +213,7 @@ struct Load<'a> {
     error: Option<PolicyError>,
     seen: Vec<String>,
     ids: BTreeMap<String, String>,
-    /// Parameters under this prefix may be missing from the file (they keep the model's).
+    /// Parameters under these prefixes may be missing from the file (they keep the model's).
     optional: Vec<&'static str>,
 }
 

@@ -256,7 +256,8 @@ impl ModelConfig {
 
     /// Whether a model of `self` can start from the weights of an `other` without copy heads
     /// ([`Self::copy_heads`]): the same parameters but for the copy heads, which `self` adds
-    /// (they start from their seeded initialisation, the gate nearly closed).
+    /// (they start from their seeded initialisation, the gate nearly closed), and possibly
+    /// word mentions ([`Self::added_parameters`]).
     pub fn adds_copy_heads_to(&self, other: &Self) -> bool {
         self.copy_heads && !other.copy_heads && self.added_parameters(other).is_some()
     }

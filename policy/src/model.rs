@@ -527,21 +527,20 @@ impl Astra {
     /// valid prompt tokens, 0 elsewhere and for `<pad>` (0) and `<unk>` (1), which name no
     /// word. A fresh word ([`Batch::fresh`]) is the same id in the prompt and on the objects,
     /// so it is mentioned like any other.
-    pub fn mentions(batch: &Batch, k: usize) -> Vec<f32> {
+    pub(crate) fn mentions(batch: &Batch, k: usize) -> Vec<f32> {
         let (b, l) = (batch.batch, batch.prompt_len);
-        let per = (batch.object_ids.len() / (b * k).max(1)).max(1);
+        let per = batch.steps * batch.objects;
         let mut out = vec![0.0; batch.object_ids.len()];
         for bi in 0..b {
             let prompt: Vec<i64> = (0..l)
                 .filter(|&i| batch.prompt_valid.get(bi * l + i).copied().unwrap_or(false))
                 .filter_map(|i| batch.prompt.get(bi * l + i).copied())
                 .collect();
-            for j in bi * per..(bi + 1) * per {
-                for f in 0..k {
-                    let id = batch.object_ids[j * k + f];
-                    if id > 1 && prompt.contains(&id) {
-                        out[j * k + f] = 1.0;
-                    }
+            let n = out.len();
+            for j in (bi * per * k..(bi + 1) * per * k).take_while(|&j| j < n) {
+                let id = batch.object_ids[j];
+                if id > 1 && prompt.contains(&id) {
+                    out[j] = 1.0;
                 }
             }
         }
@@ -993,8 +992,18 @@ mod tests {
             s.objects[0][0] = 1.0;
         }
         let refs: Vec<&Trajectory> = trs.iter().collect();
-        let batch = Batch::new(&refs, &c).expect("batch");
+        let mut batch = Batch::new(&refs, &c).expect("batch");
         let k = c.object_id_features;
+        // A padded prompt slot holding an object's word (not valid: never a mention).
+        let l = batch.prompt_len;
+        assert!(!batch.prompt_valid[l - 1], "episode 0's prompt is padded");
+        let unnamed = trs[0].steps[0]
+            .objects
+            .iter()
+            .flat_map(|o| o[..k].iter().map(|&v| v as u32))
+            .find(|&id| id > 1 && !trs[0].prompt.contains(&id))
+            .expect("an object word the cut prompt does not name");
+        batch.prompt[l - 1] = i64::from(unnamed);
         let got = Astra::mentions(&batch, k);
         let (t, o) = (batch.steps, batch.objects);
         let mut want = vec![0.0f32; got.len()];

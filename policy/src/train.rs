@@ -241,9 +241,9 @@ pub fn train_on(
 /// of a seeded initialisation: a warm start, e.g. the next DAgger round from the last one's
 /// model. The optimiser starts fresh; `init`'s model configuration must equal `config`'s but
 /// for the binned input maps ([`crate::config::ModelConfig::same_parameters`]: the model then
-/// runs with `config`'s) and for copy heads `config` adds
-/// ([`crate::config::ModelConfig::adds_copy_heads_to`]: they start from the seeded
-/// initialisation), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows
+/// runs with `config`'s) and for copy heads and word mentions `config` adds
+/// ([`crate::config::ModelConfig::added_parameters`]: they start from the seeded
+/// initialisation, the mention rows at zero), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows
 /// of the always-fresh words are drawn again ([`crate::init::redraw_word_rows`]) instead of
 /// taken from `init`.
 #[allow(clippy::too_many_arguments)]

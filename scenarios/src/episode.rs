@@ -412,8 +412,9 @@ pub struct EpisodeRecord {
     pub final_observation: Observation,
     /// The split's disturbance, as applied.
     pub disturbance: Option<DisturbanceRecord>,
-    /// The wall time of each of the policy's decisions (s; [`Policy::act`], timed by
-    /// [`run_episode`]; empty where an episode is stepped by hand).
+    /// The wall time of each of the policy's decisions (s; [`Policy::act`] where it answered,
+    /// timed by [`run_episode`]: one per decision step; empty where an episode is stepped by
+    /// hand).
     pub decision_times_s: Vec<f64>,
 }
 
@@ -988,9 +989,12 @@ pub fn run_episode(
     while !episode.is_over() {
         let started = std::time::Instant::now();
         let decided = policy.act(episode.steps(), episode.observation());
-        times.push(started.elapsed().as_secs_f64());
         let action = match decided {
-            Ok(a) => a,
+            Ok(a) => {
+                // One time per decision taken (a policy that gave up took none).
+                times.push(started.elapsed().as_secs_f64());
+                a
+            }
             Err(e) => {
                 failure = Some(format!("the policy gave up: {e}"));
                 break;

@@ -402,7 +402,7 @@ pub fn first_grasp_errors(r: &EpisodeRecord, catalogue: &crate::Catalogue) -> Op
 /// log-spaced bins, so that shards merge exactly and quantiles come out to within
 /// [`Latency::RESOLUTION`] of the exact ones: bin 0 holds times below [`Latency::FLOOR_S`], bin
 /// `k >= 1` those in `[FLOOR_S * 2^((k-1)/PER_OCTAVE), FLOOR_S * 2^(k/PER_OCTAVE))`, up to
-/// [`Latency::MAX_BIN`] (which holds everything from about 13 days up).
+/// [`Latency::MAX_BIN`] (which holds everything from about 12 days up).
 ///
 /// ```
 /// use astra_scenarios::eval::Latency;
@@ -434,7 +434,9 @@ impl Latency {
     /// The largest relative error of a quantile (half a bin in the log: 2^(1/32) - 1).
     pub const RESOLUTION: f64 = 0.0219;
 
-    /// The bin of a time `s` (s; a negative or non-finite time counts as 0).
+    /// The bin of a time `s` (s): bin 0 below the floor and for NaN, [`Self::MAX_BIN`] from
+    /// about 12 days up (infinity included); [`Self::add`] counts a negative or non-finite
+    /// time as 0.
     pub fn bin(s: f64) -> u32 {
         if s.is_nan() || s < Self::FLOOR_S {
             return 0;

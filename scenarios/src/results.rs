@@ -200,10 +200,12 @@ pub fn latency_from_json(v: &Value) -> Result<Latency, String> {
         Value::Object(m) => m
             .keys()
             .map(|k| {
+                // Only the canonical spelling ("3", not "03" or "+3"): two spellings of one
+                // bin would overwrite each other's count.
                 let bin = k
                     .parse::<u32>()
                     .ok()
-                    .filter(|b| *b <= Latency::MAX_BIN)
+                    .filter(|b| *b <= Latency::MAX_BIN && b.to_string() == *k)
                     .ok_or_else(|| format!("`decision_latency.counts`: no bin `{k}`"))?;
                 let n = count(l, &format!("counts.{k}"), None)
                     .map_err(|e| format!("`decision_latency.{}", &e[1..]))?;
@@ -404,13 +406,16 @@ impl EvalRun {
         })
     }
 
-    /// The fields in which `other` differs from this run, named as files write them.
+    /// The fields in which `other` differs from this run, named as files write them. `model`
+    /// counts only where both name one (files from before it was recorded name none; the
+    /// weights are the checkpoint's either way).
     pub fn differences(&self, other: &Self) -> Vec<String> {
         let (a, b) = (json!(self), json!(other));
         let keys = a.as_object().map(|m| m.keys().cloned().collect::<Vec<_>>());
         keys.unwrap_or_default()
             .into_iter()
             .filter(|k| a[k.as_str()] != b[k.as_str()])
+            .filter(|k| k != "model" || (!a[k.as_str()].is_null() && !b[k.as_str()].is_null()))
             .map(|k| format!("{k}: {} vs {}", b[&k], a[&k]))
             .collect()
     }
@@ -614,6 +619,9 @@ impl EvalReport {
                             "another run than {first_name}: {}",
                             differ.join(", ")
                         )));
+                    }
+                    if m.run.model.is_none() {
+                        m.run.model = r.run.model.clone();
                     }
                     for (split, t) in r.splits {
                         match m.splits.iter_mut().find(|(n, _)| *n == split) {
@@ -949,6 +957,58 @@ mod tests {
         assert_eq!(tally_from_json(&tally_json(&t)), Ok(t));
     }
 
+    /// `model` tells runs apart only where both name one: a file from before it was recorded
+    /// merges with one that names it (and the merge keeps the name); two different ones do
+    /// not merge.
+    #[test]
+    fn the_model_differs_only_where_both_runs_name_one() {
+        let run = |model: Option<&str>| EvalRun {
+            policy: "astra".into(),
+            checkpoint: Some("c".into()),
+            miss_first: 0,
+            runner: crate::episode::RUNNER.into(),
+            split_filter: Vec::new(),
+            suite: "s.toml".into(),
+            suite_hash: None,
+            simulator: None,
+            seed: 1,
+            episodes_per_split: 2,
+            model: model.map(|d| ModelSummary {
+                attention: "trajectory".into(),
+                decoding: d.into(),
+                passes_per_decision: 1,
+                layers: 4,
+                width: 128,
+                parameters: 9,
+            }),
+        };
+        let (old, new, other) = (run(None), run(Some("queries")), run(Some("autoregressive")));
+        assert!(old.differences(&new).is_empty() && new.differences(&old).is_empty());
+        let d = new.differences(&other);
+        assert_eq!(d.len(), 1, "{d:?}");
+        assert!(d[0].starts_with("model: "), "{d:?}");
+        let t = tally();
+        let text = |r: &EvalRun, shard: [usize; 2]| {
+            let mut v: Value = serde_json::from_str(&file(json!(shard), &t)).expect("json");
+            for (k, x) in json!(r).as_object().expect("run") {
+                v[k] = x.clone();
+            }
+            v.to_string()
+        };
+        let files = [
+            ("a.json".to_string(), text(&old, [0, 2])),
+            ("b.json".to_string(), text(&new, [1, 2])),
+        ];
+        let merged = EvalReport::merge(&files, crate::episode::RUNNER).expect("merges");
+        assert_eq!(merged.run.model, new.model);
+        let files = [
+            ("a.json".to_string(), text(&new, [0, 2])),
+            ("b.json".to_string(), text(&other, [1, 2])),
+        ];
+        let e = EvalReport::merge(&files, crate::episode::RUNNER).expect_err("two models");
+        assert!(e.reason.contains("model"), "{e}");
+    }
+
     #[test]
     fn shards_merge_into_their_sum_in_the_files_split_order() {
         let t = tally();
@@ -1139,6 +1199,11 @@ mod tests {
                 "decision_latency",
                 json!({"floor_s": 1e-6, "bins_per_octave": 16, "counts": {"9999": 1}, "sum_s": 0, "max_s": 0}),
                 "no bin `9999`",
+            ),
+            (
+                "decision_latency",
+                json!({"floor_s": 1e-6, "bins_per_octave": 16, "counts": {"3": 1, "03": 1}, "sum_s": 0, "max_s": 0}),
+                "no bin `03`",
             ),
             (
                 "decision_latency",

@@ -98,9 +98,10 @@ impl Acting {
             Acting::Astra(p) => {
                 let m = p.model();
                 let c = m.config();
+                let name = |v: serde_json::Value| v.as_str().unwrap_or("?").to_string();
                 Some(results::ModelSummary {
-                    attention: format!("{:?}", c.attention).to_lowercase(),
-                    decoding: format!("{:?}", c.decoding).to_lowercase(),
+                    attention: name(json!(c.attention)),
+                    decoding: name(json!(c.decoding)),
                     passes_per_decision: c.passes_per_decision(),
                     layers: c.layers,
                     width: c.width,
@@ -703,6 +704,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             if let Some(m) = header.as_object_mut() {
                 m.remove("suite");
                 m.remove("split_filter");
+                // The architecture: the checkpoint's digest pins it (and journals from before
+                // it was recorded still resume).
+                m.remove("model");
                 m.insert(
                     "checkpoint_digest".into(),
                     json!(args.checkpoint.as_deref().map(checkpoint_digest)),
