@@ -15,8 +15,11 @@
 # its selection is at least 36/40. Resumable: finished stages are skipped, training resumes.
 # ASTRA=PATH runs a binary built beforehand (default ./target/release/astra). The summary (and
 # the rule's verdict) is printed and appended to WORK/recipe.log.
-# Measured (BENCHMARKS.md "Unseen words"): round 19w 732/800 at seed 13 against round 19's
-# 749 (unseen_all 70 against 79, wrong objects 23 against 14): not shipped.
+# Measured (BENCHMARKS.md "The shipped checkpoint"): round 19w 732/800 at seed 13 against
+# round 19's 749 (unseen_all 70 against 79): not shipped. Round 19m (word mentions,
+#   NAME=r19m CONFIG=policy/configs/astra-small-mentions.toml bash policy/recipes/astra-small-round19w.sh)
+# 773/800 (unseen_all 96, wrong objects 9 against 30), selection 40/40: ships (the built-in
+# astra-small since then).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 NAME=${NAME:-r19w}
