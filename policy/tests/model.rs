@@ -140,6 +140,19 @@ impl ModuleVisitor for GradCheck<'_> {
     }
 }
 
+/// A seeded model of `c` on the autodiff device and the gradients of its behaviour-cloning
+/// loss on three synthetic trajectories.
+fn bc_gradients(c: &ModelConfig) -> (Astra, burn::tensor::Gradients) {
+    let dev = device().autodiff();
+    let model = Astra::seeded(c, 5, &dev).unwrap();
+    let trs = data(c, 3, 4, 6);
+    let refs: Vec<&Trajectory> = trs.iter().collect();
+    let batch = Batch::new(&refs, c).unwrap();
+    let (bc, _) = behaviour_cloning(&model.forward(&batch, true), &batch);
+    let grads = bc.backward();
+    (model, grads)
+}
+
 /// Which parameters of `model` got no (or an all-zero) gradient.
 fn gradient_check<'a>(model: &Astra, grads: &'a burn::tensor::Gradients) -> GradCheck<'a> {
     let mut v = GradCheck {
@@ -298,13 +311,7 @@ fn kv_cache_matches_the_full_pass_with_copy_heads() {
     c.copy_heads = true;
     c.validate().expect("valid");
     cache_agrees(&c);
-    let dev = device().autodiff();
-    let model = Astra::seeded(&c, 5, &dev).unwrap();
-    let trs = data(&c, 3, 4, 6);
-    let refs: Vec<&Trajectory> = trs.iter().collect();
-    let batch = Batch::new(&refs, &c).unwrap();
-    let (bc, _) = behaviour_cloning(&model.forward(&batch, true), &batch);
-    let grads = bc.backward();
+    let (model, grads) = bc_gradients(&c);
     let mut v = gradient_check(&model, &grads);
     v.missing.retain(|m| !m.starts_with("cdl"));
     assert!(v.missing.is_empty(), "no gradient for {:?}", v.missing);
@@ -343,13 +350,7 @@ fn kv_cache_matches_the_full_pass_with_word_mentions() {
     }
     let mut c = variant(Attention::Trajectory, Decoding::Queries);
     c.word_mentions = true;
-    let dev = device().autodiff();
-    let model = Astra::seeded(&c, 5, &dev).unwrap();
-    let trs = data(&c, 3, 4, 6);
-    let refs: Vec<&Trajectory> = trs.iter().collect();
-    let batch = Batch::new(&refs, &c).unwrap();
-    let (bc, _) = behaviour_cloning(&model.forward(&batch, true), &batch);
-    let grads = bc.backward();
+    let (model, grads) = bc_gradients(&c);
     let g = model
         .mention
         .as_ref()

@@ -1136,21 +1136,59 @@ fn a_warm_start_may_rebin_the_inputs_and_then_runs_with_the_new_maps() {
     }
 }
 
+/// One epoch of `old` on synthetic data into a scratch folder: the data and the folder.
+fn trained_first(old: &Config, name: &str) -> (Vec<Trajectory>, PathBuf) {
+    let data = synthetic(&old.model, 8, 3, 5);
+    let first = tmp(name);
+    train(old, &data, &syn(old), &first, false, |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("trains");
+    (data, first)
+}
+
+/// `new` trained from `first/last` (a warm start that adds parameters) into `tmp(name)`; the
+/// run's folder and its last checkpoint, loaded.
+fn grown_from(
+    new: &Config,
+    data: &[Trajectory],
+    first: &std::path::Path,
+    name: &str,
+) -> (PathBuf, Astra, Config) {
+    let out = tmp(name);
+    astra_policy::train::train_from(
+        &device(),
+        new,
+        data,
+        &syn(new),
+        &out,
+        false,
+        Some(&first.join("last")),
+        |_| ControlFlow::Continue(()),
+    )
+    .expect("a warm start adding parameters");
+    let (model, saved) = checkpoint::load(&out.join("last"), &device()).expect("loads");
+    (out, model, saved)
+}
+
+/// The values of a logits tensor.
+fn logit_values(t: &burn::tensor::Tensor<3>) -> Vec<f32> {
+    t.clone()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32")
+}
+
 /// A warm start may add copy heads: every other weight comes from the checkpoint (the
 /// dimensions no feature maps onto give the checkpoint's logits exactly), the copy heads
 /// their seeded initialisation, and the run trains and writes a checkpoint with them that
 /// loads as such. A checkpoint with copy heads is not loaded into a model without them.
 #[test]
 fn a_warm_start_may_add_copy_heads() {
-    use astra_policy::train::train_from;
     let mut old = one_epoch();
     old.model.object_bins = vec![unit_bins(4, 0), unit_bins(5, 1)];
-    let data = synthetic(&old.model, 8, 3, 5);
-    let first = tmp("copy-first");
-    train(&old, &data, &syn(&old), &first, false, |_| {
-        ControlFlow::Continue(())
-    })
-    .expect("trains");
+    let (data, first) = trained_first(&old, "copy-first");
     let mut new = old.clone();
     new.model.copy_heads = true;
     assert!(new.model.adds_copy_heads_to(&old.model));
@@ -1166,13 +1204,7 @@ fn a_warm_start_may_add_copy_heads() {
         grown.forward(&batch, true),
         seeded.forward(&batch, true),
     );
-    let v = |t: &burn::tensor::Tensor<3>| {
-        t.clone()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .expect("f32")
-    };
+    let v = logit_values;
     for d in 2..new.model.action_dims() {
         assert_eq!(
             v(&a.logits[d]),
@@ -1185,19 +1217,7 @@ fn a_warm_start_may_add_copy_heads() {
             "dim {d}: the seeded weights stayed"
         );
     }
-    let out = tmp("copy-grown");
-    train_from(
-        &device(),
-        &new,
-        &data,
-        &syn(&new),
-        &out,
-        false,
-        Some(&first.join("last")),
-        |_| ControlFlow::Continue(()),
-    )
-    .expect("a warm start adding copy heads");
-    let (model, saved) = checkpoint::load(&out.join("last"), &device()).expect("loads");
+    let (out, model, saved) = grown_from(&new, &data, &first, "copy-grown");
     assert!(saved.model.copy_heads && model.config().copy_heads);
     let e = checkpoint::load_weights(
         Astra::new(&old.model, &device()).expect("old"),
@@ -1217,14 +1237,8 @@ fn a_warm_start_may_add_copy_heads() {
 /// them does not load into a model without them, nor one with other changes.
 #[test]
 fn a_warm_start_may_add_word_mentions() {
-    use astra_policy::train::train_from;
     let old = one_epoch();
-    let data = synthetic(&old.model, 8, 3, 5);
-    let first = tmp("mention-first");
-    train(&old, &data, &syn(&old), &first, false, |_| {
-        ControlFlow::Continue(())
-    })
-    .expect("trains");
+    let (data, first) = trained_first(&old, "mention-first");
     let mut new = old.clone();
     new.model.word_mentions = true;
     assert_eq!(
@@ -1241,30 +1255,15 @@ fn a_warm_start_may_add_word_mentions() {
         .expect("a checkpoint without mentions fills the rest");
     let refs: Vec<&Trajectory> = data.iter().collect();
     let batch = Batch::new(&refs, &new.model).expect("batch");
-    let v = |t: &burn::tensor::Tensor<3>| {
-        t.clone()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .expect("f32")
-    };
     let (a, b) = (trained.forward(&batch, true), grown.forward(&batch, true));
     for d in 0..new.model.action_dims() {
-        assert_eq!(v(&a.logits[d]), v(&b.logits[d]), "dim {d}");
+        assert_eq!(
+            logit_values(&a.logits[d]),
+            logit_values(&b.logits[d]),
+            "dim {d}"
+        );
     }
-    let out = tmp("mention-grown");
-    train_from(
-        &device(),
-        &new,
-        &data,
-        &syn(&new),
-        &out,
-        false,
-        Some(&first.join("last")),
-        |_| ControlFlow::Continue(()),
-    )
-    .expect("a warm start adding word mentions");
-    let (model, saved) = checkpoint::load(&out.join("last"), &device()).expect("loads");
+    let (out, model, saved) = grown_from(&new, &data, &first, "mention-grown");
     assert!(saved.model.word_mentions);
     let rows: Vec<f32> = model
         .mention
