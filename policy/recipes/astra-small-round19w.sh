@@ -19,7 +19,7 @@
 # round 19's 749 (unseen_all 70 against 79): not shipped. Round 19m (word mentions,
 #   NAME=r19m CONFIG=policy/configs/astra-small-mentions.toml bash policy/recipes/astra-small-round19w.sh)
 # 773/800 (unseen_all 96, wrong objects 9 against 30), selection 40/40: ships (the built-in
-# astra-small since then).
+# astra-small since then). The control r19c (round 19's configuration): 745/800, round 19 again.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 NAME=${NAME:-r19w}
