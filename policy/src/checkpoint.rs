@@ -302,13 +302,6 @@ pub fn load_weights_from(model: Astra, bytes: &[u8], source: &str) -> Result<Ast
     weights_into(model, bytes, source, "the configuration")
 }
 
-/// Loads the weights of `dir/model.safetensors`, a checkpoint without copy heads, into
-/// `model`, which has them ([`crate::config::ModelConfig::adds_copy_heads_to`]): every other
-/// tensor must be there as for [`load_weights`]; the copy heads keep `model`'s weights.
-pub fn load_weights_adding_copy_heads(model: Astra, dir: &Path) -> Result<Astra, PolicyError> {
-    load_weights_adding(model, dir, &["copy."])
-}
-
 /// Loads the weights of `dir/model.safetensors` into `model`, the parameters whose names start
 /// with one of `added` allowed to be missing from the file (they keep `model`'s weights;
 /// [`crate::config::ModelConfig::added_parameters`]); every other tensor must be there as for

@@ -254,19 +254,12 @@ impl ModelConfig {
         strip(self) == strip(other)
     }
 
-    /// Whether a model of `self` can start from the weights of an `other` without copy heads
-    /// ([`Self::copy_heads`]): the same parameters but for the copy heads, which `self` adds
-    /// (they start from their seeded initialisation, the gate nearly closed), and possibly
-    /// word mentions ([`Self::added_parameters`]).
-    pub fn adds_copy_heads_to(&self, other: &Self) -> bool {
-        self.copy_heads && !other.copy_heads && self.added_parameters(other).is_some()
-    }
-
     /// The parameters a model of `self` adds to one of `other` when it starts from its
     /// weights, as the prefixes of their names in a checkpoint (`copy.` for the copy heads,
-    /// `mention` for [`Self::word_mentions`]), or `None` when it cannot start from them: the
-    /// configurations differ in more than [`Self::same_parameters`] allows and the parts
-    /// `self` adds. Empty: the same parameters.
+    /// which start from their seeded initialisation with the gate nearly closed; `mention` for
+    /// [`Self::word_mentions`], which start at zero), or `None` when it cannot start from
+    /// them: the configurations differ in more than [`Self::same_parameters`] allows and the
+    /// parts `self` adds. Empty: the same parameters.
     pub fn added_parameters(&self, other: &Self) -> Option<Vec<&'static str>> {
         let mut base = self.clone();
         let mut added = Vec::new();

@@ -243,9 +243,9 @@ pub fn train_on(
 /// for the binned input maps ([`crate::config::ModelConfig::same_parameters`]: the model then
 /// runs with `config`'s) and for copy heads and word mentions `config` adds
 /// ([`crate::config::ModelConfig::added_parameters`]: they start from the seeded
-/// initialisation, the mention rows at zero), and its vocabulary must equal `vocab`. With `fresh_unnamed`, the rows
-/// of the always-fresh words are drawn again ([`crate::init::redraw_word_rows`]) instead of
-/// taken from `init`.
+/// initialisation, the mention rows at zero), and its vocabulary must equal `vocab`. With
+/// `fresh_unnamed`, the rows of the always-fresh words are drawn again
+/// ([`crate::init::redraw_word_rows`]) instead of taken from `init`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_from(
     device: &Device,

@@ -1191,11 +1191,11 @@ fn a_warm_start_may_add_copy_heads() {
     let (data, first) = trained_first(&old, "copy-first");
     let mut new = old.clone();
     new.model.copy_heads = true;
-    assert!(new.model.adds_copy_heads_to(&old.model));
-    assert!(!old.model.adds_copy_heads_to(&new.model));
+    assert_eq!(new.model.added_parameters(&old.model), Some(vec!["copy."]));
+    assert_eq!(old.model.added_parameters(&new.model), None);
     let (trained, _) = checkpoint::load(&first.join("last"), &device()).expect("loads");
     let seeded = Astra::seeded(&new.model, new.train.seed, &device()).expect("seeded");
-    let grown = checkpoint::load_weights_adding_copy_heads(seeded.clone(), &first.join("last"))
+    let grown = checkpoint::load_weights_adding(seeded.clone(), &first.join("last"), &["copy."])
         .expect("a checkpoint without copy heads fills the rest");
     let refs: Vec<&Trajectory> = data.iter().collect();
     let batch = Batch::new(&refs, &new.model).expect("batch");
