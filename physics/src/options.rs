@@ -68,8 +68,9 @@ pub struct SimOptions {
     /// `robots/franka_panda/collision/hand.stl`, 3.74 cm above the TCP; without the margin
     /// the capsule's lowest point is 3.84 cm above the TCP, 1 mm above the mesh's), and a
     /// grasp more than 2.8 cm below the top of a tall object pressed the hand onto it. The
-    /// capsules are still coarse: Franka's meshes stick out of them by up to 17.7 mm (the
-    /// hand's lower corners; BENCHMARKS.md "The collision capsules against Franka's meshes").
+    /// capsules are still coarse: Franka's meshes stick out of them by up to 17.7 mm at the
+    /// hand's lower corners and 61.5 mm at link 5's forearm housing (BENCHMARKS.md "The
+    /// collision capsules against Franka's meshes").
     pub robot_without_margin: bool,
 }
 
