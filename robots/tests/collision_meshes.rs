@@ -48,10 +48,10 @@ fn rigid_group(model: &RobotModel, link: LinkId) -> BTreeSet<LinkId> {
     let mut todo = vec![link];
     while let Some(l) = todo.pop() {
         let mut next = Vec::new();
-        if let Some(j) = model.link(l).parent_joint {
-            if !model.joint(j).kind.is_movable() {
-                next.push(model.joint(j).parent);
-            }
+        if let Some(j) = model.link(l).parent_joint
+            && !model.joint(j).kind.is_movable()
+        {
+            next.push(model.joint(j).parent);
         }
         for &j in &model.link(l).child_joints {
             if !model.joint(j).kind.is_movable() {
@@ -72,10 +72,10 @@ fn neighbours(model: &RobotModel, link: LinkId) -> BTreeSet<LinkId> {
     let group = rigid_group(model, link);
     let mut out = group.clone();
     for &l in &group {
-        if let Some(j) = model.link(l).parent_joint {
-            if model.joint(j).kind.is_movable() {
-                out.extend(rigid_group(model, model.joint(j).parent));
-            }
+        if let Some(j) = model.link(l).parent_joint
+            && model.joint(j).kind.is_movable()
+        {
+            out.extend(rigid_group(model, model.joint(j).parent));
         }
         for &j in &model.link(l).child_joints {
             if model.joint(j).kind.is_movable() {
