@@ -34,6 +34,65 @@ pub enum Decoding {
     Autoregressive,
 }
 
+/// How the runner reads a position dimension's predicted distribution as a value
+/// ([`ModelConfig::readout`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Readout {
+    /// The most probable bin's centre.
+    #[default]
+    Centre,
+    /// Between the most probable bin `k` and the likelier of its two neighbours `j`, in
+    /// proportion to their probabilities: `k + (j − k)·p_j / (p_k + p_j)` in bins (a bin's
+    /// centre at its index). The copy heads put a copied value's mass on the two bins around
+    /// it with its interpolation weights ([`FeatureBins::interpolate`]): this reads that value
+    /// back, where the centre of the bin it falls in is up to half a bin off.
+    Interpolated,
+}
+
+impl Readout {
+    /// The position read from a dimension's `logits` (its first `bins` entries; any beyond
+    /// are masked slots of a shared classifier) with `chosen` the most probable bin, in bins:
+    /// `chosen` itself for [`Readout::Centre`], and for a distribution whose logits are not
+    /// finite.
+    ///
+    /// ```
+    /// use astra_policy::config::Readout;
+    /// // Bins 3 and 4 at probabilities 0.3 and 0.1 (the rest below): 3 + 0.1 / 0.4.
+    /// let l = [0.01f32, 0.02, 0.05, 0.3, 0.1, 0.02].map(f32::ln);
+    /// assert_eq!(Readout::Centre.position(&l, 6, 3), 3.0);
+    /// assert!((Readout::Interpolated.position(&l, 6, 3) - 3.25).abs() < 1e-6);
+    /// ```
+    pub fn position(self, logits: &[f32], bins: usize, chosen: usize) -> f64 {
+        let k = chosen as f64;
+        let bins = bins.min(logits.len());
+        if self == Readout::Centre || chosen >= bins || !logits[chosen].is_finite() {
+            return k;
+        }
+        let neighbour = |j: Option<usize>| {
+            j.filter(|&j| j < bins && logits[j].is_finite())
+                .map(|j| (j, logits[j]))
+        };
+        let (j, lj) = match (
+            neighbour(chosen.checked_sub(1)),
+            neighbour(Some(chosen + 1)),
+        ) {
+            (Some(a), Some(b)) => {
+                if b.1 > a.1 {
+                    b
+                } else {
+                    a
+                }
+            }
+            (Some(a), None) | (None, Some(a)) => a,
+            (None, None) => return k,
+        };
+        // p_j / (p_k + p_j) = σ(l_j − l_k), in f64.
+        let w = 1.0 / (1.0 + (f64::from(logits[chosen]) - f64::from(lj)).exp());
+        k + (j as f64 - k) * w
+    }
+}
+
 /// The model: sizes, token layout and the two switches of the ablation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -131,6 +190,15 @@ pub struct ModelConfig {
     /// with them added begins as the one it came from.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub word_mentions: bool,
+    /// How the runner reads the position dimensions (x, y, z) of a decision: the most
+    /// probable bin's centre (the default) or [`Readout::Interpolated`]. It owns no
+    /// parameters: a checkpoint's weights read either way.
+    #[serde(default, skip_serializing_if = "is_centre")]
+    pub readout: Readout,
+}
+
+fn is_centre(r: &Readout) -> bool {
+    *r == Readout::Centre
 }
 
 /// A numeric feature mapped onto the bins of an action dimension ([`ModelConfig::object_bins`]).
@@ -242,13 +310,15 @@ impl ModelConfig {
     /// Whether a model of `other` has this one's parameters and can start from its weights:
     /// the configurations are the same but for the binned input maps ([`Self::object_bins`],
     /// [`Self::proprio_bins`]), which add rows of the action table to a token's embedding and
-    /// own no parameters, and for the features the copy heads skip ([`Self::copy_exclude`]). A warm start across such a change re-maps the inputs of trained
+    /// own no parameters, for the features the copy heads skip ([`Self::copy_exclude`]) and
+    /// for the [`Self::readout`]. A warm start across such a change re-maps the inputs of trained
     /// weights (e.g. one feature no longer binned) and lets the training adapt them.
     pub fn same_parameters(&self, other: &Self) -> bool {
         let strip = |c: &Self| Self {
             object_bins: Vec::new(),
             proprio_bins: Vec::new(),
             copy_exclude: Vec::new(),
+            readout: Readout::Centre,
             ..c.clone()
         };
         strip(self) == strip(other)
@@ -792,5 +862,115 @@ impl Config {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The readout against its definition on seeded random distributions: the softmax
+    /// probabilities of the chosen bin and its likelier neighbour, weighted.
+    #[test]
+    fn interpolated_readout_is_the_two_bin_probability_mean() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..2000 {
+            let bins = rng.random_range(2..60);
+            let logits: Vec<f32> = (0..bins).map(|_| rng.random_range(-6.0..6.0)).collect();
+            let k = (0..bins)
+                .max_by(|&a, &b| logits[a].total_cmp(&logits[b]))
+                .unwrap();
+            let z: f64 = logits.iter().map(|&l| f64::from(l).exp()).sum();
+            let p = |i: usize| f64::from(logits[i]).exp() / z;
+            let j = match (k.checked_sub(1), (k + 1 < bins).then_some(k + 1)) {
+                (Some(a), Some(b)) => {
+                    if p(b) > p(a) {
+                        b
+                    } else {
+                        a
+                    }
+                }
+                (Some(a), None) | (None, Some(a)) => a,
+                (None, None) => unreachable!(),
+            };
+            let want = (p(k) * k as f64 + p(j) * j as f64) / (p(k) + p(j));
+            let got = Readout::Interpolated.position(&logits, bins, k);
+            assert!((got - want).abs() < 1e-9, "{got} vs {want} ({logits:?})");
+            // Never past half a bin from the chosen one's centre, toward the neighbour.
+            assert!((got - k as f64).abs() <= 0.5 + 1e-12);
+            assert_eq!(Readout::Centre.position(&logits, bins, k), k as f64);
+        }
+    }
+
+    /// What the copy heads put on a dimension (a copied value's two-bin interpolation) reads
+    /// back as that value; the bin centre is up to half a bin off.
+    #[test]
+    fn interpolated_readout_recovers_a_copied_value() {
+        let z = FeatureBins {
+            feature: 6,
+            dim: 2,
+            lo: 0.0,
+            hi: 0.5,
+            circular: false,
+        };
+        let (n, width) = (50, 0.01);
+        for x in [0.0100, 0.0149, 0.0151, 0.2237, 0.2263, 0.4949] {
+            let (a, b, w) = z.interpolate(x, n);
+            // A little mass elsewhere, as a trained classifier leaves it.
+            let mut p = vec![1e-4f64; n];
+            p[a] += 1.0 - w;
+            p[b] += w;
+            let logits: Vec<f32> = p.iter().map(|v| v.ln() as f32).collect();
+            let k = if w > 0.5 { b } else { a };
+            let read = z.lo + (Readout::Interpolated.position(&logits, n, k) + 0.5) * width;
+            let centre = z.lo + (k as f64 + 0.5) * width;
+            assert!((read - x).abs() < 2e-5, "{x}: read {read}");
+            assert!((centre - x).abs() <= 0.005 + 1e-12, "{x}: centre {centre}");
+        }
+    }
+
+    #[test]
+    fn readout_edges_masked_slots_and_bad_logits() {
+        // The first and last bins have one neighbour; slots past `bins` are never read.
+        let l = [2.0f32, 1.0, -3.0, 50.0];
+        let w = 1.0 / (1.0 + 1f64.exp());
+        assert!((Readout::Interpolated.position(&l, 3, 0) - w).abs() < 1e-9);
+        let l = [-3.0f32, 1.0, 2.0, 50.0];
+        assert!((Readout::Interpolated.position(&l, 3, 2) - (2.0 - w)).abs() < 1e-9);
+        // One bin, non-finite logits, a chosen bin out of range: the chosen bin itself.
+        assert_eq!(Readout::Interpolated.position(&[1.0], 1, 0), 0.0);
+        assert_eq!(
+            Readout::Interpolated.position(&[f32::NAN, 1.0, 0.0], 3, 0),
+            0.0
+        );
+        assert_eq!(
+            Readout::Interpolated.position(&[0.0, f32::NEG_INFINITY, 1.0], 3, 2),
+            2.0
+        );
+        let r = Readout::Interpolated.position(&[0.0, 1.0, f32::NAN], 3, 1);
+        assert!((r - (1.0 - w)).abs() < 1e-9, "{r}");
+        assert_eq!(Readout::Interpolated.position(&[0.0, 1.0], 2, 7), 7.0);
+    }
+
+    #[test]
+    fn readout_is_read_from_the_config_and_owns_no_parameters() {
+        let text = crate::configs::TINY;
+        let base = crate::Config::from_toml(text, "tiny.toml").unwrap().model;
+        assert_eq!(base.readout, Readout::Centre);
+        let json = serde_json::to_value(&base).unwrap();
+        assert!(json.get("readout").is_none(), "{json}");
+        let mut v = json.clone();
+        v["readout"] = serde_json::json!("interpolated");
+        let read: ModelConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(read.readout, Readout::Interpolated);
+        assert!(read.same_parameters(&base));
+        assert_eq!(read.added_parameters(&base), Some(Vec::new()));
+        let mut bad = json;
+        bad["readout"] = serde_json::json!("mean");
+        let e = serde_json::from_value::<ModelConfig>(bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mean") && e.contains("interpolated"), "{e}");
     }
 }

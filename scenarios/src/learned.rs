@@ -3,7 +3,8 @@
 //! Each decision turns the observation into the tokens the dataset stores
 //! ([`crate::dataset::object_tokens`], [`crate::dataset::proprio`]), feeds them to a KV-cached
 //! [`astra_policy::Session`] (only the new segments are computed), and turns the predicted bins
-//! back into a keypose with the suite's [`ActionSpace`] (every bin at its centre).
+//! back into a keypose with the suite's [`ActionSpace`] (every bin at its centre, or the
+//! position dimensions between two bins: [`astra_policy::config::Readout`]).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -193,11 +194,21 @@ impl Policy for AstraPolicy {
         let session = self.session.as_mut().map_err(|e| e.clone())?;
         let decision = session.act(&[state]).map_err(|e| e.to_string())?;
         let chosen = decision.actions.first().ok_or("no decision")?;
+        let logits = decision.logits.first().ok_or("no decision")?;
         let mut bins: Bins = [0; crate::ACTION_DIMS];
         for (b, &a) in bins.iter_mut().zip(chosen) {
             *b = a as usize;
         }
-        self.space.continuous(&bins).map_err(|e| e.to_string())
+        let mut values = self.space.values(&bins).map_err(|e| e.to_string())?;
+        // The position dimensions as the checkpoint reads them (a bin's centre by default).
+        let readout = self.model.config().readout;
+        let counts = self.space.bins();
+        for d in 0..3 {
+            let (lo, hi) = (self.space.lo[d], self.space.hi[d]);
+            let at = readout.position(&logits[d], counts[d], bins[d]);
+            values[d] = lo + (at + 0.5) * (hi - lo) / counts[d] as f64;
+        }
+        Ok(Keypose::from_values(&values))
     }
 
     fn executed_instead(&mut self, keypose: &Keypose) -> Result<(), String> {

@@ -383,6 +383,14 @@ pub struct ModelSummary {
     pub width: usize,
     /// Trainable scalars.
     pub parameters: usize,
+    /// How the position dimensions are read (`centre` or `interpolated`: the checkpoint
+    /// configuration's `readout`); files from before it was recorded read `centre`.
+    #[serde(default = "centre")]
+    pub readout: String,
+}
+
+fn centre() -> String {
+    "centre".into()
 }
 
 /// The runner of result files from before they named one.
@@ -980,6 +988,7 @@ mod tests {
                 layers: 4,
                 width: 128,
                 parameters: 9,
+                readout: "centre".into(),
             }),
         };
         let (old, new, other) = (run(None), run(Some("queries")), run(Some("autoregressive")));
@@ -1053,6 +1062,7 @@ mod tests {
                     layers: 4,
                     width: 128,
                     parameters: 1_000_000,
+                    readout: "interpolated".into(),
                 }),
             },
             coverage: Coverage::Shard(1, 3),

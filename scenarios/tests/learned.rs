@@ -165,3 +165,61 @@ fn acting_before_reset_and_mismatched_models_are_errors() {
     .unwrap();
     assert!(err.to_string().contains("object features"), "{err}");
 }
+
+/// A checkpoint that reads its positions between bins ([`astra_policy::config::Readout`])
+/// acts as the same weights read at bin centres but for x, y, z, each moved by at most half
+/// a bin toward a neighbour (and moved: a random model's distributions are never one-hot).
+#[test]
+fn an_interpolated_readout_moves_positions_within_half_a_bin() {
+    let suite = suite();
+    let split = &suite.splits[0];
+    let task = suite.split_tasks(split).next().unwrap();
+    let setup = draw(&suite, split, task, 3, &Placement::default()).unwrap();
+    let centre = model();
+    let mut c = centre.config().clone();
+    c.readout = astra_policy::config::Readout::Interpolated;
+    let interpolated = Astra::seeded(&c, 1, &device()).unwrap();
+    let space = ActionSpace::default();
+    let half = space.half_widths();
+    let interior = suite
+        .catalogue
+        .container(&task.container.object)
+        .unwrap()
+        .interior();
+    let panda = astra_robots::panda();
+    let observation = astra_scenarios::episode::Episode::new(
+        &panda,
+        setup.clone(),
+        interior,
+        &astra_scenarios::episode::EpisodeParams::of(&suite),
+    )
+    .unwrap()
+    .observation()
+    .clone();
+    let act = |m: Astra| {
+        let mut p = AstraPolicy::new(
+            m,
+            vocabulary(&suite.catalogue),
+            suite.catalogue.clone(),
+            space.clone(),
+        )
+        .unwrap();
+        p.reset(&setup.prompt, &observation);
+        p.act(&[], &observation).unwrap()
+    };
+    let (a, b) = (act(centre), act(interpolated));
+    let (ta, tb) = (a.pose.translation.vector, b.pose.translation.vector);
+    let mut moved = 0;
+    for d in 0..3 {
+        assert!(
+            (ta[d] - tb[d]).abs() <= half[d] + 1e-12,
+            "dimension {d}: {} vs {}",
+            ta[d],
+            tb[d]
+        );
+        moved += usize::from((ta[d] - tb[d]).abs() > 1e-9);
+    }
+    assert!(moved > 0, "{ta} and {tb}: the readout changed nothing");
+    assert!(a.pose.rotation.rotation_to(&b.pose.rotation).angle() < 1e-12);
+    assert_eq!(a.gripper, b.gripper);
+}

@@ -106,6 +106,7 @@ impl Acting {
                     layers: c.layers,
                     width: c.width,
                     parameters: m.parameters(),
+                    readout: name(json!(c.readout)),
                 })
             }
         }

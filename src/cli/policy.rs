@@ -404,6 +404,10 @@ fn info(a: InfoArgs) -> anyhow::Result<()> {
             ),
         ],
         vec!["word mentions".into(), m.word_mentions.to_string()],
+        vec![
+            "position readout".into(),
+            json!(m.readout).as_str().unwrap_or("?").to_string(),
+        ],
     ];
     text.push_str(&render(&["configuration", "value"], &rows));
     Ok(emit(&text)?)
