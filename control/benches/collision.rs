@@ -3,7 +3,9 @@
 //! `cargo bench -p astra-control --bench collision`
 //!
 //! Configurations are random, in limits and collision-free (fixed seed), so no query stops
-//! early at a first hit: the worst case of a planner's validity check.
+//! early at a first hit: the worst case of a planner's validity check. The same for the mesh
+//! model (`astra_robots::panda_meshes`: the hulls of Franka's collision meshes, through
+//! parry's GJK), names ending `_meshes`.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -13,10 +15,14 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 
 fn bench(c: &mut Criterion) {
-    let panda = astra_robots::panda();
+    bench_model(c, &astra_robots::panda(), "");
+    bench_model(c, &astra_robots::panda_meshes(), "_meshes");
+}
+
+fn bench_model(c: &mut Criterion, panda: &astra_robots::RobotModel, suffix: &str) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes/tabletop.toml");
     let scene = Scene::from_file(path).expect("the example scene loads");
-    let checker = CollisionChecker::new(&panda, &scene);
+    let checker = CollisionChecker::new(panda, &scene);
     let mut data = checker.data();
     let (lo, hi) = panda.position_limits();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
@@ -33,7 +39,7 @@ fn bench(c: &mut Criterion) {
         }
     }
     let mut i = 0;
-    c.bench_function("in_collision_self_plus_10_bodies", |b| {
+    c.bench_function(&format!("in_collision_self_plus_10_bodies{suffix}"), |b| {
         b.iter(|| {
             i = (i + 1) & 255;
             black_box(
@@ -44,20 +50,23 @@ fn bench(c: &mut Criterion) {
         })
     });
     let mut out = Vec::with_capacity(64);
-    c.bench_function("proximities_5cm_self_plus_10_bodies", |b| {
-        b.iter(|| {
-            i = (i + 1) & 255;
-            checker
-                .proximities(&mut data, black_box(&free[i]), 0.05, &mut out)
-                .expect("valid");
-            black_box(out.len())
-        })
-    });
+    c.bench_function(
+        &format!("proximities_5cm_self_plus_10_bodies{suffix}"),
+        |b| {
+            b.iter(|| {
+                i = (i + 1) & 255;
+                checker
+                    .proximities(&mut data, black_box(&free[i]), 0.05, &mut out)
+                    .expect("valid");
+                black_box(out.len())
+            })
+        },
+    );
     let ready = panda.configuration("ready").expect("ready").to_vec();
     let mut far = ready.clone();
     far[0] = 1.0;
     far[3] = -1.8;
-    c.bench_function("motion_check_ready_to_far_5mm", |b| {
+    c.bench_function(&format!("motion_check_ready_to_far_5mm{suffix}"), |b| {
         b.iter(|| {
             black_box(
                 checker

@@ -99,6 +99,9 @@ struct RobotShape {
     /// `X_LG`.
     origin: IsometryMatrix3<f64>,
     shape: SharedShape,
+    /// The shape against the robot's other shapes: a rounded mesh grown by [`SELF_BORDER_M`]
+    /// instead of its radius; `shape` for everything else.
+    self_shape: SharedShape,
     prim: Prim,
     radius: f64,
     /// Per configuration index: the most any point of the shape moves per unit of that joint.
@@ -198,6 +201,32 @@ pub struct CollisionChecker {
     env_bounds: EnvBounds,
 }
 
+/// How much a rounded mesh ([`astra_robots::Geometry::RoundedMesh`], the mesh model
+/// `astra_robots::panda_meshes`) is grown against the robot's own shapes and what it holds,
+/// instead of its radius (the safety margin, which stays against the scene): the arm's own
+/// kinematics is exact, so the margin for what is uncertain about the world is not needed
+/// there, and the full margin on both sides makes the hulls of links 5 and 7 overlap near
+/// `ready` (their real hulls touch in 6 % of random configurations, grown by 1 cm each in
+/// 23 %). Half the motion check's default resolution (5 mm): the real hulls stay apart between
+/// two checked configurations.
+pub const SELF_BORDER_M: f64 = 0.0025;
+
+/// `shape` of `geometry` against the robot's own shapes ([`SELF_BORDER_M`]).
+fn self_shape(geometry: &astra_robots::Geometry, shape: &SharedShape) -> SharedShape {
+    match geometry {
+        astra_robots::Geometry::RoundedMesh { radius, .. } if *radius > SELF_BORDER_M => {
+            match shape.as_round_convex_polyhedron() {
+                Some(r) => SharedShape::new(parry3d::shape::RoundShape {
+                    inner_shape: r.inner_shape.clone(),
+                    border_radius: SELF_BORDER_M as f32,
+                }),
+                None => shape.clone(),
+            }
+        }
+        _ => shape.clone(),
+    }
+}
+
 /// Lanes of the vectorised sphere-against-boxes test.
 const LANES: usize = 8;
 
@@ -283,6 +312,7 @@ impl CollisionChecker {
                 link: c.link,
                 origin: c.origin,
                 shape: c.shape.clone(),
+                self_shape: self_shape(&c.geometry, &c.shape),
                 prim: Prim::of(&c.geometry),
                 radius: c.geometry.bounding_radius(),
                 lever: Vec::new(),
@@ -530,6 +560,7 @@ impl CollisionChecker {
                 body: Body::Attached(self.attached_names.len() - 1),
                 link: link_id,
                 origin,
+                self_shape: env.shape.clone(),
                 shape: env.shape,
                 prim: env.prim,
                 radius,
@@ -611,7 +642,16 @@ impl CollisionChecker {
     ) -> (parry3d::math::Pose, &SharedShape) {
         match other {
             Other::Env(k) => (self.env[k].pose, &self.env[k].shape),
-            Other::Robot(j) => (self.pose(data, j), &self.robot[j].shape),
+            Other::Robot(j) => (self.pose(data, j), &self.robot[j].self_shape),
+        }
+    }
+
+    /// Robot shape `i` as it meets `other`: against the robot's own shapes, its
+    /// [`RobotShape::self_shape`].
+    fn own_parry(&self, i: usize, other: Other) -> &SharedShape {
+        match other {
+            Other::Env(_) => &self.robot[i].shape,
+            Other::Robot(_) => &self.robot[i].self_shape,
         }
     }
 
@@ -623,7 +663,7 @@ impl CollisionChecker {
             None => {
                 let p = self.pose(data, i);
                 let (q, shape) = self.other_parry(data, other);
-                intersects(&p, &self.robot[i].shape, &q, shape)
+                intersects(&p, self.own_parry(i, other), &q, shape)
             }
         }
     }
@@ -648,7 +688,7 @@ impl CollisionChecker {
         }
         let p = self.pose(data, i);
         let (q, shape) = self.other_parry(data, other);
-        contact(&p, &self.robot[i].shape, &q, shape, cutoff)
+        contact(&p, self.own_parry(i, other), &q, shape, cutoff)
     }
 
     /// Visits every pair whose bounding volumes overlap when grown by `margin`: robot shape

@@ -473,3 +473,77 @@ fn parry_gjk_report() {
         }
     }
 }
+
+/// Whether two links' shapes not allowed to touch intersect: the rounded meshes as `thin`
+/// has them, the other shapes as `model` has them (`thin` is `model` grown).
+fn self_contact(model: &RobotModel, thin: &RobotModel, q: &[f64]) -> bool {
+    let mut kin = KinematicsData::new(model);
+    forward_kinematics(model, &mut kin, q).unwrap();
+    let shapes: Vec<_> = model
+        .collision_shapes()
+        .iter()
+        .zip(thin.collision_shapes())
+        .map(|(m, t)| match m.geometry {
+            astra_robots::Geometry::RoundedMesh { .. } => t,
+            _ => m,
+        })
+        .collect();
+    let pose = |s: &astra_robots::CollisionShape| to_parry_pose(&(kin.pose(s.link) * s.origin));
+    shapes.iter().enumerate().any(|(i, a)| {
+        shapes[i + 1..].iter().any(|b| {
+            !model.is_collision_allowed(a.link, b.link)
+                && parry3d::query::intersection_test(
+                    &pose(a),
+                    a.shape.as_ref(),
+                    &pose(b),
+                    b.shape.as_ref(),
+                )
+                .unwrap()
+                .intersecting
+        })
+    })
+}
+
+/// The mesh model (`astra_robots::panda_meshes`) is checked against the scene with its hulls
+/// grown by the full margin and against itself with them grown by
+/// [`astra_control::collision::SELF_BORDER_M`]: over random configurations the checker's
+/// verdict is brute force's with those shapes, both kinds of contact occur, and some
+/// configurations are free only because of the smaller border.
+#[test]
+fn the_mesh_model_checks_itself_with_the_self_border() {
+    use rand::{Rng, SeedableRng};
+    let meshes = astra_robots::panda_meshes();
+    let thin = meshes.grown(astra_control::collision::SELF_BORDER_M - meshes.safety_margin());
+    let scene = Scene::from_file(scenes_dir().join("tabletop.toml")).unwrap();
+    let empty = Scene::from_toml_str("", "<empty>", None).unwrap();
+    let checker = CollisionChecker::new(&meshes, &scene);
+    let mut data = checker.data();
+    let names: Vec<String> = scene.bodies().map(|b| b.name.clone()).collect();
+    let (lo, hi) = meshes.position_limits();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5E1F);
+    let (mut env_hits, mut self_hits, mut spared) = (0, 0, 0);
+    for _ in 0..300 {
+        let q: Vec<f64> = (0..meshes.nq())
+            .map(|d| rng.random_range(lo[d]..=hi[d]))
+            .collect();
+        let env = brute_force(&meshes, &scene, &q)
+            .into_iter()
+            .any(|(a, b)| names.contains(&a) || names.contains(&b));
+        let own = self_contact(&meshes, &thin, &q);
+        let grown_own = !brute_force(&meshes, &empty, &q).is_empty();
+        env_hits += usize::from(env);
+        self_hits += usize::from(own && !env);
+        spared += usize::from(grown_own && !own && !env);
+        assert_eq!(
+            checker.in_collision(&mut data, &q).unwrap(),
+            env || own,
+            "q = {q:?}: scene {env}, itself {own}; checker {:?}",
+            checker
+                .first_collision(&mut data, &q)
+                .unwrap()
+                .map(|(a, b)| ordered(checker.body_name(a), checker.body_name(b)))
+        );
+    }
+    println!("of 300: against the scene {env_hits}, only itself {self_hits}, spared {spared}");
+    assert!(env_hits > 0 && self_hits > 0 && spared > 0);
+}

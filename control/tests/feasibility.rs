@@ -13,7 +13,7 @@ use common::*;
 use astra_control::planner::{PlanError, PlanOptions, Planner};
 use astra_control::trajectory::JointState;
 use astra_control::{CollisionChecker, Scene};
-use astra_robots::{KinematicsData, frame_pose};
+use astra_robots::{KinematicsData, RobotModel, frame_pose};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 
@@ -57,46 +57,14 @@ fn random_free_q(
     None
 }
 
-/// The built-in Panda with every collision capsule's radius and box's half extents reduced
-/// by `by` metres.
-fn shrunk_panda(by: f64) -> astra_robots::RobotModel {
-    let mut out = String::new();
-    for line in astra_robots::PANDA_URDF.lines() {
-        let mut l = line.to_string();
-        if let Some(i) = l.find("<capsule radius=\"") {
-            let start = i + "<capsule radius=\"".len();
-            let end = start + l[start..].find('"').unwrap();
-            let r: f64 = l[start..end].parse().unwrap();
-            l.replace_range(start..end, &format!("{}", r - by));
-        }
-        if let Some(i) = l.find("<box size=\"") {
-            let start = i + "<box size=\"".len();
-            let end = start + l[start..].find('"').unwrap();
-            let sizes: Vec<String> = l[start..end]
-                .split_whitespace()
-                // A box thinner than 2·by keeps a 0.1 mm plate at its mid-plane there (the
-                // argument above then covers it only approximately: the fingertip pads, 3.8 mm).
-                .map(|v| format!("{}", (v.parse::<f64>().unwrap() - 2.0 * by).max(1e-4)))
-                .collect();
-            l.replace_range(start..end, &sizes.join(" "));
-        }
-        out.push_str(&l);
-        out.push('\n');
-    }
-    let options = astra_robots::LoadOptions {
-        sidecar: astra_robots::SidecarSource::Text(astra_robots::PANDA_SIDECAR.to_string()),
-        ..Default::default()
-    };
-    astra_robots::RobotModel::from_urdf_str(&out, None, &options).unwrap()
-}
-
 fn check_case(seed: u64) -> Result<(), TestCaseError> {
-    check_case_outcome(seed).map(|_| ())
+    check_case_outcome(seed, &astra_robots::panda()).map(|_| ())
 }
 
-/// `Ok(true)` when a plan was returned and passed every check, `Ok(false)` for a typed failure.
-fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
-    let panda = astra_robots::panda();
+/// `Ok(true)` when a plan for `panda` (the built-in Panda, with its capsules or its meshes)
+/// was returned and passed every check, `Ok(false)` for a typed failure.
+fn check_case_outcome(seed: u64, panda: &RobotModel) -> Result<bool, TestCaseError> {
+    let panda = panda.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let boxes = rng.random_range(0..6);
     let scene = random_scene(&mut rng, boxes);
@@ -202,8 +170,9 @@ fn check_case_outcome(seed: u64) -> Result<bool, TestCaseError> {
     // configuration: every shape shrunk by 2.5 mm (capsule radii, box half extents) never
     // touches anything. Checked here with such a shrunk Panda, at 1 ms samples joined by
     // 1 mm-resolution segment checks. (With the 1 cm inflation of the Panda's capsules this
-    // keeps the true arm 7.5 mm clear.)
-    let shrunk = shrunk_panda(0.0025);
+    // keeps the uninflated capsules 7.5 mm clear; with the mesh model, Franka's own collision
+    // meshes, which the capsules do not cover.)
+    let shrunk = panda.grown(-0.0025);
     let strict = CollisionChecker::new(&shrunk, &scene);
     let mut sdata = strict.data();
     let samples = traj.samples(0.001);
@@ -230,6 +199,17 @@ proptest! {
 }
 
 proptest! {
+    #![proptest_config(config(60, 0xFEA7))]
+    /// The same with the mesh model (`astra_robots::panda_meshes`): the plans keep the hulls of
+    /// Franka's collision meshes 7.5 mm clear, so the real arm's surface too. Fewer cases: the
+    /// hulls go through parry's GJK, slower than the capsules' exact paths.
+    #[test]
+    fn random_planning_problems_with_the_mesh_model(seed in any::<u64>()) {
+        check_case_outcome(seed, &astra_robots::panda_meshes())?;
+    }
+}
+
+proptest! {
     #![proptest_config(config(100_000, 0xFEA6))]
     #[test]
     #[ignore = "long run: cargo test --release -p astra-control --test feasibility -- --ignored"]
@@ -238,12 +218,17 @@ proptest! {
     }
 }
 
-/// The property above is not vacuous: most random problems are solved.
+/// The properties above are not vacuous: most random problems are solved, with either model.
 #[test]
 fn most_random_problems_are_solved() {
-    let solved = (0..100u64)
-        .filter(|s| check_case_outcome(s.wrapping_mul(0x9E37_79B9_7F4A_7C15)).unwrap())
-        .count();
-    eprintln!("{solved} of 100 random problems solved");
-    assert!(solved >= 95, "{solved} of 100 solved");
+    for (panda, n, min) in [
+        (astra_robots::panda(), 100usize, 95usize),
+        (astra_robots::panda_meshes(), 30, 27),
+    ] {
+        let solved = (0..n as u64)
+            .filter(|s| check_case_outcome(s.wrapping_mul(0x9E37_79B9_7F4A_7C15), &panda).unwrap())
+            .count();
+        eprintln!("{}: {solved} of {n} random problems solved", panda.source());
+        assert!(solved >= min, "{}: {solved} of {n} solved", panda.source());
+    }
 }

@@ -303,13 +303,25 @@ fn insert_link_bodies(
 }
 
 /// `shape` less the safety `margin` ([`SimOptions::robot_without_margin`]): a capsule or a
-/// ball with its radius less `margin` (kept at least 1 mm), anything else as it is.
+/// ball with its radius less `margin` (kept at least 1 mm), a rounded hull
+/// (`astra_robots::Geometry::RoundedMesh`) with its border less `margin` (the hull itself
+/// when nothing is left), anything else as it is.
 pub(crate) fn without_margin(shape: &SharedShape, margin: f64) -> SharedShape {
     let shrunk = |r: f32| (r - margin as f32).max(0.001);
     if let Some(c) = shape.as_capsule() {
         SharedShape::capsule(c.segment.a, c.segment.b, shrunk(c.radius))
     } else if let Some(b) = shape.as_ball() {
         SharedShape::ball(shrunk(b.radius))
+    } else if let Some(r) = shape.as_round_convex_polyhedron() {
+        let border = r.border_radius - margin as f32;
+        if border > 1e-6 {
+            SharedShape::new(rapier3d::parry::shape::RoundShape {
+                inner_shape: r.inner_shape.clone(),
+                border_radius: border,
+            })
+        } else {
+            SharedShape::new(r.inner_shape.clone())
+        }
     } else {
         shape.clone()
     }
@@ -496,6 +508,19 @@ mod tests {
         let tiny = without_margin(&SharedShape::ball(0.005), 0.01);
         assert!((tiny.as_ball().expect("a ball").radius - 0.001).abs() < 1e-7);
         let bx = without_margin(&SharedShape::cuboid(0.01, 0.02, 0.03), 0.01);
+        // A rounded hull loses its border: the hull itself.
+        let pts = [
+            rapier3d::parry::math::Vector::new(0.0, 0.0, 0.0),
+            rapier3d::parry::math::Vector::new(0.1, 0.0, 0.0),
+            rapier3d::parry::math::Vector::new(0.0, 0.1, 0.0),
+            rapier3d::parry::math::Vector::new(0.0, 0.0, 0.1),
+        ];
+        let round = SharedShape::round_convex_hull(&pts, 0.01).unwrap();
+        let hull = without_margin(&round, 0.01);
+        assert!(hull.as_round_convex_polyhedron().is_none());
+        assert_eq!(hull.as_convex_polyhedron().unwrap().points().len(), 4);
+        let thinner = without_margin(&round, 0.004);
+        assert!((thinner.as_round_convex_polyhedron().unwrap().border_radius - 0.006).abs() < 1e-6);
         let h = bx.as_cuboid().expect("a box").half_extents;
         assert_eq!((h.x, h.y, h.z), (0.01, 0.02, 0.03));
     }

@@ -47,6 +47,18 @@ pub enum Geometry {
         /// The hull's vertices (after scaling).
         points: Vec<Point3<f64>>,
     },
+    /// The convex hull of a mesh's vertices grown by `radius` (m) in every direction: its
+    /// Minkowski sum with a ball, so the shape is everything within `radius` of the hull. A
+    /// mesh that carries the robot's safety margin the way its capsules carry theirs
+    /// ([`crate::panda_meshes`]: Franka's collision meshes grown by 1 cm).
+    RoundedMesh {
+        /// Where the vertices came from (a file, or a built-in mesh's name).
+        source: PathBuf,
+        /// The hull's vertices.
+        points: Vec<Point3<f64>>,
+        /// The growth (m), positive.
+        radius: f64,
+    },
     /// The convex hull of points given directly (a scene file's `points`).
     ConvexHull {
         /// The points, in the frame.
@@ -62,8 +74,8 @@ pub enum Geometry {
 }
 
 impl Geometry {
-    /// A short name of the shape kind: `box`, `cylinder`, `capsule`, `sphere`, `mesh`, `hull`,
-    /// `compound`.
+    /// A short name of the shape kind: `box`, `cylinder`, `capsule`, `sphere`, `mesh`,
+    /// `rounded_mesh`, `hull`, `compound`.
     pub fn kind(&self) -> &'static str {
         match self {
             Geometry::Box { .. } => "box",
@@ -71,6 +83,7 @@ impl Geometry {
             Geometry::Capsule { .. } => "capsule",
             Geometry::Sphere { .. } => "sphere",
             Geometry::ConvexMesh { .. } => "mesh",
+            Geometry::RoundedMesh { .. } => "rounded_mesh",
             Geometry::ConvexHull { .. } => "hull",
             Geometry::Compound { .. } => "compound",
         }
@@ -110,7 +123,8 @@ impl Geometry {
     }
 
     /// The shape as a parry3d shape (f32). Returns `None` only for a degenerate mesh hull
-    /// (every vertex on one plane or line), which loading rejects.
+    /// (every vertex on one plane or line), which loading rejects, or a rounded mesh whose radius
+    /// is not positive.
     ///
     /// ```
     /// use astra_robots::Geometry;
@@ -154,6 +168,16 @@ impl Geometry {
                     .collect();
                 return SharedShape::convex_hull(&pts);
             }
+            Geometry::RoundedMesh { points, radius, .. } => {
+                if is_flat(points) || !(radius.is_finite() && *radius > 0.0) {
+                    return None;
+                }
+                let pts: Vec<Vector> = points
+                    .iter()
+                    .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+                    .collect();
+                return SharedShape::round_convex_hull(&pts, *radius as f32);
+            }
             Geometry::Compound { .. } => return self.compound_to_parry(),
         })
     }
@@ -186,6 +210,9 @@ impl Geometry {
             Geometry::Sphere { radius } => *radius,
             Geometry::ConvexMesh { points, .. } | Geometry::ConvexHull { points } => {
                 points.iter().map(|p| p.coords.norm()).fold(0.0, f64::max)
+            }
+            Geometry::RoundedMesh { points, radius, .. } => {
+                points.iter().map(|p| p.coords.norm()).fold(0.0, f64::max) + radius
             }
             Geometry::Compound { parts } => parts
                 .iter()
@@ -270,7 +297,7 @@ pub fn read_mesh_vertices(
         .collect())
 }
 
-fn parse_stl(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
+pub(crate) fn parse_stl(bytes: &[u8]) -> Result<Vec<[f64; 3]>, String> {
     // A binary STL is an 80-byte header, a u32 triangle count and 50 bytes per triangle. ASCII
     // STL starts with "solid" but so do some binary files: decide by the size first.
     if bytes.len() >= 84 {

@@ -47,5 +47,5 @@ pub use model::{
     Chain, CollisionShape, Inertial, Joint, JointId, JointKind, JointLimits, Link, LinkId, Mimic,
     RobotModel, VisualShape,
 };
-pub use panda::{PANDA_SIDECAR, PANDA_URDF, panda};
+pub use panda::{PANDA_SIDECAR, PANDA_URDF, panda, panda_meshes};
 pub use urdf::{LoadOptions, SidecarSource};

@@ -357,6 +357,56 @@ impl RobotModel {
         &self.collisions
     }
 
+    /// The same robot with its collision shapes grown by `by` metres (shrunk where it is
+    /// negative): capsule, sphere and rounded-mesh radii plus `by`, box extents plus `2·by`,
+    /// each kept at least 0.1 mm; cylinders, plain hulls and compounds as they are. What a check
+    /// at a finite resolution needs (a motion checked where no point moves more than `2d`
+    /// between checks keeps the shapes grown by `-d` clear everywhere in between), and a
+    /// way to try another margin.
+    ///
+    /// ```
+    /// let panda = astra_robots::panda();
+    /// let thin = panda.grown(-0.0025);
+    /// let r = |m: &astra_robots::RobotModel| match m.collision_shapes()[1].geometry {
+    ///     astra_robots::Geometry::Capsule { radius, .. } => radius,
+    ///     _ => unreachable!(),
+    /// };
+    /// assert!((r(&panda) - r(&thin) - 0.0025).abs() < 1e-12);
+    /// ```
+    pub fn grown(&self, by: f64) -> RobotModel {
+        const MIN: f64 = 1e-4;
+        let mut out = self.clone();
+        for c in &mut out.collisions {
+            let g = match &c.geometry {
+                Geometry::Capsule { radius, length } => Geometry::Capsule {
+                    radius: (radius + by).max(MIN),
+                    length: *length,
+                },
+                Geometry::Sphere { radius } => Geometry::Sphere {
+                    radius: (radius + by).max(MIN),
+                },
+                Geometry::RoundedMesh {
+                    source,
+                    points,
+                    radius,
+                } => Geometry::RoundedMesh {
+                    source: source.clone(),
+                    points: points.clone(),
+                    radius: (radius + by).max(MIN),
+                },
+                Geometry::Box { size } => Geometry::Box {
+                    size: size.map(|e| (e + 2.0 * by).max(MIN)),
+                },
+                _ => continue,
+            };
+            if let Some(shape) = g.to_parry() {
+                c.geometry = g;
+                c.shape = shape;
+            }
+        }
+        out
+    }
+
     /// Visual shapes of all links.
     pub fn visual_shapes(&self) -> &[VisualShape] {
         &self.visuals

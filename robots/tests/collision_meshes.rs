@@ -22,7 +22,7 @@ use astra_robots::geometry::{read_mesh_vertices, to_parry_pose};
 use astra_robots::{Geometry, KinematicsData, LinkId, RobotModel, forward_kinematics};
 use nalgebra::{Point3, Vector3};
 use parry3d::math::{Pose, Vector};
-use parry3d::shape::SharedShape;
+use parry3d::shape::{ConvexPolyhedron, SharedShape};
 use rand::{Rng, SeedableRng};
 
 /// The links whose meshes are measured.
@@ -103,9 +103,22 @@ fn protrusions(
             .collision_shapes()
             .iter()
             .map(|c| {
-                let shape = match c.geometry {
+                let shape = match &c.geometry {
                     Geometry::Capsule { radius, length } => {
                         SharedShape::capsule_z((length / 2.0) as f32, (radius - margin) as f32)
+                    }
+                    // A grown hull less the margin: the hull itself.
+                    Geometry::RoundedMesh { points, radius, .. } => {
+                        let pts: Vec<Vector> = points
+                            .iter()
+                            .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+                            .collect();
+                        if radius - margin > 1e-9 {
+                            SharedShape::round_convex_hull(&pts, (radius - margin) as f32)
+                        } else {
+                            SharedShape::convex_hull(&pts)
+                        }
+                        .unwrap()
                     }
                     _ => c.shape.clone(),
                 };
@@ -186,19 +199,25 @@ const ALLOWED: [f64; 8] = [
     0.0370, 0.0375, 0.0300, 0.0305, 0.0615, 0.0245, 0.0150, 0.0180,
 ];
 
-#[test]
-fn the_capsules_cover_franka_collision_meshes_within_the_measured_protrusion() {
-    let panda = astra_robots::panda();
+/// `ready` and `n - 1` seeded random configurations.
+fn configurations(panda: &RobotModel, n: usize) -> Vec<Vec<f64>> {
     let (lo, hi) = panda.position_limits();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
     let mut configurations = vec![panda.configuration("ready").unwrap().to_vec()];
-    for _ in 0..99 {
+    for _ in 1..n {
         configurations.push(
             (0..panda.nq())
                 .map(|d| rng.random_range(lo[d]..=hi[d]))
                 .collect(),
         );
     }
+    configurations
+}
+
+#[test]
+fn the_capsules_cover_franka_collision_meshes_within_the_measured_protrusion() {
+    let panda = astra_robots::panda();
+    let configurations = configurations(&panda, 100);
     let vertices = protrusions(&panda, &meshes(&panda, false), &configurations);
     let surface = protrusions(&panda, &meshes(&panda, true), &configurations);
     println!(
@@ -218,4 +237,137 @@ fn the_capsules_cover_franka_collision_meshes_within_the_measured_protrusion() {
             report(&surface)
         );
     }
+}
+
+/// How far (m) `p` lies outside the convex polyhedron `hull` (its faces' planes; ≤ 0 inside):
+/// exact inside and on faces, a lower bound of the distance outside. Not parry's point
+/// projection: on these hulls its GJK puts some of their own vertices 12 mm outside.
+fn outside_hull(hull: &ConvexPolyhedron, p: Vector) -> f32 {
+    hull.faces()
+        .iter()
+        .map(|f| {
+            let v = hull.points()
+                [hull.vertices_adj_to_face()[f.first_vertex_or_edge as usize] as usize];
+            f.normal.dot(p - v)
+        })
+        .fold(f32::NEG_INFINITY, f32::max)
+}
+
+/// The mesh model (`panda_meshes`) covers the meshes read from the repository's files by
+/// construction: every point of a link's surface (vertices and the 5 mm grid) inside its hull,
+/// which is grown by the margin, so a checker that keeps those shapes clear keeps the real
+/// arm `safety_margin` clear (less the motion check's resolution). Fails if a built-in mesh
+/// sits on the wrong link or in the wrong frame, or the growth is lost.
+#[test]
+fn the_mesh_model_covers_franka_collision_meshes_with_no_protrusion() {
+    let model = astra_robots::panda_meshes();
+    let margin = model.safety_margin();
+    assert!((margin - 0.01).abs() < 1e-12);
+    for (link, points) in meshes(&model, true) {
+        let name = &model.link(link).name;
+        let shapes: Vec<_> = model
+            .collision_shapes()
+            .iter()
+            .filter(|c| c.link == link)
+            .collect();
+        assert_eq!(shapes.len(), 1, "{name}");
+        assert_eq!(
+            shapes[0].origin,
+            nalgebra::IsometryMatrix3::identity(),
+            "{name}"
+        );
+        let Geometry::RoundedMesh { radius, .. } = shapes[0].geometry else {
+            panic!("{name}: {}", shapes[0].geometry.kind());
+        };
+        assert_eq!(radius, margin, "{name}");
+        let round = shapes[0]
+            .shape
+            .as_round_convex_polyhedron()
+            .expect("a rounded hull");
+        assert!(
+            (f64::from(round.border_radius) - margin).abs() < 1e-7,
+            "{name}"
+        );
+        let worst = points
+            .iter()
+            .map(|p| {
+                outside_hull(
+                    &round.inner_shape,
+                    Vector::new(p.x as f32, p.y as f32, p.z as f32),
+                )
+            })
+            .fold(f32::NEG_INFINITY, f32::max);
+        assert!(
+            f64::from(worst) <= TOLERANCE,
+            "{name}: a point {:.3} mm outside",
+            1000.0 * worst
+        );
+    }
+}
+
+/// For every pair of links the mesh model checks (not in its allowed pairs), the share of
+/// `configurations` in which their shapes intersect.
+fn self_contacts(model: &RobotModel, configurations: &[Vec<f64>]) -> Vec<(String, String, f64)> {
+    let mut data = KinematicsData::new(model);
+    let shapes = model.collision_shapes();
+    let mut pairs: Vec<(LinkId, LinkId, usize)> = Vec::new();
+    for (i, a) in shapes.iter().enumerate() {
+        for b in &shapes[i + 1..] {
+            if a.link != b.link
+                && !model.is_collision_allowed(a.link, b.link)
+                && !pairs.iter().any(|p| (p.0, p.1) == (a.link, b.link))
+            {
+                pairs.push((a.link, b.link, 0));
+            }
+        }
+    }
+    for q in configurations {
+        forward_kinematics(model, &mut data, q).unwrap();
+        for p in pairs.iter_mut() {
+            let touch = shapes.iter().filter(|c| c.link == p.0).any(|a| {
+                shapes.iter().filter(|c| c.link == p.1).any(|b| {
+                    parry3d::query::intersection_test(
+                        &to_parry_pose(&(data.pose(a.link) * a.origin)),
+                        a.shape.as_ref(),
+                        &to_parry_pose(&(data.pose(b.link) * b.origin)),
+                        b.shape.as_ref(),
+                    )
+                    .unwrap()
+                    .intersecting
+                })
+            });
+            p.2 += usize::from(touch);
+        }
+    }
+    pairs
+        .into_iter()
+        .map(|(a, b, n)| {
+            (
+                model.link(a).name.clone(),
+                model.link(b).name.clone(),
+                n as f64 / configurations.len() as f64,
+            )
+        })
+        .collect()
+}
+
+/// The mesh model needs no allowed pair beyond the capsules' (links joined by a joint, the
+/// fingers, link1/link3): the named configurations are free, and no pair it checks touches in
+/// most configurations (measured over 2000: link5/link7 22 %, link5/hand 14 %, the rest under
+/// 2 %; the capsules 3 % and 6 %: the hull of link 5 holds its elbow housing).
+#[test]
+fn the_mesh_model_is_free_of_itself_where_the_arm_can_be() {
+    let model = astra_robots::panda_meshes();
+    for name in ["ready", "extended", "ready_open"] {
+        let q = model.configuration(name).unwrap().to_vec();
+        let hit: Vec<_> = self_contacts(&model, &[q])
+            .into_iter()
+            .filter(|p| p.2 > 0.0)
+            .collect();
+        assert!(hit.is_empty(), "{name}: {hit:?}");
+    }
+    let mut c = self_contacts(&model, &configurations(&model, 500));
+    c.sort_by(|a, b| b.2.total_cmp(&a.2));
+    println!("self contacts of the mesh model over 500 configurations: {c:?}");
+    assert!(c[0].2 < 0.4, "{c:?}");
 }

@@ -155,7 +155,7 @@ pub fn evaluate_split(
     let split: &Split = suite
         .split(split)
         .ok_or_else(|| EvalError::UnknownSplit(split.to_string()))?;
-    let model = astra_robots::panda();
+    let model = suite.robot();
     for_each_episode(
         suite,
         split,

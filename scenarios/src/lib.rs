@@ -33,4 +33,4 @@ pub mod suite;
 pub use action::{ACTION_DIMS, ACTION_NAMES, ActionError, ActionSpace, Bins, Gripper, Keypose};
 pub use catalogue::{Catalogue, CatalogueError};
 pub use language::Tokenizer;
-pub use suite::{ResolveError, Split, Suite, Task};
+pub use suite::{CollisionModel, ResolveError, Split, Suite, Task};

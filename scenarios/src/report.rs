@@ -638,6 +638,12 @@ pub fn suite_hash(suite: &crate::Suite) -> String {
     if suite.raise_grasps {
         h = fnv1a(h, b"raise_grasps=true");
     }
+    if suite.collision_model != crate::suite::CollisionModel::Capsules {
+        h = fnv1a(
+            h,
+            format!("collision_model={}", suite.collision_model.name()).as_bytes(),
+        );
+    }
     format!("{h:016x}")
 }
 

@@ -10,6 +10,7 @@
 //! catalogue = "../catalogue.toml"  # optional: default the built-in catalogue
 //! rolling_resistance = 0.001   # optional (m): the simulator's, default SimOptions' (1 mm)
 //! raise_grasps = true          # optional: grasp goals the palm would reach raised (default false)
+//! collision_model = "meshes"   # optional: the robot the executor plans for (default "capsules")
 //!
 //! [[split]]                    # what is evaluated: a task group with a distractor count
 //! name = "seen_2_4"
@@ -305,6 +306,42 @@ pub struct Suite {
     /// Whether the executor raises a goal of the empty hand at which it would touch the object
     /// it goes for with more than its fingers ([`crate::episode::EpisodeParams::raise_grasps`]; default false).
     pub raise_grasps: bool,
+    /// The robot model of this suite's episodes: what the executor plans for and the
+    /// simulator moves ([`Suite::robot`]).
+    pub collision_model: CollisionModel,
+}
+
+/// Which collision shapes the built-in Panda has in a suite's episodes (the suite's
+/// `collision_model`, `astra eval --collision-model`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CollisionModel {
+    /// [`astra_robots::panda`]: capsules grown by the 1 cm margin; Franka's meshes stick out
+    /// of them by up to 6 cm (link 5's elbow housing, `robots/tests/collision_meshes.rs`).
+    #[default]
+    Capsules,
+    /// [`astra_robots::panda_meshes`]: the convex hulls of Franka's collision meshes grown by
+    /// the margin, so the real arm stays the margin clear of what the plan avoids; slower to
+    /// check.
+    Meshes,
+}
+
+impl CollisionModel {
+    /// Its name in suite files and on the command line: `capsules`, `meshes`.
+    pub fn name(self) -> &'static str {
+        match self {
+            CollisionModel::Capsules => "capsules",
+            CollisionModel::Meshes => "meshes",
+        }
+    }
+
+    /// The built-in Panda with these collision shapes.
+    pub fn robot(self) -> astra_robots::RobotModel {
+        match self {
+            CollisionModel::Capsules => astra_robots::panda(),
+            CollisionModel::Meshes => astra_robots::panda_meshes(),
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -331,6 +368,8 @@ struct RawHeader {
     rolling_resistance: Option<f64>,
     #[serde(default)]
     raise_grasps: bool,
+    #[serde(default)]
+    collision_model: CollisionModel,
 }
 
 fn default_steps() -> usize {
@@ -616,7 +655,14 @@ impl Suite {
             catalogue,
             rolling_resistance: raw.suite.rolling_resistance,
             raise_grasps: raw.suite.raise_grasps,
+            collision_model: raw.suite.collision_model,
         })
+    }
+
+    /// The robot of this suite's episodes: the built-in Panda with the suite's
+    /// [`Suite::collision_model`].
+    pub fn robot(&self) -> astra_robots::RobotModel {
+        self.collision_model.robot()
     }
 
     /// A task by name.

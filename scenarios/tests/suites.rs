@@ -440,3 +440,44 @@ fn a_suites_raise_grasps_reaches_its_episodes_and_its_hash() {
         "{e}"
     );
 }
+
+/// `collision_model = "meshes"` gives the suite's episodes the mesh model (its robot's links
+/// are rounded hulls) and the suite another hash; capsules by default, where the hash is as
+/// before the setting existed; an unknown model is an error naming the line.
+#[test]
+fn a_suites_collision_model_reaches_its_robot_and_its_hash() {
+    use astra_scenarios::CollisionModel;
+    use astra_scenarios::report::suite_hash;
+    let text = std::fs::read_to_string(dir().join("suites/train.toml")).unwrap();
+    let with = |line: &str| {
+        text.replacen(
+            "[suite]\nname = \"train\"",
+            &format!("[suite]\nname = \"train\"\n{line}"),
+            1,
+        )
+    };
+    let plain = Suite::from_toml_str(&text, "train.toml", None).unwrap();
+    let capsules =
+        Suite::from_toml_str(&with("collision_model = \"capsules\""), "train.toml", None).unwrap();
+    let meshes =
+        Suite::from_toml_str(&with("collision_model = \"meshes\""), "train.toml", None).unwrap();
+    assert_eq!(plain.collision_model, CollisionModel::Capsules);
+    assert_eq!(meshes.collision_model, CollisionModel::Meshes);
+    assert_eq!(suite_hash(&plain), suite_hash(&capsules));
+    assert_ne!(suite_hash(&plain), suite_hash(&meshes));
+    let kinds = |s: &Suite| {
+        s.robot()
+            .collision_shapes()
+            .iter()
+            .filter(|c| c.geometry.kind() == "rounded_mesh")
+            .count()
+    };
+    assert_eq!((kinds(&plain), kinds(&meshes)), (0, 9));
+    let e = Suite::from_toml_str(&with("collision_model = \"cubes\""), "train.toml", None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("train.toml: top level, line 6") && e.contains("unknown variant `cubes`"),
+        "{e}"
+    );
+}

@@ -143,6 +143,12 @@ pub struct RunArgs {
     /// Injected failures: the policy's first K grasps close beside the object.
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
+    /// The robot's collision shapes in the episodes (default: the suite's `collision_model`,
+    /// capsules unless it says otherwise): `meshes` plans for the hulls of Franka's own
+    /// collision meshes grown by 1 cm, which cover the real arm (the capsules leave up to 6 cm
+    /// of it outside), and simulates those hulls.
+    #[arg(long, value_enum)]
+    collision_model: Option<CollisionArg>,
     /// Write an animated GIF of the episode (320×240, 10 frames per simulated second; each
     /// decision, its keypose and how it ended drawn across the top, the verdict at the end).
     #[arg(long)]
@@ -187,6 +193,12 @@ pub struct EvalArgs {
     /// recovery: the success rate is then the share of injected failures recovered).
     #[arg(long, default_value_t = 0)]
     miss_first: usize,
+    /// The robot's collision shapes in the episodes (default: the suite's `collision_model`,
+    /// capsules unless it says otherwise): `meshes` plans for the hulls of Franka's own
+    /// collision meshes grown by 1 cm, which cover the real arm (the capsules leave up to 6 cm
+    /// of it outside), and simulates those hulls.
+    #[arg(long, value_enum)]
+    collision_model: Option<CollisionArg>,
     /// Write every failed episode to FILE, one JSON object per line (split, index, task, seed,
     /// why, its cause, the first grasp's errors, the object nearest each grasp that closed,
     /// decisions, grasp attempts): `astra run SUITE --split S --task T --seed SEED` replays one.
@@ -263,10 +275,40 @@ fn load_suite(path: &Path) -> anyhow::Result<Suite> {
     Ok(Suite::from_file(path)?)
 }
 
+/// `--collision-model`: [`astra_mpc::scenarios::CollisionModel`] on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CollisionArg {
+    /// The capsules of the built-in Panda.
+    Capsules,
+    /// The hulls of Franka's collision meshes, grown by the margin.
+    Meshes,
+}
+
+impl CollisionArg {
+    fn name(self) -> &'static str {
+        match self {
+            CollisionArg::Capsules => "capsules",
+            CollisionArg::Meshes => "meshes",
+        }
+    }
+
+    /// Sets the suite's collision model (results then carry the suite hash of the suite as
+    /// run, so a table tells the two apart).
+    fn apply(arg: Option<Self>, suite: &mut Suite) {
+        if let Some(a) = arg {
+            suite.collision_model = match a {
+                CollisionArg::Capsules => astra_mpc::scenarios::CollisionModel::Capsules,
+                CollisionArg::Meshes => astra_mpc::scenarios::CollisionModel::Meshes,
+            };
+        }
+    }
+}
+
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let suite = load_suite(&args.file)?;
+    let mut suite = load_suite(&args.file)?;
+    CollisionArg::apply(args.collision_model, &mut suite);
     let (split, task) = suite.resolve(args.task.as_deref(), args.split.as_deref(), args.seed)?;
-    let model = astra_mpc::robots::panda();
+    let model = suite.robot();
     let acting = Acting::load(args.policy, args.checkpoint.as_ref(), &suite)?;
     let mut policy = make_policy(
         &acting,
@@ -553,7 +595,7 @@ fn render_failures(
 ) -> anyhow::Result<()> {
     use astra_mpc::scenarios::gallery::{self, Entry};
     use rayon::prelude::*;
-    let model = astra_mpc::robots::panda();
+    let model = suite.robot();
     let camera = Camera::tabletop(320, 240);
     let progress = Progress::new(failed.len(), "failures rendered", args.json);
     let mut policy_args = format!("--policy {}", args.policy.name());
@@ -565,6 +607,9 @@ fn render_failures(
     }
     if args.miss_first > 0 {
         policy_args.push_str(&format!(" --miss-first {}", args.miss_first));
+    }
+    if let Some(c) = args.collision_model {
+        policy_args.push_str(&format!(" --collision-model {}", c.name()));
     }
     let entries: Vec<anyhow::Result<Entry>> = failed
         .par_iter()
@@ -645,7 +690,8 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         return merge(&args.merge, args.json);
     }
     let path = args.suite.as_ref().context("a suite file is required")?;
-    let suite = load_suite(path)?;
+    let mut suite = load_suite(path)?;
+    CollisionArg::apply(args.collision_model, &mut suite);
     let splits: Vec<String> = if args.splits.is_empty() {
         suite.splits.iter().map(|s| s.name.clone()).collect()
     } else {

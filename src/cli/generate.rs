@@ -198,7 +198,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     vocab
         .save(args.out.join("vocab.txt"))
         .context("writing the vocabulary")?;
-    let model = astra_mpc::robots::panda();
+    let model = suite.robot();
     let progress = Progress::new(indices.len(), "episodes", false);
     let wall = Instant::now();
     let rows: Vec<Written> = for_each_episode(

@@ -173,6 +173,16 @@ fn geometry_json(g: &Geometry) -> Value {
         Geometry::ConvexMesh { source, points } => {
             json!({"shape": "mesh", "file": source.display().to_string(), "hull_points": points.len()})
         }
+        Geometry::RoundedMesh {
+            source,
+            points,
+            radius,
+        } => json!({
+            "shape": "rounded_mesh",
+            "file": source.display().to_string(),
+            "hull_points": points.len(),
+            "radius": radius,
+        }),
         Geometry::ConvexHull { points } => json!({"shape": "hull", "hull_points": points.len()}),
         Geometry::Compound { parts } => json!({
             "shape": "compound",
@@ -197,6 +207,15 @@ fn geometry_text(g: &Geometry) -> String {
                 source.display()
             )
         }
+        Geometry::RoundedMesh {
+            source,
+            points,
+            radius,
+        } => format!(
+            "mesh hull of {} points grown by {radius:.4} ({})",
+            points.len(),
+            source.display()
+        ),
         Geometry::ConvexHull { points } => format!("hull of {} points", points.len()),
         Geometry::Compound { parts } => format!("compound of {} parts", parts.len()),
     }
