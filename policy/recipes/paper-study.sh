@@ -114,12 +114,17 @@ for seed in $TRAIN_SEEDS; do
     name=$row
     [ "$seed" = 0 ] || name=$row-s$seed
     run=$WORK/$name
-    stage "2. $name: policy/configs/paper/$row.toml, $EPOCHS epochs, training seed $seed"
-    train "$run" "policy/configs/paper/$row.toml" "$EPOCHS" "$seed" "$WORK/dart0" "$WORK/miss0"
     ckpt=$CHECKPOINTS/$name
-    [ -f "$ckpt/model.safetensors" ] && [ -f "$ckpt/config.json" ] && [ -f "$ckpt/vocab.txt" ] ||
+    # A row whose export is already there (committed by an earlier run: work/ does not
+    # outlive a machine) is not trained again: training is deterministic by its seed.
+    if [ -f "$ckpt/model.safetensors" ] && [ -f "$ckpt/config.json" ] && [ -f "$ckpt/vocab.txt" ]; then
+      stage "2. $name: exported before ($ckpt), not trained again"
+    else
+      stage "2. $name: policy/configs/paper/$row.toml, $EPOCHS epochs, training seed $seed"
+      train "$run" "policy/configs/paper/$row.toml" "$EPOCHS" "$seed" "$WORK/dart0" "$WORK/miss0"
       "$ASTRA" policy export --checkpoint "$run/best" --out "$ckpt" --f16 --name "paper-$name" \
         --recipe "ROWS=$row TRAIN_SEEDS=$seed bash policy/recipes/paper-study.sh"
+    fi
     stage "3. $name: evaluation suite, $EPISODES per split, seed $EVAL_SEED"
     evaluate "$RESULTS/$name.json" "$ckpt" "$EPISODES"
   done
