@@ -10,6 +10,18 @@ use astra_robots::{KinematicsData, RobotModel, forward_kinematics, frame_pose};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
+/// Whether two placed parry shapes intersect (parry's exact test).
+fn touch(
+    pa: &parry3d::math::Pose,
+    a: &dyn parry3d::shape::Shape,
+    pb: &parry3d::math::Pose,
+    b: &dyn parry3d::shape::Shape,
+) -> bool {
+    parry3d::query::intersection_test(pa, a, pb, b)
+        .unwrap()
+        .intersecting
+}
+
 /// Brute force: every moving robot shape against every scene body, every non-allowed shape pair,
 /// exact parry tests, no bounds. Returns the colliding pairs by name (sorted within a pair),
 /// each once.
@@ -37,15 +49,12 @@ fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> Vec<(String, Str
             continue;
         }
         for b in scene.bodies() {
-            if parry3d::query::intersection_test(
+            if touch(
                 &pose(s),
                 s.shape.as_ref(),
                 &to_parry_pose(&b.pose),
                 b.shape.as_ref(),
-            )
-            .unwrap()
-            .intersecting
-            {
+            ) {
                 hit(&model.link(s.link).name, &b.name);
             }
         }
@@ -55,15 +64,7 @@ fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> Vec<(String, Str
             if model.is_collision_allowed(a.link, b.link) {
                 continue;
             }
-            if parry3d::query::intersection_test(
-                &pose(a),
-                a.shape.as_ref(),
-                &pose(b),
-                b.shape.as_ref(),
-            )
-            .unwrap()
-            .intersecting
-            {
+            if touch(&pose(a), a.shape.as_ref(), &pose(b), b.shape.as_ref()) {
                 hit(&model.link(a.link).name, &model.link(b.link).name);
             }
         }
@@ -492,14 +493,7 @@ fn self_contact(model: &RobotModel, thin: &RobotModel, q: &[f64]) -> bool {
     shapes.iter().enumerate().any(|(i, a)| {
         shapes[i + 1..].iter().any(|b| {
             !model.is_collision_allowed(a.link, b.link)
-                && parry3d::query::intersection_test(
-                    &pose(a),
-                    a.shape.as_ref(),
-                    &pose(b),
-                    b.shape.as_ref(),
-                )
-                .unwrap()
-                .intersecting
+                && touch(&pose(a), a.shape.as_ref(), &pose(b), b.shape.as_ref())
         })
     })
 }

@@ -285,10 +285,10 @@ pub enum CollisionArg {
 }
 
 impl CollisionArg {
-    fn name(self) -> &'static str {
+    fn model(self) -> astra_mpc::scenarios::CollisionModel {
         match self {
-            CollisionArg::Capsules => "capsules",
-            CollisionArg::Meshes => "meshes",
+            CollisionArg::Capsules => astra_mpc::scenarios::CollisionModel::Capsules,
+            CollisionArg::Meshes => astra_mpc::scenarios::CollisionModel::Meshes,
         }
     }
 
@@ -296,10 +296,7 @@ impl CollisionArg {
     /// run, so a table tells the two apart).
     fn apply(arg: Option<Self>, suite: &mut Suite) {
         if let Some(a) = arg {
-            suite.collision_model = match a {
-                CollisionArg::Capsules => astra_mpc::scenarios::CollisionModel::Capsules,
-                CollisionArg::Meshes => astra_mpc::scenarios::CollisionModel::Meshes,
-            };
+            suite.collision_model = a.model();
         }
     }
 }
@@ -609,7 +606,7 @@ fn render_failures(
         policy_args.push_str(&format!(" --miss-first {}", args.miss_first));
     }
     if let Some(c) = args.collision_model {
-        policy_args.push_str(&format!(" --collision-model {}", c.name()));
+        policy_args.push_str(&format!(" --collision-model {}", c.model().name()));
     }
     let entries: Vec<anyhow::Result<Entry>> = failed
         .par_iter()
