@@ -215,13 +215,8 @@ pub const SELF_BORDER_M: f64 = 0.0025;
 fn self_shape(geometry: &astra_robots::Geometry, shape: &SharedShape) -> SharedShape {
     match geometry {
         astra_robots::Geometry::RoundedMesh { radius, .. } if *radius > SELF_BORDER_M => {
-            match shape.as_round_convex_polyhedron() {
-                Some(r) => SharedShape::new(parry3d::shape::RoundShape {
-                    inner_shape: r.inner_shape.clone(),
-                    border_radius: SELF_BORDER_M as f32,
-                }),
-                None => shape.clone(),
-            }
+            astra_robots::geometry::rounded_hull_with_border(shape, SELF_BORDER_M)
+                .unwrap_or_else(|| shape.clone())
         }
         _ => shape.clone(),
     }

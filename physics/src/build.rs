@@ -313,15 +313,9 @@ pub(crate) fn without_margin(shape: &SharedShape, margin: f64) -> SharedShape {
     } else if let Some(b) = shape.as_ball() {
         SharedShape::ball(shrunk(b.radius))
     } else if let Some(r) = shape.as_round_convex_polyhedron() {
-        let border = r.border_radius - margin as f32;
-        if border > 1e-6 {
-            SharedShape::new(rapier3d::parry::shape::RoundShape {
-                inner_shape: r.inner_shape.clone(),
-                border_radius: border,
-            })
-        } else {
-            SharedShape::new(r.inner_shape.clone())
-        }
+        let border = f64::from(r.border_radius) - margin;
+        astra_robots::geometry::rounded_hull_with_border(shape, border)
+            .unwrap_or_else(|| shape.clone())
     } else {
         shape.clone()
     }

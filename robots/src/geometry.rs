@@ -162,21 +162,13 @@ impl Geometry {
                 if is_flat(points) {
                     return None;
                 }
-                let pts: Vec<Vector> = points
-                    .iter()
-                    .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
-                    .collect();
-                return SharedShape::convex_hull(&pts);
+                return SharedShape::convex_hull(&to_f32(points));
             }
             Geometry::RoundedMesh { points, radius, .. } => {
                 if is_flat(points) || !(radius.is_finite() && *radius > 0.0) {
                     return None;
                 }
-                let pts: Vec<Vector> = points
-                    .iter()
-                    .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
-                    .collect();
-                return SharedShape::round_convex_hull(&pts, *radius as f32);
+                return SharedShape::round_convex_hull(&to_f32(points), *radius as f32);
             }
             Geometry::Compound { .. } => return self.compound_to_parry(),
         })
@@ -220,6 +212,32 @@ impl Geometry {
                 .fold(0.0, f64::max),
         }
     }
+}
+
+/// Points in parry's single precision.
+fn to_f32(points: &[Point3<f64>]) -> Vec<Vector> {
+    points
+        .iter()
+        .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect()
+}
+
+/// The same hull with another border: `shape`, a rounded convex hull (the parry shape of a
+/// [`Geometry::RoundedMesh`]), with its border radius set to `border` (m), or the bare hull
+/// when `border` is at most 1 µm (so also when a margin taken off leaves nothing). `None` for
+/// any other shape. The physics builds the arm's colliders with it (the hull without the
+/// safety margin) and the collision checker the arm's shapes against itself
+/// (`astra_control::collision::SELF_BORDER_M`).
+pub fn rounded_hull_with_border(shape: &SharedShape, border: f64) -> Option<SharedShape> {
+    let r = shape.as_round_convex_polyhedron()?;
+    Some(if border > 1e-6 {
+        SharedShape::new(parry3d::shape::RoundShape {
+            inner_shape: r.inner_shape.clone(),
+            border_radius: border as f32,
+        })
+    } else {
+        SharedShape::new(r.inner_shape.clone())
+    })
 }
 
 /// Whether the points lie (numerically) on a plane or a line: their covariance has a
@@ -389,6 +407,32 @@ mod tests {
         let b = parse_stl(ascii.as_bytes()).unwrap();
         assert_eq!(a, b);
         assert_eq!(a[2], [0.0, 2.0, 0.0]);
+    }
+
+    #[test]
+    fn another_border_keeps_the_hull_and_changes_only_the_border() {
+        // A unit cube's corners grown by 1 cm: the point 1.5 cm beyond a face is outside it,
+        // inside it with a 2 cm border, and 5 mm beyond the face is outside the bare hull.
+        let corners: Vec<Point3<f64>> = (0..8)
+            .map(|i| Point3::new((i & 1) as f64, (i >> 1 & 1) as f64, (i >> 2 & 1) as f64))
+            .collect();
+        let g = Geometry::RoundedMesh {
+            source: "cube".into(),
+            points: corners,
+            radius: 0.01,
+        };
+        let round = g.to_parry().unwrap();
+        let inside = |s: &SharedShape, d: f32| {
+            let p = parry3d::math::Vector::new(1.0 + d, 0.5, 0.5);
+            s.contains_local_point(p)
+        };
+        assert!(inside(&round, 0.009) && !inside(&round, 0.015));
+        let wider = rounded_hull_with_border(&round, 0.02).unwrap();
+        assert!(inside(&wider, 0.015) && !inside(&wider, 0.025));
+        let bare = rounded_hull_with_border(&round, 0.0).unwrap();
+        assert!(bare.as_convex_polyhedron().is_some());
+        assert!(inside(&bare, -0.001) && !inside(&bare, 0.005));
+        assert!(rounded_hull_with_border(&SharedShape::ball(0.1), 0.01).is_none());
     }
 
     #[test]
