@@ -5,7 +5,11 @@
 //! policy's decision latency, wall time per episode, passes per decision). A row whose
 //! cells hold another episode count than the other rows', or that was run on another suite
 //! (path or content hash, [`suite_hash`]), another simulator or another seed, is flagged, not
-//! hidden.
+//! hidden. Where the folder holds the rows of the paper's ablation (named as in
+//! `policy/recipes/paper-study.sh`), each of the paper's orderings ([`PAPER_ORDERINGS`]) is
+//! checked against them: the difference with its Newcombe 95 % interval, whether it holds, is
+//! reversed or is not resolved by the episodes behind it, and for one that does not hold, the
+//! failure causes that differ most.
 //!
 //! ```
 //! use astra_scenarios::report::Report;
@@ -369,6 +373,55 @@ impl Report {
         }
     }
 
+    /// The row named `name`.
+    pub fn row(&self, name: &str) -> Option<&Row> {
+        self.rows.iter().find(|r| r.name == name)
+    }
+
+    /// Each of the paper's orderings ([`PAPER_ORDERINGS`]) whose two rows are both here,
+    /// checked: over all episodes and by difficulty.
+    pub fn orderings(&self) -> Vec<Checked> {
+        PAPER_ORDERINGS
+            .iter()
+            .filter_map(|o| {
+                let (a, b) = (self.row(o.better)?, self.row(o.worse)?);
+                let measure = |over: &str, ca: Cell, cb: Cell| {
+                    let difference = difference(ca, cb);
+                    Measured {
+                        over: over.to_string(),
+                        cells: (ca, cb),
+                        difference,
+                        verdict: Verdict::of(difference.1),
+                    }
+                };
+                let mut measured = vec![measure("overall", a.overall, b.overall)];
+                for d in Difficulty::ALL {
+                    if let (Some(ca), Some(cb)) = (a.difficulty.get(&d), b.difficulty.get(&d)) {
+                        measured.push(measure(d.name(), *ca, *cb));
+                    }
+                }
+                let mut causes = Vec::new();
+                if measured[0].verdict != Verdict::Holds {
+                    let mut names: Vec<&String> = a.failures.keys().collect();
+                    names.extend(b.failures.keys().filter(|k| !a.failures.contains_key(*k)));
+                    for c in names {
+                        let n = |r: &Row| r.failures.get(c).copied().unwrap_or(0) as i64;
+                        let more = n(a) - n(b);
+                        if more != 0 {
+                            causes.push((c.clone(), more));
+                        }
+                    }
+                    causes.sort_by_key(|(c, more)| (std::cmp::Reverse(*more), c.clone()));
+                }
+                Some(Checked {
+                    ordering: *o,
+                    measured,
+                    causes,
+                })
+            })
+            .collect()
+    }
+
     /// The tables as Markdown: by split, by difficulty, regrasps and failures; then the flags.
     pub fn markdown(&self) -> String {
         let mut out = String::new();
@@ -436,6 +489,91 @@ impl Report {
                     .map(|c| r.failures.get(c).copied().unwrap_or(0).to_string()),
             );
             out.push_str(&line(cells));
+        }
+        // The paper's orderings.
+        let checked = self.orderings();
+        if !checked.is_empty() {
+            out.push_str(
+                "\nThe paper's orderings: better less worse, percentage points (Newcombe 95 % \
+                 interval), over all episodes and by difficulty; the paper's own difference \
+                 (its ablation table: seen tasks, 2-4 distractors) beside it.\n\n",
+            );
+            let head = [
+                "paper: better > worse",
+                "claim",
+                "over",
+                "measured",
+                "difference, pp",
+                "verdict",
+                "paper, pp",
+            ];
+            out.push_str(&line(head.iter().map(|h| h.to_string()).collect()));
+            out.push_str(&line(head.iter().map(|_| "---".to_string()).collect()));
+            for c in &checked {
+                for (k, m) in c.measured.iter().enumerate() {
+                    let (d, (lo, hi)) = m.difference;
+                    let level = Difficulty::ALL.iter().position(|l| l.name() == m.over);
+                    let paper = match (c.ordering.paper, level) {
+                        (Some(p), Some(i)) => format!("{:+.1}", p[i].0 - p[i].1),
+                        _ => "-".into(),
+                    };
+                    let verdict = if m.verdict == Verdict::Holds {
+                        m.verdict.name().to_string()
+                    } else {
+                        format!("**{}**", m.verdict.name())
+                    };
+                    out.push_str(&line(vec![
+                        if k == 0 {
+                            format!("`{}` > `{}`", c.ordering.better, c.ordering.worse)
+                        } else {
+                            String::new()
+                        },
+                        if k == 0 {
+                            c.ordering.claim.to_string()
+                        } else {
+                            String::new()
+                        },
+                        m.over.clone(),
+                        format!(
+                            "{}/{} vs {}/{}",
+                            m.cells.0.successes,
+                            m.cells.0.episodes,
+                            m.cells.1.successes,
+                            m.cells.1.episodes
+                        ),
+                        format!(
+                            "{:+.1} ({:+.1} to {:+.1})",
+                            100.0 * d,
+                            100.0 * lo,
+                            100.0 * hi
+                        ),
+                        verdict,
+                        paper,
+                    ]));
+                }
+            }
+            let differ: Vec<&Checked> = checked.iter().filter(|c| !c.causes.is_empty()).collect();
+            if !differ.is_empty() {
+                out.push_str(
+                    "\nWhere the paper's ordering does not hold over all episodes, the failures \
+                     that set the two rows apart (episodes the paper's better row failed more, \
+                     or fewer, by cause):\n\n",
+                );
+                for c in differ {
+                    let causes: Vec<String> = c
+                        .causes
+                        .iter()
+                        .map(|(cause, more)| format!("{cause} {more:+}"))
+                        .collect();
+                    out.push_str(&format!(
+                        "- `{}` vs `{}` ({}): {}\n",
+                        c.ordering.better,
+                        c.ordering.worse,
+                        c.measured[0].verdict.name(),
+                        causes.join(", ")
+                    ));
+                }
+            }
         }
         // 4. Speed.
         out.push_str(
@@ -532,7 +670,9 @@ impl Report {
     /// "suite_hash", "seed", "miss_first", "splits": {NAME: {"episodes", "successes",
     /// "success_rate", "ci95"}}, "overall", "difficulty", "regrasps_per_episode", "failures",
     /// "decisions", "decision_ms_p50", "decision_ms_p95", "episode_wall_s", "model", "flags"}],
-    /// "skipped"}`.
+    /// "skipped", "orderings": [{"better", "worse", "claim", "measured": [{"over", "better",
+    /// "worse", "difference", "ci95", "verdict"}], "causes": [{"cause", "better_less_worse"}]}]}`
+    /// (see [`Report::orderings`]).
     pub fn json(&self) -> Value {
         let cell = |c: &Cell| {
             let (lo, hi) = c.ci95();
@@ -567,8 +707,163 @@ impl Report {
                 "flags": r.flags,
             })).collect::<Vec<_>>(),
             "skipped": self.skipped.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "orderings": self.orderings().iter().map(|c| json!({
+                "better": c.ordering.better,
+                "worse": c.ordering.worse,
+                "claim": c.ordering.claim,
+                "measured": c.measured.iter().map(|m| json!({
+                    "over": m.over,
+                    "better": cell(&m.cells.0),
+                    "worse": cell(&m.cells.1),
+                    "difference": m.difference.0,
+                    "ci95": [m.difference.1.0, m.difference.1.1],
+                    "verdict": m.verdict.name(),
+                })).collect::<Vec<_>>(),
+                "causes": c.causes.iter().map(|(k, n)| json!({"cause": k, "better_less_worse": n})).collect::<Vec<_>>(),
+            })).collect::<Vec<_>>(),
         })
     }
+}
+
+/// One ordering of two rows that the paper reports (`shared/astra-paper.tex`: the ablation
+/// table's ManiSkill columns, seen tasks with 2-4 distractors, by difficulty, and the ManiSkill
+/// table): `better` succeeds more often than `worse`. Rows are named as in
+/// `policy/recipes/paper-study.sh`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ordering {
+    /// The row the paper finds better.
+    pub better: &'static str,
+    /// The row the paper finds worse.
+    pub worse: &'static str,
+    /// What the paper concludes from it.
+    pub claim: &'static str,
+    /// The paper's success rates (%) of `better` and `worse` at easy, medium and hard
+    /// (its ablation table), where it reports them.
+    pub paper: Option<[(f64, f64); 3]>,
+}
+
+/// The paper's ablation rows at easy / medium / hard (%, its Table "Ablation study", ManiSkill).
+const PAPER_ASTRA_CDL: [f64; 3] = [93.83, 89.71, 83.50];
+const PAPER_ASTRA: [f64; 3] = [91.33, 88.57, 75.00];
+const PAPER_NO_TRAJECTORY: [f64; 3] = [86.33, 83.71, 76.00];
+const PAPER_NO_QUERIES: [f64; 3] = [86.00, 80.86, 69.00];
+const PAPER_GATO: [f64; 3] = [72.33, 76.00, 67.00];
+
+const fn pair(a: [f64; 3], b: [f64; 3]) -> Option<[(f64, f64); 3]> {
+    Some([(a[0], b[0]), (a[1], b[1]), (a[2], b[2])])
+}
+
+/// The orderings the paper reports between the rows of its ablation: CDL adds success, each
+/// of trajectory attention and action queries adds success, and without both the model is
+/// the Gato-like baseline that Astra beats (its ManiSkill table, every split).
+pub const PAPER_ORDERINGS: [Ordering; 6] = [
+    Ordering {
+        better: "astra-cdl",
+        worse: "astra",
+        claim: "contrastive dynamics learning adds success",
+        paper: pair(PAPER_ASTRA_CDL, PAPER_ASTRA),
+    },
+    Ordering {
+        better: "astra",
+        worse: "no-trajectory",
+        claim: "trajectory attention adds success",
+        paper: pair(PAPER_ASTRA, PAPER_NO_TRAJECTORY),
+    },
+    Ordering {
+        better: "astra",
+        worse: "no-queries",
+        claim: "action queries add success",
+        paper: pair(PAPER_ASTRA, PAPER_NO_QUERIES),
+    },
+    Ordering {
+        better: "no-trajectory",
+        worse: "gato",
+        claim: "action queries add success without trajectory attention",
+        paper: pair(PAPER_NO_TRAJECTORY, PAPER_GATO),
+    },
+    Ordering {
+        better: "no-queries",
+        worse: "gato",
+        claim: "trajectory attention adds success without action queries",
+        paper: pair(PAPER_NO_QUERIES, PAPER_GATO),
+    },
+    Ordering {
+        better: "astra-cdl",
+        worse: "gato",
+        claim: "Astra beats the causal, autoregressive (Gato-like) backbone",
+        paper: pair(PAPER_ASTRA_CDL, PAPER_GATO),
+    },
+];
+
+/// What the measured difference of an [`Ordering`] says about it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// The better row's rate is higher, with the interval of the difference above 0.
+    Holds,
+    /// Its interval holds 0: these episodes cannot tell the two rows apart.
+    NotResolved,
+    /// The worse row's rate is higher, with the interval of the difference below 0.
+    Reversed,
+}
+
+impl Verdict {
+    /// `holds`, `not resolved`, `reversed`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Holds => "holds",
+            Verdict::NotResolved => "not resolved",
+            Verdict::Reversed => "reversed",
+        }
+    }
+
+    /// The verdict of a difference's interval.
+    pub fn of(interval: (f64, f64)) -> Self {
+        if interval.0 > 0.0 {
+            Verdict::Holds
+        } else if interval.1 < 0.0 {
+            Verdict::Reversed
+        } else {
+            Verdict::NotResolved
+        }
+    }
+}
+
+/// The difference of two success rates, `a` less `b` (independent samples), with Newcombe's
+/// hybrid score 95 % interval (Newcombe 1998, "Interval estimation for the difference between
+/// independent proportions", method 10: from the two Wilson intervals).
+pub fn difference(a: Cell, b: Cell) -> (f64, (f64, f64)) {
+    let (pa, pb) = (a.rate(), b.rate());
+    let ((la, ua), (lb, ub)) = (a.ci95(), b.ci95());
+    let d = pa - pb;
+    let lo = d - ((pa - la).powi(2) + (ub - pb).powi(2)).sqrt();
+    let hi = d + ((ua - pa).powi(2) + (pb - lb).powi(2)).sqrt();
+    (d, (lo, hi))
+}
+
+/// One measured difference of an [`Ordering`]: over all episodes, or one difficulty.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measured {
+    /// `overall`, or the difficulty's name.
+    pub over: String,
+    /// The two rows' cells: the paper's better, then its worse.
+    pub cells: (Cell, Cell),
+    /// better less worse, and its 95 % interval.
+    pub difference: (f64, (f64, f64)),
+    /// What that says.
+    pub verdict: Verdict,
+}
+
+/// An [`Ordering`] checked against the rows of a report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checked {
+    /// The ordering.
+    pub ordering: Ordering,
+    /// Over all episodes, then by difficulty (where both rows count it).
+    pub measured: Vec<Measured>,
+    /// Where the overall verdict is not [`Verdict::Holds`]: the failure causes by how many
+    /// more episodes the paper's better row failed of them than its worse row (largest
+    /// first; causes counted equally left out).
+    pub causes: Vec<(String, i64)>,
 }
 
 /// The `split_order` of an `astra eval --json` result (empty where it has none).
@@ -797,6 +1092,104 @@ mod tests {
         bad["model"] = json!({"attention": 3});
         let e = Row::from_json("x", Path::new("x.json"), &bad).expect_err("bad model");
         assert!(e.to_string().contains("`model`"), "{e}");
+    }
+
+    #[test]
+    fn the_difference_interval_is_newcombes() {
+        // Newcombe (1998), Table II, method 10 (hybrid score): 56/70 - 48/80 and 9/10 - 3/10.
+        let c = |successes, episodes| Cell {
+            episodes,
+            successes,
+        };
+        let (d, (lo, hi)) = difference(c(56, 70), c(48, 80));
+        assert!((d - 0.2).abs() < 1e-12);
+        assert!(
+            (lo - 0.0524).abs() < 1e-4 && (hi - 0.3339).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        let (_, (lo, hi)) = difference(c(9, 10), c(3, 10));
+        assert!(
+            (lo - 0.1705).abs() < 1e-4 && (hi - 0.8090).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        // Antisymmetric: swapping the two mirrors the interval.
+        let (d2, (lo2, hi2)) = difference(c(48, 80), c(56, 70));
+        assert!((d2 + 0.2).abs() < 1e-12);
+        assert!((lo2 + 0.3339).abs() < 1e-4 && (hi2 + 0.0524).abs() < 1e-4);
+    }
+
+    #[test]
+    fn the_papers_orderings_are_checked_where_both_rows_are_there() {
+        let with_failures = |mut v: Value, failures: Value| {
+            v["overall"]["failures"] = failures;
+            v
+        };
+        let report = Report::from_rows(vec![
+            // 390/400 against astra's 300/400: holds.
+            row("astra-cdl", &result(1, 200, [195, 195], "h")),
+            row(
+                "astra",
+                &with_failures(
+                    result(1, 200, [150, 150], "h"),
+                    json!({"wrong_object": 60, "dropped": 40}),
+                ),
+            ),
+            // 340/400 against astra's 300: reversed, by fewer wrong objects.
+            row(
+                "no-queries",
+                &with_failures(
+                    result(1, 200, [170, 170], "h"),
+                    json!({"wrong_object": 20, "dropped": 40}),
+                ),
+            ),
+            // 305/400 against astra's 300: not resolved.
+            row("no-trajectory", &result(1, 200, [150, 155], "h")),
+            row("expert", &result(1, 200, [200, 200], "h")),
+        ]);
+        let checked = report.orderings();
+        let names: Vec<(&str, &str)> = checked
+            .iter()
+            .map(|c| (c.ordering.better, c.ordering.worse))
+            .collect();
+        // No gato row: the orderings against it are left out; the order is the paper's.
+        assert_eq!(
+            names,
+            [
+                ("astra-cdl", "astra"),
+                ("astra", "no-trajectory"),
+                ("astra", "no-queries")
+            ]
+        );
+        let verdicts: Vec<Verdict> = checked.iter().map(|c| c.measured[0].verdict).collect();
+        assert_eq!(
+            verdicts,
+            [Verdict::Holds, Verdict::NotResolved, Verdict::Reversed]
+        );
+        // The helper's difficulty (easy: seen_0's cell) is checked beside the whole.
+        assert_eq!(checked[0].measured.len(), 2);
+        assert_eq!(checked[0].measured[1].over, "easy");
+        assert_eq!(checked[0].measured[0].cells.0.successes, 390);
+        assert!((checked[0].measured[0].difference.0 - 0.225).abs() < 1e-12);
+        // Where it holds no causes are listed; where it is reversed, what differs.
+        assert!(checked[0].causes.is_empty());
+        assert_eq!(checked[2].causes, [("wrong_object".to_string(), 40)]);
+        let md = report.markdown();
+        assert!(md.contains("The paper's orderings"), "{md}");
+        assert!(md.contains("| `astra` > `no-queries` | action queries add success | overall | 300/400 vs 340/400 | -10.0"), "{md}");
+        assert!(md.contains("**reversed**") && md.contains("**not resolved**"));
+        // The paper's own easy difference for CDL: 93.83 - 91.33.
+        assert!(md.contains("| +2.5 |"), "{md}");
+        assert!(
+            md.contains("- `astra` vs `no-queries` (reversed): wrong_object +40"),
+            "{md}"
+        );
+        let j = report.json();
+        assert_eq!(j["orderings"][2]["measured"][0]["verdict"], "reversed");
+        assert_eq!(j["orderings"].as_array().map(Vec::len), Some(3));
+        // Without the study's names, no orderings and no section.
+        let other = Report::from_rows(vec![row("a", &result(1, 200, [180, 20], "h"))]);
+        assert!(other.orderings().is_empty());
+        assert!(!other.markdown().contains("The paper's orderings"));
     }
 
     #[test]
