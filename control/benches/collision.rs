@@ -5,7 +5,7 @@
 //! Configurations are random, in limits and collision-free (fixed seed), so no query stops
 //! early at a first hit: the worst case of a planner's validity check. The same for the mesh
 //! model (`astra_robots::panda_meshes`: the hulls of Franka's collision meshes, through
-//! parry's GJK), names ending `_meshes`.
+//! parry's GJK where their enclosing capsules meet), names ending `_meshes`.
 
 use std::hint::black_box;
 use std::path::Path;

@@ -106,6 +106,49 @@ struct RobotShape {
     radius: f64,
     /// Per configuration index: the most any point of the shape moves per unit of that joint.
     lever: Vec<f64>,
+    /// A hull's enclosing capsule, for shapes without a fast path of their own.
+    bound: Option<Bound>,
+}
+
+/// The enclosing capsule of a robot shape that is a convex hull, rounded or not
+/// ([`astra_robots::Geometry::RoundedMesh`], `ConvexMesh`, `ConvexHull`): its core segment
+/// `a`–`b` and radius `core` in the shape frame ([`narrow::enclosing_capsule`] of the hull's
+/// points), grown by the hull's border against the scene (`border`) or the robot's own shapes
+/// (`self_border`, [`SELF_BORDER_M`]). It contains the shape, so where it misses the other
+/// shape (both exact f64 paths), so does the shape, and parry's GJK on the hull is spared;
+/// where it meets it, parry decides. The result is the same either way.
+#[derive(Debug, Clone, Copy)]
+struct Bound {
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    core: f64,
+    border: f64,
+    self_border: f64,
+}
+
+impl Bound {
+    fn of(geometry: &astra_robots::Geometry) -> Option<Self> {
+        let (points, border) = match geometry {
+            astra_robots::Geometry::RoundedMesh { points, radius, .. } => (points, *radius),
+            astra_robots::Geometry::ConvexMesh { points, .. }
+            | astra_robots::Geometry::ConvexHull { points } => (points, 0.0),
+            _ => return None,
+        };
+        let (a, b, core) = narrow::enclosing_capsule(points)?;
+        // As `self_shape` grows it against the robot.
+        let self_border = if border > SELF_BORDER_M {
+            SELF_BORDER_M
+        } else {
+            border
+        };
+        Some(Self {
+            a,
+            b,
+            core,
+            border,
+            self_border,
+        })
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -311,6 +354,10 @@ impl CollisionChecker {
                 prim: Prim::of(&c.geometry),
                 radius: c.geometry.bounding_radius(),
                 lever: Vec::new(),
+                bound: match Prim::of(&c.geometry) {
+                    Prim::Other => Bound::of(&c.geometry),
+                    _ => None,
+                },
             });
         }
         Self {
@@ -560,6 +607,7 @@ impl CollisionChecker {
                 prim: env.prim,
                 radius,
                 lever: Vec::new(),
+                bound: None,
             });
             at = self.env_names.iter().position(|n| n == object);
         }
@@ -650,12 +698,60 @@ impl CollisionChecker {
         }
     }
 
+    /// Robot shape `i` as the exact paths see it against `other`: its [`Bound`] grown by the
+    /// border that applies, else its primitive.
+    fn placed_or_bound(&self, data: &mut CollisionData, i: usize, other: Other) -> Placed {
+        let s = &self.robot[i];
+        match s.bound {
+            Some(b) => {
+                let x = data.kin.pose(s.link) * s.origin;
+                let border = match other {
+                    Other::Env(_) => b.border,
+                    Other::Robot(_) => b.self_border,
+                };
+                Placed::Swept {
+                    p: x.transform_point(&Point3::from(b.a)).coords,
+                    q: x.transform_point(&Point3::from(b.b)).coords,
+                    radius: b.core + border,
+                }
+            }
+            None => {
+                self.ensure_placed(data, i);
+                data.placed[i]
+            }
+        }
+    }
+
+    /// Whether a [`Bound`] shows robot shape `i` and `other` more than `margin` apart (a pair
+    /// without a fast path of its own, where one side is a hull): then parry is not asked.
+    fn bounds_apart(&self, data: &mut CollisionData, i: usize, other: Other, margin: f64) -> bool {
+        let other_bound = match other {
+            Other::Env(_) => false,
+            Other::Robot(j) => self.robot[j].bound.is_some(),
+        };
+        if self.robot[i].bound.is_none() && !other_bound {
+            return false;
+        }
+        let a = self.placed_or_bound(data, i, other);
+        let b = match other {
+            Other::Env(k) => self.env[k].placed,
+            Other::Robot(j) => self.placed_or_bound(data, j, Other::Robot(i)),
+        };
+        narrow::core(&a, &b).is_some_and(|c| {
+            let reach = c.radius + margin;
+            c.dist2 > reach * reach
+        })
+    }
+
     /// Whether robot shape `i` and `other` intersect: the exact f64 fast path when one
-    /// exists, parry otherwise.
+    /// exists, parry otherwise (unless a hull's [`Bound`] already misses).
     fn pair_intersects(&self, data: &mut CollisionData, i: usize, other: Other) -> bool {
         match self.pair_core(data, i, other) {
             Some(c) => c.intersecting(),
             None => {
+                if self.bounds_apart(data, i, other, 0.0) {
+                    return false;
+                }
                 let p = self.pose(data, i);
                 let (q, shape) = self.other_parry(data, other);
                 intersects(&p, self.own_parry(i, other), &q, shape)
@@ -672,13 +768,20 @@ impl CollisionChecker {
         other: Other,
         cutoff: f64,
     ) -> Option<RawContact> {
-        if let Some(c) = self.pair_core(data, i, other) {
-            let reach = c.radius + cutoff;
-            if c.dist2 >= reach * reach {
-                return None;
+        match self.pair_core(data, i, other) {
+            Some(c) => {
+                let reach = c.radius + cutoff;
+                if c.dist2 >= reach * reach {
+                    return None;
+                }
+                if let Some(contact) = separated_contact(&c, cutoff) {
+                    return Some(contact);
+                }
             }
-            if let Some(contact) = separated_contact(&c, cutoff) {
-                return Some(contact);
+            None => {
+                if self.bounds_apart(data, i, other, cutoff) {
+                    return None;
+                }
             }
         }
         let p = self.pose(data, i);

@@ -2,7 +2,9 @@
 //! sphere against capsule, sphere or box. Capsules and spheres are segments (a sphere is a
 //! segment of length zero) swept by a radius, so every supported pair reduces to the distance
 //! between two *cores*: segment–segment or segment–box. Pairs outside this set (box–box,
-//! cylinders, convex hulls) return `None` and go to parry3d's GJK/EPA.
+//! cylinders, convex hulls) return `None` and go to parry3d's GJK/EPA; a robot hull first
+//! tests its enclosing capsule ([`enclosing_capsule`]) here, so parry only sees the pairs
+//! where that capsule meets the other shape.
 //!
 //! These are 10–30× cheaper than parry's generic queries for the same pairs (no GJK
 //! iterations, no f32 round trip) and exact up to f64 rounding.
@@ -264,6 +266,93 @@ pub(crate) fn segment_segment(
     (p1 + d1 * s, p2 + d2 * t)
 }
 
+/// A capsule that contains every one of `points`: core segment `a`–`b` and radius, in the
+/// points' frame. The axis is the best of the points' principal axes (the smallest capsule;
+/// the ball about the points' mean where no axis beats it),
+/// the core line through the centre of a near-minimal circle about the points projected
+/// across it (Bădoiu-Clarkson iterations), the radius the farthest point's distance from that
+/// line, and the core as short as the points allow: a point at axial `t` and distance `ρ` from
+/// the line is inside while `t` is within `√(r² − ρ²)` of the core. `None` of no points or
+/// non-finite ones. The cheap conservative bound the collision checker tests before parry's
+/// GJK on a hull (a rounded hull is inside the capsule grown by its border).
+pub(crate) fn enclosing_capsule(
+    points: &[Point3<f64>],
+) -> Option<(Vector3<f64>, Vector3<f64>, f64)> {
+    if points.is_empty()
+        || points
+            .iter()
+            .any(|p| !p.coords.iter().all(|c| c.is_finite()))
+    {
+        return None;
+    }
+    let n = points.len() as f64;
+    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let cov = points.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
+        let d = p.coords - mean;
+        a + d * d.transpose()
+    }) / n;
+    let eig = cov.symmetric_eigen();
+    // The ball about the mean is a capsule too: the bound never gets worse than the sphere's.
+    let ball = points
+        .iter()
+        .map(|p| (p.coords - mean).norm())
+        .fold(0.0, f64::max);
+    let mut best = Some((
+        4.0 / 3.0 * std::f64::consts::PI * ball.powi(3),
+        (mean, mean, ball),
+    ));
+    for k in 0..3 {
+        let axis = eig.eigenvectors.column(k).normalize();
+        if !axis.iter().all(|c| c.is_finite()) {
+            continue;
+        }
+        let across = |p: &Vector3<f64>| p - axis * axis.dot(p);
+        // Centre of the projections: start at the mean, move toward the farthest point by
+        // 1/(i+1) (Bădoiu-Clarkson), a (1 + 1/√iterations) approximation of the smallest circle.
+        let mut c = across(&mean);
+        for i in 0..1000 {
+            let far = points
+                .iter()
+                .map(|p| across(&p.coords))
+                .max_by(|x, y| (x - c).norm_squared().total_cmp(&(y - c).norm_squared()))?;
+            c += (far - c) / (i as f64 + 2.0);
+        }
+        let r = points
+            .iter()
+            .map(|p| (across(&p.coords) - c).norm())
+            .fold(0.0, f64::max);
+        let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
+        for p in points {
+            let t = axis.dot(&p.coords);
+            let rho = (across(&p.coords) - c).norm();
+            let slack = (r * r - rho * rho).max(0.0).sqrt();
+            t0 = t0.min(t + slack);
+            t1 = t1.max(t - slack);
+        }
+        if t0 > t1 {
+            // Shorter than its radius: every point is within reach of the middle.
+            let m = 0.5 * (t0 + t1);
+            (t0, t1) = (m, m);
+        }
+        let length = t1 - t0;
+        let volume = std::f64::consts::PI * r * r * (length + 4.0 * r / 3.0);
+        if best.as_ref().is_none_or(|(v, _)| volume < *v) {
+            best = Some((volume, (c + axis * t0, c + axis * t1, r)));
+        }
+    }
+    let (_, (a, b, r)) = best?;
+    // Rounding: the farthest point's distance from the core, measured, plus 10 µm (the hulls
+    // parry builds are in f32).
+    let reach = points
+        .iter()
+        .map(|p| {
+            let (on, _) = segment_segment(&a, &b, &p.coords, &p.coords);
+            (p.coords - on).norm()
+        })
+        .fold(r, f64::max);
+    Some((a, b, reach + 1e-5))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -425,5 +514,75 @@ mod tests {
         let p = Vector3::new(1.0, 1.0, 1.0);
         let (_, b) = segment_box(&p, &p, &half);
         assert!((b - half).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_enclosing_capsule_of_a_capsule_is_that_capsule() {
+        // Points on a capsule's surface (radius 0.05, core from -0.1 z to 0.2 z), rotated and
+        // moved: the capsule found is that one, to within the centre's approximation.
+        let x = pose([0.3, -0.2, 0.5], [0.4, -0.7, 0.2]);
+        let mut points = Vec::new();
+        for i in 0..24 {
+            let phi = i as f64 * std::f64::consts::TAU / 24.0;
+            for j in 0..=12 {
+                let theta = j as f64 * std::f64::consts::PI / 12.0;
+                let (s, c) = (theta.sin(), theta.cos());
+                let z = if c >= 0.0 { 0.2 } else { -0.1 } + 0.05 * c;
+                points.push(x * Point3::new(0.05 * s * phi.cos(), 0.05 * s * phi.sin(), z));
+            }
+            for k in 0..=10 {
+                let z = -0.1 + 0.03 * k as f64;
+                points.push(x * Point3::new(0.05 * phi.cos(), 0.05 * phi.sin(), z));
+            }
+        }
+        let (a, b, r) = enclosing_capsule(&points).unwrap();
+        assert!((r - 0.05).abs() < 1e-3, "radius {r}");
+        assert!(
+            ((b - a).norm() - 0.3).abs() < 3e-3,
+            "length {}",
+            (b - a).norm()
+        );
+        let ends = [
+            x * Point3::new(0.0, 0.0, -0.1),
+            x * Point3::new(0.0, 0.0, 0.2),
+        ];
+        let near = |p: &Vector3<f64>| {
+            ends.iter()
+                .map(|e| (e.coords - p).norm())
+                .fold(1.0, f64::min)
+        };
+        assert!(near(&a) < 3e-3 && near(&b) < 3e-3, "{a} {b}");
+    }
+
+    proptest! {
+        #![proptest_config(config(200, 0x5eed_ca95))]
+        /// Every point is inside the capsule, which is no bigger than the ball about the
+        /// points' mean (the bound it replaces).
+        #[test]
+        fn the_enclosing_capsule_holds_every_point(
+            pts in prop::collection::vec((-0.3..0.3f64, -0.1..0.1f64, -0.05..0.05f64), 1..60),
+            r in prop::array::uniform3(-3.0..3.0f64),
+        ) {
+            let x = pose([0.1, 0.2, 0.3], r);
+            let points: Vec<Point3<f64>> = pts.iter().map(|&(a, b, c)| x * Point3::new(a, b, c)).collect();
+            let (a, b, radius) = enclosing_capsule(&points).unwrap();
+            for p in &points {
+                let (on, _) = segment_segment(&a, &b, &p.coords, &p.coords);
+                prop_assert!((p.coords - on).norm() <= radius, "{p} {}", (p.coords - on).norm() - radius);
+            }
+            let n = points.len() as f64;
+            let mean = points.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / n;
+            let ball = points.iter().map(|p| (p.coords - mean).norm()).fold(0.0, f64::max) + 1e-5;
+            let capsule = std::f64::consts::PI * radius * radius * ((b - a).norm() + 4.0 * radius / 3.0);
+            prop_assert!(capsule <= 4.0 / 3.0 * std::f64::consts::PI * ball.powi(3) * (1.0 + 1e-6));
+        }
+    }
+
+    #[test]
+    fn no_enclosing_capsule_of_nothing_or_nan() {
+        assert!(enclosing_capsule(&[]).is_none());
+        assert!(enclosing_capsule(&[Point3::new(0.0, f64::NAN, 0.0)]).is_none());
+        let one = enclosing_capsule(&[Point3::new(1.0, 2.0, 3.0)]).unwrap();
+        assert!((one.0 - Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-9 && one.2 < 1e-4);
     }
 }

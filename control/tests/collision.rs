@@ -541,3 +541,119 @@ fn the_mesh_model_checks_itself_with_the_self_border() {
     println!("of 300: against the scene {env_hits}, only itself {self_hits}, spared {spared}");
     assert!(env_hits > 0 && self_hits > 0 && spared > 0);
 }
+
+/// The mesh model's proximities (the hulls' enclosing capsules spare parry only where they
+/// miss): over random configurations, every pair within the cutoff by brute force (parry's
+/// contact on the hulls, grown by the full margin against the scene and by
+/// [`astra_control::collision::SELF_BORDER_M`] against the arm) is reported at the same
+/// distance, and nothing else.
+#[test]
+fn the_mesh_models_proximities_are_brute_forces() {
+    use rand::{Rng, SeedableRng};
+    use std::collections::BTreeMap;
+    const CUTOFF: f64 = 0.05;
+    let meshes = astra_robots::panda_meshes();
+    let thin = meshes.grown(astra_control::collision::SELF_BORDER_M - meshes.safety_margin());
+    let scene = Scene::from_file(scenes_dir().join("tabletop.toml")).unwrap();
+    let checker = CollisionChecker::new(&meshes, &scene);
+    let mut data = checker.data();
+    let (lo, hi) = meshes.position_limits();
+    let root = meshes.link(meshes.root()).name.clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xB0_0D);
+    let mut out = Vec::new();
+    let (mut pairs, mut near_self) = (0, 0);
+    for _ in 0..150 {
+        let q: Vec<f64> = (0..meshes.nq())
+            .map(|d| rng.random_range(lo[d]..=hi[d]))
+            .collect();
+        let mut kin = KinematicsData::new(&meshes);
+        forward_kinematics(&meshes, &mut kin, &q).unwrap();
+        let pose = |s: &astra_robots::CollisionShape| to_parry_pose(&(kin.pose(s.link) * s.origin));
+        // The nearest distance of each pair of names within the cutoff.
+        let mut expected: BTreeMap<(String, String), f64> = BTreeMap::new();
+        let mut note = |a: &str, b: &str, d: f64| {
+            let e = expected.entry(ordered(a, b)).or_insert(d);
+            *e = e.min(d);
+        };
+        let shapes = meshes.collision_shapes();
+        for s in shapes {
+            if meshes
+                .chain(&root, &meshes.link(s.link).name)
+                .unwrap()
+                .dofs
+                .is_empty()
+            {
+                continue;
+            }
+            for b in scene.bodies() {
+                let c = parry3d::query::contact(
+                    &pose(s),
+                    s.shape.as_ref(),
+                    &to_parry_pose(&b.pose),
+                    b.shape.as_ref(),
+                    CUTOFF as f32,
+                )
+                .unwrap();
+                if let Some(c) = c {
+                    note(&meshes.link(s.link).name, &b.name, c.dist as f64);
+                }
+            }
+        }
+        let own: Vec<&astra_robots::CollisionShape> = shapes
+            .iter()
+            .zip(thin.collision_shapes())
+            .map(|(m, t)| match m.geometry {
+                astra_robots::Geometry::RoundedMesh { .. } => t,
+                _ => m,
+            })
+            .collect();
+        for (i, a) in own.iter().enumerate() {
+            for b in &own[i + 1..] {
+                if meshes.is_collision_allowed(a.link, b.link) {
+                    continue;
+                }
+                let c = parry3d::query::contact(
+                    &pose(a),
+                    a.shape.as_ref(),
+                    &pose(b),
+                    b.shape.as_ref(),
+                    CUTOFF as f32,
+                )
+                .unwrap();
+                if let Some(c) = c {
+                    note(
+                        &meshes.link(a.link).name,
+                        &meshes.link(b.link).name,
+                        c.dist as f64,
+                    );
+                    near_self += 1;
+                }
+            }
+        }
+        checker
+            .proximities(&mut data, &q, CUTOFF, &mut out)
+            .unwrap();
+        let mut got: BTreeMap<(String, String), f64> = BTreeMap::new();
+        for p in &out {
+            let e = got
+                .entry(ordered(checker.body_name(p.a), checker.body_name(p.b)))
+                .or_insert(p.distance);
+            *e = e.min(p.distance);
+        }
+        assert_eq!(
+            got.keys().collect::<Vec<_>>(),
+            expected.keys().collect::<Vec<_>>(),
+            "q = {q:?}"
+        );
+        for (k, d) in &expected {
+            assert!(
+                (got[k] - d).abs() < 1e-4,
+                "q = {q:?}, {k:?}: {} vs {d}",
+                got[k]
+            );
+        }
+        pairs += expected.len();
+    }
+    println!("pairs within {CUTOFF} m: {pairs}, of them arm against itself {near_self}");
+    assert!(pairs > 100 && near_self > 10);
+}

@@ -202,7 +202,8 @@ proptest! {
     #![proptest_config(config(60, 0xFEA7))]
     /// The same with the mesh model (`astra_robots::panda_meshes`): the plans keep the hulls of
     /// Franka's collision meshes 7.5 mm clear, so the real arm's surface too. Fewer cases: the
-    /// hulls go through parry's GJK, slower than the capsules' exact paths.
+    /// hulls go through parry's GJK where their enclosing capsules meet, slower than the
+    /// capsules' exact paths.
     #[test]
     fn random_planning_problems_with_the_mesh_model(seed in any::<u64>()) {
         check_case_outcome(seed, &astra_robots::panda_meshes())?;

@@ -100,7 +100,8 @@ const PANDA_MESHES: [(&str, &str, &[u8]); 9] = [
 /// `robots/tests/collision_meshes.rs`). The fingers keep their boxes; joints, limits, the TCP,
 /// the named configurations, the allowed pairs (no pair of the hulls touches in most
 /// configurations) and the visual shapes are [`panda`]'s. Slower to check than the
-/// capsules (parry's GJK against each hull instead of the capsules' exact f64 paths).
+/// capsules (`astra_control`'s checker tests each hull's enclosing capsule on the exact f64
+/// paths first, then parry's GJK where that capsule meets the other shape).
 ///
 /// ```
 /// let meshes = astra_robots::panda_meshes();
