@@ -17,6 +17,7 @@
 #   CONFIG=policy/configs/astra-small-binned-fresh-all-copy.toml WORK=work/astra-3h-copy \
 #     bash policy/recipes/astra-small-3h.sh     # the same with copy heads from the start
 #   ROUND2=0 ...                                # stop after round 1 (stages 1-4)
+#   ROUND3=1 ...                                # and a third DAgger round (stage 6)
 #
 # 1. DART: 1200 expert episodes with 1 cm of grasp noise (seed 0) and 300 with the first grasp
 #    forced beside the object (seed 2), every observation labelled by the expert.
@@ -34,12 +35,19 @@
 #    R2_EPOCHS (6) on those 2400 only; kept when its validation is at least round 1's + 8 and
 #    its selection at least 36/40; the recipe's final checkpoint, $WORK/final, is then its
 #    export, else a copy of round 1's.
+# 6. (ROUND3=1; off by default) A third DAgger round with round 2's export acting, whether or not
+#    round 2 was kept: DART 1200 (seed 81) beside DAgger 800 (seed 82) and 400 forced misses
+#    (seed 83), in $WORK/round3; round 2 continued R2_EPOCHS on those only. The rule, fixed
+#    before it first ran: it replaces the final checkpoint when its validation is at least
+#    round 1's + 8 and at least a kept round 2's, and its selection at least 36/40. About 33
+#    min more alone on the machine (2 h 40 min from a fresh clone in all).
 # ASTRA=PATH runs a binary built beforehand instead of building one.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 WORK=${WORK:-work/astra-3h}
 OUT=${OUT:-$WORK/export}
 ROUND2=${ROUND2:-1}
+ROUND3=${ROUND3:-0}
 R2_EPOCHS=${R2_EPOCHS:-6}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned-fresh-all.toml}
 export WORK OUT
@@ -77,6 +85,28 @@ if [ "$ROUND2" -gt 0 ]; then
     VAL_MIN=$((v1 + 8)) SEL_MIN=36 OUT=$WORK/final ASTRA=$ASTRA \
     RECIPE="bash policy/recipes/astra-small-3h.sh (round 2 of $WORK)" \
     bash policy/recipes/astra-small-next-round.sh
+  if [ "$ROUND3" -gt 0 ]; then
+    # 6. A third round from round 2's export (kept or not), in its own folder.
+    # Round 2's own verdict, from its evaluations (WORK/final may hold round 1's copy).
+    n_ok() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$1"; }
+    v2=$(n_ok "$(ls -t "$WORK"/val11-r2-*.json | head -n 1)")
+    s2=$(n_ok "$(ls -t "$WORK"/select-r2-*.json | head -n 1)")
+    vmin=$((v1 + 8))
+    if [ "$v2" -ge "$vmin" ] && [ "$s2" -ge 36 ]; then vmin=$v2; fi
+    FROM=3h-round2 FROM_DIR=$WORK/export-r2 NAME=r3 WORK=$WORK/round3 DART=1200 DART_SEED=81 \
+      DAGGER=800 DAGGER_SEED=82 MISSES=400 MISS_SEED=83 CONFIG=$CONFIG TALL_DART=0 TALL_DAGGER=0 \
+      BETA=0.2 EPOCHS=$R2_EPOCHS VAL_MIN=$vmin SEL_MIN=36 OUT=$WORK/round3/final ASTRA=$ASTRA \
+      RECIPE="ROUND3=1 bash policy/recipes/astra-small-3h.sh (round 3 of $WORK)" \
+      bash policy/recipes/astra-small-next-round.sh
+    if [ -f "$WORK/round3/final/model.safetensors" ]; then
+      # Round 3 kept: it is the final checkpoint.
+      mkdir -p "$WORK/final"
+      for f in "$WORK/round3/final"/*; do
+        cp "$f" "$WORK/final/$(basename "$f").tmp"
+        mv "$WORK/final/$(basename "$f").tmp" "$WORK/final/$(basename "$f")"
+      done
+    fi
+  fi
   if [ ! -f "$WORK/final/model.safetensors" ]; then
     # Round 2 not kept: round 1's export is the final checkpoint.
     mkdir -p "$WORK/final"
