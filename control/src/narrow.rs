@@ -285,12 +285,7 @@ pub(crate) fn enclosing_capsule(
     {
         return None;
     }
-    let n = points.len() as f64;
-    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
-    let cov = points.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
-        let d = p.coords - mean;
-        a + d * d.transpose()
-    }) / n;
+    let (mean, cov) = astra_robots::geometry::mean_and_covariance(points);
     let eig = cov.symmetric_eigen();
     // The ball about the mean is a capsule too: the bound never gets worse than the sphere's.
     let ball = points

@@ -22,6 +22,17 @@ fn touch(
         .intersecting
 }
 
+/// Whether some joint moves the shape's link (shapes fixed to the base are not checked
+/// against the fixed scene).
+fn moves(model: &RobotModel, s: &astra_robots::CollisionShape) -> bool {
+    let root = &model.link(model.root()).name;
+    !model
+        .chain(root, &model.link(s.link).name)
+        .unwrap()
+        .dofs
+        .is_empty()
+}
+
 /// Brute force: every moving robot shape against every scene body, every non-allowed shape pair,
 /// exact parry tests, no bounds. Returns the colliding pairs by name (sorted within a pair),
 /// each once.
@@ -30,7 +41,6 @@ fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> Vec<(String, Str
     forward_kinematics(model, &mut kin, q).unwrap();
     let shapes = model.collision_shapes();
     let pose = |s: &astra_robots::CollisionShape| to_parry_pose(&(kin.pose(s.link) * s.origin));
-    let root = model.link(model.root()).name.clone();
     let mut hits = Vec::new();
     let mut hit = |a: &str, b: &str| {
         let pair = ordered(a, b);
@@ -40,12 +50,7 @@ fn brute_force(model: &RobotModel, scene: &Scene, q: &[f64]) -> Vec<(String, Str
     };
     for s in shapes {
         // Shapes fixed to the base are not checked against the (fixed) scene.
-        if model
-            .chain(&root, &model.link(s.link).name)
-            .unwrap()
-            .dofs
-            .is_empty()
-        {
+        if !moves(model, s) {
             continue;
         }
         for b in scene.bodies() {
@@ -558,7 +563,6 @@ fn the_mesh_models_proximities_are_brute_forces() {
     let checker = CollisionChecker::new(&meshes, &scene);
     let mut data = checker.data();
     let (lo, hi) = meshes.position_limits();
-    let root = meshes.link(meshes.root()).name.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xB0_0D);
     let mut out = Vec::new();
     let (mut pairs, mut near_self) = (0, 0);
@@ -577,12 +581,7 @@ fn the_mesh_models_proximities_are_brute_forces() {
         };
         let shapes = meshes.collision_shapes();
         for s in shapes {
-            if meshes
-                .chain(&root, &meshes.link(s.link).name)
-                .unwrap()
-                .dofs
-                .is_empty()
-            {
+            if !moves(&meshes, s) {
                 continue;
             }
             for b in scene.bodies() {

@@ -240,11 +240,11 @@ pub fn rounded_hull_with_border(shape: &SharedShape, border: f64) -> Option<Shar
     })
 }
 
-/// Whether the points lie (numerically) on a plane or a line: their covariance has a
-/// vanishing eigenvalue, so their convex hull has no volume.
-fn is_flat(points: &[Point3<f64>]) -> bool {
-    if points.len() < 4 {
-        return true;
+/// The mean of `points` and their covariance (about the mean, divided by their number); zeros
+/// of none.
+pub fn mean_and_covariance(points: &[Point3<f64>]) -> (Vector3<f64>, nalgebra::Matrix3<f64>) {
+    if points.is_empty() {
+        return (Vector3::zeros(), nalgebra::Matrix3::zeros());
     }
     let n = points.len() as f64;
     let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
@@ -252,6 +252,16 @@ fn is_flat(points: &[Point3<f64>]) -> bool {
         let d = p.coords - mean;
         a + d * d.transpose()
     }) / n;
+    (mean, cov)
+}
+
+/// Whether the points lie (numerically) on a plane or a line: their covariance has a
+/// vanishing eigenvalue, so their convex hull has no volume.
+fn is_flat(points: &[Point3<f64>]) -> bool {
+    if points.len() < 4 {
+        return true;
+    }
+    let (_, cov) = mean_and_covariance(points);
     let eig = cov.symmetric_eigenvalues();
     let (min, max) = (eig.min(), eig.max());
     max <= 0.0 || min <= 1e-12 * max
