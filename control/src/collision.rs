@@ -116,7 +116,9 @@ struct RobotShape {
 /// points), grown by the hull's border against the scene (`border`) or the robot's own shapes
 /// (`self_border`, [`SELF_BORDER_M`]). It contains the shape, so where it misses the other
 /// shape (both exact f64 paths), so does the shape, and parry's GJK on the hull is spared;
-/// where it meets it, parry decides. The result is the same either way.
+/// where it meets it, parry decides. The answer is parry's wherever parry is right; where it
+/// is not (its f32 GJK on these hulls: BENCHMARKS.md, "The mesh model"), the capsule's exact
+/// one.
 #[derive(Debug, Clone, Copy)]
 struct Bound {
     a: Vector3<f64>,

@@ -278,6 +278,22 @@ pub(crate) fn segment_segment(
 pub(crate) fn enclosing_capsule(
     points: &[Point3<f64>],
 ) -> Option<(Vector3<f64>, Vector3<f64>, f64)> {
+    let (a, b, r) = fitted_capsule(points)?;
+    // Rounding: the farthest point's distance from the core, measured, plus 10 µm (the hulls
+    // parry builds are in f32).
+    let reach = points
+        .iter()
+        .map(|p| {
+            let (on, _) = segment_segment(&a, &b, &p.coords, &p.coords);
+            (p.coords - on).norm()
+        })
+        .fold(r, f64::max);
+    Some((a, b, reach + 1e-5))
+}
+
+/// [`enclosing_capsule`] as constructed, before its radius is measured and padded: it holds
+/// every point by construction (tested).
+fn fitted_capsule(points: &[Point3<f64>]) -> Option<(Vector3<f64>, Vector3<f64>, f64)> {
     if points.is_empty()
         || points
             .iter()
@@ -303,9 +319,12 @@ pub(crate) fn enclosing_capsule(
         }
         let across = |p: &Vector3<f64>| p - axis * axis.dot(p);
         // Centre of the projections: start at the mean, move toward the farthest point by
-        // 1/(i+1) (Bădoiu-Clarkson), a (1 + 1/√iterations) approximation of the smallest circle.
+        // 1/(i+2) (Bădoiu-Clarkson: a (1 + 1/√iterations) approximation of the smallest
+        // circle, at worst 7 % wide after 200; the few hulls of a robot cost well under a
+        // millisecond a checker). Only how tight the bound is depends on it: the radius is
+        // measured from wherever it ends.
         let mut c = across(&mean);
-        for i in 0..1000 {
+        for i in 0..200 {
             let far = points
                 .iter()
                 .map(|p| across(&p.coords))
@@ -335,17 +354,7 @@ pub(crate) fn enclosing_capsule(
             best = Some((volume, (c + axis * t0, c + axis * t1, r)));
         }
     }
-    let (_, (a, b, r)) = best?;
-    // Rounding: the farthest point's distance from the core, measured, plus 10 µm (the hulls
-    // parry builds are in f32).
-    let reach = points
-        .iter()
-        .map(|p| {
-            let (on, _) = segment_segment(&a, &b, &p.coords, &p.coords);
-            (p.coords - on).norm()
-        })
-        .fold(r, f64::max);
-    Some((a, b, reach + 1e-5))
+    best.map(|(_, capsule)| capsule)
 }
 
 #[cfg(test)]
@@ -560,11 +569,14 @@ mod tests {
         ) {
             let x = pose([0.1, 0.2, 0.3], r);
             let points: Vec<Point3<f64>> = pts.iter().map(|&(a, b, c)| x * Point3::new(a, b, c)).collect();
-            let (a, b, radius) = enclosing_capsule(&points).unwrap();
+            // As constructed, before the radius is measured and padded.
+            let (fa, fb, fitted) = fitted_capsule(&points).unwrap();
             for p in &points {
-                let (on, _) = segment_segment(&a, &b, &p.coords, &p.coords);
-                prop_assert!((p.coords - on).norm() <= radius, "{p} {}", (p.coords - on).norm() - radius);
+                let (on, _) = segment_segment(&fa, &fb, &p.coords, &p.coords);
+                prop_assert!((p.coords - on).norm() <= fitted + 1e-9, "{p} {}", (p.coords - on).norm() - fitted);
             }
+            let (a, b, radius) = enclosing_capsule(&points).unwrap();
+            prop_assert!(a == fa && b == fb && (radius - fitted - 1e-5).abs() < 1e-9);
             let n = points.len() as f64;
             let mean = points.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / n;
             let ball = points.iter().map(|p| (p.coords - mean).norm()).fold(0.0, f64::max) + 1e-5;

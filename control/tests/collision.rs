@@ -639,16 +639,19 @@ fn the_mesh_models_proximities_are_brute_forces() {
                 .or_insert(p.distance);
             *e = e.min(p.distance);
         }
-        assert_eq!(
-            got.keys().collect::<Vec<_>>(),
-            expected.keys().collect::<Vec<_>>(),
-            "q = {q:?}"
-        );
-        for (k, d) in &expected {
+        // The same pairs at the same distances; a pair within 0.1 mm of the cutoff may fall on
+        // either side of it (f32 hulls built twice).
+        let inside = |d: &f64| *d < CUTOFF - 1e-4;
+        for (k, d) in expected.iter().filter(|(_, d)| inside(d)) {
+            let g = got
+                .get(k)
+                .unwrap_or_else(|| panic!("q = {q:?}: {k:?} at {d} missing"));
+            assert!((g - d).abs() < 1e-4, "q = {q:?}, {k:?}: {g} vs {d}");
+        }
+        for (k, g) in got.iter().filter(|(_, d)| inside(d)) {
             assert!(
-                (got[k] - d).abs() < 1e-4,
-                "q = {q:?}, {k:?}: {} vs {d}",
-                got[k]
+                expected.contains_key(k),
+                "q = {q:?}: {k:?} at {g} not by brute force"
             );
         }
         pairs += expected.len();

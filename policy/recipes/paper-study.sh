@@ -8,11 +8,15 @@
 #   ROWS="astra-cdl astra" bash policy/recipes/paper-study.sh
 #   TRAIN_SEEDS="0 1 2" ROWS="astra-cdl astra" ...     # the top two rows over three training seeds
 #
-# Rows (policy/configs/paper/ROW.toml; they differ only in the switches the paper ablates):
-#   astra-cdl      trajectory attention, action queries, CDL (alpha 0.1)
+# Rows (policy/configs/paper/ROW.toml: the shipped checkpoint's configuration,
+# policy/configs/astra-small-mentions.toml, with copy heads and word mentions under every
+# decoding; they differ only in the switches the paper ablates, and as in the paper only the
+# first has CDL, its rows 2-5 being "Astra" without it):
+#   astra-cdl      trajectory attention, action queries, CDL (alpha 0.1): the 3-hour recipe's
+#                  round 0 (policy/recipes/astra-small-3h.sh), the same data, epochs and seed
 #   astra          the same, alpha 0
-#   no-trajectory  causal attention, action queries, CDL
-#   no-queries     trajectory attention, autoregressive decoding, CDL
+#   no-trajectory  causal attention, action queries, alpha 0
+#   no-queries     trajectory attention, autoregressive decoding, alpha 0
 #   gato           causal attention, autoregressive decoding, alpha 0 (the Gato-like baseline)
 # 1. Data, shared by every row: the 3-hour recipe's stage 1 (policy/recipes/astra-small-3h.sh):
 #    1200 DART episodes (expert, 1 cm grasp noise, seed 0) and 300 with a forced first miss

@@ -171,7 +171,9 @@ pub struct ModelConfig {
     /// `(1 − λ)·softmax(logits) + λ·Σ p(o, f)·bins(o, f)`, with `bins(o, f)` the two-bin
     /// interpolation of the feature's value and the gate `λ` learned from the query's output.
     /// A keypose at the target's height is then a choice of the target, whatever bin its
-    /// height falls in, seen in training or not. Needs segment-level decoding (`queries`).
+    /// height falls in, seen in training or not. Under either decoding: autoregressively, the
+    /// output that predicts a dimension (the state's last token for the first, the previous
+    /// dimension's action token after it) is its pointer's query.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub copy_heads: bool,
     /// Object features (indices into the whole token, as in [`Self::object_bins`]) that the
@@ -526,19 +528,11 @@ impl ModelConfig {
                 "needs object id features (object_id_features > 0)".into(),
             );
         }
-        if self.copy_heads {
-            if self.decoding != Decoding::Queries {
-                return bad(
-                    "copy_heads",
-                    "needs segment-level decoding (decoding = \"queries\")".into(),
-                );
-            }
-            if self.object_bins.is_empty() {
-                return bad(
-                    "copy_heads",
-                    "needs object_bins (the features the heads point at)".into(),
-                );
-            }
+        if self.copy_heads && self.object_bins.is_empty() {
+            return bad(
+                "copy_heads",
+                "needs object_bins (the features the heads point at)".into(),
+            );
         }
         if let Some(f) = self
             .copy_exclude

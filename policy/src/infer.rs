@@ -382,15 +382,54 @@ impl Session {
                 self.pending = Some((actions.clone(), 0));
             }
             Decoding::Autoregressive => {
-                let h = self.feed(tokens, states_e, valid, m_all, m_all - 1..m_all);
-                let l = self.head(0, &h);
+                // Dimension 0 from the state's last token; with copy heads the state's object
+                // rows too (the p pending action tokens come first in the chunk), whose keys
+                // every dimension's pointer reads.
+                let copy = engine.has_copy_heads();
+                let first = if copy { p } else { m_all - 1 };
+                let per = m_all - first;
+                let h = self.feed(tokens, states_e, valid, m_all, first..m_all);
+                let fnum = c.object_numeric_features();
+                let keys: Vec<Vec<Vec<f32>>> = (0..b)
+                    .map(|bi| {
+                        if copy {
+                            engine.copy_keys(&h[bi * per * w..(bi * per + o) * w])
+                        } else {
+                            Vec::new()
+                        }
+                    })
+                    .collect();
+                let mix = |d: usize, l: &mut Vec<Vec<f32>>, rows: &[f32]| {
+                    if copy {
+                        for (bi, row) in l.iter_mut().enumerate() {
+                            engine.copy_mix(
+                                d,
+                                row,
+                                &rows[bi * w..(bi + 1) * w],
+                                &keys[bi],
+                                &batch.object_numeric[bi * o * fnum..(bi + 1) * o * fnum],
+                                &batch.object_valid[bi * o..(bi + 1) * o],
+                            );
+                        }
+                    }
+                };
+                let last: Vec<f32> = (0..b)
+                    .flat_map(|bi| {
+                        h[(bi * per + per - 1) * w..(bi * per + per) * w]
+                            .iter()
+                            .copied()
+                    })
+                    .collect();
+                let mut l = self.head(0, &last);
+                mix(0, &mut l, &last);
                 take(0, l, &mut actions);
                 self.step += 1;
                 for d in 1..n {
                     // Feed action token d-1 only, read dimension d from its output.
                     let (tok, e) = self.action_tokens(&actions, step, d - 1, d);
                     let h = self.feed(tok, e, vec![vec![true]; b], 1, 0..1);
-                    let l = self.head(d, &h);
+                    let mut l = self.head(d, &h);
+                    mix(d, &mut l, &h);
                     take(d, l, &mut actions);
                 }
                 self.pending = Some((actions.clone(), n - 1));

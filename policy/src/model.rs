@@ -1311,33 +1311,35 @@ mod tests {
         }
     }
 
-    /// Every copy parameter learns from behaviour cloning, and the copy heads need
-    /// segment-level decoding and binned features.
+    /// Every copy parameter learns from behaviour cloning, under either decoding, and the
+    /// copy heads need binned features.
     #[test]
     fn copy_heads_learn_and_are_refused_where_they_cannot_work() {
         use burn::optim::GradientsParams;
-        let c = copying();
-        let trs = synthetic(&c, 3, 4, 12);
-        let refs: Vec<&Trajectory> = trs.iter().collect();
-        let batch = Batch::new(&refs, &c).expect("batch");
-        let dev = device().autodiff();
-        let model = Astra::seeded(&c, 5, &dev).expect("model");
-        let (bc, _) = crate::loss::behaviour_cloning(&model.forward(&batch, true), &batch);
-        let grads = GradientsParams::from_grads(bc.backward(), &model);
-        let copy = model.copy.as_ref().expect("copy heads");
-        let nonzero = |g: Option<Tensor<2>>| g.is_some_and(|g| values(g).iter().any(|x| *x != 0.0));
-        for (name, g) in [
-            ("query", grads.get::<2>(copy.query.weight.id)),
-            ("key", grads.get::<2>(copy.key.weight.id)),
-            ("feature", grads.get::<2>(copy.feature.id)),
-            ("gate", grads.get::<2>(copy.gate.weight.id)),
-        ] {
-            assert!(nonzero(g), "no gradient for copy.{name}");
+        for decoding in [Decoding::Queries, Decoding::Autoregressive] {
+            let mut c = copying();
+            c.decoding = decoding;
+            c.validate().expect("copy heads under either decoding");
+            let trs = synthetic(&c, 3, 4, 12);
+            let refs: Vec<&Trajectory> = trs.iter().collect();
+            let batch = Batch::new(&refs, &c).expect("batch");
+            let dev = device().autodiff();
+            let model = Astra::seeded(&c, 5, &dev).expect("model");
+            let (bc, _) = crate::loss::behaviour_cloning(&model.forward(&batch, true), &batch);
+            let grads = GradientsParams::from_grads(bc.backward(), &model);
+            let copy = model.copy.as_ref().expect("copy heads");
+            let nonzero =
+                |g: Option<Tensor<2>>| g.is_some_and(|g| values(g).iter().any(|x| *x != 0.0));
+            for (name, g) in [
+                ("query", grads.get::<2>(copy.query.weight.id)),
+                ("key", grads.get::<2>(copy.key.weight.id)),
+                ("feature", grads.get::<2>(copy.feature.id)),
+                ("gate", grads.get::<2>(copy.gate.weight.id)),
+            ] {
+                assert!(nonzero(g), "{decoding:?}: no gradient for copy.{name}");
+            }
         }
-        let mut ar = c.clone();
-        ar.decoding = Decoding::Autoregressive;
-        let e = ar.validate().expect_err("autoregressive").to_string();
-        assert!(e.contains("copy_heads") && e.contains("queries"), "{e}");
+        let c = copying();
         let mut unbinned = c.clone();
         unbinned.copy_exclude = vec![7];
         let e = unbinned.validate().expect_err("not binned").to_string();

@@ -302,15 +302,27 @@ fn binned() -> ModelConfig {
 }
 
 /// A session's decisions with copy heads (the engine's pointer and mixture, reading the
-/// state's object rows) agree with burn's full pass, padded objects included; and every
-/// parameter, the copy heads' too, gets a gradient.
+/// state's object rows) agree with burn's full pass, padded objects included, under every
+/// attention and decoding (autoregressively, each dimension's pointer queried by the output
+/// that predicts it); and every parameter, the copy heads' too, gets a gradient.
 #[test]
 fn kv_cache_matches_the_full_pass_with_copy_heads() {
     let mut c = binned();
     c.object_bins.push(unit_bins(6, 0));
     c.copy_heads = true;
     c.validate().expect("valid");
-    cache_agrees(&c);
+    for (a, d) in [
+        (Attention::Trajectory, Decoding::Queries),
+        (Attention::Causal, Decoding::Queries),
+        (Attention::Trajectory, Decoding::Autoregressive),
+        (Attention::Causal, Decoding::Autoregressive),
+    ] {
+        let mut v = c.clone();
+        v.attention = a;
+        v.decoding = d;
+        v.validate().expect("valid");
+        cache_agrees(&v);
+    }
     let (model, grads) = bc_gradients(&c);
     let mut v = gradient_check(&model, &grads);
     v.missing.retain(|m| !m.starts_with("cdl"));

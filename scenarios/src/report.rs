@@ -495,8 +495,11 @@ impl Report {
         if !checked.is_empty() {
             out.push_str(
                 "\nThe paper's orderings: better less worse, percentage points (Newcombe 95 % \
-                 interval), over all episodes and by difficulty; the paper's own difference \
-                 (its ablation table: seen tasks, 2-4 distractors) beside it.\n\n",
+                 interval), over all episodes and by the target's difficulty (every split's \
+                 episodes); the paper's own difference beside it (its ablation table: seen \
+                 tasks with 2-4 distractors only). The intervals hold the evaluation's episode \
+                 noise for one training seed each, not the training seed's; of this many \
+                 intervals, one may miss by chance.\n\n",
             );
             let head = [
                 "paper: better > worse",
@@ -728,7 +731,8 @@ impl Report {
 /// One ordering of two rows that the paper reports (`shared/astra-paper.tex`: the ablation
 /// table's ManiSkill columns, seen tasks with 2-4 distractors, by difficulty, and the ManiSkill
 /// table): `better` succeeds more often than `worse`. Rows are named as in
-/// `policy/recipes/paper-study.sh`.
+/// `policy/recipes/paper-study.sh`, whose rows, like the paper's, have CDL only in the first
+/// (`astra-cdl`), so every ordering but the last changes one switch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ordering {
     /// The row the paper finds better.
