@@ -444,8 +444,12 @@ fn kv_cache_matches_the_full_pass_at_a_realistic_width() {
 fn the_parameter_lower_bound_holds_for_every_configuration() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
     let mut n = 0;
-    for e in std::fs::read_dir(&dir).unwrap() {
-        let p = e.unwrap().path();
+    // The shipped configurations and the paper study's rows (configs/paper).
+    let files: Vec<std::path::PathBuf> = [dir.clone(), dir.join("paper")]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(d).unwrap().map(|e| e.unwrap().path()))
+        .collect();
+    for p in files {
         if p.extension().is_some_and(|x| x == "toml") {
             let c = astra_policy::Config::load(&p).unwrap();
             let m = astra_policy::Astra::new(&c.model, &astra_policy::device()).unwrap();
@@ -458,5 +462,5 @@ fn the_parameter_lower_bound_holds_for_every_configuration() {
             n += 1;
         }
     }
-    assert!(n >= 5, "{n} configurations");
+    assert!(n >= 20, "{n} configurations");
 }
