@@ -48,6 +48,10 @@ WORK=${WORK:-work/astra-3h}
 OUT=${OUT:-$WORK/export}
 ROUND2=${ROUND2:-1}
 ROUND3=${ROUND3:-0}
+if [ "$ROUND3" -gt 0 ] && [ "$ROUND2" -eq 0 ]; then
+  echo "ROUND3=1 needs the second round (ROUND2=1): round 3 continues round 2" >&2
+  exit 2
+fi
 R2_EPOCHS=${R2_EPOCHS:-6}
 CONFIG=${CONFIG:-policy/configs/astra-small-binned-fresh-all.toml}
 export WORK OUT
@@ -86,19 +90,19 @@ if [ "$ROUND2" -gt 0 ]; then
     RECIPE="bash policy/recipes/astra-small-3h.sh (round 2 of $WORK)" \
     bash policy/recipes/astra-small-next-round.sh
   if [ "$ROUND3" -gt 0 ]; then
-    # 6. A third round from round 2's export (kept or not), in its own folder.
-    # Round 2's own verdict, from its evaluations (WORK/final may hold round 1's copy).
-    n_ok() { python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['overall']['successes'])" "$1"; }
-    v2=$(n_ok "$(ls -t "$WORK"/val11-r2-*.json | head -n 1)")
-    s2=$(n_ok "$(ls -t "$WORK"/select-r2-*.json | head -n 1)")
+    # 6. A third round from round 2's export (kept or not), in its own folder. Round 2's
+    # verdict is the one its run just wrote (WORK/final may hold round 1's copy).
+    [ -f "$WORK/r2.verdict" ] || { echo "no $WORK/r2.verdict: round 2 did not finish" >&2; exit 1; }
+    read -r r2_verdict v2 _ < "$WORK/r2.verdict"
     vmin=$((v1 + 8))
-    if [ "$v2" -ge "$vmin" ] && [ "$s2" -ge 36 ]; then vmin=$v2; fi
+    if [ "$r2_verdict" = kept ]; then vmin=$v2; fi
     FROM=3h-round2 FROM_DIR=$WORK/export-r2 NAME=r3 WORK=$WORK/round3 DART=1200 DART_SEED=81 \
       DAGGER=800 DAGGER_SEED=82 MISSES=400 MISS_SEED=83 CONFIG=$CONFIG TALL_DART=0 TALL_DAGGER=0 \
       BETA=0.2 EPOCHS=$R2_EPOCHS VAL_MIN=$vmin SEL_MIN=36 OUT=$WORK/round3/final ASTRA=$ASTRA \
       RECIPE="ROUND3=1 bash policy/recipes/astra-small-3h.sh (round 3 of $WORK)" \
       bash policy/recipes/astra-small-next-round.sh
-    if [ -f "$WORK/round3/final/model.safetensors" ]; then
+    read -r r3_verdict _ < "$WORK/round3/r3.verdict"
+    if [ "$r3_verdict" = kept ]; then
       # Round 3 kept: it is the final checkpoint.
       mkdir -p "$WORK/final"
       for f in "$WORK/round3/final"/*; do

@@ -156,10 +156,16 @@ s=$(successes "$sel")
 t=?
 [ -n "$tall" ] && t=$(successes "$tall")
 stage "$NAME: validation $v/320 (rule >= $VAL_MIN), selection $s/40 (rule >= $SEL_MIN); seen_tall $t/40"
+# The verdict, for a script that runs this one (astra-small-3h.sh): "kept|not-kept V S VAL_MIN
+# SEL_MIN EXPORT", written whole.
 if [ "$v" -ge "$VAL_MIN" ] && [ "$s" -ge "$SEL_MIN" ]; then
   "$ASTRA" policy export --checkpoint "$WORK/$NAME/best" --out "$OUT" --f16 --name astra-small \
     --recipe "$RECIPE"
   stage "kept: $OUT"
+  verdict=kept
 else
   stage "not kept: $FROM's checkpoint stays"
+  verdict=not-kept
 fi
+echo "$verdict $v $s $VAL_MIN $SEL_MIN $EXPORT" > "$WORK/$NAME.verdict.tmp"
+mv "$WORK/$NAME.verdict.tmp" "$WORK/$NAME.verdict"
