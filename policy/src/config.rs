@@ -192,6 +192,16 @@ pub struct ModelConfig {
     /// with them added begins as the one it came from.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub word_mentions: bool,
+    /// Where the prompt names an object's word, too ([`Self::word_mentions`] marks only that it
+    /// does): each mention also adds a learned row `P_p` of the prompt position `p` of the
+    /// word's first occurrence ([`crate::model::Astra::mention_positions`]). A mention is per
+    /// prompt, so without it "the white ball into the blue bin" marks a blue ball (its kind
+    /// named for the target, its colour for the container) exactly as the white one: every
+    /// wrong object of the 3-hour recipe's checkpoint on the evaluation seeds was such a
+    /// distractor (BENCHMARKS.md). With the position, the target's words (early in every
+    /// template) tell apart from the container's. The rows start at zero, like the mentions'.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub mention_positions: bool,
     /// How the runner reads the position dimensions (x, y, z) of a decision: the most
     /// probable bin's centre (the default) or [`Readout::Interpolated`]. It owns no
     /// parameters: a checkpoint's weights read either way.
@@ -342,6 +352,10 @@ impl ModelConfig {
         if self.word_mentions && !other.word_mentions {
             base.word_mentions = false;
             added.push("mention");
+        }
+        if self.mention_positions && !other.mention_positions {
+            base.mention_positions = false;
+            added.push("mention_position");
         }
         base.same_parameters(other).then_some(added)
     }
@@ -521,6 +535,12 @@ impl ModelConfig {
                     );
                 }
             }
+        }
+        if self.mention_positions && !self.word_mentions {
+            return bad(
+                "mention_positions",
+                "needs word mentions (word_mentions = true)".into(),
+            );
         }
         if self.word_mentions && self.object_id_features == 0 {
             return bad(

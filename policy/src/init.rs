@@ -64,8 +64,9 @@ impl ModuleMapper for Reinit {
                 (p, "beta") if p.starts_with("norm") => vec![0.0; n],
                 // A copy head's gate starts nearly closed (crate::model::COPY_GATE_BIAS).
                 ("gate", "bias") => vec![crate::model::COPY_GATE_BIAS; n],
-                // The word-mention rows start at zero (crate::ModelConfig::word_mentions).
-                (_, "mention") => vec![0.0; n],
+                // The word-mention rows and their position rows start at zero
+                // (crate::ModelConfig::word_mentions, mention_positions).
+                (_, "mention" | "mention_position") => vec![0.0; n],
                 (_, "bias") => vec![0.0; n],
                 _ => (0..n).map(|_| (INIT_STD * normal(rng)) as f32).collect(),
             };

@@ -240,6 +240,10 @@ pub struct Astra {
     /// The rows of [`ModelConfig::word_mentions`], `[object_id_features, W]`: row `f` is added
     /// to an object token whose word at id feature `f` the prompt names ([`Astra::mentions`]).
     pub mention: Option<Param<Tensor<2>>>,
+    /// The rows of [`ModelConfig::mention_positions`], `[max_prompt_len, W]`: row `p` is added
+    /// to an object token for each of its words whose first occurrence in the prompt is at `p`
+    /// ([`Astra::mention_positions`]).
+    pub mention_position: Option<Param<Tensor<2>>>,
     #[module(skip)]
     pub(crate) config: ModelConfig,
 }
@@ -365,6 +369,9 @@ impl Astra {
             // Zeros (no draw, so the other parameters' seeded values are unchanged).
             mention: c.word_mentions.then(|| {
                 Param::from_tensor(Tensor::<2>::zeros([c.object_id_features, c.width], device))
+            }),
+            mention_position: (c.word_mentions && c.mention_positions).then(|| {
+                Param::from_tensor(Tensor::<2>::zeros([c.max_prompt_len, c.width], device))
             }),
             config: c.clone(),
         })
@@ -500,6 +507,17 @@ impl Astra {
                 Tensor::<2>::from_data(TensorData::new(Self::mentions(batch, k), [b * n, k]), &dev);
             e = e + x.matmul(rows.val()).reshape([b, n, w]);
         }
+        if let Some(table) = &self.mention_position {
+            let l = batch.prompt_len.min(c.max_prompt_len);
+            if l > 0 {
+                let x = Tensor::<2>::from_data(
+                    TensorData::new(Self::mention_positions(batch, k), [b * n, batch.prompt_len]),
+                    &dev,
+                )
+                .narrow(1, 0, l);
+                e = e + x.matmul(table.val().narrow(0, 0, l)).reshape([b, n, w]);
+            }
+        }
         if let Some(lin) = &self.object {
             let x = Tensor::<3>::from_data(
                 TensorData::new(self.object_inputs(batch), [b, n, c.object_input_width()]),
@@ -541,6 +559,36 @@ impl Astra {
                 let id = batch.object_ids[j];
                 if id > 1 && prompt.contains(&id) {
                     out[j] = 1.0;
+                }
+            }
+        }
+        out
+    }
+
+    /// The prompt positions of [`ModelConfig::mention_positions`], `[B·T·O][prompt_len]`: for
+    /// each object token, one count at the position of the first valid prompt token equal to
+    /// each of its mentioned words ([`Self::mentions`]: not `<pad>` or `<unk>`); a word named
+    /// at two places counts at the first.
+    pub(crate) fn mention_positions(batch: &Batch, k: usize) -> Vec<f32> {
+        let (b, l) = (batch.batch, batch.prompt_len);
+        let per = batch.steps * batch.objects;
+        let rows = batch.object_ids.len() / k.max(1);
+        let mut out = vec![0.0; rows * l];
+        for bi in 0..b {
+            let first = |id: i64| {
+                (0..l).find(|&i| {
+                    batch.prompt_valid.get(bi * l + i).copied().unwrap_or(false)
+                        && batch.prompt.get(bi * l + i) == Some(&id)
+                })
+            };
+            for r in (bi * per..(bi + 1) * per).take_while(|&r| r < rows) {
+                for f in 0..k {
+                    let id = batch.object_ids[r * k + f];
+                    if id > 1
+                        && let Some(p) = first(id)
+                    {
+                        out[r * l + p] += 1.0;
+                    }
                 }
             }
         }
@@ -1061,6 +1109,108 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Mention positions against their definition: an object token gains row `p` of the
+    /// position table once for each of its mentioned words whose first valid occurrence in the
+    /// prompt is at `p`, and nothing else changes; two objects with the same mentions, one
+    /// named by the target's phrase and one by the container's (a word at another position),
+    /// get different embeddings; the rows start at zero.
+    #[test]
+    fn mention_positions_add_the_row_of_each_words_first_place() {
+        let mut c = Config::from_toml(configs::TINY, "tiny")
+            .expect("tiny")
+            .model;
+        c.word_mentions = true;
+        let plain_c = c.clone();
+        c.mention_positions = true;
+        c.validate().expect("valid");
+        let mut trs = synthetic(&c, 3, 4, 8);
+        trs[0].prompt.truncate(2);
+        // A word named twice counts at its first place.
+        let again = trs[1].prompt[0];
+        trs[1].prompt.push(again);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).expect("batch");
+        let k = c.object_id_features;
+        let (l, t, o) = (batch.prompt_len, batch.steps, batch.objects);
+        let got = Astra::mention_positions(&batch, k);
+        let mut want = vec![0.0f32; batch.batch * t * o * l];
+        for (bi, tr) in trs.iter().enumerate() {
+            for (ti, s) in tr.steps.iter().enumerate() {
+                for (oi, obj) in s.objects.iter().enumerate() {
+                    for &v in &obj[..k] {
+                        let id = v as u32;
+                        if id > 1
+                            && let Some(p) = tr.prompt.iter().position(|&w| w == id)
+                        {
+                            want[((bi * t + ti) * o + oi) * l + p] += 1.0;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(got, want);
+        assert!(want.iter().any(|&x| x > 0.0));
+        let dev = device();
+        let mut model = Astra::seeded(&c, 4, &dev).expect("model");
+        let plain = Astra::seeded(&plain_c, 4, &dev).expect("plain");
+        assert_eq!(
+            values(model.embed_states(&batch, 0)),
+            values(plain.embed_states(&batch, 0)),
+            "zero rows: the model without them"
+        );
+        let w = c.width;
+        let rows: Vec<f32> = (0..c.max_prompt_len * w)
+            .map(|i| ((i * 29 % 17) as f32 - 8.0) / 9.0)
+            .collect();
+        model.mention_position = Some(Param::from_tensor(Tensor::<2>::from_data(
+            TensorData::new(rows.clone(), [c.max_prompt_len, w]),
+            &dev,
+        )));
+        let (with, without) = (
+            values(model.embed_states(&batch, 0)),
+            values(plain.embed_states(&batch, 0)),
+        );
+        let m = o + 1;
+        for bi in 0..batch.batch {
+            for ti in 0..t {
+                for tok in 0..m {
+                    for x in 0..w {
+                        let i = ((bi * t + ti) * m + tok) * w + x;
+                        let added: f32 = if tok < o {
+                            (0..l)
+                                .map(|p| want[((bi * t + ti) * o + tok) * l + p] * rows[p * w + x])
+                                .sum()
+                        } else {
+                            0.0
+                        };
+                        assert!(
+                            (with[i] - without[i] - added).abs() < 1e-4,
+                            "episode {bi} step {ti} token {tok}"
+                        );
+                    }
+                }
+            }
+        }
+        // The same mentions at other places: different embeddings, the same without positions.
+        let mut swapped = batch.clone();
+        for (bi, tr) in trs.iter().enumerate() {
+            let row = &mut swapped.prompt[bi * l..(bi + 1) * l];
+            let n = tr.prompt.len().min(l);
+            row[..n].reverse();
+        }
+        assert_ne!(
+            values(model.embed_states(&swapped, 0)),
+            values(model.embed_states(&batch, 0)),
+            "positions tell a word's place"
+        );
+        let plain_m = Astra::seeded(&plain_c, 4, &dev).expect("plain");
+        assert_eq!(
+            values(plain_m.embed_states(&swapped, 0)),
+            values(plain_m.embed_states(&batch, 0)),
+            "mentions alone do not"
+        );
     }
 
     /// With `-inf` as the masked value a row that reads nothing would turn the softmax into

@@ -341,7 +341,7 @@ pub fn train_from(
                 } else if added.is_none() {
                     return Err(PolicyError::Checkpoint(format!(
                         "{}: the checkpoint's model configuration differs from the one given \
-                         (beyond object_bins, proprio_bins and added copy_heads or word_mentions)",
+                         (beyond object_bins, proprio_bins and added copy_heads, word_mentions or mention_positions)",
                         dir.display()
                     )));
                 }

@@ -376,6 +376,61 @@ fn kv_cache_matches_the_full_pass_with_word_mentions() {
     assert!(g.iter().any(|x| *x != 0.0), "the zero rows still learn");
 }
 
+/// Mention positions ([`ModelConfig::mention_positions`]): a session agrees with burn's full
+/// pass under both decodings with position rows that matter; they move the decision, and the
+/// zero rows they start from receive a gradient.
+#[test]
+fn kv_cache_matches_the_full_pass_with_mention_positions() {
+    let dev = device();
+    for d in [Decoding::Queries, Decoding::Autoregressive] {
+        let mut c = variant(Attention::Trajectory, d);
+        c.word_mentions = true;
+        c.mention_positions = true;
+        c.validate().expect("valid");
+        let (l, w) = (c.max_prompt_len, c.width);
+        let rows = move |m: &mut Astra| {
+            let v: Vec<f32> = (0..l * w)
+                .map(|i| ((i * 7 % 13) as f32 - 6.0) / 4.0)
+                .collect();
+            m.mention_position = Some(Param::from_tensor(Tensor::<2>::from_data(
+                TensorData::new(v, [l, w]),
+                &device(),
+            )));
+        };
+        cache_agrees_with(&c, rows);
+        let trs = data(&c, 3, 2, 10);
+        let refs: Vec<&Trajectory> = trs.iter().collect();
+        let batch = Batch::new(&refs, &c).unwrap();
+        let mut model = Astra::seeded(&c, 9, &dev).unwrap();
+        let before = values(model.forward(&batch, true).logits[0].clone());
+        rows(&mut model);
+        let after = values(model.forward(&batch, true).logits[0].clone());
+        assert_ne!(before, after, "{d:?}: the position rows move the logits");
+    }
+    let mut c = variant(Attention::Trajectory, Decoding::Queries);
+    c.word_mentions = true;
+    c.mention_positions = true;
+    let (model, grads) = bc_gradients(&c);
+    let g = model
+        .mention_position
+        .as_ref()
+        .and_then(|m| m.val().grad(&grads))
+        .expect("a gradient for the position rows");
+    let g: Vec<f32> = g
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    assert!(g.iter().any(|x| *x != 0.0), "the zero rows still learn");
+    let mut alone = c.clone();
+    alone.word_mentions = false;
+    let e = alone
+        .validate()
+        .expect_err("positions without mentions")
+        .to_string();
+    assert!(e.contains("mention_positions"), "{e}");
+}
+
 #[test]
 fn kv_cache_matches_the_full_pass_with_binned_positions_and_tied_heads() {
     // The engine packs head + action-table rows into one matrix; burn adds the two products.

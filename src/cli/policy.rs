@@ -403,7 +403,18 @@ fn info(a: InfoArgs) -> anyhow::Result<()> {
                 m.copy_heads
             ),
         ],
-        vec!["word mentions".into(), m.word_mentions.to_string()],
+        vec![
+            "word mentions".into(),
+            format!(
+                "{}{}",
+                m.word_mentions,
+                if m.mention_positions {
+                    " (with prompt positions)"
+                } else {
+                    ""
+                }
+            ),
+        ],
         vec![
             "position readout".into(),
             json!(m.readout).as_str().unwrap_or("?").to_string(),
