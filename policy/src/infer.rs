@@ -316,6 +316,37 @@ impl Session {
                 logits[bi][d] = row;
             }
         };
+        // Copy heads read the state's object rows too (the p pending action tokens come first
+        // in the chunk fed with the state): each episode's keys from the first `o` of its `per`
+        // rows of the fed chunk's outputs `h`, and dimension `d`'s logits `l` (a row per
+        // episode) mixed with its pointer, queried by that episode's row of `rows`.
+        let copy = engine.has_copy_heads();
+        let fnum = c.object_numeric_features();
+        let keys_of = |h: &[f32], per: usize| -> Vec<Vec<Vec<f32>>> {
+            (0..b)
+                .map(|bi| {
+                    if copy {
+                        engine.copy_keys(&h[bi * per * w..(bi * per + o) * w])
+                    } else {
+                        Vec::new()
+                    }
+                })
+                .collect()
+        };
+        let mix = |d: usize, l: &mut [Vec<f32>], rows: &[f32], keys: &[Vec<Vec<f32>>]| {
+            if copy {
+                for (bi, row) in l.iter_mut().enumerate() {
+                    engine.copy_mix(
+                        d,
+                        row,
+                        &rows[bi * w..(bi + 1) * w],
+                        &keys[bi],
+                        &batch.object_numeric[bi * o * fnum..(bi + 1) * o * fnum],
+                        &batch.object_valid[bi * o..(bi + 1) * o],
+                    );
+                }
+            }
+        };
         match c.decoding {
             Decoding::Queries => {
                 let q = model
@@ -334,9 +365,6 @@ impl Session {
                 for v in &mut valid {
                     v.extend(std::iter::repeat_n(true, n));
                 }
-                // Copy heads read the state's object rows too (the p pending action tokens
-                // come first in the chunk).
-                let copy = engine.has_copy_heads();
                 let first = if copy { p } else { m_all };
                 let per = m_all + n - first;
                 let h = self.feed(
@@ -346,17 +374,7 @@ impl Session {
                     m_all,
                     first..m_all + n,
                 );
-                let w = c.width;
-                let fnum = c.object_numeric_features();
-                let keys: Vec<Vec<Vec<f32>>> = (0..b)
-                    .map(|bi| {
-                        if copy {
-                            engine.copy_keys(&h[bi * per * w..(bi * per + o) * w])
-                        } else {
-                            Vec::new()
-                        }
-                    })
-                    .collect();
+                let keys = keys_of(&h, per);
                 for d in 0..n {
                     // Query d's output of every episode: rows per·bi + (m_all − first) + d.
                     let at = |bi: usize| (bi * per + m_all - first + d) * w;
@@ -364,55 +382,19 @@ impl Session {
                         .flat_map(|bi| h[at(bi)..at(bi) + w].iter().copied())
                         .collect();
                     let mut l = self.head(d, &rows);
-                    if copy {
-                        for (bi, row) in l.iter_mut().enumerate() {
-                            engine.copy_mix(
-                                d,
-                                row,
-                                &h[at(bi)..at(bi) + w],
-                                &keys[bi],
-                                &batch.object_numeric[bi * o * fnum..(bi + 1) * o * fnum],
-                                &batch.object_valid[bi * o..(bi + 1) * o],
-                            );
-                        }
-                    }
+                    mix(d, &mut l, &rows, &keys);
                     take(d, l, &mut actions);
                 }
                 self.step += 1;
                 self.pending = Some((actions.clone(), 0));
             }
             Decoding::Autoregressive => {
-                // Dimension 0 from the state's last token; with copy heads the state's object
-                // rows too (the p pending action tokens come first in the chunk), whose keys
-                // every dimension's pointer reads.
-                let copy = engine.has_copy_heads();
+                // Dimension 0 from the state's last token (with copy heads the object rows
+                // before it too, whose keys every dimension's pointer reads).
                 let first = if copy { p } else { m_all - 1 };
                 let per = m_all - first;
                 let h = self.feed(tokens, states_e, valid, m_all, first..m_all);
-                let fnum = c.object_numeric_features();
-                let keys: Vec<Vec<Vec<f32>>> = (0..b)
-                    .map(|bi| {
-                        if copy {
-                            engine.copy_keys(&h[bi * per * w..(bi * per + o) * w])
-                        } else {
-                            Vec::new()
-                        }
-                    })
-                    .collect();
-                let mix = |d: usize, l: &mut Vec<Vec<f32>>, rows: &[f32]| {
-                    if copy {
-                        for (bi, row) in l.iter_mut().enumerate() {
-                            engine.copy_mix(
-                                d,
-                                row,
-                                &rows[bi * w..(bi + 1) * w],
-                                &keys[bi],
-                                &batch.object_numeric[bi * o * fnum..(bi + 1) * o * fnum],
-                                &batch.object_valid[bi * o..(bi + 1) * o],
-                            );
-                        }
-                    }
-                };
+                let keys = keys_of(&h, per);
                 let last: Vec<f32> = (0..b)
                     .flat_map(|bi| {
                         h[(bi * per + per - 1) * w..(bi * per + per) * w]
@@ -421,7 +403,7 @@ impl Session {
                     })
                     .collect();
                 let mut l = self.head(0, &last);
-                mix(0, &mut l, &last);
+                mix(0, &mut l, &last, &keys);
                 take(0, l, &mut actions);
                 self.step += 1;
                 for d in 1..n {
@@ -429,7 +411,7 @@ impl Session {
                     let (tok, e) = self.action_tokens(&actions, step, d - 1, d);
                     let h = self.feed(tok, e, vec![vec![true]; b], 1, 0..1);
                     let mut l = self.head(d, &h);
-                    mix(d, &mut l, &h);
+                    mix(d, &mut l, &h, &keys);
                     take(d, l, &mut actions);
                 }
                 self.pending = Some((actions.clone(), n - 1));
