@@ -482,10 +482,13 @@ fn parry_gjk_report() {
 
 /// Whether two links' shapes not allowed to touch intersect: the rounded meshes as `thin`
 /// has them, the other shapes as `model` has them (`thin` is `model` grown).
-fn self_contact(model: &RobotModel, thin: &RobotModel, q: &[f64]) -> bool {
-    let mut kin = KinematicsData::new(model);
-    forward_kinematics(model, &mut kin, q).unwrap();
-    let shapes: Vec<_> = model
+/// The shapes the arm meets itself with: `thin`'s (`model` grown) for the rounded meshes,
+/// `model`'s for the rest.
+fn own_shapes<'a>(
+    model: &'a RobotModel,
+    thin: &'a RobotModel,
+) -> Vec<&'a astra_robots::CollisionShape> {
+    model
         .collision_shapes()
         .iter()
         .zip(thin.collision_shapes())
@@ -493,7 +496,13 @@ fn self_contact(model: &RobotModel, thin: &RobotModel, q: &[f64]) -> bool {
             astra_robots::Geometry::RoundedMesh { .. } => t,
             _ => m,
         })
-        .collect();
+        .collect()
+}
+
+fn self_contact(model: &RobotModel, thin: &RobotModel, q: &[f64]) -> bool {
+    let mut kin = KinematicsData::new(model);
+    forward_kinematics(model, &mut kin, q).unwrap();
+    let shapes = own_shapes(model, thin);
     let pose = |s: &astra_robots::CollisionShape| to_parry_pose(&(kin.pose(s.link) * s.origin));
     shapes.iter().enumerate().any(|(i, a)| {
         shapes[i + 1..].iter().any(|b| {
@@ -598,14 +607,7 @@ fn the_mesh_models_proximities_are_brute_forces() {
                 }
             }
         }
-        let own: Vec<&astra_robots::CollisionShape> = shapes
-            .iter()
-            .zip(thin.collision_shapes())
-            .map(|(m, t)| match m.geometry {
-                astra_robots::Geometry::RoundedMesh { .. } => t,
-                _ => m,
-            })
-            .collect();
+        let own = own_shapes(&meshes, &thin);
         for (i, a) in own.iter().enumerate() {
             for b in &own[i + 1..] {
                 if meshes.is_collision_allowed(a.link, b.link) {
